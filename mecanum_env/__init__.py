@@ -1,0 +1,30 @@
+"""mecanum-track: a four-Mecanum-wheel robot as a fast, faithful Gymnasium environment.
+
+Importing this package registers ``MecanumTrack-v0`` (single env, and a native vector env as its
+``vector_entry_point``).
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+from .observation import OBS_DIM, OBS_SLICES, Observation, unpack
+from .params import RobotParams
+from .scenarios import PRESETS, Scenario, ScenarioConfig, make_config, sample_scenario
+
+__all__ = ["RobotParams", "ScenarioConfig", "Scenario", "PRESETS", "make_config", "sample_scenario",
+           "OBS_DIM", "OBS_SLICES", "Observation", "unpack", "register_envs", "ENV_ID"]
+__version__ = "0.1.0"
+
+ENV_ID = "MecanumTrack-v0"
+
+
+def register_envs() -> None:
+    """Register ``MecanumTrack-v0`` with Gymnasium (idempotent)."""
+    if ENV_ID in gym.registry:
+        return
+    gym.register(id=ENV_ID, entry_point="mecanum_env.env:MecanumTrackEnv",
+                 vector_entry_point="mecanum_env.vector_env:MecanumTrackVectorEnv")
+
+
+register_envs()

@@ -1,0 +1,147 @@
+"""State of a batch of robots and its step: the engine behind both environments.
+
+:class:`RobotBatch` owns the per-robot arrays (state, time, packed scenario rows, buffers) and calls
+the compiled :func:`mecanum_env.core.batch_step`. :class:`~mecanum_env.env.MecanumTrackEnv` is a
+batch of one; :class:`~mecanum_env.vector_env.MecanumTrackVectorEnv` a batch of N.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from .core import N_WEIGHTS, batch_observe, batch_step
+from .disturbances import N_DIST
+from .observation import OBS_DIM
+from .params import N_PARAMS, RobotParams
+from .references import N_REF
+from .scenarios import FIELDS, Scenario, ScenarioConfig, make_config, sample_scenario
+
+__all__ = ["RobotBatch", "DEFAULT_REWARD_WEIGHTS", "episode_config"]
+
+#: Reward weights: position [1/m²], heading [1/rad²], effort and smoothness (of torques divided by
+#: the action bound); see the environment's docstring.
+DEFAULT_REWARD_WEIGHTS: dict[str, float] = {"position": 100.0, "heading": 10.0, "effort": 0.01, "smoothness": 1.0}
+
+_OPTION_KEYS = frozenset(FIELDS) | {"preset", "initial_state"}
+
+
+def episode_config(preset: str | ScenarioConfig, overrides: Mapping[str, Any],
+                   options: Mapping[str, Any] | None) -> tuple[ScenarioConfig, np.ndarray | None]:
+    """The config of one episode: ``preset`` + constructor ``overrides`` + ``reset(options=...)``.
+
+    Returns the config and the initial state given in the options (or None).
+    """
+    opts = dict(options or {})
+    opts.pop("reset_mask", None)
+    unknown = set(opts) - _OPTION_KEYS
+    if unknown:
+        raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid: {sorted(_OPTION_KEYS)}")
+    preset = opts.pop("preset", preset)
+    init = opts.pop("initial_state", None)
+    if "params" in opts and isinstance(opts["params"], Mapping):
+        base = overrides.get("params", RobotParams())
+        base = base if isinstance(base, RobotParams) else RobotParams(**base)
+        opts["params"] = base.replace(**opts["params"])
+    cfg = make_config(preset, **{**overrides, **opts})
+    if init is not None:
+        init = np.asarray(init, dtype=np.float64)
+        if init.shape == (3,):
+            init = np.concatenate([init, np.zeros(3)])
+        if init.shape != (6,) or not np.all(np.isfinite(init)):
+            raise ValueError("initial_state must be 3 (pose) or 6 (pose and velocity) finite numbers, "
+                             f"got {np.asarray(options['initial_state']).tolist()}")
+    return cfg, init
+
+
+class RobotBatch:
+    """Arrays of N robots and the step that advances them.
+
+    Args:
+        n: Number of robots.
+        dt: Control period [s].
+        substeps: RK4 steps per control period.
+        action_bound: The action space's bound [N·m]; also the torque scale of the effort terms.
+        reward_weights: Overrides of :data:`DEFAULT_REWARD_WEIGHTS`.
+        max_position_error: Divergence bound on the position error [m].
+        max_heading_error: Divergence bound on the wrapped heading error [rad].
+    """
+
+    def __init__(self, n: int, *, dt: float, substeps: int, action_bound: float,
+                 reward_weights: Mapping[str, float] | None, max_position_error: float,
+                 max_heading_error: float) -> None:
+        weights = dict(DEFAULT_REWARD_WEIGHTS)
+        for key, val in dict(reward_weights or {}).items():
+            if key not in weights:
+                raise ValueError(f"unknown reward weight {key!r}; valid: {list(weights)}")
+            if not (math.isfinite(float(val)) and float(val) >= 0):
+                raise ValueError(f"reward weight {key!r} must be a finite number >= 0, got {val}")
+            weights[key] = float(val)
+        for name, v in (("max_position_error", max_position_error), ("max_heading_error", max_heading_error)):
+            if not (v > 0):
+                raise ValueError(f"{name} must be > 0, got {v}")
+        self.reward_weights = weights
+        self.n = n
+        self.dt = float(dt)
+        self.substeps = int(substeps)
+        self.w = np.array([weights["position"], weights["heading"], weights["effort"], weights["smoothness"],
+                           action_bound, max_position_error, max_heading_error], dtype=np.float64)
+        assert self.w.shape == (N_WEIGHTS,)
+        self.state = np.zeros((n, 6))
+        self.t = np.zeros(n)
+        self.k = np.zeros(n, dtype=np.int64)
+        self.n_steps = np.ones(n, dtype=np.int64)
+        self.plant = np.tile(RobotParams().to_array(), (n, 1))
+        self.ref = np.zeros((n, N_REF))
+        self.dist = np.zeros((n, N_DIST))
+        self.nstd = np.zeros((n, 6))
+        self.key = np.zeros(n, dtype=np.uint64)
+        self.tau_prev = np.zeros((n, 4))
+        self.obs = np.zeros((n, OBS_DIM), dtype=np.float32)
+        self.terms = np.zeros((n, 3))
+        self.err = np.zeros((n, 3))
+        self.qdd = np.zeros((n, 3))
+        self.tau_dist = np.zeros((n, 4))
+        self.diverged = np.zeros(n, dtype=bool)
+        self.active = np.ones(n, dtype=bool)
+        self.action = np.zeros((n, 4))
+        self.ref_names: list[str] = [""] * n
+        assert self.plant.shape[1] == N_PARAMS
+
+    def load(self, i: int, sc: Scenario, state0: np.ndarray | None = None) -> None:
+        """Start robot ``i`` on scenario ``sc`` at t = 0 (``state0`` overrides the scenario's)."""
+        self.state[i] = sc.state0 if state0 is None else state0
+        self.t[i] = 0.0
+        self.k[i] = 0
+        self.n_steps[i] = max(1, int(round(sc.duration / self.dt)))
+        self.plant[i] = sc.plant
+        self.ref[i] = sc.reference
+        self.dist[i] = sc.disturbance
+        self.nstd[i] = sc.noise_std
+        self.key[i] = sc.noise_key
+        self.tau_prev[i] = 0.0
+        self.terms[i] = 0.0
+        self.diverged[i] = False
+        self.ref_names[i] = sc.reference_name
+        self.err[i] = 0.0
+        self.qdd[i] = 0.0
+        self.tau_dist[i] = 0.0
+
+    def reset_rows(self, idx: np.ndarray, cfg: ScenarioConfig, rngs: list[np.random.Generator],
+                   state0: np.ndarray | None = None) -> None:
+        """Draw and load a new scenario for each robot in ``idx``, each from its own generator."""
+        for i in idx:
+            self.load(int(i), sample_scenario(cfg, rngs[int(i)]), state0)
+        idx = np.asarray(idx, dtype=np.int64)
+        batch_observe(idx, self.state, self.t, self.k, self.ref, self.nstd, self.key, self.tau_prev, self.obs)
+
+    def step(self, action: np.ndarray, active: np.ndarray) -> None:
+        """Advance the robots flagged in ``active`` under ``action`` (N, 4) [N·m]."""
+        bad = batch_step(action, active, self.state, self.t, self.k, self.plant, self.ref, self.dist, self.nstd,
+                         self.key, self.tau_prev, self.dt, self.substeps, self.w, self.obs, self.terms, self.err,
+                         self.qdd, self.tau_dist, self.diverged)
+        if bad >= 0:
+            raise ValueError(f"action must be finite wheel torques [N·m]; robot {bad} got {action[bad].tolist()}")

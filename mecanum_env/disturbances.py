@@ -1,0 +1,110 @@
+"""Wheel-torque disturbances τ_d (eq. 12) as packed rows evaluated by a compiled function.
+
+A row of length :data:`N_DIST` holds, per wheel, two sinusoids A sin(ω t + ψ) [N·m], a step load
+(start time, four magnitudes) and a rectangular impulse (start time, duration, four magnitudes).
+Model mismatch H_d of eq. (12) is not a signal here: it arises from randomising the true plant
+parameters away from the nominal ones (see :mod:`mecanum_env.scenarios`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+__all__ = ["N_DIST", "dist_point", "evaluate", "none", "paper", "sinusoidal", "step_load", "impulse"]
+
+N_DIST = 35
+_AMP, _OM, _PH, _ST, _SM, _IT, _ID, _IM = 0, 8, 16, 24, 25, 29, 30, 31
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def dist_point(d: np.ndarray, t: float, wheel: int) -> float:
+    """τ_d of one wheel (0-3) at time ``t`` [s], [N·m]."""
+    v = 0.0
+    for n in range(2):
+        a = d[_AMP + 2 * wheel + n]
+        if a != 0.0:
+            v += a * math.sin(d[_OM + 2 * wheel + n] * t + d[_PH + 2 * wheel + n])
+    if t >= d[_ST]:
+        v += d[_SM + wheel]
+    if t >= d[_IT] and t < d[_IT] + d[_ID]:
+        v += d[_IM + wheel]
+    return v
+
+
+@nb.njit(cache=True, nogil=True)
+def _eval_rows(rows: np.ndarray, t: np.ndarray, out: np.ndarray) -> None:
+    for i in range(t.shape[0]):
+        for w in range(4):
+            out[i, w] = dist_point(rows[i], t[i], w)
+
+
+def evaluate(row: np.ndarray, t: np.ndarray | float) -> np.ndarray:
+    """τ_d [N·m] at times ``t``: row shape (..., N_DIST), t shape (...) → shape (..., 4)."""
+    t = np.asarray(t, dtype=np.float64)
+    row = np.asarray(row, dtype=np.float64)
+    if row.shape[-1:] != (N_DIST,):
+        raise ValueError(f"disturbance row must have shape (..., {N_DIST}), got {row.shape}")
+    lead = np.broadcast_shapes(t.shape, row.shape[:-1])
+    n = int(np.prod(lead)) if lead else 1
+    rows = np.ascontiguousarray(np.broadcast_to(row, lead + (N_DIST,))).reshape(n, N_DIST)
+    out = np.empty((n, 4))
+    _eval_rows(rows, np.ascontiguousarray(np.broadcast_to(t, lead)).reshape(n), out)
+    return out.reshape(lead + (4,))
+
+
+def none() -> np.ndarray:
+    """No disturbance."""
+    d = np.zeros(N_DIST)
+    d[_ST] = np.inf
+    d[_IT] = np.inf
+    return d
+
+
+def _check4(name: str, v: object) -> np.ndarray:
+    a = np.broadcast_to(np.asarray(v, float), (4,)).copy()
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite, got {a}")
+    return a
+
+
+def sinusoidal(amplitude: object, omega: object, phase: object, *, slot: int = 0,
+               base: np.ndarray | None = None) -> np.ndarray:
+    """Per-wheel A sin(ωt + ψ) [N·m, rad/s, rad]; each argument a scalar or four values."""
+    if slot not in (0, 1):
+        raise ValueError(f"slot must be 0 or 1, got {slot}")
+    d = none() if base is None else base.copy()
+    a, w, p = _check4("amplitude", amplitude), _check4("omega", omega), _check4("phase", phase)
+    for wheel in range(4):
+        d[_AMP + 2 * wheel + slot] = a[wheel]
+        d[_OM + 2 * wheel + slot] = w[wheel]
+        d[_PH + 2 * wheel + slot] = p[wheel]
+    return d
+
+
+def paper(*, amplitude: float = 0.5, omega: float = 2.0) -> np.ndarray:
+    """Eq. (59): τ_d = A [sin ωt, cos ωt, sin ωt, cos ωt] with A = 0.5 N·m, ω = 2 rad/s."""
+    h = math.pi / 2
+    return sinusoidal(amplitude, omega, [0.0, h, 0.0, h])
+
+
+def step_load(magnitude: object, *, start: float, base: np.ndarray | None = None) -> np.ndarray:
+    """A constant wheel-torque load [N·m] from ``start`` [s] on (added to ``base``)."""
+    d = none() if base is None else base.copy()
+    d[_ST] = float(start)
+    d[_SM:_SM + 4] = _check4("magnitude", magnitude)
+    return d
+
+
+def impulse(magnitude: object, *, start: float, duration: float = 0.05,
+            base: np.ndarray | None = None) -> np.ndarray:
+    """A rectangular wheel-torque pulse [N·m] over [start, start + duration) [s]."""
+    if not duration > 0:
+        raise ValueError(f"duration must be > 0 s, got {duration}")
+    d = none() if base is None else base.copy()
+    d[_IT] = float(start)
+    d[_ID] = float(duration)
+    d[_IM:_IM + 4] = _check4("magnitude", magnitude)
+    return d

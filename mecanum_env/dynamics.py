@@ -1,0 +1,206 @@
+"""Rigid-body dynamics of the four-Mecanum-wheel robot (the paper's eq. 13, re-derived).
+
+Pure functions: no RNG, no I/O, no gymnasium. ``q = (x, y, φ)`` is the pose in the inertial frame
+[m, m, rad], ``qd`` its time derivative, ``tau`` the four wheel torques [N·m] in the wheel order of
+eq. (1): wheel 1 front-right, 2 front-left, 3 rear-left, 4 rear-right, with the body's y axis
+pointing forward (see docs/model.md for the frame, the derivation and every deviation from the paper).
+
+The equation of motion (docs/model.md, eq. M6) is::
+
+    M_q q̈ + (I_w/R²) ζᵀ ζ̇ q̇ = (1/R) ζᵀ (τ + τ_d − D_θ θ̇ − F₀(θ̇)),   θ̇ = ζ(φ) q̇ / R,
+
+with ζ(φ) = J R(φ)ᵀ and the constant M_q = diag(m + 4I_w/R², m + 4I_w/R², I_z + 4I_w(a+b)²/R²).
+
+The one implementation of that equation is the compiled point function :func:`accel_cs`; the
+integrator, the environments and the array function :func:`accel` all call it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from .params import N_PARAMS, P, RobotParams
+
+__all__ = [
+    "accel", "accel_point", "accel_cs", "wheel_speeds", "body_velocity_from_wheels", "kinetic_energy",
+    "jacobian", "jacobian_pinv", "zeta", "zeta_pinv", "zeta_dot", "wheel_mass_matrix", "params_array",
+]
+
+_JIT = dict(cache=True, nogil=True, fastmath=False)
+_D, _TMAX = P.D, P.TMAX
+_EPS, _INV_R, _KW, _INV_ME, _INV_IZE, _LEV, _FR1 = P.EPS, P.INV_R, P.KW, P.INV_ME, P.INV_IZE, P.LEV, P.FR1
+
+
+@nb.njit(inline="always", **_JIT)
+def accel_cs(c: float, s: float, xd: float, yd: float, phid: float,
+             t1: float, t2: float, t3: float, t4: float, p: np.ndarray) -> tuple[float, float, float]:
+    """q̈ of one robot given c = cos φ, s = sin φ (q̈ does not depend on x, y).
+
+    ``t1..t4`` are the total wheel torques τ + τ_d [N·m]; ``p`` a packed parameter row.
+    """
+    inv_r = p[_INV_R]
+    lev = p[_LEV]
+    dv = p[_D]
+    eps2 = p[_EPS] * p[_EPS]
+    # body-frame velocity: v_b = R(φ)ᵀ q̇
+    vx = c * xd + s * yd
+    vy = -s * xd + c * yd
+    lw = lev * phid
+    # wheel speeds, eq. (1): θ̇ = J v_b / R
+    w1 = (vx + vy + lw) * inv_r
+    w2 = (-vx + vy - lw) * inv_r
+    w3 = (vx + vy - lw) * inv_r
+    w4 = (-vx + vy + lw) * inv_r
+    # net wheel torque after viscous and (regularised) Coulomb friction; f_i acts at the rim
+    n1 = t1 - (dv + p[_FR1] / math.sqrt(w1 * w1 + eps2)) * w1
+    n2 = t2 - (dv + p[_FR1 + 1] / math.sqrt(w2 * w2 + eps2)) * w2
+    n3 = t3 - (dv + p[_FR1 + 2] / math.sqrt(w3 * w3 + eps2)) * w3
+    n4 = t4 - (dv + p[_FR1 + 3] / math.sqrt(w4 * w4 + eps2)) * w4
+    # generalised force in the body frame: Jᵀ n / R
+    fbx = (n1 - n2 + n3 - n4) * inv_r
+    fby = (n1 + n2 + n3 + n4) * inv_r
+    mz = lev * (n1 - n2 - n3 + n4) * inv_r
+    kw = p[_KW]
+    # rotate to the inertial frame and remove the wheels' gyroscopic term (I_w/R²) ζᵀ ζ̇ q̇
+    fx = c * fbx - s * fby - kw * phid * yd
+    fy = s * fbx + c * fby + kw * phid * xd
+    return fx * p[_INV_ME], fy * p[_INV_ME], mz * p[_INV_IZE]
+
+
+@nb.njit(inline="always", **_JIT)
+def accel_point(x: float, y: float, phi: float, xd: float, yd: float, phid: float,
+                t1: float, t2: float, t3: float, t4: float, p: np.ndarray) -> tuple[float, float, float]:
+    """q̈ of one robot. ``t1..t4`` are the total wheel torques τ + τ_d [N·m]; ``p`` a packed parameter row."""
+    return accel_cs(math.cos(phi), math.sin(phi), xd, yd, phid, t1, t2, t3, t4, p)
+
+
+@nb.njit(**_JIT)
+def _accel_rows(q: np.ndarray, qd: np.ndarray, tau: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
+    for i in range(q.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = accel_point(
+            q[i, 0], q[i, 1], q[i, 2], qd[i, 0], qd[i, 1], qd[i, 2],
+            tau[i, 0], tau[i, 1], tau[i, 2], tau[i, 3], p[i])
+
+
+def params_array(params: RobotParams | np.ndarray) -> np.ndarray:
+    """Packed parameter array(s) of shape (..., N_PARAMS) from a :class:`RobotParams` or an array."""
+    if isinstance(params, RobotParams):
+        return params.to_array()
+    arr = np.asarray(params, dtype=np.float64)
+    if arr.shape[-1:] != (N_PARAMS,):
+        raise ValueError(f"params must be a RobotParams or an array of shape (..., {N_PARAMS}), got {arr.shape}")
+    return arr
+
+
+def _as_batch(name: str, a: np.ndarray, width: int) -> np.ndarray:
+    arr = np.asarray(a, dtype=np.float64)
+    if arr.ndim == 0 or arr.shape[-1] != width:
+        raise ValueError(f"{name} must have shape (..., {width}), got {arr.shape}")
+    return arr
+
+
+def accel(q: np.ndarray, qd: np.ndarray, tau: np.ndarray, params: RobotParams | np.ndarray, *,
+          tau_d: np.ndarray | None = None) -> np.ndarray:
+    """Generalised acceleration q̈ of the robot (eq. 13, corrected; docs/model.md eq. M6).
+
+    Args:
+        q: Pose (x [m], y [m], φ [rad]) in the inertial frame, shape (..., 3).
+        qd: Its time derivative [m/s, m/s, rad/s], shape (..., 3).
+        tau: Motor torques of wheels 1-4 [N·m], shape (..., 4). Not clipped here.
+        params: A :class:`RobotParams` or packed parameters of shape (..., N_PARAMS).
+        tau_d: Optional disturbance torque added to ``tau`` [N·m], shape (..., 4) (eq. 12's τ_d).
+
+    Returns:
+        q̈ [m/s², m/s², rad/s²] with the broadcast leading shape of the inputs, shape (..., 3).
+    """
+    q = _as_batch("q", q, 3)
+    qd = _as_batch("qd", qd, 3)
+    tau = _as_batch("tau", tau, 4)
+    if tau_d is not None:
+        tau = tau + _as_batch("tau_d", tau_d, 4)
+    p = params_array(params)
+    lead = np.broadcast_shapes(q.shape[:-1], qd.shape[:-1], tau.shape[:-1], p.shape[:-1])
+    n = int(np.prod(lead)) if lead else 1
+    args = [np.ascontiguousarray(np.broadcast_to(a, lead + (a.shape[-1],))).reshape(n, a.shape[-1])
+            for a in (q, qd, tau, p)]
+    out = np.empty((n, 3))
+    _accel_rows(*args, out)
+    return out.reshape(lead + (3,))
+
+
+# -- kinematics and the paper's matrices (numpy, for analysis, tests and documentation) ---------------
+
+def jacobian(params: RobotParams) -> np.ndarray:
+    """J of eq. (2), shape (4, 3): θ̇ = J v_b / R with v_b the body-frame velocity."""
+    lev = params.lever
+    return np.array([[1.0, 1.0, lev], [-1.0, 1.0, -lev], [1.0, 1.0, -lev], [-1.0, 1.0, lev]])
+
+
+def jacobian_pinv(params: RobotParams) -> np.ndarray:
+    """J⁺ of eq. (3), shape (3, 4)."""
+    lev = params.lever
+    return 0.25 * np.array([[1.0, -1.0, 1.0, -1.0], [1.0, 1.0, 1.0, 1.0],
+                            [1 / lev, -1 / lev, -1 / lev, 1 / lev]])
+
+
+def _rot(phi: np.ndarray) -> np.ndarray:
+    c, s = np.cos(phi), np.sin(phi)
+    z, o = np.zeros_like(c), np.ones_like(c)
+    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
+
+
+def zeta(phi: np.ndarray | float, params: RobotParams) -> np.ndarray:
+    """ζ(φ) = J R(φ)ᵀ (eq. 16), shape (..., 4, 3): θ̇ = ζ(φ) q̇ / R."""
+    return jacobian(params) @ np.swapaxes(_rot(np.asarray(phi, float)), -1, -2)
+
+
+def zeta_pinv(phi: np.ndarray | float, params: RobotParams) -> np.ndarray:
+    """ζ⁺(φ) = R(φ) J⁺ (eq. 15, corrected), shape (..., 3, 4)."""
+    return _rot(np.asarray(phi, float)) @ jacobian_pinv(params)
+
+
+def zeta_dot(phi: np.ndarray | float, phid: np.ndarray | float, params: RobotParams) -> np.ndarray:
+    """ζ̇ = φ̇ ∂ζ/∂φ (eq. 17, corrected: it has four rows), shape (..., 4, 3)."""
+    phi = np.asarray(phi, float)
+    c, s = np.cos(phi), np.sin(phi)
+    z = np.zeros_like(c)
+    drt = np.stack([np.stack([-s, c, z], -1), np.stack([-c, -s, z], -1), np.stack([z, z, z], -1)], -2)
+    return np.asarray(phid, float)[..., None, None] * (jacobian(params) @ drt)
+
+
+def wheel_mass_matrix(params: RobotParams) -> np.ndarray:
+    """Wheel-space inertia M of eq. (10) for the wheel numbering of eq. (1), shape (4, 4).
+
+    The paper prints columns 3 and 4 of rows 1-2 (and rows 3-4) swapped; this is the matrix for which
+    ½ θ̇ᵀ M θ̇ equals the kinetic energy (docs/model.md).
+    """
+    r, lev = params.wheel_radius, params.lever
+    a = params.mass * r**2 / 8.0
+    b = params.yaw_inertia * r**2 / (16.0 * lev**2)
+    c = a + b + params.wheel_inertia
+    d = a - b
+    return np.array([[c, -b, d, b], [-b, c, b, d], [d, b, c, -b], [b, d, -b, c]])
+
+
+def wheel_speeds(q: np.ndarray, qd: np.ndarray, params: RobotParams) -> np.ndarray:
+    """θ̇ = ζ(φ) q̇ / R [rad/s], shape (..., 4)."""
+    q = _as_batch("q", q, 3)
+    qd = _as_batch("qd", qd, 3)
+    return np.einsum("...ij,...j->...i", zeta(q[..., 2], params), qd) / params.wheel_radius
+
+
+def body_velocity_from_wheels(phi: np.ndarray | float, thetad: np.ndarray, params: RobotParams) -> np.ndarray:
+    """q̇ = R ζ⁺(φ) θ̇ (eqs. 4-5), shape (..., 3)."""
+    thetad = _as_batch("thetad", thetad, 4)
+    return params.wheel_radius * np.einsum("...ij,...j->...i", zeta_pinv(phi, params), thetad)
+
+
+def kinetic_energy(q: np.ndarray, qd: np.ndarray, params: RobotParams) -> np.ndarray:
+    """T = ½ m (ẋ² + ẏ²) + ½ I_z φ̇² + ½ I_w Σ θ̇ᵢ² [J], shape (...)."""
+    qd = _as_batch("qd", qd, 3)
+    th = wheel_speeds(q, qd, params)
+    return 0.5 * (params.mass * (qd[..., 0] ** 2 + qd[..., 1] ** 2) + params.yaw_inertia * qd[..., 2] ** 2
+                  + params.wheel_inertia * np.sum(th**2, axis=-1))

@@ -1,0 +1,207 @@
+"""MecanumTrack-v0: trajectory tracking with a four-Mecanum-wheel robot."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from .batch import DEFAULT_REWARD_WEIGHTS, RobotBatch, episode_config
+from .observation import OBS_DIM
+from .scenarios import ScenarioConfig
+
+__all__ = ["MecanumTrackEnv", "default_substeps"]
+
+#: Largest RK4 step the default substep count allows [s] (the friction regularisation's stiffness
+#: needs h·λ < 2.78; λ ≈ 500 1/s for the nominal robot, see docs/model.md).
+MAX_RK4_STEP = 1e-3
+
+
+def default_substeps(dt: float) -> int:
+    """Fewest RK4 substeps that keep the step at or below :data:`MAX_RK4_STEP`."""
+    return max(1, math.ceil(dt / MAX_RK4_STEP - 1e-9))
+
+
+def _check_timing(dt: float, substeps: int | None) -> int:
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and 0 < dt <= 0.1):
+        raise ValueError(f"dt must be a control period in (0, 0.1] s, got {dt!r}")
+    if substeps is None:
+        return default_substeps(dt)
+    if int(substeps) != substeps or not 1 <= substeps <= 1000:
+        raise ValueError(f"substeps must be an integer in [1, 1000], got {substeps!r}")
+    return int(substeps)
+
+
+class MecanumTrackEnv(gym.Env):
+    """Trajectory tracking with a four-Mecanum-wheel mobile robot.
+
+    ## Description
+    The robot of Bui et al. (model-free iPDSMC paper): a 40 kg rigid body on four Mecanum wheels
+    (Table 3), moving on a plane. Its dynamics are the paper's eq. (13), re-derived from the kinetic
+    energy (docs/model.md): viscous and Coulomb wheel friction, wheel spin inertia, and a wheel-torque
+    disturbance τ_d. The task is to follow a reference pose trajectory q_ref(t) = (x, y, φ)
+    (the paper's step and circle, a figure-eight, a lemniscate or a random smooth path).
+    Domain randomisation, disturbances, sensor noise and the actuator limit come from a
+    :class:`~mecanum_env.scenarios.ScenarioConfig`, chosen by ``preset`` and overridable per episode.
+
+    ## Action Space
+    ``Box(-max_torque, max_torque, (4,), float32)``: the motor torques of wheels 1-4 [N·m]
+    (wheel 1 front-right, 2 front-left, 3 rear-left, 4 rear-right; eq. 1). Commands beyond the
+    scenario's actuator limit (≤ ``max_torque``) are clipped; the applied torque is in ``info``.
+    A non-finite action raises ``ValueError`` and leaves the state untouched.
+
+    ## Observation Space
+    ``Box(-inf, inf, (19,), float32)``; unpack it by name with :func:`mecanum_env.unpack`.
+
+    | Index | Observation                                  | Unit         |
+    |-------|----------------------------------------------|--------------|
+    | 0-2   | measured pose x, y, φ (inertial frame)       | m, m, rad    |
+    | 3-5   | measured velocity ẋ, ẏ, φ̇                    | m/s, rad/s   |
+    | 6-8   | reference pose x_ref, y_ref, φ_ref           | m, m, rad    |
+    | 9-11  | reference velocity                           | m/s, rad/s   |
+    | 12-14 | reference acceleration                       | m/s², rad/s² |
+    | 15-18 | wheel torques applied over the last period   | N·m          |
+
+    Measurements carry white Gaussian noise with the scenario's standard deviations.
+
+    ## Rewards
+    ``r = r_tracking + r_effort + r_smoothness`` per control period, itemised in ``info``:
+
+    - ``r_tracking = -(w_position·(e_x² + e_y²) + w_heading·e_φ²)`` on the *true* error
+      e = q_ref − q (e_φ wrapped to [-π, π));
+    - ``r_effort = -w_effort·mean((τ/max_torque)²)`` on the applied torque;
+    - ``r_smoothness = -w_smoothness·mean((Δτ/max_torque)²)``, Δτ the change since the last period.
+
+    Default weights: position 100 1/m², heading 10 1/rad², effort 0.01, smoothness 1.
+
+    ## Starting State
+    At rest on the reference's start pose, plus a uniform offset of ±``position_offset`` m and
+    ±``heading_offset`` rad (zero in the paper's presets); ``reset(options={"initial_state": ...})``
+    sets it exactly (3 pose values, or 6 with the velocity).
+
+    ## Episode End
+    - Truncation: after ``duration`` s (``round(duration/dt)`` steps; 30 s by default).
+    - Termination (divergence): position error > ``max_position_error`` (1 m), wrapped heading
+      error > ``max_heading_error`` (1.5 rad), or a non-finite state.
+
+    ## Arguments
+    ``gym.make("MecanumTrack-v0", preset="ideal", dt=1e-3, substeps=None, max_torque=20.0,
+    reward_weights=None, max_position_error=1.0, max_heading_error=1.5, render_mode=None, **overrides)``
+
+    - ``preset``: ``"ideal"`` (paper scenario 1), ``"disturbed"`` (scenario 2, eq. 59),
+      ``"randomized"`` or ``"realistic"`` (randomised plant and loads, plus noise and a 5 N·m limit).
+    - ``dt``: control period [s]; the torque is held over it. ``substeps``: RK4 steps per period
+      (default: enough for steps of at most 1 ms).
+    - ``max_torque``: the action space's bound [N·m].
+    - ``**overrides``: any :class:`~mecanum_env.scenarios.ScenarioConfig` field (``reference``,
+      ``params``, ``disturbance``, ``noise_velocity``, ``duration``, ...).
+
+    ``reset(seed=..., options=...)`` takes the same fields, plus ``preset`` and ``initial_state``,
+    for one episode; unknown keys and out-of-range values raise ``ValueError``.
+
+    ## Info
+    ``t`` [s], ``state`` (true x, y, φ, ẋ, ẏ, φ̇), ``qdd`` (true q̈ at the end of the period, under the
+    held torque), ``tau_applied``, ``tau_disturbance`` (τ_d at ``t``), ``error`` (true e, wrapped),
+    ``r_tracking``, ``r_effort``, ``r_smoothness``; at reset also ``reference`` (its name) and
+    ``params`` (the true :class:`~mecanum_env.RobotParams`).
+
+    ## Version History
+    - v0: initial version.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+
+    def __init__(self, *, preset: str | ScenarioConfig = "ideal", dt: float = 1e-3, substeps: int | None = None,
+                 max_torque: float = 20.0, reward_weights: Mapping[str, float] | None = None,
+                 max_position_error: float = 1.0, max_heading_error: float = 1.5,
+                 render_mode: str | None = None, **overrides: Any) -> None:
+        substeps = _check_timing(dt, substeps)
+        if not (math.isfinite(max_torque) and max_torque > 0):
+            raise ValueError(f"max_torque must be a finite number > 0 N·m, got {max_torque!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+        self._preset = preset
+        self._overrides = dict(overrides)
+        self.config, _ = episode_config(preset, self._overrides, None)  # validates the overrides now
+        self.dt = float(dt)
+        self.substeps = substeps
+        self.max_torque = float(max_torque)
+        self.render_mode = render_mode
+        self.action_space = spaces.Box(-self.max_torque, self.max_torque, shape=(4,), dtype=np.float32)
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_DIM,), dtype=np.float32)
+        self._b = RobotBatch(1, dt=self.dt, substeps=substeps, action_bound=self.max_torque,
+                             reward_weights=reward_weights, max_position_error=max_position_error,
+                             max_heading_error=max_heading_error)
+        self.reward_weights = dict(self._b.reward_weights)
+        self._act = self._b.action
+        self._active = self._b.active
+        self._needs_reset = True
+        self._trail: list[tuple[float, float]] = []
+        self._renderer = None
+
+    # -- Gymnasium API ----------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        cfg, init = episode_config(self._preset, self._overrides, options)
+        self.config = cfg
+        self._b.reset_rows(np.zeros(1, dtype=np.int64), cfg, [self.np_random], init)
+        self._needs_reset = False
+        self._trail = [(float(self._b.state[0, 0]), float(self._b.state[0, 1]))]
+        b = self._b
+        info = {"t": 0.0, "state": b.state[0].copy(), "reference": b.ref_names[0],
+                "params": self.true_params}
+        return b.obs[0].copy(), info
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self._needs_reset:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (4,):
+            raise ValueError(f"action must have shape (4,) (wheel torques [N·m]), got {a.shape}")
+        b = self._b
+        self._act[0] = a
+        b.step(self._act, self._active)
+        terms = b.terms[0]
+        terminated = bool(b.diverged[0])
+        truncated = bool(b.k[0] >= b.n_steps[0])
+        self._needs_reset = terminated or truncated
+        if self.render_mode is not None:
+            self._trail.append((float(b.state[0, 0]), float(b.state[0, 1])))
+        info = {"t": float(b.t[0]), "state": b.state[0].copy(), "qdd": b.qdd[0].copy(),
+                "tau_applied": b.tau_prev[0].copy(), "tau_disturbance": b.tau_dist[0].copy(),
+                "error": b.err[0].copy(), "r_tracking": float(terms[0]), "r_effort": float(terms[1]),
+                "r_smoothness": float(terms[2])}
+        return b.obs[0].copy(), float(terms[0] + terms[1] + terms[2]), terminated, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array":
+            return None
+        from .render import render_frame
+
+        b = self._b
+        return render_frame(b.state[0], b.ref[0], float(b.t[0]), self._trail, self.true_params)
+
+    # -- conveniences ----------------------------------------------------------------------------
+    @property
+    def true_params(self):
+        """The true physical parameters of the current episode (a :class:`~mecanum_env.RobotParams`)."""
+        from .params import RobotParams
+
+        return RobotParams.from_array(self._b.plant[0])
+
+    @property
+    def state(self) -> np.ndarray:
+        """The true state (x, y, φ, ẋ, ẏ, φ̇), a copy."""
+        return self._b.state[0].copy()
+
+    @property
+    def reference_row(self) -> np.ndarray:
+        """The packed reference of the current episode (see :mod:`mecanum_env.references`)."""
+        return self._b.ref[0].copy()
+
+

@@ -1,0 +1,157 @@
+"""Physical parameters of the four-Mecanum-wheel robot.
+
+The defaults are the paper's Table 3. Values the paper does not give (the wheel inertia,
+the Coulomb-friction regularisation) are chosen and justified in ``docs/model.md``.
+
+A :class:`RobotParams` is packed into a flat float64 vector (:meth:`RobotParams.to_array`) so that
+the compiled kernels can take one row per robot of a batch; :data:`PARAM_FIELDS` gives the layout.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = ["RobotParams", "PARAM_FIELDS", "N_PARAMS", "P"]
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """Physical parameters of the robot (SI units).
+
+    Attributes:
+        mass: Total mass m of the robot [kg] (Table 3: 40).
+        yaw_inertia: Moment of inertia I_z of the whole robot about the vertical axis through its
+            centre [kg·m²] (Table 3 prints "I = 6 (N·m)"; the unit is a typo).
+        wheel_inertia: Spin inertia I_w of one wheel about its axle [kg·m²]. Not given by the paper;
+            0.005625 is a 2 kg, 75 mm uniform disc (see docs/model.md).
+        wheel_radius: Wheel radius R [m] (Table 3: 0.075).
+        half_width: Half track width a [m] (Table 3: 0.3).
+        half_length: Half wheelbase b [m] (Table 3: 0.3).
+        viscous_friction: Viscous friction coefficient D_θ of each wheel [N·m·s/rad] (Table 3: 0.2).
+        coulomb_friction: Coulomb friction force f_i of each wheel at its rim [N], four values,
+            wheel order of eq. (1) (Table 3: 10 N each); the torque is f_i·R·sign(θ̇_i).
+        coulomb_speed: Wheel speed [rad/s] below which sign(θ̇) is replaced by the smooth
+            θ̇/sqrt(θ̇² + ε²) (see docs/model.md).
+        max_torque: Actuator limit of each wheel [N·m]; commands are clipped to ±max_torque.
+    """
+
+    mass: float = 40.0
+    yaw_inertia: float = 6.0
+    wheel_inertia: float = 0.005625
+    wheel_radius: float = 0.075
+    half_width: float = 0.3
+    half_length: float = 0.3
+    viscous_friction: float = 0.2
+    coulomb_friction: tuple[float, float, float, float] = field(default=(10.0, 10.0, 10.0, 10.0))
+    coulomb_speed: float = 0.05
+    max_torque: float = 20.0
+
+    def __post_init__(self) -> None:
+        cf = tuple(float(v) for v in np.broadcast_to(np.asarray(self.coulomb_friction, float), (4,)))
+        object.__setattr__(self, "coulomb_friction", cf)
+        positive = ("mass", "yaw_inertia", "wheel_radius", "half_width", "half_length", "coulomb_speed",
+                    "max_torque")
+        for name in positive:
+            v = float(getattr(self, name))
+            if not (math.isfinite(v) or (name == "max_torque" and v == math.inf)) or v <= 0.0:
+                raise ValueError(f"RobotParams.{name} must be a finite number > 0, got {v!r}")
+            object.__setattr__(self, name, v)
+        for name in ("wheel_inertia", "viscous_friction"):
+            v = float(getattr(self, name))
+            if not math.isfinite(v) or v < 0.0:
+                raise ValueError(f"RobotParams.{name} must be a finite number >= 0, got {v!r}")
+            object.__setattr__(self, name, v)
+        if any((not math.isfinite(v)) or v < 0.0 for v in cf):
+            raise ValueError(f"RobotParams.coulomb_friction must be four finite numbers >= 0, got {cf!r}")
+
+    # -- derived quantities -------------------------------------------------------------------------
+    @property
+    def lever(self) -> float:
+        """a + b [m], the rotation lever of every wheel in eq. (1)."""
+        return self.half_width + self.half_length
+
+    @property
+    def effective_mass(self) -> float:
+        """m + 4·I_w/R² [kg]: the translational inertia including the wheels' spin."""
+        return self.mass + 4.0 * self.wheel_inertia / self.wheel_radius**2
+
+    @property
+    def effective_yaw_inertia(self) -> float:
+        """I_z + 4·I_w·(a+b)²/R² [kg·m²]: the yaw inertia including the wheels' spin."""
+        return self.yaw_inertia + 4.0 * self.wheel_inertia * self.lever**2 / self.wheel_radius**2
+
+    def replace(self, **changes: Any) -> RobotParams:
+        """A copy with some fields changed (validated again)."""
+        unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
+        if unknown:
+            raise ValueError(f"unknown RobotParams field(s) {sorted(unknown)}; valid: {list(PARAM_FIELDS)}")
+        return dataclasses.replace(self, **changes)
+
+    def to_array(self) -> np.ndarray:
+        """Pack into the float64 vector of length :data:`N_PARAMS` used by the kernels.
+
+        Slots 0-12 are the fields; slots 13-21 are derived from them (1/R, 4I_w/R², inverse effective
+        inertias, a+b, f_i·R) and are recomputed here, never read back by :meth:`from_array`.
+        """
+        out = np.empty(N_PARAMS)
+        out[P.MASS] = self.mass
+        out[P.IZ] = self.yaw_inertia
+        out[P.IW] = self.wheel_inertia
+        out[P.R] = self.wheel_radius
+        out[P.A] = self.half_width
+        out[P.B] = self.half_length
+        out[P.D] = self.viscous_friction
+        out[P.F1:P.F1 + 4] = self.coulomb_friction
+        out[P.EPS] = self.coulomb_speed
+        out[P.TMAX] = self.max_torque
+        # derived slots, so that the kernels multiply instead of divide
+        r, lev = self.wheel_radius, self.lever
+        out[P.INV_R] = 1.0 / r
+        out[P.KW] = 4.0 * self.wheel_inertia / r**2
+        out[P.INV_ME] = 1.0 / self.effective_mass
+        out[P.INV_IZE] = 1.0 / self.effective_yaw_inertia
+        out[P.LEV] = lev
+        out[P.FR1:P.FR1 + 4] = np.asarray(self.coulomb_friction) * r
+        return out
+
+    @classmethod
+    def from_array(cls, arr: np.ndarray) -> RobotParams:
+        """Inverse of :meth:`to_array`."""
+        a = np.asarray(arr, float)
+        if a.shape not in ((N_PARAMS,), (P.TMAX + 1,)):
+            raise ValueError(f"params array must have shape ({N_PARAMS},), got {a.shape}")
+        return cls(mass=a[P.MASS], yaw_inertia=a[P.IZ], wheel_inertia=a[P.IW], wheel_radius=a[P.R],
+                   half_width=a[P.A], half_length=a[P.B], viscous_friction=a[P.D],
+                   coulomb_friction=tuple(a[P.F1:P.F1 + 4]), coulomb_speed=a[P.EPS], max_torque=a[P.TMAX])
+
+
+class P:
+    """Indices into the packed parameter vector."""
+
+    MASS = 0
+    IZ = 1
+    IW = 2
+    R = 3
+    A = 4
+    B = 5
+    D = 6
+    F1 = 7  # 7..10: Coulomb friction of wheels 1..4
+    EPS = 11
+    TMAX = 12
+    # derived from the above by RobotParams.to_array (never set them by hand)
+    INV_R = 13
+    KW = 14
+    INV_ME = 15
+    INV_IZE = 16
+    LEV = 17
+    FR1 = 18  # 18..21: f_i·R [N·m]
+
+
+N_PARAMS = 22
+PARAM_FIELDS = ("mass", "yaw_inertia", "wheel_inertia", "wheel_radius", "half_width", "half_length",
+                "viscous_friction", "coulomb_friction", "coulomb_speed", "max_torque")

@@ -1,0 +1,191 @@
+"""Reference trajectories with analytic first and second derivatives.
+
+Every reference is one packed float64 row of length :data:`N_REF` (so that a batch of robots can
+each follow its own), evaluated by the compiled :func:`ref_point`. A row is the sum of:
+
+* a piecewise-linear part: offset c, rate v and up to two kinks (time t_k, change of rate Δv_k);
+* up to four sinusoids per axis: A sin(ω t + ψ);
+* a Bernoulli lemniscate in (x, y) of half-width a and angular rate ω (a = 0 disables it).
+
+The builders return rows for the paper's step (eq. 57) and circle (eq. 58), a figure-eight, a
+lemniscate and a random smooth trajectory drawn from a ``numpy.random.Generator``.
+The step's second derivative is a Dirac impulse at the kink; it is reported as 0 (almost everywhere).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+__all__ = ["N_REF", "REFERENCES", "ref_point", "evaluate", "step", "circle", "figure_eight", "lemniscate",
+           "random_smooth", "make_reference"]
+
+N_REF = 52
+_C, _V, _KT, _KV, _AMP, _OM, _PH, _LA, _LW = 0, 3, 6, 8, 14, 26, 38, 50, 51
+_NS = 4  # sinusoids per axis
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def ref_point(r: np.ndarray, t: float, out: np.ndarray) -> None:
+    """Write q_ref, q̇_ref, q̈_ref of row ``r`` at time ``t`` [s] into ``out`` (length 9)."""
+    for j in range(3):
+        pos = r[_C + j] + r[_V + j] * t
+        vel = r[_V + j]
+        acc = 0.0
+        for kk in range(2):
+            tk = r[_KT + kk]
+            if t >= tk:
+                dv = r[_KV + 3 * kk + j]
+                pos += dv * (t - tk)
+                vel += dv
+        for n in range(_NS):
+            a = r[_AMP + _NS * j + n]
+            if a != 0.0:
+                w = r[_OM + _NS * j + n]
+                arg = w * t + r[_PH + _NS * j + n]
+                sa = math.sin(arg)
+                ca = math.cos(arg)
+                pos += a * sa
+                vel += a * w * ca
+                acc -= a * w * w * sa
+        out[j] = pos
+        out[3 + j] = vel
+        out[6 + j] = acc
+    la = r[_LA]
+    if la != 0.0:
+        w = r[_LW]
+        u = w * t
+        s = math.sin(u)
+        c = math.cos(u)
+        d = 1.0 + s * s
+        d1 = 2.0 * s * c
+        d2 = 2.0 * (c * c - s * s)
+        # x = a cos u / D, y = a sin u cos u / D; quotient rule in u, then d/dt = ω d/du
+        for j in range(2):
+            if j == 0:
+                n0, n1, n2 = c, -s, -c
+            else:
+                n0, n1, n2 = s * c, c * c - s * s, -4.0 * s * c
+            f0 = n0 / d
+            f1 = (n1 * d - n0 * d1) / (d * d)
+            f2 = (n2 * d - n0 * d2) / (d * d) - 2.0 * d1 * (n1 * d - n0 * d1) / (d * d * d)
+            out[j] += la * f0
+            out[3 + j] += la * w * f1
+            out[6 + j] += la * w * w * f2
+
+
+@nb.njit(cache=True, nogil=True)
+def _eval_rows(rows: np.ndarray, t: np.ndarray, out: np.ndarray) -> None:
+    for i in range(t.shape[0]):
+        ref_point(rows[i], t[i], out[i])
+
+
+def evaluate(row: np.ndarray, t: np.ndarray | float) -> np.ndarray:
+    """Evaluate a reference at times ``t`` [s].
+
+    Args:
+        row: A packed reference, shape (N_REF,), or one per time, shape (..., N_REF).
+        t: Times [s], shape (...).
+
+    Returns:
+        Array of shape (..., 3, 3): ``[..., 0, :]`` is q_ref, ``[..., 1, :]`` q̇_ref, ``[..., 2, :]`` q̈_ref.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    row = np.asarray(row, dtype=np.float64)
+    if row.shape[-1:] != (N_REF,):
+        raise ValueError(f"reference row must have shape (..., {N_REF}), got {row.shape}")
+    lead = np.broadcast_shapes(t.shape, row.shape[:-1])
+    n = int(np.prod(lead)) if lead else 1
+    rows = np.ascontiguousarray(np.broadcast_to(row, lead + (N_REF,))).reshape(n, N_REF)
+    out = np.empty((n, 9))
+    _eval_rows(rows, np.ascontiguousarray(np.broadcast_to(t, lead)).reshape(n), out)
+    return out.reshape(lead + (3, 3))
+
+
+def _row() -> np.ndarray:
+    r = np.zeros(N_REF)
+    r[_KT:_KT + 2] = np.inf
+    return r
+
+
+def _set_sine(r: np.ndarray, axis: int, slot: int, amp: float, omega: float, phase: float) -> None:
+    r[_AMP + _NS * axis + slot] = amp
+    r[_OM + _NS * axis + slot] = omega
+    r[_PH + _NS * axis + slot] = phase
+
+
+def step(*, speed: float = 0.1, switch_time: float = 10.0) -> np.ndarray:
+    """Eq. (57): along +y at ``speed`` [m/s] until ``switch_time`` [s], then along +x; φ_ref = 0."""
+    r = _row()
+    r[_V + 1] = speed
+    r[_KT] = switch_time
+    r[_KV + 0] = speed
+    r[_KV + 1] = -speed
+    return r
+
+
+def circle(*, radius: float = 0.6, omega: float = 0.2, heading_amplitude: float = 0.6) -> np.ndarray:
+    """Eq. (58): x = ρ sin(ωt), y = ρ cos(ωt), φ = A_φ sin(ωt) [m, m, rad]."""
+    r = _row()
+    _set_sine(r, 0, 0, radius, omega, 0.0)
+    _set_sine(r, 1, 0, radius, omega, math.pi / 2)
+    _set_sine(r, 2, 0, heading_amplitude, omega, 0.0)
+    return r
+
+
+def figure_eight(*, size: float = 0.6, omega: float = 0.2, heading_amplitude: float = 0.3) -> np.ndarray:
+    """Gerono figure-eight: x = s sin(ωt), y = (s/2) sin(2ωt), φ = A_φ sin(ωt)."""
+    r = _row()
+    _set_sine(r, 0, 0, size, omega, 0.0)
+    _set_sine(r, 1, 0, size / 2, 2 * omega, 0.0)
+    _set_sine(r, 2, 0, heading_amplitude, omega, 0.0)
+    return r
+
+
+def lemniscate(*, size: float = 0.8, omega: float = 0.2, heading_amplitude: float = 0.3) -> np.ndarray:
+    """Bernoulli lemniscate: x = s cos u/(1+sin²u), y = s sin u cos u/(1+sin²u), u = ωt; starts at (0,0)."""
+    r = _row()
+    r[_LA] = size
+    r[_LW] = omega
+    r[_C + 0] = -size  # shift so that the path starts at the origin
+    _set_sine(r, 2, 0, heading_amplitude, omega, 0.0)
+    return r
+
+
+def random_smooth(rng: np.random.Generator, *, amplitude: float = 0.5, max_omega: float = 0.5,
+                  heading_amplitude: float = 0.5, components: int = 3) -> np.ndarray:
+    """A sum of ``components`` random sinusoids per axis, starting at the origin.
+
+    Amplitudes are drawn in [0, amplitude]/components per term (heading: heading_amplitude), angular
+    frequencies in [0.05, max_omega] rad/s and phases in [0, 2π), all from ``rng``.
+    """
+    if not 1 <= components <= _NS:
+        raise ValueError(f"components must be in [1, {_NS}], got {components}")
+    if not max_omega > 0.05:
+        raise ValueError(f"max_omega must be > 0.05 rad/s, got {max_omega}")
+    r = _row()
+    for axis, amp in ((0, amplitude), (1, amplitude), (2, heading_amplitude)):
+        a = rng.uniform(0.0, amp / components, size=components)
+        w = rng.uniform(0.05, max_omega, size=components)
+        ph = rng.uniform(0.0, 2 * math.pi, size=components)
+        for n in range(components):
+            _set_sine(r, axis, n, a[n], w[n], ph[n])
+        r[_C + axis] = -float(np.sum(a * np.sin(ph)))
+    return r
+
+
+REFERENCES = ("step", "circle", "figure_eight", "lemniscate", "random")
+
+
+def make_reference(name: str, rng: np.random.Generator | None = None, **kwargs: float) -> np.ndarray:
+    """Build a reference row by name (one of :data:`REFERENCES`); ``random`` draws from ``rng``."""
+    builders = {"step": step, "circle": circle, "figure_eight": figure_eight, "lemniscate": lemniscate}
+    if name == "random":
+        if rng is None:
+            raise ValueError("reference 'random' needs an rng")
+        return random_smooth(rng, **kwargs)
+    if name not in builders:
+        raise ValueError(f"unknown reference {name!r}; valid: {list(REFERENCES)}")
+    return builders[name](**kwargs)

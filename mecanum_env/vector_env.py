@@ -1,0 +1,156 @@
+"""Native batched MecanumTrack-v0: N robots advanced by one compiled call per step."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from .batch import RobotBatch, episode_config
+from .env import _check_timing
+from .observation import OBS_DIM
+from .params import RobotParams
+from .scenarios import ScenarioConfig
+
+__all__ = ["MecanumTrackVectorEnv"]
+
+
+class MecanumTrackVectorEnv(VectorEnv):
+    """N independent MecanumTrack-v0 robots in one set of arrays.
+
+    Sub-environment ``i`` is exactly :class:`~mecanum_env.env.MecanumTrackEnv` seeded with
+    ``seed + i`` (or ``seed[i]``): it has its own random generator, and the physics, noise and reward
+    are the same compiled code, so its trajectory is bit-identical to a single environment's.
+
+    Autoreset follows Gymnasium's ``NEXT_STEP`` mode: the step after an episode ends resets that
+    sub-environment (reward 0, not terminated or truncated) and ignores its action.
+    ``reset(options=...)`` applies the same options to every sub-environment (plus Gymnasium's
+    ``reset_mask`` to reset only some). ``info`` holds batched arrays with ``_key`` masks.
+
+    Args:
+        num_envs: Number of robots, >= 1.
+        **kwargs: As for :class:`~mecanum_env.env.MecanumTrackEnv` (``render_mode`` is not supported).
+    """
+
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int = 1, *, preset: str | ScenarioConfig = "ideal", dt: float = 1e-3,
+                 substeps: int | None = None, max_torque: float = 20.0,
+                 reward_weights: Mapping[str, float] | None = None, max_position_error: float = 1.0,
+                 max_heading_error: float = 1.5, render_mode: str | None = None, **overrides: Any) -> None:
+        if int(num_envs) != num_envs or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if render_mode is not None:
+            raise ValueError("MecanumTrackVectorEnv does not render; use a single MecanumTrackEnv")
+        substeps = _check_timing(dt, substeps)
+        if not (math.isfinite(max_torque) and max_torque > 0):
+            raise ValueError(f"max_torque must be a finite number > 0 N·m, got {max_torque!r}")
+        overrides.pop("max_episode_steps", None)
+        self.num_envs = int(num_envs)
+        self._preset = preset
+        self._overrides = dict(overrides)
+        self.config, _ = episode_config(preset, self._overrides, None)
+        self.dt = float(dt)
+        self.substeps = substeps
+        self.max_torque = float(max_torque)
+        self.single_action_space = spaces.Box(-self.max_torque, self.max_torque, shape=(4,), dtype=np.float32)
+        self.single_observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_DIM,), dtype=np.float32)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self._b = RobotBatch(self.num_envs, dt=self.dt, substeps=substeps, action_bound=self.max_torque,
+                             reward_weights=reward_weights, max_position_error=max_position_error,
+                             max_heading_error=max_heading_error)
+        self._rngs: list[np.random.Generator] | None = None
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        self._started = False
+
+    def _seed(self, seed: int | Sequence[int] | None) -> None:
+        if seed is None:
+            if self._rngs is None:
+                self._rngs = [seeding.np_random()[0] for _ in range(self.num_envs)]
+            return
+        if isinstance(seed, (int, np.integer)):
+            seeds = [int(seed) + i for i in range(self.num_envs)]
+        else:
+            seeds = [int(s) for s in seed]
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"seed must be an int or {self.num_envs} ints, got {len(seeds)}")
+        self._rngs = [seeding.np_random(s)[0] for s in seeds]
+        self._np_random, self._np_random_seed = self._rngs[0], seeds[0]
+
+    def reset(self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        self._seed(seed)
+        cfg, init = episode_config(self._preset, self._overrides, options)
+        self.config = cfg
+        mask = None if options is None else options.get("reset_mask")
+        if mask is None:
+            idx = np.arange(self.num_envs)
+        else:
+            mask = np.asarray(mask, dtype=bool)
+            if mask.shape != (self.num_envs,):
+                raise ValueError(f"reset_mask must be {self.num_envs} booleans, got shape {mask.shape}")
+            idx = np.flatnonzero(mask)
+        self._b.reset_rows(idx, cfg, self._rngs, init)
+        self._autoreset[idx] = False
+        self._started = True
+        return self._b.obs.copy(), {"t": self._b.t.copy(), "state": self._b.state.copy()}
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (self.num_envs, 4):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 4) (wheel torques [N·m]), got {a.shape}")
+        b = self._b
+        resetting = self._autoreset.copy()
+        np.logical_not(resetting, out=b.active)
+        b.step(a, b.active)
+        reward = b.terms.sum(axis=1)
+        terminated = b.diverged.copy()
+        truncated = b.k >= b.n_steps
+        if resetting.any():
+            idx = np.flatnonzero(resetting)
+            cfg, init = episode_config(self._preset, self._overrides, None)
+            b.reset_rows(idx, cfg, self._rngs, init)
+            reward[idx] = 0.0
+            terminated[idx] = False
+            truncated[idx] = False
+        self._autoreset = terminated | truncated
+        stepped = ~resetting
+        info = {"t": b.t.copy(), "state": b.state.copy(), "qdd": b.qdd.copy(), "tau_applied": b.tau_prev.copy(),
+                "tau_disturbance": b.tau_dist.copy(), "error": b.err.copy(), "r_tracking": b.terms[:, 0].copy(),
+                "r_effort": b.terms[:, 1].copy(), "r_smoothness": b.terms[:, 2].copy()}
+        for key in ("qdd", "tau_disturbance", "error", "r_tracking", "r_effort", "r_smoothness"):
+            info["_" + key] = stepped
+        for key in ("t", "state", "tau_applied"):
+            info["_" + key] = np.ones(self.num_envs, dtype=bool)
+        return b.obs.copy(), reward, terminated, truncated, info
+
+    # -- conveniences ----------------------------------------------------------------------------
+    @property
+    def true_params(self) -> list[RobotParams]:
+        """The true parameters of each robot's current episode."""
+        return [RobotParams.from_array(row) for row in self._b.plant]
+
+    @property
+    def states(self) -> np.ndarray:
+        """True states (N, 6), a copy."""
+        return self._b.state.copy()
+
+    @property
+    def reference_rows(self) -> np.ndarray:
+        """Packed references (N, N_REF), a copy."""
+        return self._b.ref.copy()
+
+    @property
+    def reference_names(self) -> list[str]:
+        """Name of each robot's current reference."""
+        return list(self._b.ref_names)
+
