@@ -27,6 +27,7 @@ from .params import N_PARAMS, P, RobotParams
 __all__ = [
     "accel", "accel_point", "accel_cs", "wheel_speeds", "body_velocity_from_wheels", "kinetic_energy",
     "jacobian", "jacobian_pinv", "zeta", "zeta_pinv", "zeta_dot", "wheel_mass_matrix", "params_array",
+    "inverse_dynamics",
 ]
 
 _JIT = dict(cache=True, nogil=True, fastmath=False)
@@ -204,3 +205,33 @@ def kinetic_energy(q: np.ndarray, qd: np.ndarray, params: RobotParams) -> np.nda
     th = wheel_speeds(q, qd, params)
     return 0.5 * (params.mass * (qd[..., 0] ** 2 + qd[..., 1] ** 2) + params.yaw_inertia * qd[..., 2] ** 2
                   + params.wheel_inertia * np.sum(th**2, axis=-1))
+
+
+def inverse_dynamics(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, params: RobotParams) -> np.ndarray:
+    """The least-norm wheel torques that produce ``qdd`` (the inverse of :func:`accel` with τ_d = 0).
+
+    τ = R ζ (ζᵀζ)⁻¹ (M_q q̈ + (I_w/R²) ζᵀ ζ̇ q̇) + D_θ θ̇ + F₀(θ̇): each wheel cancels its own friction
+    and the rest is the minimum-norm solution of (1/R) ζᵀ τ = generalised force. For model-based
+    controllers (they take the model explicitly); model-free controllers never call it.
+
+    Args:
+        q, qd: Pose and velocity, shape (..., 3).
+        qdd: Desired acceleration, shape (..., 3).
+        params: The model to invert.
+
+    Returns:
+        Wheel torques [N·m], shape (..., 4).
+    """
+    q = _as_batch("q", q, 3)
+    qd = _as_batch("qd", qd, 3)
+    qdd = _as_batch("qdd", qdd, 3)
+    z = zeta(q[..., 2], params)
+    r, kw = params.wheel_radius, 4.0 * params.wheel_inertia / params.wheel_radius**2
+    mq = np.array([params.effective_mass, params.effective_mass, params.effective_yaw_inertia])
+    gyro = kw * np.stack([qd[..., 2] * qd[..., 1], -qd[..., 2] * qd[..., 0], np.zeros_like(qd[..., 0])], -1)
+    gen = mq * qdd + gyro
+    ztz_inv = np.array([0.25, 0.25, 0.25 / params.lever**2])
+    th = np.einsum("...ij,...j->...i", z, qd) / r
+    eps = params.coulomb_speed
+    fric = params.viscous_friction * th + np.asarray(params.coulomb_friction) * r * th / np.sqrt(th**2 + eps**2)
+    return r * np.einsum("...ij,...j->...i", z, ztz_inv * gen) + fric

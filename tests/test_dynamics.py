@@ -234,3 +234,10 @@ def test_paper_references_and_disturbance():
                                atol=1e-15)
     d = dist.impulse([1.0, 2, 3, 4], start=1.0, duration=0.1, base=dist.step_load(0.5, start=2.0))
     np.testing.assert_allclose(dist.evaluate(d, np.array([0.5, 1.05, 1.5, 2.5]))[:, 0], [0.0, 1.0, 0.0, 0.5])
+
+
+def test_inverse_dynamics_inverts_accel():
+    q, qd, _ = _random_states(100)
+    qdd = RNG.uniform(-2, 2, (100, 3))
+    tau = dyn.inverse_dynamics(q, qd, qdd, P0)
+    np.testing.assert_allclose(dyn.accel(q, qd, tau, P0), qdd, atol=1e-10)
