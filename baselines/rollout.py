@@ -1,0 +1,179 @@
+"""Closed-loop rollouts of any policy with SB3's ``predict`` on the native vector env.
+
+One call runs one episode per seed, all seeds as one batch of the vector env, and records what the
+metrics and plots need. Every policy evaluated on the same ``(env_kwargs, options, seeds)`` sees the
+same realisation of each scenario (parameters, disturbance, noise stream, reference): comparisons
+between policies are paired.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import gymnasium as gym
+import numpy as np
+
+import mecanum_env  # noqa: F401  (registers MecanumTrack-v0)
+from mecanum_env import ENV_ID
+
+__all__ = ["Rollout", "rollout", "PredictPolicy", "RECORDABLE"]
+
+#: What :func:`rollout` can record per step, and the width of each.
+RECORDABLE: dict[str, int] = {"state": 6, "error": 3, "tau": 4, "qdd": 3, "tau_disturbance": 4, "q_ref": 3,
+                              "obs": 19, "reward": 0}
+
+
+class PredictPolicy(Protocol):
+    """Anything with Stable-Baselines3's ``predict`` signature."""
+
+    def predict(self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]: ...
+
+
+@dataclass
+class Rollout:
+    """Recorded closed-loop episodes, one per seed (time axis first).
+
+    Attributes:
+        dt: Control period [s].
+        seeds: The seed of each episode, shape (N,).
+        t: Sample times [s], shape (T,): sample k is taken after control step k, at (k + 1)·dt.
+        length: Valid samples of each episode, shape (N,) (< T where it diverged).
+        diverged: Whether each episode ended by divergence, shape (N,).
+        data: Recorded arrays, ``name -> (T, N, width)`` (``reward``: (T, N)); samples past
+            ``length`` are NaN.
+        components: The controller's ``components`` per step, ``name -> (T, N, ...)`` (if recorded).
+        reference_names: Reference of each episode.
+        params: True plant parameters of each episode (packed rows, (N, N_PARAMS)).
+        initial_state: True initial state of each episode, shape (N, 6).
+    """
+
+    dt: float
+    seeds: np.ndarray
+    t: np.ndarray
+    length: np.ndarray
+    diverged: np.ndarray
+    data: dict[str, np.ndarray]
+    components: dict[str, np.ndarray] = field(default_factory=dict)
+    reference_names: list[str] = field(default_factory=list)
+    params: np.ndarray | None = None
+    initial_state: np.ndarray | None = None
+
+    @property
+    def valid(self) -> np.ndarray:
+        """Mask of valid samples, shape (T, N)."""
+        return np.arange(self.t.shape[0])[:, None] < self.length[None, :]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name in self.data:
+            return self.data[name]
+        if name in self.components:
+            return self.components[name]
+        raise KeyError(f"{name!r} was not recorded; recorded: {sorted(self.data) + sorted(self.components)}")
+
+
+def _controller_components(policy: Any) -> Mapping[str, np.ndarray] | None:
+    ctrl = getattr(policy, "controller", None)
+    comps = getattr(ctrl, "components", None)
+    return comps if isinstance(comps, Mapping) else None
+
+
+def rollout(policy: PredictPolicy, *, seeds: Sequence[int], env_kwargs: Mapping[str, Any] | None = None,
+            options: Mapping[str, Any] | None = None, duration: float | None = None,
+            record: Sequence[str] = ("state", "error", "tau", "qdd", "tau_disturbance", "q_ref"),
+            record_components: bool | Sequence[str] = True, dtype: type = np.float32,
+            deterministic: bool = True, progress: Callable[[int], None] | None = None) -> Rollout:
+    """Run one episode per seed of ``policy`` on MecanumTrack-v0's vector env.
+
+    Args:
+        policy: Has ``predict(obs, state, episode_start, deterministic)`` (a scripted controller
+            policy, an SB3 model, ...). Called once per control step on the whole batch (N, 19).
+        seeds: One seed per episode; episode i is exactly ``gym.make(...).reset(seed=seeds[i])``.
+        env_kwargs: Keyword arguments of the env (``preset``, ``dt``, scenario overrides, ...).
+        options: ``reset(options=...)`` for every episode.
+        duration: Episode length [s]; overrides ``env_kwargs``' ``duration``.
+        record: Which per-step arrays to keep (keys of :data:`RECORDABLE`).
+        record_components: Record the controller's ``components`` (all, or the names given).
+        dtype: Storage dtype of the recordings.
+        deterministic: Passed to ``predict``.
+        progress: Called with the number of steps done, every 1000 steps.
+
+    Returns:
+        A :class:`Rollout`.
+    """
+    seeds = np.asarray(list(seeds), dtype=np.int64)
+    if seeds.ndim != 1 or seeds.size == 0:
+        raise ValueError(f"seeds must be a non-empty sequence of ints, got shape {seeds.shape}")
+    unknown = set(record) - set(RECORDABLE)
+    if unknown:
+        raise ValueError(f"unknown record key(s) {sorted(unknown)}; valid: {sorted(RECORDABLE)}")
+    kwargs = dict(env_kwargs or {})
+    if duration is not None:
+        kwargs["duration"] = float(duration)
+    n = int(seeds.size)
+    env = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
+    try:
+        obs, _ = env.reset(seed=[int(s) for s in seeds], options=dict(options) if options else None)
+        base = env.unwrapped if hasattr(env, "unwrapped") else env
+        steps = int(base._b.n_steps.max())
+        dt = float(base.dt)
+        initial_state = base.states
+        params = base._b.plant.copy()
+        ref_names = base.reference_names
+        data: dict[str, np.ndarray] = {}
+        for key in record:
+            width = RECORDABLE[key]
+            shape = (steps, n) if width == 0 else (steps, n, width)
+            data[key] = np.full(shape, np.nan, dtype=dtype)
+        comps: dict[str, np.ndarray] = {}
+        length = np.full(n, steps, dtype=np.int64)
+        diverged = np.zeros(n, dtype=bool)
+        alive = np.ones(n, dtype=bool)
+        episode_start = np.ones(n, dtype=bool)
+        state = None
+        for k in range(steps):
+            action, state = policy.predict(obs, state=state, episode_start=episode_start,
+                                           deterministic=deterministic)
+            episode_start[:] = False
+            obs, reward, term, trunc, info = env.step(action)
+            rows = alive
+            for key, arr in data.items():
+                if key == "reward":
+                    src = reward
+                elif key == "obs":
+                    src = obs
+                elif key == "tau":
+                    src = info["tau_applied"]
+                elif key == "q_ref":
+                    src = obs[:, 6:9]
+                else:
+                    src = info[key]
+                arr[k, rows] = src[rows]
+            if record_components:
+                cs = _controller_components(policy)
+                if cs is not None:
+                    names = cs.keys() if record_components is True else record_components
+                    for name in names:
+                        v = np.asarray(cs[name])
+                        if name not in comps:
+                            comps[name] = np.full((steps,) + v.shape, np.nan, dtype=dtype)
+                        comps[name][k, rows] = v[rows]
+            ended = alive & (term | trunc)
+            if ended.any():
+                length[ended] = k + 1
+                diverged[ended & term] = True
+                alive &= ~ended
+            if progress is not None and (k + 1) % 1000 == 0:
+                progress(k + 1)
+            if not alive.any():
+                steps = k + 1
+                break
+        t = (np.arange(steps) + 1) * dt
+        data = {key: arr[:steps] for key, arr in data.items()}
+        comps = {key: arr[:steps] for key, arr in comps.items()}
+    finally:
+        env.close()
+    return Rollout(dt=dt, seeds=seeds, t=t, length=length, diverged=diverged, data=data, components=comps,
+                   reference_names=ref_names, params=params, initial_state=initial_state)

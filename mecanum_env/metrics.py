@@ -1,0 +1,662 @@
+"""Tracking-control metrics of recorded rollouts, and statistics across seeds for the benchmark table.
+
+Pure numpy: no Gymnasium, no I/O.
+
+## Array conventions
+Time is the first axis, then any batch axes (episodes, seeds, ...), then the components:
+
+- ``e`` (T, ..., 3): tracking error q_ref − q, columns (e_x [m], e_y [m], e_φ [rad]). e_φ is wrapped
+  to [-π, π) here (:func:`wrap_angle`), so raw differences of unwrapped headings may be passed.
+- ``tau`` (T, ..., 4): applied wheel torques [N·m].
+- ``F_hat``, ``F_true`` (T, ..., 3): estimate and truth of the observer's lumped term, per axis
+  (x, y, φ), in the observer's units.
+- ``dt`` [s]: uniform sample period. Sample k (0-based) is the one after control step k, at
+  t_k = (k+1)·dt, and stands for the period (k·dt, (k+1)·dt]; integrals are the matching right
+  Riemann sums, ∫ f dt := Σ_k f_k·dt. A constant |e| = c over N samples (duration D = N·dt) gives
+  IAE = c·D and ITAE = c·dt²·N(N+1)/2 = c·D·(D+dt)/2 exactly (→ c·D²/2 as dt → 0).
+
+Error metrics (:func:`rmse`, :func:`iae`, :func:`itae`, :func:`max_abs`, :func:`late_rmse`) return
+shape (..., 4) with the columns of :data:`ERROR_COLUMNS`: x, y, φ and pos, the Euclidean position
+error ‖(e_x, e_y)‖ [m].
+
+## Valid part, early ends and NaN/inf
+An episode may end early (diverged). Pass either ``valid``, a bool mask (T, ...), or ``length``, an
+integer (...,) per episode (samples 0 … length−1 are valid), never both; without them every sample is
+valid. On top of that, the valid part of an episode stops just before its first non-finite sample
+(NaN/inf in any component, inside the mask): a blown-up simulation is garbage from there on, so it is
+cut off rather than allowed to turn every metric into NaN. Each function applies this cut to its own
+inputs; :func:`episode_metrics` applies the union of the cuts of ``e`` and ``tau`` to both, flags the
+episode ``failed`` and computes its metrics over what is left. An episode with no valid sample (or,
+for :func:`chattering_index`, no valid pair of consecutive samples) gets NaN.
+
+Integral metrics (IAE, ITAE) of an episode that failed early cover less time and so look better:
+read them with ``failed`` and ``duration``.
+
+## Keys of :func:`episode_metrics`
+Every key is always present; each value has the batch shape (...,).
+
+| Key                                   | Metric                                                        | Unit        |
+|---------------------------------------|---------------------------------------------------------------|-------------|
+| ``rmse_x``, ``rmse_y``                | RMS of e_x, e_y over the valid part                           | m           |
+| ``rmse_phi``                          | RMS of the wrapped e_φ                                        | rad         |
+| ``rmse_pos``                          | RMS of ‖(e_x, e_y)‖                                           | m           |
+| ``iae_x``, ``iae_y``, ``iae_pos``     | Σ_k \\|e\\|·dt                                                | m·s         |
+| ``iae_phi``                           | Σ_k \\|e_φ\\|·dt                                              | rad·s       |
+| ``itae_x``, ``itae_y``, ``itae_pos``  | Σ_k t_k·\\|e\\|·dt                                            | m·s²        |
+| ``itae_phi``                          | Σ_k t_k·\\|e_φ\\|·dt                                          | rad·s²      |
+| ``max_x``, ``max_y``, ``max_pos``     | max_k \\|e\\|                                                 | m           |
+| ``max_phi``                           | max_k \\|e_φ\\|                                               | rad         |
+| ``late_rmse_x``, ``_y``, ``_pos``     | RMS over the last ``late_window`` s of the valid part         | m           |
+| ``late_rmse_phi``                     | same, of e_φ                                                  | rad         |
+| ``effort``                            | mean over samples of Σ_i τ_i² (:func:`control_effort`)         | (N·m)²      |
+| ``chattering``                        | Σ_k Σ_i \\|τ_i[k+1] − τ_i[k]\\| / ((P−1)·dt), P valid samples | N·m/s       |
+| ``saturation``                        | fraction of samples×wheels with \\|τ\\| ≥ limit − tol          | 1           |
+| ``obs_err_x``, ``_y``, ``_phi``       | RMS of F_hat − F_true per axis (NaN without an observer)      | F's units   |
+| ``duration``                          | t of the last valid sample, (k_last+1)·dt (0 if none)          | s           |
+| ``n_valid``                           | number of valid samples                                       | 1           |
+| ``failed``                            | diverged (given, or inferred; see :func:`episode_metrics`)    | bool        |
+
+## Statistics across seeds
+:func:`bootstrap_ci`, :func:`cvar` and :func:`paired_difference` take 1-D samples (one value per
+seed) and a ``nan_policy``: ``"propagate"`` (default: any NaN makes the result NaN), ``"omit"`` (drop
+NaN values, or pairs with a NaN) or ``"raise"`` (``ValueError``). ±inf is a value, not missing: it
+ranks worst in :func:`cvar` and in win rates and follows IEEE arithmetic in means.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["ERROR_COLUMNS", "N_WHEELS", "EPISODE_KEYS", "wrap_angle", "rmse", "iae", "itae", "max_abs",
+           "late_rmse", "control_effort", "chattering_index", "saturation_ratio", "observer_error",
+           "episode_metrics", "ConfidenceInterval", "PairedDifference", "bootstrap_ci", "cvar",
+           "paired_difference"]
+
+#: Columns of the error metrics: the three axes and the Euclidean position error.
+ERROR_COLUMNS: tuple[str, ...] = ("x", "y", "phi", "pos")
+N_WHEELS = 4
+_AXES = ("x", "y", "phi")
+
+#: Keys of :func:`episode_metrics`, in order.
+EPISODE_KEYS: tuple[str, ...] = (
+    *(f"{m}_{c}" for m in ("rmse", "iae", "itae", "max", "late_rmse") for c in ERROR_COLUMNS),
+    "effort", "chattering", "saturation", *(f"obs_err_{c}" for c in _AXES), "duration", "n_valid", "failed",
+)
+
+NanPolicy = Literal["propagate", "omit", "raise"]
+Float = NDArray[np.float64]
+Bool = NDArray[np.bool_]
+
+
+# ----------------------------------------------------------------------------------------- validation
+
+def _components(name: str, x: ArrayLike, n: int) -> Float:
+    arr = np.asarray(x, dtype=np.float64)
+    if arr.ndim < 2 or arr.shape[-1] != n:
+        raise ValueError(f"{name} must have shape (T, ..., {n}), got {arr.shape}")
+    if arr.shape[0] == 0:
+        raise ValueError(f"{name} must hold at least one sample (T >= 1), got shape {arr.shape}")
+    return arr
+
+
+def _positive(name: str, x: float) -> float:
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a finite number > 0, got {x!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"{name} must be a finite number > 0, got {x!r}")
+    return v
+
+
+def _time_axis_first(e: Float, axis: int) -> Float:
+    """Move the time axis of ``e`` (any axis but the last, components) to the front."""
+    if not isinstance(axis, (int, np.integer)) or not -e.ndim <= axis < e.ndim or axis % e.ndim == e.ndim - 1:
+        raise ValueError(f"axis must index a non-component axis of e (ndim {e.ndim}), got {axis!r}")
+    return np.moveaxis(e, int(axis) % e.ndim, 0)
+
+
+def _base_mask(shape: tuple[int, ...], valid: ArrayLike | None, length: ArrayLike | None,
+               axis: int = 0) -> Bool:
+    """The user's mask (T, ...) from ``valid`` or ``length``, for samples of ``shape`` (T, ...)."""
+    if valid is not None and length is not None:
+        raise ValueError("pass at most one of valid and length")
+    if valid is not None:
+        m = np.asarray(valid)
+        if m.dtype != np.bool_:
+            raise ValueError(f"valid must be a bool array, got dtype {m.dtype}")
+        m = np.moveaxis(m, axis, 0) if m.ndim == len(shape) else m
+        if m.shape != shape:
+            raise ValueError(f"valid must have shape {shape} (T, ...), got {np.shape(valid)}")
+        return m
+    if length is not None:
+        n = np.asarray(length)
+        if not (np.issubdtype(n.dtype, np.integer) and not np.issubdtype(n.dtype, np.bool_)):
+            raise ValueError(f"length must be integers, got dtype {n.dtype}")
+        try:
+            n = np.broadcast_to(n, shape[1:])
+        except ValueError:
+            raise ValueError(f"length must have the batch shape {shape[1:]}, got {n.shape}") from None
+        if np.any(n < 0) or np.any(n > shape[0]):
+            raise ValueError(f"length must lie in [0, T={shape[0]}], got {np.unique(n).tolist()}")
+        k = np.arange(shape[0]).reshape((-1,) + (1,) * (len(shape) - 1))
+        return k < n
+    return np.ones(shape, dtype=bool)
+
+
+def _cut_nonfinite(mask: Bool, *arrays: Float) -> Bool:
+    """``mask`` minus everything from the first masked non-finite sample of any of ``arrays`` on."""
+    bad = np.zeros_like(mask)
+    for a in arrays:
+        bad |= ~np.all(np.isfinite(a), axis=-1)
+    return mask & ~np.logical_or.accumulate(bad & mask, axis=0)
+
+
+def _mask_for(x: Float, valid: ArrayLike | None, length: ArrayLike | None, axis: int = 0) -> Bool:
+    return _cut_nonfinite(_base_mask(x.shape[:-1], valid, length, axis), x)
+
+
+def _div(num: ArrayLike, den: ArrayLike) -> Float:
+    """num / den, NaN where den == 0 (no warning)."""
+    num, den = np.broadcast_arrays(np.asarray(num, dtype=np.float64), np.asarray(den, dtype=np.float64))
+    out = np.full(num.shape, np.nan)
+    np.divide(num, den, out=out, where=den > 0)
+    return out
+
+
+def _error_columns(e: Float) -> Float:
+    """|e| per column (x, y, φ wrapped, pos), shape (T, ..., 4)."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        ex, ey, ephi = e[..., 0], e[..., 1], wrap_angle(e[..., 2])
+        return np.stack([np.abs(ex), np.abs(ey), np.abs(ephi), np.hypot(ex, ey)], axis=-1)
+
+
+def _prep_error(e: ArrayLike, valid: ArrayLike | None, length: ArrayLike | None,
+                axis: int = 0) -> tuple[Float, Bool]:
+    arr = _components("e", e, 3)
+    mask = _mask_for(arr, valid, length, axis)
+    return _error_columns(_time_axis_first(arr, axis)), mask
+
+
+def _masked_sum(v: Float, mask: Bool) -> Float:
+    """Σ over time of v (T, ..., C) where mask (T, ...)."""
+    return np.where(mask[..., None], v, 0.0).sum(axis=0)
+
+
+# ----------------------------------------------------------------------------------------- angles
+
+def wrap_angle(a: ArrayLike) -> Float:
+    """Wrap angles to [-π, π).
+
+    Args:
+        a: Angles [rad], any shape. NaN and ±inf give NaN.
+
+    Returns:
+        The wrapped angles [rad], same shape (a 0-d array for a scalar).
+    """
+    arr = np.asarray(a, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        w = np.mod(arr + np.pi, 2.0 * np.pi) - np.pi
+    # Rounding in the mod can land exactly on +π for inputs just below -π.
+    return np.where(w >= np.pi, w - 2.0 * np.pi, w)
+
+
+# ----------------------------------------------------------------------------------------- error metrics
+
+def rmse(e: ArrayLike, *, valid: ArrayLike | None = None, length: ArrayLike | None = None,
+         axis: int = 0) -> Float:
+    """Root-mean-square tracking error over the valid part of each episode.
+
+    Args:
+        e: Tracking error (T, ..., 3): e_x [m], e_y [m], e_φ [rad] (wrapped here).
+        valid: Optional mask (T, ...) of the samples to use (same layout as ``e[..., 0]``).
+        length: Optional number of valid samples per episode (...,); exclusive with ``valid``.
+        axis: The time axis of ``e`` (any but the last).
+
+    Returns:
+        (..., 4): RMS of e_x, e_y [m], e_φ [rad] and of ‖(e_x, e_y)‖ [m]; NaN without valid samples.
+    """
+    a, m = _prep_error(e, valid, length, axis)
+    with np.errstate(over="ignore"):
+        return np.sqrt(_div(_masked_sum(a * a, m), m.sum(axis=0)[..., None]))
+
+
+def iae(e: ArrayLike, *, dt: float, valid: ArrayLike | None = None, length: ArrayLike | None = None,
+        axis: int = 0) -> Float:
+    """Integral of the absolute error, Σ_k |e_k|·dt over the valid samples.
+
+    Args:
+        e: Tracking error (T, ..., 3): e_x [m], e_y [m], e_φ [rad] (wrapped here).
+        dt: Sample period [s].
+        valid: Optional mask (T, ...) of the samples to use.
+        length: Optional number of valid samples per episode (...,); exclusive with ``valid``.
+        axis: The time axis of ``e`` (any but the last).
+
+    Returns:
+        (..., 4): IAE of e_x, e_y [m·s], e_φ [rad·s] and ‖(e_x, e_y)‖ [m·s]; NaN without valid samples.
+    """
+    dt = _positive("dt", dt)
+    a, m = _prep_error(e, valid, length, axis)
+    return np.where(m.any(axis=0)[..., None], _masked_sum(a, m) * dt, np.nan)
+
+
+def itae(e: ArrayLike, *, dt: float, valid: ArrayLike | None = None, length: ArrayLike | None = None,
+         axis: int = 0) -> Float:
+    """Integral of time-weighted absolute error, Σ_k t_k·|e_k|·dt with t_k = (k+1)·dt.
+
+    t_k counts from the episode start (sample 0), whatever the mask.
+
+    Args:
+        e: Tracking error (T, ..., 3): e_x [m], e_y [m], e_φ [rad] (wrapped here).
+        dt: Sample period [s].
+        valid: Optional mask (T, ...) of the samples to use.
+        length: Optional number of valid samples per episode (...,); exclusive with ``valid``.
+        axis: The time axis of ``e`` (any but the last).
+
+    Returns:
+        (..., 4): ITAE of e_x, e_y [m·s²], e_φ [rad·s²] and ‖(e_x, e_y)‖ [m·s²]; NaN without valid samples.
+    """
+    dt = _positive("dt", dt)
+    a, m = _prep_error(e, valid, length, axis)
+    t = (np.arange(a.shape[0], dtype=np.float64) + 1.0) * dt
+    a = a * t.reshape((-1,) + (1,) * (a.ndim - 1))
+    return np.where(m.any(axis=0)[..., None], _masked_sum(a, m) * dt, np.nan)
+
+
+def max_abs(e: ArrayLike, *, valid: ArrayLike | None = None, length: ArrayLike | None = None,
+            axis: int = 0) -> Float:
+    """Largest absolute error over the valid part of each episode.
+
+    Args:
+        e: Tracking error (T, ..., 3): e_x [m], e_y [m], e_φ [rad] (wrapped here).
+        valid: Optional mask (T, ...) of the samples to use.
+        length: Optional number of valid samples per episode (...,); exclusive with ``valid``.
+        axis: The time axis of ``e`` (any but the last).
+
+    Returns:
+        (..., 4): max |e_x|, |e_y| [m], |e_φ| [rad] and ‖(e_x, e_y)‖ [m]; NaN without valid samples.
+    """
+    a, m = _prep_error(e, valid, length, axis)
+    mx = np.where(m[..., None], a, -np.inf).max(axis=0)
+    return np.where(m.any(axis=0)[..., None], mx, np.nan)
+
+
+def _late_mask(mask: Bool, dt: float, window: float) -> Bool:
+    """The valid samples within the last ``window`` s of each episode's valid part."""
+    window = _positive("window", window)
+    n_win = int(math.floor(window / dt + 1e-9))
+    if n_win < 1:
+        raise ValueError(f"window must cover at least one sample period dt={dt} s, got {window} s")
+    k = np.arange(mask.shape[0]).reshape((-1,) + (1,) * (mask.ndim - 1))
+    k_last = np.where(mask, k, -1).max(axis=0)
+    return mask & (k > k_last - n_win)
+
+
+def late_rmse(e: ArrayLike, *, dt: float, window: float, valid: ArrayLike | None = None,
+              length: ArrayLike | None = None) -> Float:
+    """Steady-state RMSE: RMS error over the last ``window`` seconds of each episode's valid part.
+
+    The window is the last floor(window/dt) samples up to the last valid one (the whole valid part
+    if that is shorter); masked-out samples inside it are skipped.
+
+    Args:
+        e: Tracking error (T, ..., 3): e_x [m], e_y [m], e_φ [rad] (wrapped here).
+        dt: Sample period [s].
+        window: Length of the final window [s], at least ``dt``.
+        valid: Optional mask (T, ...) of the samples to use.
+        length: Optional number of valid samples per episode (...,); exclusive with ``valid``.
+
+    Returns:
+        (..., 4): RMS of e_x, e_y [m], e_φ [rad] and ‖(e_x, e_y)‖ [m] over the window.
+    """
+    dt = _positive("dt", dt)
+    a, m = _prep_error(e, valid, length)
+    m = _late_mask(m, dt, window)
+    with np.errstate(over="ignore"):
+        return np.sqrt(_div(_masked_sum(a * a, m), m.sum(axis=0)[..., None]))
+
+
+# ----------------------------------------------------------------------------------------- torque metrics
+
+def _prep_torque(tau: ArrayLike, valid: ArrayLike | None, length: ArrayLike | None) -> tuple[Float, Bool]:
+    arr = _components("tau", tau, N_WHEELS)
+    return arr, _mask_for(arr, valid, length)
+
+
+def control_effort(tau: ArrayLike, *, valid: ArrayLike | None = None,
+                   length: ArrayLike | None = None) -> Float:
+    """Control effort: the mean over valid samples of Σ_i τ_i², the summed squared wheel torque.
+
+    Equal to (1/D)·∫ Σ_i τ_i² dt over the valid duration D, so it does not depend on ``dt`` (none is
+    taken) and is comparable across episode lengths; the RMS torque per wheel is sqrt(effort / 4).
+
+    Args:
+        tau: Wheel torques (T, ..., 4) [N·m].
+        valid: Optional mask (T, ...) of the samples to use.
+        length: Optional number of valid samples per episode (...,); exclusive with ``valid``.
+
+    Returns:
+        (...,) effort [(N·m)²]; NaN without valid samples.
+    """
+    arr, m = _prep_torque(tau, valid, length)
+    with np.errstate(over="ignore"):
+        sq = np.sum(arr * arr, axis=-1, keepdims=True)
+    return _div(_masked_sum(sq, m)[..., 0], m.sum(axis=0))
+
+
+def chattering_index(tau: ArrayLike, *, dt: float, valid: ArrayLike | None = None,
+                     length: ArrayLike | None = None) -> Float:
+    """Chattering: total variation of the wheel torques per second.
+
+    Σ_k Σ_i |τ_i[k+1] − τ_i[k]| / ((P−1)·dt) over the P−1 pairs of consecutive valid samples, so a
+    ramp of slope r_i on each wheel scores exactly Σ_i |r_i|. The step from the torque before the
+    first sample is not counted.
+
+    Args:
+        tau: Wheel torques (T, ..., 4) [N·m].
+        dt: Sample period [s].
+        valid: Optional mask (T, ...) of the samples to use; a difference counts when both of its
+            samples are valid.
+        length: Optional number of valid samples per episode (...,); exclusive with ``valid``.
+
+    Returns:
+        (...,) chattering index [N·m/s]; NaN with fewer than two consecutive valid samples.
+    """
+    dt = _positive("dt", dt)
+    arr, m = _prep_torque(tau, valid, length)
+    pair = m[1:] & m[:-1]
+    with np.errstate(invalid="ignore", over="ignore"):
+        tv = np.sum(np.abs(np.diff(arr, axis=0)), axis=-1, keepdims=True)
+    return _div(_masked_sum(tv, pair)[..., 0], pair.sum(axis=0) * dt)
+
+
+def saturation_ratio(tau: ArrayLike, *, limit: ArrayLike, tol: float = 1e-9, valid: ArrayLike | None = None,
+                     length: ArrayLike | None = None) -> Float:
+    """Fraction of valid samples × wheels at the actuator limit, |τ| >= limit − tol.
+
+    Args:
+        tau: Wheel torques (T, ..., 4) [N·m].
+        limit: Actuator limit [N·m], > 0: a scalar or an array broadcastable to the batch shape (...,).
+        tol: Tolerance [N·m], >= 0, for torques clipped to the limit.
+        valid: Optional mask (T, ...) of the samples to use.
+        length: Optional number of valid samples per episode (...,); exclusive with ``valid``.
+
+    Returns:
+        (...,) ratio in [0, 1]; NaN without valid samples.
+    """
+    arr, m = _prep_torque(tau, valid, length)
+    lim = np.asarray(limit, dtype=np.float64)
+    if not np.all(np.isfinite(lim) & (lim > 0)):
+        raise ValueError(f"limit must be finite and > 0 N·m, got {lim.tolist()}")
+    try:
+        lim = np.broadcast_to(lim, arr.shape[1:-1])
+    except ValueError:
+        raise ValueError(f"limit must broadcast to the batch shape {arr.shape[1:-1]}, got {lim.shape}") from None
+    tol = float(tol)
+    if not (math.isfinite(tol) and tol >= 0):
+        raise ValueError(f"tol must be a finite number >= 0, got {tol!r}")
+    sat = (np.abs(arr) >= (lim - tol)[..., None]).sum(axis=-1, keepdims=True).astype(np.float64)
+    return _div(_masked_sum(sat, m)[..., 0], m.sum(axis=0) * N_WHEELS)
+
+
+# ----------------------------------------------------------------------------------------- observer
+
+def observer_error(F_hat: ArrayLike, F_true: ArrayLike, *, valid: ArrayLike | None = None,
+                   length: ArrayLike | None = None) -> Float:
+    """RMS error of the lumped-term estimate per axis, over the valid samples.
+
+    No angle wrapping: the lumped term is a force-like quantity, not an angle.
+
+    Args:
+        F_hat: Estimate (T, ..., 3), axes (x, y, φ).
+        F_true: Truth, same shape as ``F_hat``.
+        valid: Optional mask (T, ...) of the samples to use.
+        length: Optional number of valid samples per episode (...,); exclusive with ``valid``.
+
+    Returns:
+        (..., 3) RMS of F_hat − F_true per axis, in F's units; NaN without valid samples.
+    """
+    fh, ft = _components("F_hat", F_hat, 3), _components("F_true", F_true, 3)
+    if fh.shape != ft.shape:
+        raise ValueError(f"F_hat and F_true must have the same shape, got {fh.shape} and {ft.shape}")
+    m = _cut_nonfinite(_base_mask(fh.shape[:-1], valid, length), fh, ft)
+    with np.errstate(invalid="ignore", over="ignore"):
+        d = fh - ft
+        return np.sqrt(_div(_masked_sum(d * d, m), m.sum(axis=0)[..., None]))
+
+
+# ----------------------------------------------------------------------------------------- per episode
+
+def episode_metrics(e: ArrayLike, tau: ArrayLike, *, dt: float, limit: ArrayLike, late_window: float,
+                    valid: ArrayLike | None = None, length: ArrayLike | None = None,
+                    F_hat: ArrayLike | None = None, F_true: ArrayLike | None = None,
+                    diverged: ArrayLike | None = None, tol: float = 1e-9) -> dict[str, np.ndarray]:
+    """Every metric of this module for each episode of a batch of rollouts.
+
+    The valid part is the user's ``valid``/``length`` minus everything from the first non-finite
+    sample of ``e`` or ``tau`` on; tracking and torque metrics use the same samples. The observer
+    error uses them too, minus the samples after a non-finite estimate.
+
+    ``failed`` is ``diverged | cut`` when ``diverged`` is given, where ``cut`` means a non-finite
+    sample was found; without it, an episode is also flagged when its valid part ends before the
+    last sample T−1 (an early end) or is empty.
+
+    Args:
+        e: Tracking error (T, ..., 3): e_x [m], e_y [m], e_φ [rad] (wrapped here).
+        tau: Wheel torques (T, ..., 4) [N·m], same leading shape as ``e``.
+        dt: Sample period [s].
+        limit: Actuator limit [N·m] for the saturation ratio (scalar or broadcastable to (...,)).
+        late_window: Window of the steady-state RMSE [s].
+        valid: Optional mask (T, ...) of the samples to use.
+        length: Optional number of valid samples per episode (...,); exclusive with ``valid``.
+        F_hat: Optional lumped-term estimate (T, ..., 3); give it with ``F_true`` or not at all.
+        F_true: Optional lumped-term truth (T, ..., 3).
+        diverged: Optional bool (...,): the episode terminated by divergence.
+        tol: Saturation tolerance [N·m].
+
+    Returns:
+        A dict with the keys of :data:`EPISODE_KEYS` (table in the module docstring), each of the
+        batch shape (...,): float arrays, but ``n_valid`` int and ``failed`` bool.
+    """
+    dt = _positive("dt", dt)
+    ea = _components("e", e, 3)
+    ta = _components("tau", tau, N_WHEELS)
+    if ea.shape[:-1] != ta.shape[:-1]:
+        raise ValueError(f"e and tau must share the shape (T, ...), got {ea.shape} and {ta.shape}")
+    base = _base_mask(ea.shape[:-1], valid, length)
+    m = _cut_nonfinite(base, ea, ta)
+    cut = np.any(base & ~m, axis=0)
+    if (F_hat is None) != (F_true is None):
+        raise ValueError("pass both F_hat and F_true, or neither")
+
+    out: dict[str, np.ndarray] = {}
+    for name, vals in (("rmse", rmse(ea, valid=m)), ("iae", iae(ea, dt=dt, valid=m)),
+                       ("itae", itae(ea, dt=dt, valid=m)), ("max", max_abs(ea, valid=m)),
+                       ("late_rmse", late_rmse(ea, dt=dt, window=late_window, valid=m))):
+        for i, c in enumerate(ERROR_COLUMNS):
+            out[f"{name}_{c}"] = vals[..., i]
+    out["effort"] = control_effort(ta, valid=m)
+    out["chattering"] = chattering_index(ta, dt=dt, valid=m)
+    out["saturation"] = saturation_ratio(ta, limit=limit, tol=tol, valid=m)
+    if F_hat is not None:
+        fh = np.asarray(F_hat, dtype=np.float64)
+        if fh.shape[:-1] != ea.shape[:-1]:
+            raise ValueError(f"F_hat must have shape {ea.shape[:-1] + (3,)}, got {fh.shape}")
+        obs = observer_error(fh, F_true, valid=m)
+    else:
+        obs = np.full(ea.shape[1:-1] + (3,), np.nan)
+    for i, c in enumerate(_AXES):
+        out[f"obs_err_{c}"] = obs[..., i]
+
+    T = ea.shape[0]
+    k = np.arange(T).reshape((-1,) + (1,) * (m.ndim - 1))
+    k_last = np.where(m, k, -1).max(axis=0)
+    out["duration"] = (k_last + 1).astype(np.float64) * dt
+    out["n_valid"] = m.sum(axis=0)
+    if diverged is not None:
+        dv = np.asarray(diverged)
+        if dv.dtype != np.bool_:
+            raise ValueError(f"diverged must be a bool array, got dtype {dv.dtype}")
+        try:
+            dv = np.broadcast_to(dv, ea.shape[1:-1])
+        except ValueError:
+            raise ValueError(f"diverged must have the batch shape {ea.shape[1:-1]}, got {dv.shape}") from None
+        failed = dv | cut
+    else:
+        failed = cut | (k_last < T - 1)
+    out["failed"] = np.array(failed, dtype=bool)
+    return {key: out[key] for key in EPISODE_KEYS}
+
+
+# ----------------------------------------------------------------------------------------- statistics
+
+class ConfidenceInterval(NamedTuple):
+    """A mean and its bootstrap confidence interval."""
+
+    mean: float
+    low: float
+    high: float
+
+
+class PairedDifference(NamedTuple):
+    """Paired comparison of a and b (lower is better)."""
+
+    mean: float  #: mean of a − b
+    low: float  #: bootstrap CI of the mean difference
+    high: float
+    win_rate: float  #: fraction of pairs with a < b, ties counting half
+    n: int  #: number of pairs used
+
+
+def _sample(name: str, x: ArrayLike, nan_policy: NanPolicy) -> tuple[Float, bool]:
+    """1-D float sample, and whether it holds a NaN (only under "propagate")."""
+    arr = np.asarray(x, dtype=np.float64)
+    if arr.ndim != 1 or arr.size == 0:
+        raise ValueError(f"{name} must be a non-empty 1-D array, got shape {arr.shape}")
+    if nan_policy not in ("propagate", "omit", "raise"):
+        raise ValueError(f"nan_policy must be 'propagate', 'omit' or 'raise', got {nan_policy!r}")
+    nan = np.isnan(arr)
+    if nan.any():
+        if nan_policy == "raise":
+            raise ValueError(f"{name} contains NaN ({int(nan.sum())} of {arr.size})")
+        if nan_policy == "propagate":
+            return arr, True
+        arr = arr[~nan]
+    return arr, False
+
+
+def _generator(rng: np.random.Generator | int) -> np.random.Generator:
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool):
+        return np.random.default_rng(int(rng))
+    raise ValueError(f"rng must be a numpy Generator or an int seed, got {rng!r}")
+
+
+def _boot(x: Float, n_boot: int, level: float, rng: np.random.Generator | int) -> ConfidenceInterval:
+    if not (isinstance(n_boot, (int, np.integer)) and not isinstance(n_boot, bool) and n_boot >= 1):
+        raise ValueError(f"n_boot must be an int >= 1, got {n_boot!r}")
+    if not (isinstance(level, (int, float)) and 0.0 < level < 1.0):
+        raise ValueError(f"level must lie in (0, 1), got {level!r}")
+    gen = _generator(rng)
+    if x.size == 0:
+        return ConfidenceInterval(math.nan, math.nan, math.nan)
+    means = x[gen.integers(0, x.size, size=(int(n_boot), x.size))].mean(axis=1)
+    lo, hi = np.quantile(means, [(1.0 - level) / 2.0, (1.0 + level) / 2.0])
+    return ConfidenceInterval(float(x.mean()), float(lo), float(hi))
+
+
+def bootstrap_ci(x: ArrayLike, *, n_boot: int = 2000, level: float = 0.95, rng: np.random.Generator | int,
+                 nan_policy: NanPolicy = "propagate") -> ConfidenceInterval:
+    """Percentile-bootstrap confidence interval of the mean.
+
+    ``n_boot`` resamples of size n are drawn with replacement from ``rng``; the interval is the
+    (1−level)/2 and (1+level)/2 quantiles of their means. The same seed gives the same interval.
+
+    Args:
+        x: Values (n,), one per seed.
+        n_boot: Number of bootstrap resamples, >= 1.
+        level: Confidence level in (0, 1).
+        rng: A numpy Generator (advanced) or an int seed.
+        nan_policy: "propagate", "omit" or "raise" (see the module docstring).
+
+    Returns:
+        (mean, low, high); all NaN under "propagate" with a NaN, or under "omit" with none left.
+    """
+    arr, has_nan = _sample("x", x, nan_policy)
+    if has_nan:
+        _boot(arr[:0], n_boot, level, rng)  # validate the options all the same
+        return ConfidenceInterval(math.nan, math.nan, math.nan)
+    return _boot(arr, n_boot, level, rng)
+
+
+def cvar(x: ArrayLike, *, alpha: float = 0.2, nan_policy: NanPolicy = "propagate") -> float:
+    """Conditional value at risk: the mean of the worst (largest) ``alpha`` fraction of the values.
+
+    With n values sorted from the worst, m = alpha·n of them are averaged: the first floor(m) with
+    weight 1 and the next with weight m − floor(m), divided by m. So alpha = 0.2 of 10 values is the
+    mean of the 2 largest, alpha = 1 the plain mean, and the result is continuous in alpha.
+
+    Args:
+        x: Values (n,), larger is worse.
+        alpha: Tail fraction in (0, 1].
+        nan_policy: "propagate", "omit" or "raise" (see the module docstring).
+
+    Returns:
+        The CVaR, in x's units; NaN under "propagate" with a NaN, or under "omit" with none left.
+    """
+    if not (isinstance(alpha, (int, float)) and 0.0 < alpha <= 1.0):
+        raise ValueError(f"alpha must lie in (0, 1], got {alpha!r}")
+    arr, has_nan = _sample("x", x, nan_policy)
+    if has_nan or arr.size == 0:
+        return math.nan
+    s = np.sort(arr)[::-1]
+    m = alpha * s.size
+    if abs(m - round(m)) < 1e-9:  # 0.3 * 10 is 3.0000000000000004
+        m = float(round(m))
+    k = int(math.floor(m))
+    w = np.zeros(s.size)
+    w[:k] = 1.0
+    if k < s.size:
+        w[k] = m - k
+    # Zero weights must not meet inf values (0·inf is NaN).
+    used = w > 0
+    return float(np.sum(w[used] * s[used]) / m)
+
+
+def paired_difference(a: ArrayLike, b: ArrayLike, *, n_boot: int = 2000, level: float = 0.95,
+                      rng: np.random.Generator | int, nan_policy: NanPolicy = "propagate") -> PairedDifference:
+    """Paired comparison of two methods on the same seeds: mean of a − b, its bootstrap CI, win rate.
+
+    Lower is better: a negative mean difference and a win rate above 0.5 favour a. The win rate is
+    the fraction of pairs with a < b, ties (inf against inf included) counting half.
+
+    Args:
+        a: Values of method a (n,), one per seed.
+        b: Values of method b (n,), paired with ``a``.
+        n_boot: Number of bootstrap resamples of the differences, >= 1.
+        level: Confidence level in (0, 1).
+        rng: A numpy Generator (advanced) or an int seed.
+        nan_policy: "propagate", "omit" (drop pairs with a NaN in either) or "raise".
+
+    Returns:
+        (mean, low, high, win_rate, n); NaN but n under "propagate" with a NaN.
+    """
+    aa, a_nan = _sample("a", a, nan_policy)
+    bb, b_nan = _sample("b", b, nan_policy)
+    a0, b0 = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a0.shape != b0.shape:
+        raise ValueError(f"a and b must have the same shape, got {a0.shape} and {b0.shape}")
+    if a_nan or b_nan:
+        _boot(a0[:0], n_boot, level, rng)
+        return PairedDifference(math.nan, math.nan, math.nan, math.nan, int(a0.size))
+    keep = ~(np.isnan(a0) | np.isnan(b0))
+    aa, bb = a0[keep], b0[keep]
+    with np.errstate(invalid="ignore"):
+        ci = _boot(aa - bb, n_boot, level, rng)
+    win = float(np.mean(np.where(aa < bb, 1.0, np.where(aa == bb, 0.5, 0.0)))) if aa.size else math.nan
+    return PairedDifference(ci.mean, ci.low, ci.high, win, int(aa.size))

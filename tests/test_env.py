@@ -1,0 +1,212 @@
+"""Gymnasium contracts of MecanumTrack-v0: spaces, seeding, options, errors, vector env equivalence."""
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import mecanum_env
+from mecanum_env import ENV_ID, OBS_DIM, RobotParams, unpack
+from mecanum_env.env import MecanumTrackEnv
+
+PRESETS = list(mecanum_env.PRESETS)
+
+
+def _actions(n, seed=0, scale=3.0, batch=None):
+    shape = (n, 4) if batch is None else (n, batch, 4)
+    return np.random.default_rng(seed).uniform(-scale, scale, shape).astype(np.float32)
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+def test_check_env_passes(preset):
+    env = gym.make(ENV_ID, preset=preset, duration=0.5)
+    check_env(env.unwrapped, skip_render_check=True)
+    check_env(MecanumTrackEnv(preset=preset, render_mode="rgb_array", duration=0.2))
+
+
+def test_spaces_and_obs_layout():
+    env = gym.make(ENV_ID, max_torque=7.0)
+    assert env.action_space.shape == (4,) and float(env.action_space.high[0]) == 7.0
+    assert env.observation_space.shape == (OBS_DIM,) and env.observation_space.dtype == np.float32
+    obs, info = env.reset(seed=3)
+    o = unpack(obs)
+    np.testing.assert_allclose(o.q, info["state"][:3], atol=1e-6)
+    np.testing.assert_allclose(o.q_ref, [0.0, 0.6, 0.0], atol=1e-6)  # circle, eq. 58, at t = 0
+    np.testing.assert_allclose(o.qd_ref, [0.12, 0.0, 0.12], atol=1e-6)
+    obs, r, term, trunc, info = env.step(np.ones(4, np.float32))
+    assert r == pytest.approx(info["r_tracking"] + info["r_effort"] + info["r_smoothness"])
+    for key in ("t", "state", "qdd", "tau_applied", "tau_disturbance", "error"):
+        assert key in info
+    np.testing.assert_allclose(unpack(obs).tau_prev, 1.0)
+    assert info["t"] == pytest.approx(1e-3)
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+def test_same_seed_is_bit_identical(preset):
+    acts = _actions(300)
+    runs = []
+    for _ in range(2):
+        env = gym.make(ENV_ID, preset=preset)
+        obs, _ = env.reset(seed=42)
+        traj = [obs]
+        for a in acts:
+            obs, r, *_ = env.step(a)
+            traj.append(obs)
+            traj.append(np.float32(r))
+        runs.append(np.concatenate([np.ravel(x) for x in traj]))
+    assert np.array_equal(runs[0], runs[1])
+    env = gym.make(ENV_ID, preset=preset)
+    other = env.reset(seed=43)[0]
+    if preset in ("randomized", "realistic"):
+        assert not np.array_equal(other, runs[0][:OBS_DIM])
+
+
+def test_episode_k_does_not_depend_on_history():
+    env = gym.make(ENV_ID, preset="realistic", duration=0.05)
+    env.reset(seed=1)
+    for a in _actions(20):
+        env.step(a)
+    a = env.reset(seed=7)[0]
+    b = gym.make(ENV_ID, preset="realistic", duration=0.05).reset(seed=7)[0]
+    assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("preset", ["ideal", "realistic"])
+def test_vector_env_matches_single_envs(preset):
+    n, steps = 5, 130
+    kw = dict(preset=preset, duration=0.05)  # 50 steps: crosses two autoresets
+    venv = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **kw)
+    singles = [gym.make(ENV_ID, **kw) for _ in range(n)]
+    acts = _actions(steps, batch=n)
+    vobs, _ = venv.reset(seed=100)
+    sobs = [e.reset(seed=100 + i)[0] for i, e in enumerate(singles)]
+    np.testing.assert_array_equal(vobs, np.stack(sobs))
+    pending = [False] * n
+    for k in range(steps):
+        vobs, vr, vterm, vtrunc, vinfo = venv.step(acts[k])
+        for i, e in enumerate(singles):
+            if pending[i]:  # NEXT_STEP autoreset: this step resets and ignores the action
+                o, _ = e.reset()
+                r, te, tr = 0.0, False, False
+            else:
+                o, r, te, tr, info = e.step(acts[k, i])
+                np.testing.assert_array_equal(vinfo["state"][i], info["state"])
+            pending[i] = te or tr
+            np.testing.assert_array_equal(vobs[i], o)
+            assert vr[i] == r and vterm[i] == te and vtrunc[i] == tr
+
+
+def test_vector_env_spaces_and_seeding():
+    venv = gym.make_vec(ENV_ID, num_envs=3, vectorization_mode="vector_entry_point")
+    assert venv.observation_space.shape == (3, OBS_DIM)
+    assert venv.action_space.shape == (3, 4)
+    with pytest.raises(ValueError, match="actions"):
+        venv.reset(seed=0)
+        venv.step(np.zeros((2, 4)))
+    with pytest.raises(ValueError, match="seed"):
+        venv.reset(seed=[1, 2])
+
+
+def test_reset_options_set_the_episode():
+    env = gym.make(ENV_ID)
+    obs, info = env.reset(seed=0, options={"reference": "step", "initial_state": [0.1, 0.0, 0.0]})
+    assert info["reference"] == "step"
+    np.testing.assert_allclose(info["state"], [0.1, 0, 0, 0, 0, 0])
+    obs, info = env.reset(seed=0, options={"params": {"mass": 80.0}, "disturbance": "paper"})
+    assert info["params"].mass == 80.0 and info["reference"] == "circle"
+    obs, r, *_ , info = env.step(np.zeros(4))
+    assert np.any(info["tau_disturbance"] != 0)
+    obs, info = env.reset(seed=0, options={"preset": "realistic"})
+    assert info["params"] != RobotParams()
+    obs, info = env.reset(seed=0)  # options last for one episode only
+    assert info["params"] == RobotParams() and info["reference"] == "circle"
+
+
+@pytest.mark.parametrize("options,match", [
+    ({"colour": 1}, "unknown reset option"),
+    ({"preset": "nope"}, "unknown preset"),
+    ({"reference": "spiral"}, "unknown reference"),
+    ({"params": {"mass": -3.0}}, "mass"),
+    ({"mass_range": (0.5, 0.1)}, "mass_range"),
+    ({"noise_velocity": -1.0}, "noise_velocity"),
+    ({"initial_state": [0.0, 1.0]}, "initial_state"),
+    ({"initial_state": [np.nan, 0.0, 0.0]}, "initial_state"),
+    ({"step_load_prob": 2.0}, "step_load_prob"),
+])
+def test_bad_options_raise_value_error(options, match):
+    env = gym.make(ENV_ID)
+    with pytest.raises(ValueError, match=match):
+        env.reset(seed=0, options=options)
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    ({"dt": -1e-3}, "dt"), ({"dt": 1.0}, "dt"), ({"substeps": 0}, "substeps"), ({"max_torque": 0.0}, "max_torque"),
+    ({"preset": "fast"}, "preset"), ({"reward_weights": {"speed": 1.0}}, "reward weight"),
+    ({"render_mode": "ansi"}, "render_mode"), ({"params": RobotParams(mass=40.0), "duration": -1.0}, "duration"),
+    ({"foo": 1}, "unknown scenario option"),
+])
+def test_bad_constructor_arguments_raise(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        gym.make(ENV_ID, **kwargs)
+
+
+def test_bad_actions_raise_and_leave_state_untouched():
+    env = gym.make(ENV_ID)
+    env.reset(seed=0)
+    env.step(np.ones(4))
+    before = env.unwrapped.state
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([1.0, np.nan, 0.0, 0.0]))
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.ones(3))
+    np.testing.assert_array_equal(env.unwrapped.state, before)
+    obs, *_ = env.step(np.ones(4))
+    assert np.all(np.isfinite(obs))
+    with pytest.raises(gym.error.ResetNeeded):
+        MecanumTrackEnv().step(np.zeros(4))
+
+
+def test_actuator_limit_clips_and_is_reported():
+    env = gym.make(ENV_ID, preset="realistic")
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([20.0, -20.0, 3.0, -30.0]))
+    np.testing.assert_allclose(info["tau_applied"], [5.0, -5.0, 3.0, -5.0])
+
+
+def test_truncation_and_divergence():
+    env = gym.make(ENV_ID, duration=0.01)
+    env.reset(seed=0)
+    flags = [env.step(np.zeros(4))[3] for _ in range(10)]
+    assert flags == [False] * 9 + [True]
+    env = gym.make(ENV_ID, max_position_error=0.05)
+    env.reset(seed=0)
+    for k in range(3000):
+        _, _, term, trunc, info = env.step(np.full(4, 20.0))
+        if term:
+            break
+    assert term and not trunc and math.hypot(*info["error"][:2]) > 0.05
+
+
+def test_noise_is_on_measurements_only():
+    env = gym.make(ENV_ID, noise_velocity=0.01, noise_position=0.0)
+    obs, info = env.reset(seed=5)
+    diffs = []
+    for _ in range(2000):
+        obs, *_, info = env.step(np.zeros(4))
+        diffs.append(unpack(obs).qd - info["state"][3:])
+    diffs = np.array(diffs)
+    np.testing.assert_allclose(unpack(obs).q, info["state"][:3], atol=1e-6)
+    assert np.std(diffs[:, 0]) == pytest.approx(0.01, rel=0.1)
+    assert np.std(diffs[:, 2]) == 0.0 and abs(np.mean(diffs[:, 0])) < 0.002
+
+
+def test_render_rgb_array():
+    env = gym.make(ENV_ID, render_mode="rgb_array")
+    env.reset(seed=0)
+    for _ in range(50):
+        env.step(np.ones(4))
+    frame = env.render()
+    assert frame.shape == (400, 400, 3) and frame.dtype == np.uint8
+    assert len(np.unique(frame.reshape(-1, 3), axis=0)) >= 4  # background, path, body, heading at least
