@@ -26,7 +26,11 @@ RECORDABLE: dict[str, int] = {"state": 6, "error": 3, "tau": 4, "qdd": 3, "tau_d
 
 
 class PredictPolicy(Protocol):
-    """Anything with Stable-Baselines3's ``predict`` signature."""
+    """Anything with Stable-Baselines3's ``predict`` signature.
+
+    A policy may also define ``bind_env(vector_env)``; :func:`rollout` calls it after the reset, so
+    that a model-based reference (computed torque) can read each episode's true parameters.
+    """
 
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]: ...
@@ -81,7 +85,8 @@ def _controller_components(policy: Any) -> Mapping[str, np.ndarray] | None:
 
 
 def rollout(policy: PredictPolicy, *, seeds: Sequence[int], env_kwargs: Mapping[str, Any] | None = None,
-            options: Mapping[str, Any] | None = None, duration: float | None = None,
+            options: Mapping[str, Any] | None = None, env_options: Sequence[Mapping[str, Any]] | None = None,
+            duration: float | None = None,
             record: Sequence[str] = ("state", "error", "tau", "qdd", "tau_disturbance", "q_ref"),
             record_components: bool | Sequence[str] = True, dtype: type = np.float32,
             deterministic: bool = True, progress: Callable[[int], None] | None = None) -> Rollout:
@@ -93,6 +98,8 @@ def rollout(policy: PredictPolicy, *, seeds: Sequence[int], env_kwargs: Mapping[
         seeds: One seed per episode; episode i is exactly ``gym.make(...).reset(seed=seeds[i])``.
         env_kwargs: Keyword arguments of the env (``preset``, ``dt``, scenario overrides, ...).
         options: ``reset(options=...)`` for every episode.
+        env_options: Per-episode options (one dict per seed), merged over ``options``: one batch can
+            mix presets, references and parameters.
         duration: Episode length [s]; overrides ``env_kwargs``' ``duration``.
         record: Which per-step arrays to keep (keys of :data:`RECORDABLE`).
         record_components: Record the controller's ``components`` (all, or the names given).
@@ -115,8 +122,16 @@ def rollout(policy: PredictPolicy, *, seeds: Sequence[int], env_kwargs: Mapping[
     n = int(seeds.size)
     env = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
     try:
-        obs, _ = env.reset(seed=[int(s) for s in seeds], options=dict(options) if options else None)
+        opts = dict(options or {})
+        if env_options is not None:
+            if len(env_options) != n:
+                raise ValueError(f"env_options must hold one dict per seed ({n}), got {len(env_options)}")
+            opts["env_options"] = list(env_options)
+        obs, _ = env.reset(seed=[int(s) for s in seeds], options=opts or None)
         base = env.unwrapped if hasattr(env, "unwrapped") else env
+        bind = getattr(policy, "bind_env", None)
+        if callable(bind):  # model-based references read the true plant of each episode
+            bind(base)
         steps = int(base._b.n_steps.max())
         dt = float(base.dt)
         initial_state = base.states

@@ -36,7 +36,6 @@ def episode_config(preset: str | ScenarioConfig, overrides: Mapping[str, Any],
     Returns the config and the initial state given in the options (or None).
     """
     opts = dict(options or {})
-    opts.pop("reset_mask", None)
     unknown = set(opts) - _OPTION_KEYS
     if unknown:
         raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid: {sorted(_OPTION_KEYS)}")

@@ -66,15 +66,16 @@ ranks worst in :func:`cvar` and in win rates and follows IEEE arithmetic in mean
 from __future__ import annotations
 
 import math
+import numbers
 from typing import Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["ERROR_COLUMNS", "N_WHEELS", "EPISODE_KEYS", "wrap_angle", "rmse", "iae", "itae", "max_abs",
-           "late_rmse", "control_effort", "chattering_index", "saturation_ratio", "observer_error",
-           "episode_metrics", "ConfidenceInterval", "PairedDifference", "bootstrap_ci", "cvar",
-           "paired_difference"]
+__all__ = ["EPISODE_KEYS", "ERROR_COLUMNS", "N_WHEELS", "ConfidenceInterval", "PairedDifference",
+           "bootstrap_ci", "chattering_index", "control_effort", "cvar", "episode_metrics", "iae", "itae",
+           "late_rmse", "max_abs", "observer_error", "paired_difference", "rmse", "saturation_ratio",
+           "wrap_angle"]
 
 #: Columns of the error metrics: the three axes and the Euclidean position error.
 ERROR_COLUMNS: tuple[str, ...] = ("x", "y", "phi", "pos")
@@ -113,15 +114,24 @@ def _positive(name: str, x: float) -> float:
     return v
 
 
-def _time_axis_first(e: Float, axis: int) -> Float:
-    """Move the time axis of ``e`` (any axis but the last, components) to the front."""
-    if not isinstance(axis, (int, np.integer)) or not -e.ndim <= axis < e.ndim or axis % e.ndim == e.ndim - 1:
-        raise ValueError(f"axis must index a non-component axis of e (ndim {e.ndim}), got {axis!r}")
-    return np.moveaxis(e, int(axis) % e.ndim, 0)
+def _time_axis_first(name: str, x: ArrayLike, n: int, valid: ArrayLike | None,
+                     axis: int) -> tuple[Float, ArrayLike | None]:
+    """``x`` (components last) and ``valid`` with their time axis ``axis`` moved to the front."""
+    arr = np.asarray(x, dtype=np.float64)
+    if arr.ndim < 2 or arr.shape[-1] != n:
+        raise ValueError(f"{name} must have shape (T, ..., {n}), got {arr.shape}")
+    if (not isinstance(axis, (int, np.integer)) or isinstance(axis, bool) or not -arr.ndim <= axis < arr.ndim
+            or axis % arr.ndim == arr.ndim - 1):
+        raise ValueError(f"axis must index a non-component axis of {name} (ndim {arr.ndim}), got {axis!r}")
+    ax = int(axis) % arr.ndim
+    if ax == 0:
+        return _components(name, arr, n), valid
+    if valid is not None and np.ndim(valid) == arr.ndim - 1:
+        valid = np.moveaxis(np.asarray(valid), ax, 0)
+    return _components(name, np.moveaxis(arr, ax, 0), n), valid
 
 
-def _base_mask(shape: tuple[int, ...], valid: ArrayLike | None, length: ArrayLike | None,
-               axis: int = 0) -> Bool:
+def _base_mask(shape: tuple[int, ...], valid: ArrayLike | None, length: ArrayLike | None) -> Bool:
     """The user's mask (T, ...) from ``valid`` or ``length``, for samples of ``shape`` (T, ...)."""
     if valid is not None and length is not None:
         raise ValueError("pass at most one of valid and length")
@@ -129,7 +139,6 @@ def _base_mask(shape: tuple[int, ...], valid: ArrayLike | None, length: ArrayLik
         m = np.asarray(valid)
         if m.dtype != np.bool_:
             raise ValueError(f"valid must be a bool array, got dtype {m.dtype}")
-        m = np.moveaxis(m, axis, 0) if m.ndim == len(shape) else m
         if m.shape != shape:
             raise ValueError(f"valid must have shape {shape} (T, ...), got {np.shape(valid)}")
         return m
@@ -156,8 +165,8 @@ def _cut_nonfinite(mask: Bool, *arrays: Float) -> Bool:
     return mask & ~np.logical_or.accumulate(bad & mask, axis=0)
 
 
-def _mask_for(x: Float, valid: ArrayLike | None, length: ArrayLike | None, axis: int = 0) -> Bool:
-    return _cut_nonfinite(_base_mask(x.shape[:-1], valid, length, axis), x)
+def _mask_for(x: Float, valid: ArrayLike | None, length: ArrayLike | None) -> Bool:
+    return _cut_nonfinite(_base_mask(x.shape[:-1], valid, length), x)
 
 
 def _div(num: ArrayLike, den: ArrayLike) -> Float:
@@ -177,9 +186,8 @@ def _error_columns(e: Float) -> Float:
 
 def _prep_error(e: ArrayLike, valid: ArrayLike | None, length: ArrayLike | None,
                 axis: int = 0) -> tuple[Float, Bool]:
-    arr = _components("e", e, 3)
-    mask = _mask_for(arr, valid, length, axis)
-    return _error_columns(_time_axis_first(arr, axis)), mask
+    arr, valid = _time_axis_first("e", e, 3, valid, axis)
+    return _error_columns(arr), _mask_for(arr, valid, length)
 
 
 def _masked_sum(v: Float, mask: Bool) -> Float:
@@ -288,7 +296,7 @@ def max_abs(e: ArrayLike, *, valid: ArrayLike | None = None, length: ArrayLike |
 def _late_mask(mask: Bool, dt: float, window: float) -> Bool:
     """The valid samples within the last ``window`` s of each episode's valid part."""
     window = _positive("window", window)
-    n_win = int(math.floor(window / dt + 1e-9))
+    n_win = math.floor(window / dt + 1e-9)
     if n_win < 1:
         raise ValueError(f"window must cover at least one sample period dt={dt} s, got {window} s")
     k = np.arange(mask.shape[0]).reshape((-1,) + (1,) * (mask.ndim - 1))
@@ -532,24 +540,35 @@ class PairedDifference(NamedTuple):
     n: int  #: number of pairs used
 
 
-def _sample(name: str, x: ArrayLike, nan_policy: NanPolicy) -> tuple[Float, bool]:
-    """1-D float sample, and whether it holds a NaN (only under "propagate")."""
+def _real_in(name: str, x: float, lo: float, hi: float, hi_closed: bool) -> float:
+    ok = isinstance(x, numbers.Real) and not isinstance(x, bool) and lo < x and (x <= hi if hi_closed else x < hi)
+    if not ok:
+        raise ValueError(f"{name} must lie in ({lo}, {hi}{']' if hi_closed else ')'}, got {x!r}")
+    return float(x)
+
+
+def _sample(name: str, x: ArrayLike) -> Float:
     arr = np.asarray(x, dtype=np.float64)
     if arr.ndim != 1 or arr.size == 0:
         raise ValueError(f"{name} must be a non-empty 1-D array, got shape {arr.shape}")
+    return arr
+
+
+def _nan_action(name: str, nan: Bool, nan_policy: NanPolicy) -> bool:
+    """Whether the result is NaN (a NaN under "propagate"); raises under "raise"."""
     if nan_policy not in ("propagate", "omit", "raise"):
         raise ValueError(f"nan_policy must be 'propagate', 'omit' or 'raise', got {nan_policy!r}")
-    nan = np.isnan(arr)
-    if nan.any():
-        if nan_policy == "raise":
-            raise ValueError(f"{name} contains NaN ({int(nan.sum())} of {arr.size})")
-        if nan_policy == "propagate":
-            return arr, True
-        arr = arr[~nan]
-    return arr, False
+    if not nan.any():
+        return False
+    if nan_policy == "raise":
+        raise ValueError(f"{name} contains NaN ({int(nan.sum())} of {nan.size})")
+    return nan_policy == "propagate"
 
 
-def _generator(rng: np.random.Generator | int) -> np.random.Generator:
+def _boot_options(n_boot: int, level: float, rng: np.random.Generator | int) -> np.random.Generator:
+    if not (isinstance(n_boot, (int, np.integer)) and not isinstance(n_boot, bool) and n_boot >= 1):
+        raise ValueError(f"n_boot must be an int >= 1, got {n_boot!r}")
+    _real_in("level", level, 0.0, 1.0, hi_closed=False)
     if isinstance(rng, np.random.Generator):
         return rng
     if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool):
@@ -557,17 +576,13 @@ def _generator(rng: np.random.Generator | int) -> np.random.Generator:
     raise ValueError(f"rng must be a numpy Generator or an int seed, got {rng!r}")
 
 
-def _boot(x: Float, n_boot: int, level: float, rng: np.random.Generator | int) -> ConfidenceInterval:
-    if not (isinstance(n_boot, (int, np.integer)) and not isinstance(n_boot, bool) and n_boot >= 1):
-        raise ValueError(f"n_boot must be an int >= 1, got {n_boot!r}")
-    if not (isinstance(level, (int, float)) and 0.0 < level < 1.0):
-        raise ValueError(f"level must lie in (0, 1), got {level!r}")
-    gen = _generator(rng)
+def _boot(x: Float, n_boot: int, level: float, gen: np.random.Generator) -> ConfidenceInterval:
     if x.size == 0:
         return ConfidenceInterval(math.nan, math.nan, math.nan)
-    means = x[gen.integers(0, x.size, size=(int(n_boot), x.size))].mean(axis=1)
-    lo, hi = np.quantile(means, [(1.0 - level) / 2.0, (1.0 + level) / 2.0])
-    return ConfidenceInterval(float(x.mean()), float(lo), float(hi))
+    with np.errstate(invalid="ignore"):  # inf and -inf in one resample
+        means = x[gen.integers(0, x.size, size=(int(n_boot), x.size))].mean(axis=1)
+        lo, hi = np.quantile(means, [(1.0 - level) / 2.0, (1.0 + level) / 2.0])
+        return ConfidenceInterval(float(x.mean()), float(lo), float(hi))
 
 
 def bootstrap_ci(x: ArrayLike, *, n_boot: int = 2000, level: float = 0.95, rng: np.random.Generator | int,
@@ -581,17 +596,19 @@ def bootstrap_ci(x: ArrayLike, *, n_boot: int = 2000, level: float = 0.95, rng: 
         x: Values (n,), one per seed.
         n_boot: Number of bootstrap resamples, >= 1.
         level: Confidence level in (0, 1).
-        rng: A numpy Generator (advanced) or an int seed.
+        rng: A numpy Generator (advanced by the call) or an int seed.
         nan_policy: "propagate", "omit" or "raise" (see the module docstring).
 
     Returns:
-        (mean, low, high); all NaN under "propagate" with a NaN, or under "omit" with none left.
+        (mean, low, high) in x's units; all NaN under "propagate" with a NaN, or under "omit" with
+        none left.
     """
-    arr, has_nan = _sample("x", x, nan_policy)
-    if has_nan:
-        _boot(arr[:0], n_boot, level, rng)  # validate the options all the same
+    arr = _sample("x", x)
+    gen = _boot_options(n_boot, level, rng)
+    nan = np.isnan(arr)
+    if _nan_action("x", nan, nan_policy):
         return ConfidenceInterval(math.nan, math.nan, math.nan)
-    return _boot(arr, n_boot, level, rng)
+    return _boot(arr[~nan], n_boot, level, gen)
 
 
 def cvar(x: ArrayLike, *, alpha: float = 0.2, nan_policy: NanPolicy = "propagate") -> float:
@@ -609,23 +626,20 @@ def cvar(x: ArrayLike, *, alpha: float = 0.2, nan_policy: NanPolicy = "propagate
     Returns:
         The CVaR, in x's units; NaN under "propagate" with a NaN, or under "omit" with none left.
     """
-    if not (isinstance(alpha, (int, float)) and 0.0 < alpha <= 1.0):
-        raise ValueError(f"alpha must lie in (0, 1], got {alpha!r}")
-    arr, has_nan = _sample("x", x, nan_policy)
-    if has_nan or arr.size == 0:
+    arr = _sample("x", x)
+    alpha = _real_in("alpha", alpha, 0.0, 1.0, hi_closed=True)
+    nan = np.isnan(arr)
+    if _nan_action("x", nan, nan_policy) or nan.all():
         return math.nan
-    s = np.sort(arr)[::-1]
+    s = np.sort(arr[~nan])[::-1]
     m = alpha * s.size
     if abs(m - round(m)) < 1e-9:  # 0.3 * 10 is 3.0000000000000004
         m = float(round(m))
-    k = int(math.floor(m))
-    w = np.zeros(s.size)
-    w[:k] = 1.0
-    if k < s.size:
-        w[k] = m - k
-    # Zero weights must not meet inf values (0·inf is NaN).
-    used = w > 0
-    return float(np.sum(w[used] * s[used]) / m)
+    k = math.floor(m)
+    tail = s[:k].sum()
+    if m > k:  # only then: 0·inf would be NaN
+        tail = tail + (m - k) * s[k]
+    return float(tail / m)
 
 
 def paired_difference(a: ArrayLike, b: ArrayLike, *, n_boot: int = 2000, level: float = 0.95,
@@ -640,23 +654,25 @@ def paired_difference(a: ArrayLike, b: ArrayLike, *, n_boot: int = 2000, level: 
         b: Values of method b (n,), paired with ``a``.
         n_boot: Number of bootstrap resamples of the differences, >= 1.
         level: Confidence level in (0, 1).
-        rng: A numpy Generator (advanced) or an int seed.
+        rng: A numpy Generator (advanced by the call) or an int seed.
         nan_policy: "propagate", "omit" (drop pairs with a NaN in either) or "raise".
 
     Returns:
-        (mean, low, high, win_rate, n); NaN but n under "propagate" with a NaN.
+        (mean, low, high, win_rate, n): the difference statistics in a's units, the win rate in
+        [0, 1] and the number of pairs used; NaN (n all pairs) under "propagate" with a NaN.
     """
-    aa, a_nan = _sample("a", a, nan_policy)
-    bb, b_nan = _sample("b", b, nan_policy)
-    a0, b0 = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    if a0.shape != b0.shape:
-        raise ValueError(f"a and b must have the same shape, got {a0.shape} and {b0.shape}")
-    if a_nan or b_nan:
-        _boot(a0[:0], n_boot, level, rng)
-        return PairedDifference(math.nan, math.nan, math.nan, math.nan, int(a0.size))
-    keep = ~(np.isnan(a0) | np.isnan(b0))
-    aa, bb = a0[keep], b0[keep]
-    with np.errstate(invalid="ignore"):
-        ci = _boot(aa - bb, n_boot, level, rng)
-    win = float(np.mean(np.where(aa < bb, 1.0, np.where(aa == bb, 0.5, 0.0)))) if aa.size else math.nan
+    aa, bb = _sample("a", a), _sample("b", b)
+    if aa.shape != bb.shape:
+        raise ValueError(f"a and b must have the same shape, got {aa.shape} and {bb.shape}")
+    gen = _boot_options(n_boot, level, rng)
+    nan_a, nan_b = np.isnan(aa), np.isnan(bb)
+    if _nan_action("a", nan_a, nan_policy) | _nan_action("b", nan_b, nan_policy):
+        return PairedDifference(math.nan, math.nan, math.nan, math.nan, int(aa.size))
+    keep = ~(nan_a | nan_b)
+    aa, bb = aa[keep], bb[keep]
+    if aa.size == 0:
+        return PairedDifference(math.nan, math.nan, math.nan, math.nan, 0)
+    with np.errstate(invalid="ignore"):  # inf − inf
+        ci = _boot(aa - bb, n_boot, level, gen)
+    win = float(np.mean(np.where(aa < bb, 1.0, np.where(aa == bb, 0.5, 0.0))))
     return PairedDifference(ci.mean, ci.low, ci.high, win, int(aa.size))

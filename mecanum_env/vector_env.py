@@ -30,8 +30,11 @@ class MecanumTrackVectorEnv(VectorEnv):
 
     Autoreset follows Gymnasium's ``NEXT_STEP`` mode: the step after an episode ends resets that
     sub-environment (reward 0, not terminated or truncated) and ignores its action.
-    ``reset(options=...)`` applies the same options to every sub-environment (plus Gymnasium's
-    ``reset_mask`` to reset only some). ``info`` holds batched arrays with ``_key`` masks.
+    ``reset(options=...)`` applies the same options to every sub-environment, plus two keys of its
+    own: Gymnasium's ``reset_mask`` (N bools) resets only some, and ``env_options`` (a list of N
+    option dicts, merged over the common ones) gives each sub-environment its own episode (preset,
+    reference, parameters, ...). Like a single env's options, they last one episode: autoresets use
+    the constructor's settings. ``info`` holds batched arrays with ``_key`` masks.
 
     Args:
         num_envs: Number of robots, >= 1.
@@ -87,9 +90,9 @@ class MecanumTrackVectorEnv(VectorEnv):
     def reset(self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
         self._seed(seed)
-        cfg, init = episode_config(self._preset, self._overrides, options)
-        self.config = cfg
-        mask = None if options is None else options.get("reset_mask")
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        per_env = options.pop("env_options", None)
         if mask is None:
             idx = np.arange(self.num_envs)
         else:
@@ -97,7 +100,18 @@ class MecanumTrackVectorEnv(VectorEnv):
             if mask.shape != (self.num_envs,):
                 raise ValueError(f"reset_mask must be {self.num_envs} booleans, got shape {mask.shape}")
             idx = np.flatnonzero(mask)
-        self._b.reset_rows(idx, cfg, self._rngs, init)
+        if per_env is None:
+            cfg, init = episode_config(self._preset, self._overrides, options)
+            self.config = cfg
+            self._b.reset_rows(idx, cfg, self._rngs, init)
+        else:
+            per_env = list(per_env)
+            if len(per_env) != self.num_envs:
+                raise ValueError(f"env_options must hold {self.num_envs} option dicts (one per sub-env), "
+                                 f"got {len(per_env)}")
+            for i in idx:
+                cfg, init = episode_config(self._preset, self._overrides, {**options, **dict(per_env[i] or {})})
+                self._b.reset_rows(np.array([i]), cfg, self._rngs, init)
         self._autoreset[idx] = False
         self._started = True
         return self._b.obs.copy(), {"t": self._b.t.copy(), "state": self._b.state.copy()}

@@ -210,3 +210,17 @@ def test_render_rgb_array():
     frame = env.render()
     assert frame.shape == (400, 400, 3) and frame.dtype == np.uint8
     assert len(np.unique(frame.reshape(-1, 3), axis=0)) >= 4  # background, path, body, heading at least
+
+
+def test_vector_env_options_per_sub_env():
+    venv = gym.make_vec(ENV_ID, num_envs=3, vectorization_mode="vector_entry_point")
+    per = [{"reference": "step"}, {"preset": "realistic"}, {"initial_state": [1.0, 2.0, 0.0]}]
+    obs, _ = venv.reset(seed=9, options={"env_options": per})
+    assert venv.unwrapped.reference_names[0] == "step"
+    single = gym.make(ENV_ID)
+    for i, o in enumerate(per):
+        np.testing.assert_array_equal(obs[i], single.reset(seed=9 + i, options=o)[0])
+    with pytest.raises(ValueError, match="env_options"):
+        venv.reset(options={"env_options": per[:2]})
+    obs, _ = venv.reset(seed=0, options={"reset_mask": np.array([False, True, False]), "reference": "step"})
+    assert venv.unwrapped.reference_names == ["step", "step", "circle"]
