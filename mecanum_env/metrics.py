@@ -17,7 +17,8 @@ Time is the first axis, then any batch axes (episodes, seeds, ...), then the com
 
 Error metrics (:func:`rmse`, :func:`iae`, :func:`itae`, :func:`max_abs`, :func:`late_rmse`) return
 shape (..., 4) with the columns of :data:`ERROR_COLUMNS`: x, y, φ and pos, the Euclidean position
-error ‖(e_x, e_y)‖ [m].
+error ‖(e_x, e_y)‖ [m]. The first four also take ``axis``, the time axis of ``e`` (then ``valid`` has
+the layout of ``e[..., 0]``).
 
 ## Valid part, early ends and NaN/inf
 An episode may end early (diverged). Pass either ``valid``, a bool mask (T, ...), or ``length``, an
@@ -124,9 +125,7 @@ def _time_axis_first(name: str, x: ArrayLike, n: int, valid: ArrayLike | None,
             or axis % arr.ndim == arr.ndim - 1):
         raise ValueError(f"axis must index a non-component axis of {name} (ndim {arr.ndim}), got {axis!r}")
     ax = int(axis) % arr.ndim
-    if ax == 0:
-        return _components(name, arr, n), valid
-    if valid is not None and np.ndim(valid) == arr.ndim - 1:
+    if ax and valid is not None and np.ndim(valid) == arr.ndim - 1:
         valid = np.moveaxis(np.asarray(valid), ax, 0)
     return _components(name, np.moveaxis(arr, ax, 0), n), valid
 

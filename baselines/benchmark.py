@@ -1,0 +1,459 @@
+"""The benchmark: every policy on the same seeded scenario suites, with metrics, paired statistics and plots.
+
+    mecanum-bench                         # defaults: all policies, all suites, 32 seeds, 20 s episodes
+    mecanum-bench --policies ipdsmc ipd --suites paper randomized --seeds 8 --duration 10
+    mecanum-bench --sweep                 # one-factor-at-a-time robustness sweeps as well
+    python -m baselines.benchmark --help
+
+Writes ``<out>/benchmark.md`` (the table), ``<out>/benchmark.csv`` (one row per policy × scenario ×
+seed) and PNG plots under ``<out>/plots/``. Every policy runs on one batch of the native vector env
+holding all of its episodes; every policy sees the same realisation of each episode (common random
+numbers), so the differences against iPDSMC are paired.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import sys
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mecanum_env import metrics as M
+
+from .rollout import Rollout, rollout
+from .suites import NOISE, SUITES, ScenarioSpec, suite_specs
+
+__all__ = ["PolicyEntry", "default_policies", "run_benchmark", "main", "TUNED_GAINS_FILE", "lumped_truth"]
+
+#: Where the tuner writes the tuned gains (``mecanum-tune``), relative to the repository.
+TUNED_GAINS_FILE = Path(__file__).resolve().parent.parent / "results" / "tuned_gains.json"
+#: Where ``mecanum-train`` puts the models the benchmark picks up by default.
+MODELS_DIR = Path(__file__).resolve().parent.parent / "train" / "models"
+REFERENCE_POLICY = "iPDSMC (paper)"
+LATE_WINDOW = 5.0
+
+
+@dataclass
+class PolicyEntry:
+    """A row of the benchmark: a label and a factory ``make(dt, overrides) -> policy``.
+
+    ``overrides`` are a scenario's :attr:`~baselines.suites.ScenarioSpec.policy_overrides`;
+    a factory that cannot take them (e.g. ω0 of a policy without an observer) ignores them.
+    """
+
+    label: str
+    make: Callable[[float, Mapping[str, float]], Any]
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+def _controller_entry(label: str, name: str, gains: Mapping[str, Any], **info: Any) -> PolicyEntry:
+    from . import make_policy
+
+    def make(dt: float, overrides: Mapping[str, float]) -> Any:
+        g = dict(gains)
+        if "omega0" in overrides and name in ("ipd", "ipdsmc"):
+            g["omega0"] = overrides["omega0"]
+        return make_policy(name, dt=dt, **g)
+
+    return PolicyEntry(label, make, dict(info, controller=name, gains=dict(gains)))
+
+
+def default_policies(*, tuned_file: Path | None = TUNED_GAINS_FILE, models: Sequence[Path] = ()) -> list[PolicyEntry]:
+    """Paper-gain controllers, the computed-torque reference, tuned gains and SB3 models if present."""
+    from . import PAPER_GAINS
+
+    entries = [
+        _controller_entry("iPD (paper)", "ipd", PAPER_GAINS["ipd"]),
+        _controller_entry("SMC (paper)", "smc", PAPER_GAINS["smc"]),
+        _controller_entry(REFERENCE_POLICY, "ipdsmc", PAPER_GAINS["ipdsmc"]),
+        _controller_entry("computed torque (true model)", "computed_torque", PAPER_GAINS["computed_torque"]),
+    ]
+    if tuned_file is not None and Path(tuned_file).is_file():
+        tuned = json.loads(Path(tuned_file).read_text())
+        for name, label in (("ipd", "iPD (tuned)"), ("smc", "SMC (tuned)"), ("ipdsmc", "iPDSMC (tuned)")):
+            if name in tuned.get("controllers", {}):
+                entries.append(_controller_entry(label, name, tuned["controllers"][name]["gains"],
+                                                 source=str(tuned_file)))
+    for path in models:
+        entries.append(sb3_entry(Path(path)))
+    return entries
+
+
+def sb3_entry(path: Path) -> PolicyEntry:
+    """A benchmark row for a model saved by ``mecanum-train`` (residual or plain RL)."""
+    try:
+        from train.policy import load_policy
+    except ImportError as exc:  # the rl extra is not installed
+        raise ValueError(f"loading {path} needs the 'rl' extra (stable-baselines3, torch): {exc}") from exc
+    if not Path(path).exists():
+        raise ValueError(f"model file {path} does not exist")
+
+    def make(dt: float, overrides: Mapping[str, float]) -> Any:
+        return load_policy(path, dt=dt)
+
+    label = load_policy(path, dt=1e-3).label
+    return PolicyEntry(label, make, {"model": str(path)})
+
+
+def lumped_truth(policy: Any, data: Rollout) -> np.ndarray | None:
+    """The true lumped term F = q̈ − α·u_applied of the policy's ultra-local model, (T, N, 3), or None.
+
+    u_applied is the three-axis input that the policy's own allocation maps to the applied wheel
+    torques, at the true heading.
+    """
+    ctrl = getattr(policy, "controller", None)
+    fn = getattr(ctrl, "lumped_truth", None)
+    if fn is None or "qdd" not in data.data:
+        return None
+    return np.asarray(fn(data["qdd"], data["tau"], data["state"][..., 2]), dtype=np.float64)
+
+
+@dataclass
+class _Group:
+    overrides: tuple[tuple[str, float], ...]
+    episodes: list[tuple[ScenarioSpec, int]]
+
+
+def _groups(specs: Iterable[ScenarioSpec], n_seeds: int) -> list[_Group]:
+    groups: dict[tuple[tuple[str, float], ...], _Group] = {}
+    for spec in specs:
+        key = tuple(sorted(spec.policy_overrides.items()))
+        g = groups.setdefault(key, _Group(key, []))
+        g.episodes.extend((spec, s) for s in spec.seeds("benchmark", n_seeds))
+    return list(groups.values())
+
+
+def _limit_of(params_row: np.ndarray) -> float:
+    from mecanum_env.params import P
+
+    return float(params_row[P.TMAX])
+
+
+def evaluate_policy_on(entry: PolicyEntry, specs: Sequence[ScenarioSpec], *, n_seeds: int, duration: float,
+                       dt: float = 1e-3, keep_traces: bool = True,
+                       progress: Callable[[int], None] | None = None) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """Run one policy on every episode of ``specs``; one vector-env batch per set of policy overrides.
+
+    Returns:
+        ``(rows, traces)``: one metrics row per episode, and the first episode of each scenario
+        (full-rate arrays) for the plots.
+    """
+    rows: list[dict[str, Any]] = []
+    traces: dict[str, Any] = {}
+    for group in _groups(specs, n_seeds):
+        policy = entry.make(dt, dict(group.overrides))
+        seeds = [s for _, s in group.episodes]
+        env_opts = [dict(spec.options) for spec, _ in group.episodes]
+        data = rollout(policy, seeds=seeds, env_kwargs={"dt": dt}, env_options=env_opts, duration=duration,
+                       record=("state", "error", "tau", "qdd", "q_ref"), record_components=("F_hat",),
+                       progress=progress)
+        F_true = lumped_truth(policy, data)
+        F_hat = data.components.get("F_hat")
+        limits = np.array([_limit_of(row) for row in data.params])
+        m = M.episode_metrics(data["error"], data["tau"], dt=data.dt, limit=limits, late_window=LATE_WINDOW,
+                              length=data.length, diverged=data.diverged,
+                              F_hat=F_hat if F_true is not None and F_hat is not None else None,
+                              F_true=F_true if F_true is not None and F_hat is not None else None)
+        seen: set[str] = set()
+        for i, (spec, seed) in enumerate(group.episodes):
+            row = {"policy": entry.label, "suite": spec.suite, "scenario": spec.name, "seed": seed,
+                   "reference": data.reference_names[i]}
+            row.update({k: (bool(v[i]) if v.dtype == bool else float(v[i])) for k, v in m.items()})
+            rows.append(row)
+            if keep_traces and spec.key not in seen:
+                seen.add(spec.key)
+                n = int(data.length[i])
+                traces[spec.key] = {
+                    "t": data.t[:n], "state": data["state"][:n, i], "q_ref": data["q_ref"][:n, i],
+                    "error": data["error"][:n, i], "tau": data["tau"][:n, i], "limit": limits[i],
+                    "F_hat": None if F_hat is None else F_hat[:n, i],
+                    "F_true": None if F_true is None else F_true[:n, i],
+                }
+    return rows, traces
+
+
+# ------------------------------------------------------------------------------------------- report
+
+_CSV_FIRST = ["policy", "suite", "scenario", "seed", "reference"]
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def write_csv(rows: Sequence[Mapping[str, Any]], path: Path) -> None:
+    """One row per policy × scenario × seed, atomically."""
+    keys = _CSV_FIRST + [k for k in M.EPISODE_KEYS]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".csv.tmp")
+    with open(tmp, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow(r)
+    os.replace(tmp, path)
+
+
+def _fmt(x: float, digits: int = 3) -> str:
+    if x is None or not np.isfinite(x):
+        return "–"
+    if x != 0 and (abs(x) < 1e-3 or abs(x) >= 1e4):
+        return f"{x:.2e}"
+    return f"{x:.{digits}g}"
+
+
+def _ci(values: np.ndarray, rng: np.random.Generator, scale: float = 1.0) -> str:
+    vals = values[np.isfinite(values)] * scale
+    if vals.size == 0:
+        return "–"
+    if vals.size == 1:
+        return _fmt(float(vals[0]))
+    ci = M.bootstrap_ci(vals, n_boot=2000, rng=rng)
+    return f"{_fmt(ci.mean)} [{_fmt(ci.low)}, {_fmt(ci.high)}]"
+
+
+def _col(rows: Sequence[Mapping[str, Any]], key: str) -> np.ndarray:
+    return np.array([float(r[key]) for r in rows], dtype=np.float64)
+
+
+def make_table(rows: Sequence[Mapping[str, Any]], *, policies: Sequence[str], suites: Sequence[str],
+               reference: str = REFERENCE_POLICY, meta: Mapping[str, Any] | None = None) -> str:
+    """The Markdown report: per-suite tables (mean [95% CI], CVaR, ...) and paired differences."""
+    rng = np.random.default_rng(0)
+    out = ["# mecanum-track benchmark", ""]
+    if meta:
+        out += [f"- {k}: {v}" for k, v in meta.items()] + [""]
+    out += ["Position errors in mm, heading errors in mrad; mean over episodes with a bootstrap 95% interval; "
+            "CVaR₂₀ = mean of the worst 20% of episodes; chattering = total variation of the wheel torques "
+            "per second [N·m/s]; effort = mean Σ τ² [(N·m)²]; sat = share of samples at the torque limit; "
+            "F̂ err = RMS observer error on x [m/s²]. Failed episodes (diverged) count in 'fail' and are "
+            "scored on the part before divergence.", ""]
+    for suite in suites:
+        srows = [r for r in rows if r["suite"] == suite]
+        if not srows:
+            continue
+        scen = sorted({r["scenario"] for r in srows})
+        n_ep = len({(r["scenario"], r["seed"]) for r in srows})
+        out += [f"## Suite `{suite}` ({n_ep} episodes: {', '.join(scen)})", "",
+                "| policy | RMSE pos [mm] | CVaR₂₀ pos [mm] | late RMSE pos [mm] | RMSE φ [mrad] | max pos [mm] "
+                "| chattering | effort | sat | fail | F̂ err x |",
+                "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        for pol in policies:
+            pr = [r for r in srows if r["policy"] == pol]
+            if not pr:
+                continue
+            rp = _col(pr, "rmse_pos")
+            out.append(
+                f"| {pol} | {_ci(rp, rng, 1e3)} | {_fmt(M.cvar(rp * 1e3, alpha=0.2, nan_policy='omit'))} "
+                f"| {_fmt(np.nanmean(_col(pr, 'late_rmse_pos')) * 1e3)} | {_fmt(np.nanmean(_col(pr, 'rmse_phi')) * 1e3)} "
+                f"| {_fmt(np.nanmean(_col(pr, 'max_pos')) * 1e3)} | {_fmt(np.nanmean(_col(pr, 'chattering')))} "
+                f"| {_fmt(np.nanmean(_col(pr, 'effort')))} | {_fmt(np.nanmean(_col(pr, 'saturation')), 2)} "
+                f"| {np.mean(_col(pr, 'failed')):.0%} | {_fmt(np.nanmean(_col(pr, 'obs_err_x')))} |")
+        out.append("")
+        if reference in policies and len(scen) >= 1:
+            ref = {(r["scenario"], r["seed"]): r for r in srows if r["policy"] == reference}
+            if ref:
+                out += [f"Paired against {reference} (RMSE pos, mm; negative = better than {reference}; "
+                        "win rate = share of episodes where the policy's RMSE is lower):", "",
+                        "| policy | mean difference [95% CI] | win rate | pairs |", "|---|---|---:|---:|"]
+                for pol in policies:
+                    if pol == reference:
+                        continue
+                    pr = {(r["scenario"], r["seed"]): r for r in srows if r["policy"] == pol}
+                    keys = sorted(set(pr) & set(ref))
+                    if not keys:
+                        continue
+                    a = np.array([pr[k]["rmse_pos"] for k in keys]) * 1e3
+                    b = np.array([ref[k]["rmse_pos"] for k in keys]) * 1e3
+                    d = M.paired_difference(a, b, n_boot=2000, rng=rng, nan_policy="omit")
+                    out.append(f"| {pol} | {_fmt(d.mean)} [{_fmt(d.low)}, {_fmt(d.high)}] | {d.win_rate:.0%} | {d.n} |")
+                out.append("")
+        if len(scen) > 1:
+            out += ["Per scenario (mean RMSE pos [mm] / RMSE φ [mrad]):", "",
+                    "| policy | " + " | ".join(scen) + " |", "|---|" + "---:|" * len(scen)]
+            for pol in policies:
+                cells = []
+                for s in scen:
+                    pr = [r for r in srows if r["policy"] == pol and r["scenario"] == s]
+                    if not pr:
+                        cells.append("–")
+                        continue
+                    cells.append(f"{_fmt(np.nanmean(_col(pr, 'rmse_pos')) * 1e3)} / "
+                                 f"{_fmt(np.nanmean(_col(pr, 'rmse_phi')) * 1e3)}"
+                                 + (" (failed)" if any(r["failed"] for r in pr) else ""))
+                if any(c != "–" for c in cells):
+                    out.append(f"| {pol} | " + " | ".join(cells) + " |")
+            out.append("")
+    return "\n".join(out)
+
+
+# ------------------------------------------------------------------------------------------- sweeps
+
+def sweep_factors() -> dict[str, tuple[str, list[float], Callable[[float], dict[str, Any]]]]:
+    """One-factor-at-a-time sweeps around the nominal robot with sensor noise on a circle.
+
+    name -> (axis label, values, value -> (env kwargs, reset options, policy overrides)).
+    """
+    base = dict(preset="ideal", reference="circle", **NOISE)
+    return {
+        "mass": ("mass scale", [0.5, 0.75, 1.0, 1.5, 2.0], lambda v: {"options": dict(base, mass_range=(v, v))}),
+        "friction": ("friction scale (viscous and Coulomb)", [0.25, 0.5, 1.0, 2.0, 4.0],
+                     lambda v: {"options": dict(base, viscous_range=(v, v), coulomb_range=(v, v))}),
+        "disturbance": ("disturbance amplitude [N·m]", [0.0, 0.5, 1.0, 2.0, 4.0],
+                        lambda v: {"options": dict(base, disturbance="random", disturbance_amplitude=(v, v))}),
+        "noise": ("sensor noise scale", [0.0, 0.5, 1.0, 2.0, 4.0],
+                  lambda v: {"options": dict(base, **{k: x * v for k, x in NOISE.items()})}),
+        "period": ("control period [ms]", [0.5, 1.0, 2.0, 5.0, 10.0],
+                   lambda v: {"options": dict(base), "dt": v * 1e-3}),
+        "omega0": ("LESO bandwidth ω0 [rad/s]", [10.0, 25.0, 50.0, 100.0, 200.0],
+                   lambda v: {"options": dict(base), "overrides": {"omega0": v}}),
+    }
+
+
+def run_sweeps(entries: Sequence[PolicyEntry], *, n_seeds: int, duration: float, out: Path,
+               factors: Sequence[str] | None = None) -> list[dict[str, Any]]:
+    """Run the sweeps, write ``sweeps.csv`` and one PNG per factor."""
+    table = sweep_factors()
+    names = list(table) if factors is None else list(factors)
+    rows: list[dict[str, Any]] = []
+    for fname in names:
+        label, values, fn = table[fname]
+        for v in values:
+            cfg = fn(v)
+            spec = ScenarioSpec("sweep", f"{fname}={v:g}", cfg["options"], n_seeds=n_seeds, seed_offset=9000,
+                                policy_overrides=cfg.get("overrides", {}))
+            for entry in entries:
+                r, _ = evaluate_policy_on(entry, [spec], n_seeds=n_seeds, duration=duration,
+                                          dt=cfg.get("dt", 1e-3), keep_traces=False)
+                for row in r:
+                    row.update(factor=fname, value=v)
+                rows.extend(r)
+            print(f"  sweep {fname} = {v:g} done", file=sys.stderr)
+    keys = ["factor", "value"] + _CSV_FIRST + list(M.EPISODE_KEYS)
+    tmp = out / "sweeps.csv.tmp"
+    out.mkdir(parents=True, exist_ok=True)
+    with open(tmp, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, out / "sweeps.csv")
+    from .plots import plot_sweeps
+
+    plot_sweeps(rows, table, out / "plots")
+    return rows
+
+
+# ------------------------------------------------------------------------------------------- driver
+
+def run_benchmark(entries: Sequence[PolicyEntry], *, suites: Sequence[str], n_seeds: int, duration: float,
+                  out: Path, plots: bool = True, show_progress: bool = True) -> tuple[list[dict[str, Any]], str]:
+    """Evaluate every entry on every suite; write the CSV, the Markdown table and the plots."""
+    specs = suite_specs(suites)
+    total_steps = 0
+    for g in _groups(specs, n_seeds):
+        total_steps += int(round(duration / 1e-3))
+    bar = None
+    if show_progress:
+        try:
+            from tqdm import tqdm
+
+            bar = tqdm(total=total_steps * len(entries), unit="step", desc="benchmark", file=sys.stderr,
+                       mininterval=1.0)
+        except ImportError:
+            bar = None
+    rows: list[dict[str, Any]] = []
+    traces: dict[str, dict[str, Any]] = {}
+    t0 = time.perf_counter()
+    robot_seconds = 0.0
+    for entry in entries:
+        if bar is not None:
+            bar.set_postfix_str(entry.label)
+        last = [0]
+
+        def tick(k: int, last: list[int] = last) -> None:
+            if bar is not None:
+                bar.update(k - last[0] if k > last[0] else k)
+                last[0] = k
+
+        r, tr = evaluate_policy_on(entry, specs, n_seeds=n_seeds, duration=duration, progress=tick)
+        last[0] = 0
+        rows.extend(r)
+        robot_seconds += sum(x["duration"] for x in r)
+        for key, trace in tr.items():
+            traces.setdefault(key, {})[entry.label] = trace
+    if bar is not None:
+        bar.close()
+    wall = time.perf_counter() - t0
+    labels = [e.label for e in entries]
+    meta = {"command": "mecanum-bench " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("bench") else "run_benchmark()",
+            "episodes": f"{len(rows)} ({len(entries)} policies)", "episode length": f"{duration:g} s at 1 kHz",
+            "wall time": f"{wall:.1f} s", "simulated robot-seconds per wall-second": f"{robot_seconds / wall:,.0f}"}
+    text = make_table(rows, policies=labels, suites=suites, meta=meta)
+    out.mkdir(parents=True, exist_ok=True)
+    write_csv(rows, out / "benchmark.csv")
+    _write_atomic(out / "benchmark.md", text + "\n")
+    if plots:
+        from .plots import plot_rmse_box, plot_scenario
+
+        for key, per_policy in traces.items():
+            plot_scenario(key, per_policy, out / "plots")
+        plot_rmse_box(rows, labels, suites, out / "plots" / "rmse_by_suite.png")
+    return rows, text
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console entry point ``mecanum-bench``."""
+    ap = argparse.ArgumentParser(prog="mecanum-bench", description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("--policies", nargs="+", default=None,
+                    help="labels or controller names to run (default: all available)")
+    ap.add_argument("--suites", nargs="+", default=list(SUITES), choices=list(SUITES), help="scenario suites")
+    ap.add_argument("--seeds", type=int, default=32, help="episodes per randomised scenario")
+    ap.add_argument("--duration", type=float, default=20.0, help="episode length [s]")
+    ap.add_argument("--out", type=Path, default=Path("results"), help="output folder")
+    ap.add_argument("--tuned", type=Path, default=TUNED_GAINS_FILE, help="tuned-gains file (skipped if absent)")
+    ap.add_argument("--model", type=Path, nargs="*", default=None,
+                    help="SB3 models saved by mecanum-train (default: all in train/models/)")
+    ap.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    ap.add_argument("--sweep", action="store_true", help="also run the one-factor-at-a-time robustness sweeps")
+    ap.add_argument("--sweep-seeds", type=int, default=8, help="episodes per sweep point")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = ap.parse_args(argv)
+    if args.seeds < 1:
+        ap.error(f"--seeds must be >= 1, got {args.seeds}")
+    if not 0 < args.duration <= 600:
+        ap.error(f"--duration must be in (0, 600] s, got {args.duration}")
+    models = args.model if args.model is not None else sorted(MODELS_DIR.glob("*.zip")) if MODELS_DIR.is_dir() else []
+    try:
+        entries = default_policies(tuned_file=args.tuned, models=models)
+    except ValueError as exc:
+        ap.error(str(exc))
+    if args.policies:
+        wanted = set(args.policies)
+        chosen = [e for e in entries if e.label in wanted or e.info.get("controller") in wanted]
+        missing = wanted - {e.label for e in chosen} - {e.info.get("controller") for e in chosen}
+        if missing:
+            ap.error(f"unknown policies {sorted(missing)}; available: {[e.label for e in entries]}")
+        entries = chosen
+    rows, text = run_benchmark(entries, suites=args.suites, n_seeds=args.seeds, duration=args.duration,
+                               out=args.out, plots=not args.no_plots, show_progress=not args.no_progress)
+    print(text)
+    if args.sweep:
+        run_sweeps(entries, n_seeds=args.sweep_seeds, duration=args.duration, out=args.out)
+    print(f"\nwrote {args.out / 'benchmark.md'} and {args.out / 'benchmark.csv'}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
