@@ -26,6 +26,9 @@ paper: $(STAMP)
 	$(BIN)/mecanum-paper
 
 test: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not slow"
+
+test-all: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 lint: $(STAMP)

@@ -95,7 +95,8 @@ def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_pre
         if not active[i]:
             continue
         p = plant[i]
-        tmax = p[_TMAX]
+        # the actuator limit of this episode, never beyond the action space's bound
+        tmax = min(p[_TMAX], w[4])
         for j in range(4):
             a = action[i, j]
             tau[j] = tmax if a > tmax else (-tmax if a < -tmax else a)

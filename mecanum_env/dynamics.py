@@ -2,7 +2,7 @@
 
 Pure functions: no RNG, no I/O, no gymnasium. ``q = (x, y, φ)`` is the pose in the inertial frame
 [m, m, rad], ``qd`` its time derivative, ``tau`` the four wheel torques [N·m] in the wheel order of
-eq. (1): wheel 1 front-right, 2 front-left, 3 rear-left, 4 rear-right, with the body's y axis
+eq. (1): wheel 1 rear-right, 2 rear-left, 3 front-left, 4 front-right, with the body's y axis
 pointing forward (see docs/model.md for the frame, the derivation and every deviation from the paper).
 
 The equation of motion (docs/model.md, eq. M6) is::

@@ -50,8 +50,8 @@ class MecanumTrackEnv(gym.Env):
 
     ## Action Space
     ``Box(-max_torque, max_torque, (4,), float32)``: the motor torques of wheels 1-4 [N·m]
-    (wheel 1 front-right, 2 front-left, 3 rear-left, 4 rear-right; eq. 1). Commands beyond the
-    scenario's actuator limit (≤ ``max_torque``) are clipped; the applied torque is in ``info``.
+    (wheel 1 rear-right, 2 rear-left, 3 front-left, 4 front-right; eq. 1). Commands beyond the
+    actuator limit of the episode (and beyond ``max_torque``) are clipped; the applied torque is in ``info``.
     A non-finite action raises ``ValueError`` and leaves the state untouched.
 
     ## Observation Space

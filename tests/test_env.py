@@ -224,3 +224,10 @@ def test_vector_env_options_per_sub_env():
         venv.reset(options={"env_options": per[:2]})
     obs, _ = venv.reset(seed=0, options={"reset_mask": np.array([False, True, False]), "reference": "step"})
     assert venv.unwrapped.reference_names == ["step", "step", "circle"]
+
+
+def test_action_bound_also_clips():
+    env = gym.make(ENV_ID, max_torque=10.0)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([15.0, -12.0, 3.0, 0.0]))
+    np.testing.assert_allclose(info["tau_applied"], [10.0, -10.0, 3.0, 0.0])
