@@ -227,6 +227,12 @@ def _col(rows: Sequence[Mapping[str, Any]], key: str) -> np.ndarray:
     return np.array([float(r[key]) for r in rows], dtype=np.float64)
 
 
+def _nanmean(x: np.ndarray) -> float:
+    """Mean of the finite values, NaN (without a warning) when there are none."""
+    x = x[np.isfinite(x)]
+    return float(x.mean()) if x.size else float("nan")
+
+
 def make_table(rows: Sequence[Mapping[str, Any]], *, policies: Sequence[str], suites: Sequence[str],
                reference: str = REFERENCE_POLICY, meta: Mapping[str, Any] | None = None) -> str:
     """The Markdown report: per-suite tables (mean [95% CI], CVaR, ...) and paired differences."""
@@ -256,10 +262,10 @@ def make_table(rows: Sequence[Mapping[str, Any]], *, policies: Sequence[str], su
             rp = _col(pr, "rmse_pos")
             out.append(
                 f"| {pol} | {_ci(rp, rng, 1e3)} | {_fmt(M.cvar(rp * 1e3, alpha=0.2, nan_policy='omit'))} "
-                f"| {_fmt(np.nanmean(_col(pr, 'late_rmse_pos')) * 1e3)} | {_fmt(np.nanmean(_col(pr, 'rmse_phi')) * 1e3)} "
-                f"| {_fmt(np.nanmean(_col(pr, 'max_pos')) * 1e3)} | {_fmt(np.nanmean(_col(pr, 'chattering')))} "
-                f"| {_fmt(np.nanmean(_col(pr, 'effort')))} | {_fmt(np.nanmean(_col(pr, 'saturation')), 2)} "
-                f"| {np.mean(_col(pr, 'failed')):.0%} | {_fmt(np.nanmean(_col(pr, 'obs_err_x')))} |")
+                f"| {_fmt(_nanmean(_col(pr, 'late_rmse_pos')) * 1e3)} | {_fmt(_nanmean(_col(pr, 'rmse_phi')) * 1e3)} "
+                f"| {_fmt(_nanmean(_col(pr, 'max_pos')) * 1e3)} | {_fmt(_nanmean(_col(pr, 'chattering')))} "
+                f"| {_fmt(_nanmean(_col(pr, 'effort')))} | {_fmt(_nanmean(_col(pr, 'saturation')), 2)} "
+                f"| {np.mean(_col(pr, 'failed')):.0%} | {_fmt(_nanmean(_col(pr, 'obs_err_x')))} |")
         out.append("")
         if reference in policies and len(scen) >= 1:
             ref = {(r["scenario"], r["seed"]): r for r in srows if r["policy"] == reference}
@@ -289,8 +295,8 @@ def make_table(rows: Sequence[Mapping[str, Any]], *, policies: Sequence[str], su
                     if not pr:
                         cells.append("–")
                         continue
-                    cells.append(f"{_fmt(np.nanmean(_col(pr, 'rmse_pos')) * 1e3)} / "
-                                 f"{_fmt(np.nanmean(_col(pr, 'rmse_phi')) * 1e3)}"
+                    cells.append(f"{_fmt(_nanmean(_col(pr, 'rmse_pos')) * 1e3)} / "
+                                 f"{_fmt(_nanmean(_col(pr, 'rmse_phi')) * 1e3)}"
                                  + (" (failed)" if any(r["failed"] for r in pr) else ""))
                 if any(c != "–" for c in cells):
                     out.append(f"| {pol} | " + " | ".join(cells) + " |")

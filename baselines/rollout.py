@@ -171,6 +171,8 @@ def rollout(policy: PredictPolicy, *, seeds: Sequence[int], env_kwargs: Mapping[
                 if cs is not None:
                     names = cs.keys() if record_components is True else record_components
                     for name in names:
+                        if name not in cs:
+                            continue
                         v = np.asarray(cs[name])
                         if name not in comps:
                             comps[name] = np.full((steps,) + v.shape, np.nan, dtype=dtype)

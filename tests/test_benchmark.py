@@ -1,0 +1,81 @@
+"""The benchmark: paired episodes, rows per policy × scenario × seed, the report and the CLI."""
+
+import csv
+
+import numpy as np
+import pytest
+
+from baselines import make_policy
+from baselines.benchmark import default_policies, main, make_table, run_benchmark
+from baselines.rollout import rollout
+from baselines.suites import SEED_BASE, SUITES, suite_specs
+from mecanum_env import metrics as M
+
+
+def _entries(labels):
+    return [e for e in default_policies(tuned_file=None) if e.label in labels]
+
+
+def test_every_policy_sees_the_same_episode():
+    opts = [dict(SUITES["randomized"][0].options)] * 3
+    a = rollout(make_policy("ipdsmc"), seeds=[5, 6, 7], env_options=opts, duration=0.2)
+    b = rollout(make_policy("ipd"), seeds=[5, 6, 7], env_options=opts, duration=0.2)
+    np.testing.assert_array_equal(a.params, b.params)
+    np.testing.assert_array_equal(a.initial_state, b.initial_state)
+    assert a.reference_names == b.reference_names
+    assert not np.array_equal(a["state"], b["state"])  # different controllers, different trajectories
+
+
+def test_seeds_are_disjoint_between_uses():
+    bench = {s for spec in suite_specs() for s in spec.seeds("benchmark", 32)}
+    assert max(bench) < SEED_BASE["tune"]
+    assert not bench & set(suite_specs(["randomized"])[0].seeds("tune", 16))
+
+
+def test_run_benchmark_writes_rows_table_and_plots(tmp_path):
+    labels = ["iPD (paper)", "iPDSMC (paper)"]
+    rows, text = run_benchmark(_entries(labels), suites=["paper", "noisy"], n_seeds=2, duration=1.0, out=tmp_path,
+                               plots=True, show_progress=False)
+    n_paper = len(SUITES["paper"])
+    assert len(rows) == 2 * (n_paper + 2)
+    with open(tmp_path / "benchmark.csv") as fh:
+        csv_rows = list(csv.DictReader(fh))
+    assert len(csv_rows) == len(rows)
+    assert set(M.EPISODE_KEYS) <= set(csv_rows[0])
+    assert "## Suite `paper`" in text and "## Suite `noisy`" in text and "Paired against iPDSMC (paper)" in text
+    assert (tmp_path / "benchmark.md").read_text().strip() == text.strip()
+    assert (tmp_path / "plots" / "rmse_by_suite.png").stat().st_size > 1000
+    assert (tmp_path / "plots" / "paper_ideal-circle.png").stat().st_size > 1000
+    # a row's metrics are the metrics of its episode
+    r = next(r for r in rows if r["policy"] == "iPD (paper)" and r["scenario"] == "ideal-circle")
+    data = rollout(make_policy("ipd"), seeds=[r["seed"]], options={"preset": "ideal", "reference": "circle"},
+                   duration=1.0)
+    m = M.episode_metrics(data["error"], data["tau"], dt=data.dt, limit=20.0, late_window=5.0, length=data.length)
+    assert r["rmse_pos"] == pytest.approx(float(m["rmse_pos"][0]), rel=1e-5)
+
+
+def test_omega0_override_reaches_the_observer():
+    entry = _entries(["iPDSMC (paper)"])[0]
+    assert np.all(np.asarray(entry.make(1e-3, {"omega0": 50.0}).controller.gains["omega0"]) == 50.0)
+
+
+def test_table_paired_differences_and_win_rates():
+    rows = []
+    for seed in range(4):
+        for pol, v in (("A", 1.0 + seed), ("iPDSMC (paper)", 2.0 + seed)):
+            row = {k: 0.0 for k in M.EPISODE_KEYS}
+            row.update(policy=pol, suite="s", scenario="x", seed=seed, rmse_pos=v, failed=False)
+            rows.append(row)
+    text = make_table(rows, policies=["A", "iPDSMC (paper)"], suites=["s"])
+    assert "| A | -1e+03 [-1e+03, -1e+03] | 100% | 4 |" in text
+
+
+def test_cli_rejects_bad_arguments(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["--seeds", "0"])
+    assert e.value.code == 2
+    with pytest.raises(SystemExit):
+        main(["--suites", "nope"])
+    with pytest.raises(SystemExit):
+        main(["--policies", "nope", "--no-progress"])
+    assert "unknown policies" in capsys.readouterr().err
