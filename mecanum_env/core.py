@@ -37,7 +37,7 @@ def _mix(z):
     return z ^ (z >> _U64(31))
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True)
 def gaussian(key: np.uint64, k: np.int64, ch: np.int64) -> float:
     """A standard-normal sample that is a pure function of (key, k, ch) (SplitMix64 + Box-Muller)."""
     base = _mix(key ^ _mix(_U64(k) * _U64(0x9E3779B97F4A7C15) + _U64(ch) * _U64(0xD1B54A32D192ED03)))
