@@ -1,0 +1,172 @@
+"""Model-based comparison controllers: the classical SMC and computed torque.
+
+Both invert a dynamic model given to them explicitly (a :class:`~mecanum_env.RobotParams`) with
+:func:`mecanum_env.dynamics.inverse_dynamics`: the least-norm wheel torques that make the *model*
+accelerate as commanded, each wheel cancelling the model's own viscous and Coulomb friction.
+
+* :class:`ClassicalSMC` is what the paper's comparison calls "classical SMC" in the usual sense of
+  the term: an SMC designed on the nominal model (Table 3). Its equivalent control is the nominal
+  inverse dynamics of q̈_ref + λ ė, its switching control a constant-rate reaching law k·sign(s)
+  on the same surface s = ė + λ e as the iPDSMC. On the nominal plant it slides exactly; what the
+  model does not contain (the disturbance, parameter errors) is rejected only if it stays below k
+  in acceleration units.
+* :class:`ComputedTorque` is the model-based upper reference: it knows the true plant (one model per
+  robot if needed) and applies inverse dynamics of q̈_ref + Kd ė + Kp e.
+
+Conventions as in :mod:`baselines.controllers`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from mecanum_env.dynamics import inverse_dynamics
+from mecanum_env.observation import unpack
+from mecanum_env.params import N_PARAMS, RobotParams
+
+from .controllers import Controller, check_gain
+
+__all__ = ["ClassicalSMC", "ComputedTorque", "ModelInverse"]
+
+
+class ModelInverse:
+    """Inverse dynamics of one model for every robot, or of one model per robot.
+
+    Args:
+        model: A :class:`RobotParams`, a sequence of them (one per robot), or packed parameter rows of
+            shape (N, N_PARAMS) (as :attr:`mecanum_env.vector_env.MecanumTrackVectorEnv.true_params`
+            or ``RobotParams.to_array`` give them).
+    """
+
+    def __init__(self, model: RobotParams | Sequence[RobotParams] | np.ndarray) -> None:
+        if isinstance(model, RobotParams):
+            self.models: list[RobotParams] = [model]
+            self.rows: int | None = None
+            self._groups: list[np.ndarray] = []
+            return
+        if isinstance(model, np.ndarray):
+            arr = np.asarray(model, dtype=np.float64)
+            if arr.ndim == 1:
+                arr = arr[None]
+            if arr.ndim != 2 or arr.shape[1] != N_PARAMS:
+                raise ValueError(f"model must be a RobotParams, a sequence of them or an (N, {N_PARAMS}) array, "
+                                 f"got shape {arr.shape}")
+            models = [RobotParams.from_array(row) for row in arr]
+        else:
+            models = list(model)
+            if not models or not all(isinstance(m, RobotParams) for m in models):
+                raise ValueError("model must be a RobotParams, a non-empty sequence of RobotParams or an "
+                                 f"(N, {N_PARAMS}) array")
+        # robots that share a model are inverted in one call
+        keys = [m.to_array().tobytes() for m in models]
+        uniq = list(dict.fromkeys(keys))
+        self.models = [models[keys.index(k)] for k in uniq]
+        self._groups = [np.array([i for i, k in enumerate(keys) if k == u]) for u in uniq]
+        self.rows = len(models)
+
+    def __call__(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """Wheel torques (N, 4) [N·m] that make the model(s) accelerate at ``qdd`` (N, 3)."""
+        if self.rows is None:
+            return inverse_dynamics(q, qd, qdd, self.models[0])
+        tau = np.empty(q.shape[:-1] + (4,))
+        for model, idx in zip(self.models, self._groups):
+            tau[idx] = inverse_dynamics(q[idx], qd[idx], qdd[idx], model)
+        return tau
+
+
+class _ModelBased(Controller):
+    def __init__(self, *, model: RobotParams | Sequence[RobotParams] | np.ndarray, dt: float,
+                 max_torque: float) -> None:
+        super().__init__(dt=dt, max_torque=max_torque)
+        self.inverse = ModelInverse(model)
+
+    def per_robot_rows(self) -> int | None:
+        rows = {g.shape[0] for g in self.gains.values() if isinstance(g, np.ndarray) and g.ndim == 2}
+        if self.inverse.rows is not None:
+            rows.add(self.inverse.rows)
+        if len(rows) > 1:
+            raise ValueError(f"per-robot gains and models disagree on the number of robots: {sorted(rows)}")
+        return rows.pop() if rows else None
+
+
+class ClassicalSMC(_ModelBased):
+    """Sliding-mode control on the nominal model (the paper's "classical SMC").
+
+    s = ė + λ e; commanded acceleration q̈_c = q̈_ref + λ ė + k·sat(s/Φ) (sign(s) for Φ = 0);
+    τ = inverse dynamics of the model at q̈_c. If the model is exact, ṡ = −k·sat(s/Φ): the same
+    surface as the iPDSMC, with a constant-rate reaching law. An unmodelled acceleration d (e.g.
+    a wheel-torque disturbance) gives ṡ = d − k·sat(s/Φ): sliding holds while |d| < k.
+
+    Args:
+        model: The model the law is designed on (default: the nominal Table 3 robot).
+        lam: Surface slope λ [1/s] > 0 (as the iPDSMC: 3).
+        k: Switching gain [m/s², m/s², rad/s²] > 0 (default 0.8, the iPDSMC's k1 = k2).
+        boundary_layer: Φ >= 0; 0 is the discontinuous classical law (the default), Φ > 0 replaces
+            sign(s) by the saturation s/Φ inside |s| < Φ.
+        dt: Sample time [s]. max_torque: Output limit per wheel [N·m].
+
+    Components: ``u_eq`` (q̈_ref + λ ė), ``u_switch`` (k·sat(s/Φ)), ``u`` = q̈_c, ``s`` (N, 3), ``tau``.
+    """
+
+    name = "smc"
+
+    def __init__(self, *, model: RobotParams | Sequence[RobotParams] | np.ndarray | None = None,
+                 lam: object = 3.0, k: object = 0.8, boundary_layer: object = 0.0, dt: float = 1e-3,
+                 max_torque: float = 20.0) -> None:
+        self.lam = check_gain("lam", lam)
+        self.k = check_gain("k", k)
+        self.boundary_layer = check_gain("boundary_layer", boundary_layer, low_open=False)
+        super().__init__(model=RobotParams() if model is None else model, dt=dt, max_torque=max_torque)
+
+    @property
+    def gains(self) -> dict[str, object]:
+        return {"lam": self.lam, "k": self.k, "boundary_layer": self.boundary_layer}
+
+    def _control(self, obs: np.ndarray) -> np.ndarray:
+        o = unpack(obs)
+        e, ed = self.errors(obs)
+        s = ed + self.lam * e
+        phi_b = self.boundary_layer
+        sat = np.where(phi_b > 0, np.clip(s / np.where(phi_b > 0, phi_b, 1.0), -1.0, 1.0), np.sign(s))
+        u_eq = o.qdd_ref + self.lam * ed
+        u_sw = self.k * sat
+        u = u_eq + u_sw
+        self.components = {"u_eq": u_eq, "u_switch": u_sw, "u": u, "s": s}
+        return self.inverse(o.q, o.qd, u)
+
+
+class ComputedTorque(_ModelBased):
+    """Computed torque with PD on the error: τ = inverse dynamics of q̈_ref + Kd ė + Kp e.
+
+    With the true model, the error obeys ë + Kd ė + Kp e = 0 up to the torque hold over a period:
+    the behaviour an iPD with the same Kp, Kd approaches as its observer becomes perfect.
+
+    Args:
+        model: The true plant: a :class:`RobotParams`, a sequence of them or packed rows (N, N_PARAMS),
+            one per robot (e.g. the vector env's ``true_params`` after reset). Default: Table 3.
+        kp: Position gain [1/s²] > 0 (default 9). kd: Velocity gain [1/s] > 0 (default 6).
+        dt: Sample time [s]. max_torque: Output limit per wheel [N·m].
+
+    Components: ``u`` = commanded q̈ (N, 3), ``tau`` (N, 4).
+    """
+
+    name = "computed_torque"
+
+    def __init__(self, *, model: RobotParams | Sequence[RobotParams] | np.ndarray | None = None,
+                 kp: object = 9.0, kd: object = 6.0, dt: float = 1e-3, max_torque: float = 20.0) -> None:
+        self.kp = check_gain("kp", kp)
+        self.kd = check_gain("kd", kd)
+        super().__init__(model=RobotParams() if model is None else model, dt=dt, max_torque=max_torque)
+
+    @property
+    def gains(self) -> dict[str, object]:
+        return {"kp": self.kp, "kd": self.kd}
+
+    def _control(self, obs: np.ndarray) -> np.ndarray:
+        o = unpack(obs)
+        e, ed = self.errors(obs)
+        u = o.qdd_ref + self.kd * ed + self.kp * e
+        self.components = {"u": u}
+        return self.inverse(o.q, o.qd, u)

@@ -1,0 +1,198 @@
+"""Linear extended state observer (LESO) of eqs. 25-36, discretised for a fixed sample time.
+
+Per axis, the ultra-local model q̈ = F + α u is written as x1 = q̇, x2 = F (eq. 25):
+ẋ1 = x2 + α u, ẋ2 = f (eq. 28). The continuous LESO (eq. 29) has the error polynomial
+p² + β1 p + β2 with β1 = 2ω0, β2 = ω0² (eq. 34), a double pole at −ω0.
+
+Discretisation (``method="exact"``, the default): the controller holds u over each period h, and
+x1 is measured at the sampling instants, so the model part is discretised exactly (zero-order hold:
+x1⁺ = x1 + h (x2 + α u), x2⁺ = x2) and the observer is run as a *current* estimator — predict over
+the last period with the control that was actually applied, then correct with the newest
+measurement:
+
+    x̄1 = x̂1 + h (F̂ + α u_prev),   F̄ = F̂,
+    x̂1 = x̄1 + l1 (y − x̄1),        F̂ = F̄ + l2 (y − x̄1),
+
+with l1 = 1 − z², l2 = (1 − z)²/h and z = exp(−ω0 h). The estimation error then obeys
+ẽ_k = (I − L C) Φ ẽ_{k−1} (+ the change of F over the period), whose characteristic polynomial is
+exactly (ζ − z)²: the continuous double pole −ω0 mapped by ζ = exp(s h). Because 0 < z < 1 for
+every ω0 h > 0, the discrete observer is stable at any bandwidth and any sample time, and for
+ω0 h → 0 the gains tend to h β1 and h β2 of eq. 34 (Miklosovic, Radke & Gao, 2006, "Discrete
+implementation and generalization of the extended state observer").
+
+``method="euler"`` is the textbook forward-Euler discretisation of eq. 29 (one step behind: it
+corrects with the previous measurement). Its error poles are the double root 1 − ω0 h, so it is
+stable only for ω0 h < 2 and rings for ω0 h > 1; it is kept for comparisons of sample time.
+
+Constant F is estimated without steady-state error by both; a slowly varying F lags by about
+2/ω0 (eq. 35), within the bound of eq. 36 (:func:`estimation_error_bound`).
+
+This module holds no physics of the plant: model-free controllers import it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["LESO", "METHODS", "estimation_error_bound", "leso_gains"]
+
+METHODS = ("exact", "euler")
+
+
+def leso_gains(omega0: np.ndarray | float, dt: float, method: str = "exact") -> tuple[np.ndarray, np.ndarray]:
+    """Correction gains (l1, l2) of the discrete LESO.
+
+    Args:
+        omega0: Observer bandwidth ω0 [rad/s], any shape.
+        dt: Sample time h [s].
+        method: ``"exact"`` (poles at exp(−ω0 h)) or ``"euler"`` (h β1, h β2 of eq. 34).
+
+    Returns:
+        l1 (dimensionless) and l2 [1/s], each of the shape of ``omega0``.
+    """
+    w = np.asarray(omega0, dtype=np.float64)
+    if method == "exact":
+        z = np.exp(-w * dt)
+        return 1.0 - z * z, (1.0 - z) ** 2 / dt
+    if method == "euler":
+        return 2.0 * w * dt, w * w * dt
+    raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+
+
+def estimation_error_bound(omega0: float, eps1: float, eps2: float) -> tuple[float, float]:
+    """Steady-state bounds of eq. 36 on the estimation errors of q̇ and of F.
+
+    Args:
+        omega0: Bandwidth ω0 [rad/s].
+        eps1: Bound ε1 on |Ḟ| (eq. 26).
+        eps2: Bound ε2 on |F̈| (eq. 27).
+
+    Returns:
+        (ε1/ω0², (2 ω0 ε1 + ε2)/ω0²): bounds on |q̇ − q̇̂| and |F − F̂|.
+    """
+    return eps1 / omega0**2, (2.0 * omega0 * eps1 + eps2) / omega0**2
+
+
+class LESO:
+    """A batch of linear extended state observers, one per axis and robot (eq. 29, discretised).
+
+    Call :meth:`update` once per sample with the newest measured velocity and the control that
+    was applied over the period that just ended. The first call after a reset only initialises
+    (x̂1 = y, F̂ = 0): there is no applied control to predict with yet.
+
+    Args:
+        omega0: Bandwidth ω0 [rad/s] > 0: a scalar, one per axis (width,), or one per robot and
+            axis (N, width).
+        alpha: The ultra-local model's α (≠ 0), same shapes as ``omega0``.
+        dt: Sample time h [s] > 0.
+        width: Number of axes (3: x, y, φ).
+        method: ``"exact"`` or ``"euler"`` (see the module docstring); ``"euler"`` needs ω0 h < 2.
+    """
+
+    def __init__(self, *, omega0: np.ndarray | float, alpha: np.ndarray | float, dt: float, width: int = 3,
+                 method: str = "exact") -> None:
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a finite sample time > 0 s, got {dt!r}")
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        w = np.asarray(omega0, dtype=np.float64)
+        a = np.asarray(alpha, dtype=np.float64)
+        if not (np.all(np.isfinite(w)) and np.all(w > 0)):
+            raise ValueError(f"omega0 must be finite and > 0 rad/s, got {w.tolist()}")
+        if not (np.all(np.isfinite(a)) and np.all(a != 0)):
+            raise ValueError(f"alpha must be finite and non-zero, got {a.tolist()}")
+        if method == "euler" and np.any(w * dt >= 2.0):
+            raise ValueError(f"method 'euler' is unstable for omega0·dt >= 2; got omega0 up to {w.max()} rad/s "
+                             f"at dt = {dt} s (valid: omega0 < {2.0 / dt} rad/s, or method 'exact')")
+        self.dt = float(dt)
+        self.width = int(width)
+        self.method = method
+        self.omega0 = w
+        self.alpha = a
+        self.l1, self.l2 = leso_gains(w, self.dt, method)
+        self._n: int | None = None
+        self._x1 = self._f = self._y_prev = np.zeros((0, self.width))
+        self._fresh = np.zeros(0, dtype=bool)
+
+    @property
+    def batch_size(self) -> int | None:
+        """Number of robots (None until the first update or ``reset(batch_size)``)."""
+        return self._n
+
+    @property
+    def x1_hat(self) -> np.ndarray:
+        """Estimated velocity q̇̂, shape (N, width)."""
+        return self._x1
+
+    @property
+    def F_hat(self) -> np.ndarray:
+        """Estimated lumped term F̂ (the observer's x̂2), shape (N, width)."""
+        return self._f
+
+    def reset(self, batch_size: int | None = None, *, rows: np.ndarray | None = None) -> None:
+        """Forget the estimates.
+
+        Args:
+            batch_size: Fix the batch size to this (and reset all rows). With neither argument,
+                everything is forgotten and the next :meth:`update` fixes the batch size again.
+            rows: Boolean mask (N,) of the rows to reset; the others keep their estimates.
+        """
+        if rows is not None:
+            mask = np.asarray(rows, dtype=bool)
+            if self._n is None or mask.shape != (self._n,):
+                raise ValueError(f"rows must be a boolean mask of shape ({self._n},), got shape {mask.shape}")
+            self._fresh[mask] = True
+            return
+        if batch_size is None:
+            self._n = None
+            return
+        if int(batch_size) != batch_size or batch_size < 1:
+            raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
+        self._allocate(int(batch_size))
+
+    def _allocate(self, n: int) -> None:
+        for name, g in (("omega0", self.omega0), ("alpha", self.alpha)):
+            if g.ndim == 2 and g.shape[0] != n:
+                raise ValueError(f"{name} has one row per robot ({g.shape[0]}), but the batch has {n} robots")
+        self._n = n
+        self._x1 = np.zeros((n, self.width))
+        self._f = np.zeros((n, self.width))
+        self._y_prev = np.zeros((n, self.width))
+        self._fresh = np.ones(n, dtype=bool)
+
+    def update(self, y: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        """Advance one sample.
+
+        Args:
+            y: Measured velocity x1 = q̇ at this sample, shape (N, width).
+            u_prev: The control applied over the period that just ended (after saturation),
+                shape (N, width).
+
+        Returns:
+            F̂ after this sample, shape (N, width) (a view of the observer's state; copy to keep).
+        """
+        if self._n is None:
+            self._allocate(y.shape[0])
+        if y.shape != (self._n, self.width) or u_prev.shape != y.shape:
+            raise ValueError(f"y and u_prev must have shape ({self._n}, {self.width}), got {y.shape} and "
+                             f"{u_prev.shape}")
+        h, x1, f = self.dt, self._x1, self._f
+        if self.method == "exact":
+            x1_bar = x1 + h * (f + self.alpha * u_prev)
+            innov = y - x1_bar
+            x1_new = x1_bar + self.l1 * innov
+            f_new = f + self.l2 * innov
+        else:
+            innov = self._y_prev - x1
+            x1_new = x1 + h * (f + self.alpha * u_prev) + self.l1 * innov
+            f_new = f + self.l2 * innov
+        fresh = self._fresh
+        if fresh.any():
+            x1_new[fresh] = y[fresh]
+            f_new[fresh] = 0.0
+            fresh[:] = False
+        self._x1, self._f = x1_new, f_new
+        self._y_prev = y.copy()
+        return f_new

@@ -1,0 +1,329 @@
+"""Contracts of the controllers: observer, reaching law, allocation, closed loop, policy interface."""
+
+import math
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from scipy.integrate import quad
+
+import mecanum_env  # noqa: F401  (registers MecanumTrack-v0)
+from baselines import CONTROLLERS, PAPER_GAINS, ControllerPolicy, Geometry, make_policy
+from baselines.allocation import allocate, implied_alpha, unallocate
+from baselines.controllers import IPD, double_power
+from baselines.observer import LESO, estimation_error_bound, leso_gains
+from baselines.rollout import rollout
+from mecanum_env import RobotParams
+from mecanum_env import dynamics as dyn
+
+H = 1e-3
+RNG = np.random.default_rng(7)
+
+
+# -- observer on a test-local double integrator ---------------------------------------------------
+def _run_observer(f_of_t, f_int, *, omega0, alpha=1.2, t_end=3.0, h=H, method="exact"):
+    """x1' = F(t) + α u with u held over each period; x1 sampled exactly. Returns t, F̂, x̂1, F, x1."""
+    n = round(t_end / h)
+    t = np.arange(n + 1) * h
+    u = np.stack([np.sin(1.3 * t), np.cos(0.7 * t), 0.5 * np.ones_like(t)], -1)  # a known, varying control
+    x1 = np.zeros((n + 1, 3))
+    x1[0] = [0.1, -0.2, 0.3]
+    for k in range(n):  # exact: ∫F analytically, α u held
+        x1[k + 1] = x1[k] + (f_int(t[k + 1]) - f_int(t[k])) + h * alpha * u[k]
+    obs = LESO(omega0=omega0, alpha=alpha, dt=h, method=method)
+    f_hat = np.zeros((n + 1, 3))
+    x1_hat = np.zeros((n + 1, 3))
+    for k in range(n + 1):
+        f_hat[k] = obs.update(x1[k][None], (u[k - 1] if k else np.zeros(3))[None])[0]
+        x1_hat[k] = obs.x1_hat[0]
+    return t, f_hat, x1_hat, np.array([f_of_t(tk) for tk in t]), x1
+
+
+def test_discrete_observer_poles_are_the_continuous_double_pole_mapped():
+    for omega0, h in ((100.0, 1e-3), (50.0, 1e-3), (500.0, 1e-2)):
+        l1, l2 = leso_gains(omega0, h)
+        phi = np.array([[1.0, h], [0.0, 1.0]])
+        a_err = (np.eye(2) - np.array([[l1], [l2]]) @ np.array([[1.0, 0.0]])) @ phi
+        np.testing.assert_allclose(np.linalg.eigvals(a_err), [math.exp(-omega0 * h)] * 2, rtol=1e-6)
+    # small ω0 h: the gains are h·β1, h·β2 of eq. 34
+    l1, l2 = leso_gains(100.0, 1e-6)
+    np.testing.assert_allclose([l1 / 1e-6, l2 / 1e-6], [200.0, 1e4], rtol=1e-3)
+
+
+@pytest.mark.parametrize("omega0", [50.0, 100.0])
+def test_observer_converges_to_a_constant_lumped_term(omega0):
+    f0 = np.array([0.7, -0.3, 2.0])
+    t, f_hat, x1_hat, f, x1 = _run_observer(lambda _t: f0, lambda tt: f0 * tt, omega0=omega0, t_end=1.0)
+    # eq. 35 with f = 0: no steady-state error; the double pole gives (1 + ω0 t) e^{-ω0 t} decay
+    late = t > 0.5
+    np.testing.assert_allclose(f_hat[late], f[late], atol=1e-9)
+    np.testing.assert_allclose(x1_hat[late], x1[late], atol=1e-9)
+    k = round(10.0 / omega0 / H)
+    bound = 1.05 * (1 + omega0 * t[k] + (omega0 * t[k]) ** 2) * math.exp(-omega0 * t[k]) * np.abs(f0)
+    assert np.all(np.abs(f_hat[k] - f0) <= bound)
+
+
+@pytest.mark.parametrize("omega0,w", [(50.0, 5.0), (100.0, 5.0), (100.0, 2.0)])
+def test_observer_tracks_a_sinusoidal_lumped_term_within_eq36(omega0, w):
+    amp = np.array([1.0, 0.5, 2.0])
+    t, f_hat, x1_hat, f, x1 = _run_observer(lambda tt: amp * np.sin(w * tt), lambda tt: amp * (1 - np.cos(w * tt)) / w,
+                                            omega0=omega0, t_end=4.0 * 2 * math.pi / w)
+    late = t > t[-1] / 2
+    err_f = np.abs(f_hat[late] - f[late]).max(axis=0)
+    err_x = np.abs(x1_hat[late] - x1[late]).max(axis=0)
+    bx, bf = estimation_error_bound(omega0, amp * w, amp * w**2)
+    assert np.all(err_f <= bf), (err_f, bf)
+    assert np.all(err_x <= bx), (err_x, bx)
+    # and it is the continuous observer's steady state |s (s + 2ω0)/(s + ω0)²| at s = jw, to 5 %
+    s = 1j * w
+    expected = amp * abs(s * (s + 2 * omega0) / (s + omega0) ** 2)
+    np.testing.assert_allclose(err_f, expected, rtol=0.05)
+
+
+def test_euler_observer_needs_omega0_dt_below_two_while_exact_does_not():
+    with pytest.raises(ValueError, match="omega0"):
+        LESO(omega0=250.0, alpha=1.0, dt=1e-2, method="euler")
+    f0 = np.array([0.4, 0.4, 0.4])
+    _, f_hat, *_ = _run_observer(lambda _t: f0, lambda tt: f0 * tt, omega0=250.0, h=1e-2, t_end=2.0)
+    np.testing.assert_allclose(f_hat[-1], f0, atol=1e-9)
+    _, f_hat, *_ = _run_observer(lambda _t: f0, lambda tt: f0 * tt, omega0=150.0, h=1e-2, t_end=2.0, method="euler")
+    np.testing.assert_allclose(f_hat[-1], f0, atol=1e-6)
+
+
+# -- reaching law ---------------------------------------------------------------------------------
+def test_double_power_reaching_law_reaches_the_band_in_fixed_time():
+    k1, k2, gamma, beta, d_max = 0.8, 0.8, 2.0, 0.6, 0.2
+    s_min = (d_max / k2) ** (1 / beta)  # eq. 55: the band the disturbance leaves
+    band = 1.2 * s_min
+    # reaching-time bound: |s| > 1 under k1 s^γ − d, then |s| in (band, 1) under k2 s^β − d
+    t1 = quad(lambda s: 1 / (k1 * s**gamma - d_max), 1, np.inf)[0]
+    t2 = quad(lambda s: 1 / (k2 * s**beta - d_max), band, 1)[0]
+    t_bound = t1 + t2
+    s0 = np.array([-1e3, -20.0, -1.0, -0.5, 0.3, 2.0, 50.0, 1e3])
+    h = 1e-4
+    n = round(1.5 * t_bound / h)
+    s = s0.copy()
+    reached = np.full(s0.shape, np.inf)
+    inside_after = np.ones(s0.shape, dtype=bool)
+    for k in range(n):
+        t = k * h
+        s = s + h * (d_max * math.sin(3.0 * t) - double_power(s, k1, k2, gamma, beta))
+        now = np.abs(s) <= band
+        first = now & ~np.isfinite(reached)
+        reached[first] = t + h
+        inside_after &= now | ~np.isfinite(reached)
+    assert np.all(reached <= t_bound), (reached, t_bound)
+    assert np.all(inside_after)
+    # fixed time: the reaching time hardly depends on |s0| (a linear law would need ln(|s0|/band)/k)
+    assert reached.max() < 2.0 * reached[np.abs(s0) == 2.0].max()
+    assert math.log(1e3 / band) / k2 > 2 * t_bound
+
+
+# -- allocation -------------------------------------------------------------------------------------
+def test_allocation_is_zeta_and_unallocate_is_its_left_inverse():
+    g, p = Geometry(), RobotParams()
+    u = RNG.normal(size=(20, 3))
+    phi = RNG.uniform(-4, 4, size=20)
+    tau = allocate(u, phi, g)
+    np.testing.assert_allclose(tau, np.einsum("nij,nj->ni", dyn.zeta(phi, p), u), atol=1e-12)
+    np.testing.assert_allclose(tau, np.einsum("nij,nj->ni", g.zeta(phi), u), atol=1e-12)
+    np.testing.assert_allclose(unallocate(tau, phi, g), u, atol=1e-12)
+
+
+def test_implied_alpha_matches_the_plant_and_is_what_docs_report():
+    p = RobotParams().replace(viscous_friction=0.0, coulomb_friction=0.0)
+    g = Geometry()
+    alpha = implied_alpha(g, mass=p.mass, yaw_inertia=p.yaw_inertia, wheel_inertia=p.wheel_inertia)
+    phi = 0.4
+    for axis in range(3):
+        u = np.zeros(3)
+        u[axis] = 1.0
+        qdd = dyn.accel(np.array([0.0, 0.0, phi]), np.zeros(3), allocate(u, np.array(phi), g), p)
+        np.testing.assert_allclose(qdd, alpha * u, atol=1e-12)
+    np.testing.assert_allclose(alpha, [4 / (0.075 * 44), 4 / (0.075 * 44), 1.44 / (0.075 * 7.44)], rtol=1e-12)
+
+
+# -- the policy contract over all controllers ------------------------------------------------------
+def _random_obs(n, scale=1.0, rng=RNG):
+    obs = rng.normal(scale=scale, size=(n, 19)).astype(np.float32)
+    obs[:, 15:19] = rng.uniform(-20, 20, size=(n, 4))
+    return obs
+
+
+def _sequence(n, steps=6, rng=None):
+    rng = np.random.default_rng(3) if rng is None else rng
+    return [_random_obs(n, rng=rng) for _ in range(steps)]
+
+
+def test_paper_gains_follow_table_3():
+    assert PAPER_GAINS["ipdsmc"]["lam"] == 3 and PAPER_GAINS["smc"]["lam"] == 3
+    assert PAPER_GAINS["ipdsmc"]["k1"] == PAPER_GAINS["ipdsmc"]["k2"] == 0.8
+    assert PAPER_GAINS["ipdsmc"]["beta"] == 0.6 and PAPER_GAINS["ipdsmc"]["gamma"] > 1
+    for name in ("ipd", "ipdsmc"):
+        assert PAPER_GAINS[name]["alpha"] == 1.2 and PAPER_GAINS[name]["omega0"] == 100
+    assert set(CONTROLLERS) == set(PAPER_GAINS)
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_output_is_finite_float32_and_within_limits(name):
+    pol = make_policy(name, max_torque=7.5)
+    for obs in _sequence(16) + [_random_obs(16, scale=1e3)]:
+        act, state = pol.predict(obs)
+        assert state is None
+        assert act.shape == (16, 4) and act.dtype == np.float32
+        assert np.all(np.isfinite(act)) and np.all(np.abs(act) <= 7.5)
+    np.testing.assert_array_equal(pol.controller.components["tau"].astype(np.float32), act)
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_deterministic_and_reset_restores(name):
+    seq = _sequence(5)
+    a, b = make_policy(name), make_policy(name)
+    out_a = [a.predict(o)[0] for o in seq]
+    out_b = [b.predict(o, deterministic=False)[0] for o in seq]
+    np.testing.assert_array_equal(np.array(out_a), np.array(out_b))
+    a.reset()
+    np.testing.assert_array_equal(np.array([a.predict(o)[0] for o in seq]), np.array(out_a))
+    # episode_start resets only the flagged rows
+    flags = np.array([False, True, False, False, True])
+    c = make_policy(name)
+    for o in seq[:3]:
+        c.predict(o)
+    fresh = make_policy(name)
+    for k, o in enumerate(seq):
+        got = c.predict(o, episode_start=flags if k == 0 else None)[0]
+        if k == 0:
+            before = got
+        ref = fresh.predict(o)[0]
+        np.testing.assert_array_equal(got[flags], ref[flags])
+    cont = make_policy(name)
+    for o in seq[:3]:
+        cont.predict(o)
+    np.testing.assert_array_equal(before[~flags], cont.predict(seq[0])[0][~flags])
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_single_observation_and_fixed_batch_size(name):
+    pol = make_policy(name)
+    obs = _random_obs(1)[0]
+    act, _ = pol.predict(obs, episode_start=np.array([True]))
+    assert act.shape == (4,)
+    with pytest.raises(ValueError, match="batch size"):
+        pol.predict(_random_obs(3))
+    pol.reset(batch_size=3)
+    assert pol.predict(_random_obs(3))[0].shape == (3, 4)
+    with pytest.raises(ValueError, match="obs"):
+        pol.predict(np.zeros((3, 18), np.float32))
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_components(name):
+    pol = make_policy(name)
+    pol.predict(_random_obs(4))
+    comp = pol.controller.components
+    assert comp["u"].shape == (4, 3) and comp["tau"].shape == (4, 4)
+    if name in ("ipd", "ipdsmc"):
+        assert comp["F_hat"].shape == (4, 3)
+        np.testing.assert_allclose(comp["u_ipd"] + comp["u_switch"], comp["u"], atol=1e-12)
+    if name == "ipd":
+        assert not np.any(comp["u_switch"])
+    if name == "smc":
+        np.testing.assert_allclose(comp["u_eq"] + comp["u_switch"], comp["u"], atol=1e-12)
+
+
+@pytest.mark.parametrize("name,gain,value,match", [
+    ("ipdsmc", "gamma", 1.0, r"gamma.*\(1, inf\)"), ("ipdsmc", "beta", 1.0, r"beta.*\(0, 1\)"),
+    ("ipdsmc", "beta", 0.0, "beta"), ("ipd", "kp", -1.0, r"kp.*\(0, inf\)"), ("ipd", "omega0", math.nan, "omega0"),
+    ("ipdsmc", "k1", [1.0, -1.0, 1.0], "k1"), ("smc", "boundary_layer", -0.1, r"boundary_layer.*\[0, inf\)"),
+    ("computed_torque", "kd", math.inf, "kd"), ("ipd", "alpha", [1.0, 2.0], "alpha"),
+    ("ipd", "lam", 3.0, "unknown parameter.*lam"), ("smc", "omega0", 100.0, "unknown parameter.*omega0"),
+])
+def test_bad_gains_raise_value_error_naming_them(name, gain, value, match):
+    with pytest.raises(ValueError, match=match):
+        make_policy(name, **{gain: value})
+
+
+def test_other_bad_arguments():
+    with pytest.raises(ValueError, match="unknown controller"):
+        make_policy("pid")
+    with pytest.raises(ValueError, match="dt"):
+        make_policy("ipd", dt=0.0)
+    with pytest.raises(ValueError, match="max_torque"):
+        make_policy("smc", max_torque=-1.0)
+    with pytest.raises(ValueError, match="robots"):
+        make_policy("ipd", kp=np.full((3, 3), 9.0), omega0=np.full((2, 3), 100.0))
+    with pytest.raises(ValueError, match="geometry"):
+        make_policy("smc", geometry=Geometry())
+    with pytest.raises(ValueError, match="half_width"):
+        Geometry(half_width=0.0)
+
+
+def test_per_robot_gains_equal_separate_controllers():
+    seq = _sequence(2)
+    both = make_policy("ipdsmc", omega0=np.array([[100.0] * 3, [30.0] * 3]), k2=np.array([[0.8] * 3, [2.0] * 3]))
+    one = make_policy("ipdsmc", omega0=100.0, k2=0.8)
+    two = make_policy("ipdsmc", omega0=30.0, k2=2.0)
+    for o in seq:
+        got = both.predict(o)[0]
+        np.testing.assert_allclose(got[0], one.predict(o[:1])[0][0], rtol=1e-6)
+        np.testing.assert_allclose(got[1], two.predict(o[1:])[0][0], rtol=1e-6)
+
+
+def test_observer_is_fed_the_applied_control():
+    """The LESO gets ζ⁺(φ_prev)·τ_prev from the observation (after any clipping), not its own command."""
+    ctrl = IPD(kp=9.0, kd=6.0, omega0=100.0, alpha=1.2)
+    ref = LESO(omega0=100.0, alpha=1.2, dt=1e-3)
+    obs = _random_obs(2)
+    obs[:, 15:19] = 0.0
+    tau = ctrl(obs)
+    ref.update(obs[:, 3:6].astype(np.float64), np.zeros((2, 3)))
+    obs2 = _random_obs(2)
+    obs2[:, 15:19] = np.clip(tau, -0.5, 0.5)  # what a weaker actuator applied
+    ctrl(obs2)
+    ref.update(obs2[:, 3:6].astype(np.float64),
+               unallocate(obs2[:, 15:19].astype(np.float64), obs[:, 2].astype(np.float64), Geometry()))
+    np.testing.assert_allclose(ctrl.components["F_hat"], ref.F_hat, rtol=1e-12)
+
+
+def test_observer_estimates_the_true_lumped_term_under_saturation():
+    """With a 1.5 N·m actuator the LESO's F̂ still matches q̈ − α u_applied (fed the applied control)."""
+    lim, alpha = 1.5, 1.2
+    r = rollout(make_policy("ipd"), seeds=[0], duration=2.0, dtype=np.float64,
+                env_kwargs={"preset": "ideal", "reference": "circle", "params": RobotParams(max_torque=lim)},
+                options={"initial_state": [0.3, 0.6, 0.3]}, record=("state", "tau", "qdd"))
+    st, tau, qdd = r["state"][:, 0], r["tau"][:, 0], r["qdd"][:, 0]
+    phi_alloc = np.concatenate([[0.3], st[:-1, 2]])
+    f_true = qdd - alpha * unallocate(tau, phi_alloc, Geometry())
+    dev = np.abs(r.components["F_hat"][1:, 0] - f_true[:-1])
+    sat = (np.abs(tau[:-1]) >= lim - 1e-9).any(axis=1)
+    sat[:100] = False
+    assert sat.mean() > 0.3  # the test is about saturated periods
+    # measured: median 0.003; fed the commanded control instead it is about 0.4
+    assert np.all(np.median(dev[sat], axis=0) < 0.02)
+
+
+# -- closed loop on the nominal plant --------------------------------------------------------------
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_each_controller_tracks_the_circle_on_the_nominal_plant(name):
+    r = rollout(make_policy(name), seeds=[0], env_kwargs={"preset": "ideal", "reference": "circle"},
+                duration=8.0)
+    e = np.abs(r["error"][:, 0].astype(np.float64))
+    assert not r.diverged[0]
+    # measured (mm, mrad): start-up peak <= 21, after 4 s <= 1.8 (iPD), 0.9 (iPDSMC), 0.13 (SMC), 0.1 (CT)
+    assert e.max() < 0.03
+    assert e[r.t >= 4.0].max() < 3e-3
+
+
+def test_sb3_evaluate_policy_drives_a_scripted_policy():
+    evaluation = pytest.importorskip("stable_baselines3.common.evaluation")
+    vec_env = pytest.importorskip("stable_baselines3.common.vec_env")
+    env = vec_env.DummyVecEnv([lambda: gym.make("MecanumTrack-v0", preset="ideal", reference="circle", duration=1.0)
+                               for _ in range(2)])
+    pol = make_policy("ipdsmc")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # "not wrapped with a Monitor"
+        mean, _std = evaluation.evaluate_policy(pol, env, n_eval_episodes=2, deterministic=True)
+    # measured −28.8 (the start-up transient, ~20 mm); torque-free the robot would score about −480
+    assert math.isfinite(mean) and -60.0 < mean < 0.0
+    assert isinstance(pol, ControllerPolicy)

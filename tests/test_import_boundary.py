@@ -1,0 +1,112 @@
+"""Model-free means model-free: iPD, iPDSMC, the LESO and the allocation never touch the plant's physics."""
+
+import ast
+import inspect
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+MODEL_FREE = ("baselines/controllers.py", "baselines/observer.py", "baselines/allocation.py")
+ALLOWED_PROJECT = {"mecanum_env.observation", "baselines.controllers", "baselines.observer", "baselines.allocation"}
+ALLOWED_THIRD_PARTY = {"numpy"}
+
+
+def _imports(path: Path, package: str | None = None) -> list[str]:
+    """Every module a file imports, anywhere in it (relative imports resolved), as dotted names."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    if package is None:
+        package = ".".join(path.relative_to(ROOT).with_suffix("").parts[:-1])
+    names = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                parent = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join(parent + ([base] if base else []))
+            # `from pkg import name` may import the submodule pkg.name
+            names += [f"{base}.{a.name}" if base in ("mecanum_env", "baselines") else base for a in node.names]
+        elif isinstance(node, ast.Call) and isinstance(node.func, (ast.Name, ast.Attribute)):
+            fn = node.func.id if isinstance(node.func, ast.Name) else node.func.attr
+            if fn in ("__import__", "import_module"):
+                names.append("<dynamic import>")
+    return names
+
+
+@pytest.mark.parametrize("rel", MODEL_FREE)
+def test_model_free_modules_import_no_physics(rel):
+    bad = []
+    for name in _imports(ROOT / rel):
+        top = name.split(".")[0]
+        if top in ("mecanum_env", "baselines"):
+            if name not in ALLOWED_PROJECT:
+                bad.append(name)
+        elif top in sys.stdlib_module_names and top not in ("importlib",):
+            continue
+        elif top not in ALLOWED_THIRD_PARTY:
+            bad.append(name)
+    assert not bad, f"{rel} imports {bad}; model-free code may import only {sorted(ALLOWED_PROJECT)} and numpy"
+
+
+def test_the_checker_sees_forbidden_imports(tmp_path):
+    """The static check would catch the ways a physics import can be written."""
+    probe = tmp_path / "probe.py"
+    probe.write_text("from mecanum_env import RobotParams\nfrom .model_based import ClassicalSMC\n"
+                     "def f():\n    import mecanum_env.dynamics\n    __import__('x')\n", encoding="utf-8")
+    names = _imports(probe, package="baselines")
+    assert {"mecanum_env.RobotParams", "baselines.model_based", "mecanum_env.dynamics", "<dynamic import>"} <= set(names)
+
+
+_RUNTIME_PROBE = r"""
+import importlib.abc, sys, types
+from pathlib import Path
+root = Path(sys.argv[1])
+# load mecanum_env.observation without mecanum_env/__init__ (which pulls the whole plant in)
+stub = types.ModuleType("mecanum_env")
+stub.__path__ = [str(root / "mecanum_env")]
+sys.modules["mecanum_env"] = stub
+FORBIDDEN = ("mecanum_env.params", "mecanum_env.dynamics", "mecanum_env.integrator", "mecanum_env.core",
+             "mecanum_env.batch", "mecanum_env.scenarios", "mecanum_env.references", "mecanum_env.disturbances",
+             "mecanum_env.env", "mecanum_env.vector_env", "baselines.model_based", "baselines.policies",
+             "gymnasium", "numba")
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name in FORBIDDEN or name.startswith(tuple(f + "." for f in FORBIDDEN)):
+            raise ImportError(f"model-free code imported {name}")
+        return None
+sys.meta_path.insert(0, Block())
+sys.path.insert(0, str(root))
+import numpy as np
+from baselines.controllers import IPD, IPDSMC
+from baselines.observer import LESO
+from baselines.allocation import Geometry
+obs = np.zeros((2, 19)); obs[:, 6:9] = [0.0, 0.6, 0.0]; obs[:, 9:12] = [0.12, 0.0, 0.12]
+for ctrl in (IPD(kp=9, kd=6, omega0=100, alpha=1.2, geometry=Geometry()),
+             IPDSMC(lam=3, k1=0.8, k2=0.8, gamma=2, beta=0.6, omega0=100, alpha=1.2)):
+    for _ in range(3):
+        tau = ctrl(obs)
+    assert np.all(np.isfinite(tau))
+print("ok", sorted(m for m in sys.modules if m.startswith(("mecanum_env", "baselines"))))
+"""
+
+
+def test_model_free_controllers_run_with_the_physics_unimportable():
+    out = subprocess.run([sys.executable, "-c", _RUNTIME_PROBE, str(ROOT)], capture_output=True, text=True,
+                         timeout=120, check=False)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith("ok")
+    assert "mecanum_env.observation" in out.stdout
+
+
+def test_only_the_model_based_controllers_take_a_model():
+    from baselines.controllers import IPD, IPDSMC
+    from baselines.model_based import ClassicalSMC, ComputedTorque
+
+    for cls in (IPD, IPDSMC):
+        assert "model" not in inspect.signature(cls).parameters
+    for cls in (ClassicalSMC, ComputedTorque):
+        assert inspect.signature(cls).parameters["model"].kind is inspect.Parameter.KEYWORD_ONLY
