@@ -54,11 +54,35 @@ class PolicyEntry:
     info: dict[str, Any] = field(default_factory=dict)
 
 
+class _TrueModelPolicy:
+    """The computed-torque reference: rebuilt on each batch with every episode's true parameters."""
+
+    def __init__(self, dt: float, gains: Mapping[str, Any]) -> None:
+        from . import make_policy
+
+        self._make = lambda model: make_policy("computed_torque", dt=dt, model=model, **gains)
+        self._policy = self._make(None)
+
+    @property
+    def controller(self) -> Any:
+        return self._policy.controller
+
+    def bind_env(self, venv: Any) -> None:
+        self._policy = self._make(venv.true_params)
+
+    def predict(self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        return self._policy.predict(observation, state=state, episode_start=episode_start,
+                                    deterministic=deterministic)
+
+
 def _controller_entry(label: str, name: str, gains: Mapping[str, Any], **info: Any) -> PolicyEntry:
     from . import make_policy
 
     def make(dt: float, overrides: Mapping[str, float]) -> Any:
         g = dict(gains)
+        if name == "computed_torque":
+            return _TrueModelPolicy(dt, g)
         if "omega0" in overrides and name in ("ipd", "ipdsmc"):
             g["omega0"] = overrides["omega0"]
         return make_policy(name, dt=dt, **g)
@@ -106,14 +130,19 @@ def sb3_entry(path: Path) -> PolicyEntry:
 def lumped_truth(policy: Any, data: Rollout) -> np.ndarray | None:
     """The true lumped term F = q̈ − α·u_applied of the policy's ultra-local model, (T, N, 3), or None.
 
-    u_applied is the three-axis input that the policy's own allocation maps to the applied wheel
-    torques, at the true heading.
+    u_applied = ζ⁺(φ) τ_applied is the three-axis input that the policy's own allocation (its
+    geometry) amounts to, at the true heading; α is the policy's. None for policies without an
+    ultra-local model.
     """
+    from .allocation import unallocate
+
     ctrl = getattr(policy, "controller", None)
-    fn = getattr(ctrl, "lumped_truth", None)
-    if fn is None or "qdd" not in data.data:
+    alpha, geometry = getattr(ctrl, "alpha", None), getattr(ctrl, "geometry", None)
+    if alpha is None or geometry is None or "qdd" not in data.data:
         return None
-    return np.asarray(fn(data["qdd"], data["tau"], data["state"][..., 2]), dtype=np.float64)
+    alpha = np.asarray(alpha, dtype=np.float64)
+    u = unallocate(data["tau"].astype(np.float64), data["state"][..., 2].astype(np.float64), geometry)
+    return data["qdd"].astype(np.float64) - alpha * u
 
 
 @dataclass

@@ -79,3 +79,29 @@ def test_cli_rejects_bad_arguments(capsys):
     with pytest.raises(SystemExit):
         main(["--policies", "nope", "--no-progress"])
     assert "unknown policies" in capsys.readouterr().err
+
+
+def test_computed_torque_knows_each_episodes_true_plant():
+    from mecanum_env import RobotParams
+
+    entry = _entries(["computed torque (true model)"])[0]
+    pol = entry.make(1e-3, {})
+    opts = [dict(SUITES["randomized"][0].options)] * 2
+    data = rollout(pol, seeds=[1, 2], env_options=opts, duration=0.1)
+    inv = pol.controller.inverse
+    assert inv.rows == 2
+    truth = [RobotParams.from_array(row) for row in data.params]
+    assert truth[0] != truth[1] and truth[0] != RobotParams()
+    assert {m for m in inv.models} == set(truth)
+
+
+def test_lumped_truth_matches_the_observer_in_steady_state():
+    from baselines.benchmark import lumped_truth
+
+    pol = make_policy("ipdsmc")
+    data = rollout(pol, seeds=[0], options={"preset": "ideal", "reference": "circle"}, duration=3.0,
+                   record_components=("F_hat",))
+    F = lumped_truth(pol, data)
+    err = np.abs(data.components["F_hat"][1000:, 0] - F[1000:, 0])
+    assert F.shape == data["qdd"].shape
+    assert np.median(err) < 0.05 * np.median(np.abs(F[1000:, :2])) + 1e-3
