@@ -10,7 +10,7 @@ configuration (:class:`Geometry`), never read from the plant. Its left inverse
 u = ζ⁺(φ) τ = R(φ) J⁺ τ recovers the control that a set of applied wheel torques amounts to; the
 observers are fed that, after saturation.
 
-Wheel order of eq. (1): 1 front-right, 2 front-left, 3 rear-left, 4 rear-right; the body's y axis
+Wheel order of eq. (1): 1 rear-right, 2 rear-left, 3 front-left, 4 front-right (docs/model.md §1); the body's y axis
 points forward.
 
 This module holds no physics of the plant: model-free controllers import it.

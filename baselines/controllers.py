@@ -29,14 +29,13 @@ __all__ = ["IPD", "IPDSMC", "Controller", "UltraLocalController", "check_gain", 
 
 
 def check_gain(name: str, value: object, *, low: float = 0.0, high: float = math.inf, low_open: bool = True,
-               high_open: bool = True, per_axis: bool = True) -> np.ndarray:
+               high_open: bool = True) -> np.ndarray:
     """Validate a gain and return it as float64: shape (3,) or, per robot, (N, 3).
 
     Args:
         name: Parameter name (for the error message).
         value: A number, three per-axis values (x, y, φ), or an (N, 3) array (one row per robot).
         low, high: Valid range. ``low_open``/``high_open``: whether the bounds are excluded.
-        per_axis: Whether shapes (3,) and (N, 3) are allowed (else a scalar only).
 
     Raises:
         ValueError: Not finite, out of range, or of another shape; the message names the range.
@@ -49,9 +48,8 @@ def check_gain(name: str, value: object, *, low: float = 0.0, high: float = math
         raise ValueError(f"{name} must be a number in {rng}, got {value!r}") from None
     if arr.ndim == 0:
         arr = np.full(3, float(arr))
-    elif not per_axis or not (arr.shape == (3,) or (arr.ndim == 2 and arr.shape[1] == 3 and arr.shape[0] >= 1)):
-        shapes = "a scalar, 3 values (x, y, φ) or an (N, 3) array" if per_axis else "a scalar"
-        raise ValueError(f"{name} must be {shapes}, got shape {arr.shape}")
+    elif not (arr.shape == (3,) or (arr.ndim == 2 and arr.shape[1] == 3 and arr.shape[0] >= 1)):
+        raise ValueError(f"{name} must be a scalar, 3 values (x, y, φ) or an (N, 3) array, got shape {arr.shape}")
     ok = np.isfinite(arr) & (arr > low if low_open else arr >= low) & (arr < high if high_open else arr <= high)
     if not np.all(ok):
         raise ValueError(f"{name} must be finite and in {rng}, got {np.asarray(value).tolist()!r}")

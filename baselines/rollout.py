@@ -153,7 +153,7 @@ def rollout(policy: PredictPolicy, *, seeds: Sequence[int], env_kwargs: Mapping[
                                            deterministic=deterministic)
             episode_start[:] = False
             obs, reward, term, trunc, info = env.step(action)
-            rows = alive
+            rows = slice(None) if alive.all() else alive  # a plain copy while no episode has ended
             for key, arr in data.items():
                 if key == "reward":
                     src = reward

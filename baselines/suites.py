@@ -51,10 +51,18 @@ class ScenarioSpec:
         return f"{self.suite}/{self.name}"
 
     def seeds(self, use: str = "benchmark", n: int | None = None) -> list[int]:
-        """The seeds of this scenario for ``use`` (see :data:`SEED_BASE`); ``n`` overrides n_seeds."""
+        """The seeds of this scenario for ``use`` (see :data:`SEED_BASE`).
+
+        ``n`` is the number of episodes asked of a randomised suite (default 32); a scenario that
+        holds a share of its suite (``n_seeds`` < 32) gets the same share of ``n``, at least one.
+        Deterministic scenarios (``n_seeds`` = 1) always run once.
+        """
         if use not in SEED_BASE:
             raise ValueError(f"unknown seed use {use!r}; valid: {list(SEED_BASE)}")
-        count = self.n_seeds if (n is None or self.n_seeds == 1) else int(n)
+        if n is None or self.n_seeds == 1:
+            count = self.n_seeds
+        else:
+            count = max(1, round(int(n) * self.n_seeds / 32))
         return [SEED_BASE[use] + self.seed_offset + i for i in range(count)]
 
 
