@@ -45,8 +45,9 @@ LATE_WINDOW = 5.0
 class PolicyEntry:
     """A row of the benchmark: a label and a factory ``make(dt, overrides) -> policy``.
 
-    ``overrides`` are a scenario's :attr:`~baselines.suites.ScenarioSpec.policy_overrides`;
-    a factory that cannot take them (e.g. ω0 of a policy without an observer) ignores them.
+    ``overrides`` map a gain name to per-robot values (N, 3), from the scenarios'
+    :attr:`~baselines.suites.ScenarioSpec.policy_overrides`; a factory that has no such gain
+    (e.g. ω0 of a policy without an observer) ignores them.
     """
 
     label: str
@@ -83,8 +84,7 @@ def _controller_entry(label: str, name: str, gains: Mapping[str, Any], **info: A
         g = dict(gains)
         if name == "computed_torque":
             return _TrueModelPolicy(dt, g)
-        if "omega0" in overrides and name in ("ipd", "ipdsmc"):
-            g["omega0"] = overrides["omega0"]
+        g.update({k: v for k, v in overrides.items() if k in g})
         return make_policy(name, dt=dt, **g)
 
     return PolicyEntry(label, make, dict(info, controller=name, gains=dict(gains)))
@@ -145,19 +145,23 @@ def lumped_truth(policy: Any, data: Rollout) -> np.ndarray | None:
     return data["qdd"].astype(np.float64) - alpha * u
 
 
-@dataclass
-class _Group:
-    overrides: tuple[tuple[str, float], ...]
-    episodes: list[tuple[ScenarioSpec, int]]
+def _episodes(specs: Iterable[ScenarioSpec], n_seeds: int) -> list[tuple[ScenarioSpec, int]]:
+    return [(spec, s) for spec in specs for s in spec.seeds("benchmark", n_seeds)]
 
 
-def _groups(specs: Iterable[ScenarioSpec], n_seeds: int) -> list[_Group]:
-    groups: dict[tuple[tuple[str, float], ...], _Group] = {}
-    for spec in specs:
-        key = tuple(sorted(spec.policy_overrides.items()))
-        g = groups.setdefault(key, _Group(key, []))
-        g.episodes.extend((spec, s) for s in spec.seeds("benchmark", n_seeds))
-    return list(groups.values())
+def _per_robot_overrides(episodes: Sequence[tuple[ScenarioSpec, int]], base: Mapping[str, Any]) -> dict[str, Any]:
+    """Scenario overrides as per-robot gains (N, 3): the policy's own value where a scenario sets none."""
+    names = sorted({k for spec, _ in episodes for k in spec.policy_overrides})
+    out: dict[str, Any] = {}
+    for name in names:
+        if name not in base:
+            continue
+        rows = np.tile(np.broadcast_to(np.asarray(base[name], dtype=np.float64), (3,)), (len(episodes), 1))
+        for i, (spec, _) in enumerate(episodes):
+            if name in spec.policy_overrides:
+                rows[i] = spec.policy_overrides[name]
+        out[name] = rows
+    return out
 
 
 def _limit_of(params_row: np.ndarray) -> float:
@@ -169,7 +173,10 @@ def _limit_of(params_row: np.ndarray) -> float:
 def evaluate_policy_on(entry: PolicyEntry, specs: Sequence[ScenarioSpec], *, n_seeds: int, duration: float,
                        dt: float = 1e-3, keep_traces: bool = True,
                        progress: Callable[[int], None] | None = None) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    """Run one policy on every episode of ``specs``; one vector-env batch per set of policy overrides.
+    """Run one policy on every episode of ``specs`` as one batch of the vector env.
+
+    Scenario policy overrides (the paper's ω0 = 50 rad/s) become per-robot gains of the batch;
+    policies without such a gain (RL models, SMC) run unchanged there.
 
     Returns:
         ``(rows, traces)``: one metrics row per episode, and the first episode of each scenario
@@ -177,35 +184,35 @@ def evaluate_policy_on(entry: PolicyEntry, specs: Sequence[ScenarioSpec], *, n_s
     """
     rows: list[dict[str, Any]] = []
     traces: dict[str, Any] = {}
-    for group in _groups(specs, n_seeds):
-        policy = entry.make(dt, dict(group.overrides))
-        seeds = [s for _, s in group.episodes]
-        env_opts = [dict(spec.options) for spec, _ in group.episodes]
-        data = rollout(policy, seeds=seeds, env_kwargs={"dt": dt}, env_options=env_opts, duration=duration,
-                       record=("state", "error", "tau", "qdd", "q_ref"), record_components=("F_hat",),
-                       progress=progress)
-        F_true = lumped_truth(policy, data)
-        F_hat = data.components.get("F_hat")
-        limits = np.array([_limit_of(row) for row in data.params])
-        m = M.episode_metrics(data["error"], data["tau"], dt=data.dt, limit=limits, late_window=LATE_WINDOW,
-                              length=data.length, diverged=data.diverged,
-                              F_hat=F_hat if F_true is not None and F_hat is not None else None,
-                              F_true=F_true if F_true is not None and F_hat is not None else None)
-        seen: set[str] = set()
-        for i, (spec, seed) in enumerate(group.episodes):
-            row = {"policy": entry.label, "suite": spec.suite, "scenario": spec.name, "seed": seed,
-                   "reference": data.reference_names[i]}
-            row.update({k: (bool(v[i]) if v.dtype == bool else float(v[i])) for k, v in m.items()})
-            rows.append(row)
-            if keep_traces and spec.key not in seen:
-                seen.add(spec.key)
-                n = int(data.length[i])
-                traces[spec.key] = {
-                    "t": data.t[:n], "state": data["state"][:n, i], "q_ref": data["q_ref"][:n, i],
-                    "error": data["error"][:n, i], "tau": data["tau"][:n, i], "limit": limits[i],
-                    "F_hat": None if F_hat is None else F_hat[:n, i],
-                    "F_true": None if F_true is None else F_true[:n, i],
-                }
+    episodes = _episodes(specs, n_seeds)
+    policy = entry.make(dt, _per_robot_overrides(episodes, entry.info.get("gains", {})))
+    seeds = [s for _, s in episodes]
+    env_opts = [dict(spec.options) for spec, _ in episodes]
+    data = rollout(policy, seeds=seeds, env_kwargs={"dt": dt}, env_options=env_opts, duration=duration,
+                   record=("state", "error", "tau", "qdd", "q_ref"), record_components=("F_hat",),
+                   progress=progress)
+    F_true = lumped_truth(policy, data)
+    F_hat = data.components.get("F_hat")
+    limits = np.array([_limit_of(row) for row in data.params])
+    m = M.episode_metrics(data["error"], data["tau"], dt=data.dt, limit=limits, late_window=LATE_WINDOW,
+                          length=data.length, diverged=data.diverged,
+                          F_hat=F_hat if F_true is not None and F_hat is not None else None,
+                          F_true=F_true if F_true is not None and F_hat is not None else None)
+    seen: set[str] = set()
+    for i, (spec, seed) in enumerate(episodes):
+        row = {"policy": entry.label, "suite": spec.suite, "scenario": spec.name, "seed": seed,
+               "reference": data.reference_names[i]}
+        row.update({k: (bool(v[i]) if v.dtype == bool else float(v[i])) for k, v in m.items()})
+        rows.append(row)
+        if keep_traces and spec.key not in seen:
+            seen.add(spec.key)
+            n = int(data.length[i])
+            traces[spec.key] = {
+                "t": data.t[:n], "state": data["state"][:n, i], "q_ref": data["q_ref"][:n, i],
+                "error": data["error"][:n, i], "tau": data["tau"][:n, i], "limit": limits[i],
+                "F_hat": None if F_hat is None else F_hat[:n, i],
+                "F_true": None if F_true is None else F_true[:n, i],
+            }
     return rows, traces
 
 
@@ -391,49 +398,87 @@ def run_sweeps(entries: Sequence[PolicyEntry], *, n_seeds: int, duration: float,
 
 # ------------------------------------------------------------------------------------------- driver
 
+_JOB_STATE: dict[str, Any] = {}
+
+
+def _run_job(index: int) -> tuple[int, list[dict[str, Any]], dict[str, Any], float]:
+    s = _JOB_STATE
+    t0 = time.perf_counter()
+    rows, traces = evaluate_policy_on(s["entries"][index], s["specs"], n_seeds=s["n_seeds"], duration=s["duration"])
+    return index, rows, traces, time.perf_counter() - t0
+
+
 def run_benchmark(entries: Sequence[PolicyEntry], *, suites: Sequence[str], n_seeds: int, duration: float,
-                  out: Path, plots: bool = True, show_progress: bool = True) -> tuple[list[dict[str, Any]], str]:
-    """Evaluate every entry on every suite; write the CSV, the Markdown table and the plots."""
+                  out: Path, plots: bool = True, show_progress: bool = True,
+                  jobs: int = 1) -> tuple[list[dict[str, Any]], str]:
+    """Evaluate every entry on every suite; write the CSV, the Markdown table and the plots.
+
+    Args:
+        entries: The policies.
+        suites: Suite names (see :data:`baselines.suites.SUITES`).
+        n_seeds: Episodes per randomised suite.
+        duration: Episode length [s].
+        out: Output folder (created).
+        plots: Write the PNG plots.
+        show_progress: A progress bar on stderr (steps with one job, policies with several).
+        jobs: Worker processes, one policy each at a time (each single-threaded); results do not
+            depend on it.
+    """
     specs = suite_specs(suites)
-    total_steps = 0
-    for g in _groups(specs, n_seeds):
-        total_steps += int(round(duration / 1e-3))
+    per_entry_steps = int(round(duration / 1e-3))
     bar = None
     if show_progress:
         try:
             from tqdm import tqdm
 
-            bar = tqdm(total=total_steps * len(entries), unit="step", desc="benchmark", file=sys.stderr,
-                       mininterval=1.0)
+            bar = tqdm(total=per_entry_steps * len(entries) if jobs == 1 else len(entries),
+                       unit="step" if jobs == 1 else "policy", desc="benchmark", file=sys.stderr, mininterval=1.0)
         except ImportError:
             bar = None
-    rows: list[dict[str, Any]] = []
-    traces: dict[str, dict[str, Any]] = {}
+    results: list[tuple[list[dict[str, Any]], dict[str, Any]] | None] = [None] * len(entries)
     t0 = time.perf_counter()
-    robot_seconds = 0.0
-    for entry in entries:
-        if bar is not None:
-            bar.set_postfix_str(entry.label)
-        last = [0]
-
-        def tick(k: int, last: list[int] = last) -> None:
+    if jobs <= 1 or len(entries) <= 1:
+        for i, entry in enumerate(entries):
             if bar is not None:
-                bar.update(k - last[0] if k > last[0] else k)
-                last[0] = k
+                bar.set_postfix_str(entry.label)
+            last = [0]
 
-        r, tr = evaluate_policy_on(entry, specs, n_seeds=n_seeds, duration=duration, progress=tick)
-        last[0] = 0
-        rows.extend(r)
-        robot_seconds += sum(x["duration"] for x in r)
-        for key, trace in tr.items():
-            traces.setdefault(key, {})[entry.label] = trace
+            def tick(k: int, last: list[int] = last) -> None:
+                if bar is not None:
+                    bar.update(k - last[0] if k > last[0] else k)
+                    last[0] = k
+
+            results[i] = evaluate_policy_on(entry, specs, n_seeds=n_seeds, duration=duration, progress=tick)
+    else:
+        import multiprocessing as mp
+
+        _JOB_STATE.update(entries=list(entries), specs=specs, n_seeds=n_seeds, duration=duration)
+        # fork: the workers inherit the policy factories (closures) and the compiled kernels' cache
+        with mp.get_context("fork").Pool(min(jobs, len(entries))) as pool:
+            for i, rows_i, traces_i, _ in pool.imap_unordered(_run_job, range(len(entries))):
+                results[i] = (rows_i, traces_i)
+                if bar is not None:
+                    bar.set_postfix_str(entries[i].label)
+                    bar.update(1)
+        _JOB_STATE.clear()
     if bar is not None:
         bar.close()
     wall = time.perf_counter() - t0
+    rows: list[dict[str, Any]] = []
+    traces: dict[str, dict[str, Any]] = {}
+    for entry, res in zip(entries, results):
+        assert res is not None
+        rows.extend(res[0])
+        for key, trace in res[1].items():
+            traces.setdefault(key, {})[entry.label] = trace
+    robot_seconds = sum(x["duration"] for x in rows)
     labels = [e.label for e in entries]
-    meta = {"command": "mecanum-bench " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("bench") else "run_benchmark()",
-            "episodes": f"{len(rows)} ({len(entries)} policies)", "episode length": f"{duration:g} s at 1 kHz",
-            "wall time": f"{wall:.1f} s", "simulated robot-seconds per wall-second": f"{robot_seconds / wall:,.0f}"}
+    meta = {"command": " ".join(["mecanum-bench"] + list(sys.argv[1:])) if Path(sys.argv[0]).name in
+            ("mecanum-bench", "benchmark.py", "-m") else "baselines.benchmark.run_benchmark()",
+            "episodes": f"{len(rows)} ({len(entries)} policies × {len(rows) // max(1, len(entries))})",
+            "episode length": f"{duration:g} s at a 1 kHz control rate",
+            "wall time": f"{wall:.1f} s with {jobs} worker process(es)",
+            "simulated robot-seconds per wall-second": f"{robot_seconds / wall:,.0f}"}
     text = make_table(rows, policies=labels, suites=suites, meta=meta)
     out.mkdir(parents=True, exist_ok=True)
     write_csv(rows, out / "benchmark.csv")
@@ -454,7 +499,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--policies", nargs="+", default=None,
                     help="labels or controller names to run (default: all available)")
     ap.add_argument("--suites", nargs="+", default=list(SUITES), choices=list(SUITES), help="scenario suites")
-    ap.add_argument("--seeds", type=int, default=32, help="episodes per randomised scenario")
+    ap.add_argument("--seeds", type=int, default=32,
+                    help="episodes per randomised suite (split across its scenarios)")
     ap.add_argument("--duration", type=float, default=20.0, help="episode length [s]")
     ap.add_argument("--out", type=Path, default=Path("results"), help="output folder")
     ap.add_argument("--tuned", type=Path, default=TUNED_GAINS_FILE, help="tuned-gains file (skipped if absent)")
@@ -463,10 +509,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     ap.add_argument("--sweep", action="store_true", help="also run the one-factor-at-a-time robustness sweeps")
     ap.add_argument("--sweep-seeds", type=int, default=8, help="episodes per sweep point")
+    ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),
+                    help="worker processes (one policy each; results do not depend on it)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
     if args.seeds < 1:
         ap.error(f"--seeds must be >= 1, got {args.seeds}")
+    if args.jobs < 1:
+        ap.error(f"--jobs must be >= 1, got {args.jobs}")
     if not 0 < args.duration <= 600:
         ap.error(f"--duration must be in (0, 600] s, got {args.duration}")
     models = args.model if args.model is not None else sorted(MODELS_DIR.glob("*.zip")) if MODELS_DIR.is_dir() else []
@@ -482,7 +532,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             ap.error(f"unknown policies {sorted(missing)}; available: {[e.label for e in entries]}")
         entries = chosen
     rows, text = run_benchmark(entries, suites=args.suites, n_seeds=args.seeds, duration=args.duration,
-                               out=args.out, plots=not args.no_plots, show_progress=not args.no_progress)
+                               out=args.out, plots=not args.no_plots, show_progress=not args.no_progress,
+                               jobs=args.jobs)
     print(text)
     if args.sweep:
         run_sweeps(entries, n_seeds=args.sweep_seeds, duration=args.duration, out=args.out)

@@ -54,9 +54,20 @@ def test_run_benchmark_writes_rows_table_and_plots(tmp_path):
     assert r["rmse_pos"] == pytest.approx(float(m["rmse_pos"][0]), rel=1e-5)
 
 
-def test_omega0_override_reaches_the_observer():
+def test_omega0_override_becomes_a_per_robot_gain():
+    from baselines.benchmark import evaluate_policy_on
+    from baselines.suites import ScenarioSpec
+
+    specs = [ScenarioSpec("t", "w100", {"reference": "circle"}, n_seeds=1),
+             ScenarioSpec("t", "w50", {"reference": "circle"}, n_seeds=1, policy_overrides={"omega0": 50.0})]
     entry = _entries(["iPDSMC (paper)"])[0]
-    assert np.all(np.asarray(entry.make(1e-3, {"omega0": 50.0}).controller.gains["omega0"]) == 50.0)
+    pol = entry.make(1e-3, {"omega0": np.array([[100.0] * 3, [50.0] * 3])})
+    np.testing.assert_array_equal(pol.controller.gains["omega0"][:, 0], [100.0, 50.0])
+    rows, _ = evaluate_policy_on(entry, specs, n_seeds=1, duration=2.0)
+    alone = rollout(make_policy("ipdsmc", omega0=50.0), seeds=[0], options={"reference": "circle"}, duration=2.0)
+    m = M.episode_metrics(alone["error"], alone["tau"], dt=alone.dt, limit=20.0, late_window=5.0, length=alone.length)
+    assert rows[1]["rmse_pos"] == pytest.approx(float(m["rmse_pos"][0]), rel=1e-6)
+    assert rows[0]["rmse_pos"] != pytest.approx(rows[1]["rmse_pos"], rel=1e-3)
 
 
 def test_table_paired_differences_and_win_rates():
