@@ -373,7 +373,7 @@ def run_sweeps(entries: Sequence[PolicyEntry], *, n_seeds: int, duration: float,
         label, values, fn = table[fname]
         for v in values:
             cfg = fn(v)
-            spec = ScenarioSpec("sweep", f"{fname}={v:g}", cfg["options"], n_seeds=n_seeds, seed_offset=9000,
+            spec = ScenarioSpec("sweep", f"{fname}={v:g}", cfg["options"], seed_offset=9000,
                                 policy_overrides=cfg.get("overrides", {}))
             for entry in entries:
                 r, _ = evaluate_policy_on(entry, [spec], n_seeds=n_seeds, duration=duration,

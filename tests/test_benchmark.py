@@ -116,3 +116,13 @@ def test_lumped_truth_matches_the_observer_in_steady_state():
     err = np.abs(data.components["F_hat"][1000:, 0] - F[1000:, 0])
     assert F.shape == data["qdd"].shape
     assert np.median(err) < 0.05 * np.median(np.abs(F[1000:, :2])) + 1e-3
+
+
+def test_sweeps_write_rows_and_plots(tmp_path):
+    from baselines.benchmark import run_sweeps, sweep_factors
+
+    rows = run_sweeps(_entries(["iPDSMC (paper)"]), n_seeds=2, duration=0.5, out=tmp_path, factors=["omega0"])
+    values = sweep_factors()["omega0"][1]
+    assert len(rows) == 2 * len(values)
+    assert sorted({r["value"] for r in rows}) == sorted(values)
+    assert (tmp_path / "sweeps.csv").is_file() and (tmp_path / "plots" / "sweep_omega0.png").stat().st_size > 1000
