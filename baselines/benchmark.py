@@ -38,6 +38,9 @@ TUNED_GAINS_FILE = Path(__file__).resolve().parent.parent / "results" / "tuned_g
 #: Where ``mecanum-train`` puts the models the benchmark picks up by default.
 MODELS_DIR = Path(__file__).resolve().parent.parent / "train" / "models"
 REFERENCE_POLICY = "iPDSMC (paper)"
+#: The computed-torque reference: critically damped error dynamics at 10 rad/s on the true plant (its
+#: error is then bounded by the unmodelled disturbance and the sensor noise, not by the model).
+REFERENCE_CT_GAINS = {"kp": 100.0, "kd": 20.0}
 LATE_WINDOW = 5.0
 
 
@@ -98,7 +101,7 @@ def default_policies(*, tuned_file: Path | None = TUNED_GAINS_FILE, models: Sequ
         _controller_entry("iPD (paper)", "ipd", PAPER_GAINS["ipd"]),
         _controller_entry("SMC (paper)", "smc", PAPER_GAINS["smc"]),
         _controller_entry(REFERENCE_POLICY, "ipdsmc", PAPER_GAINS["ipdsmc"]),
-        _controller_entry("computed torque (true model)", "computed_torque", PAPER_GAINS["computed_torque"]),
+        _controller_entry("computed torque (true model)", "computed_torque", REFERENCE_CT_GAINS),
     ]
     if tuned_file is not None and Path(tuned_file).is_file():
         tuned = json.loads(Path(tuned_file).read_text())
