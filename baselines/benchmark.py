@@ -15,8 +15,11 @@ from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import json
 import os
+import pickle
+import shutil
 import sys
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -404,6 +407,31 @@ def run_sweeps(entries: Sequence[PolicyEntry], *, n_seeds: int, duration: float,
 _JOB_STATE: dict[str, Any] = {}
 
 
+def _entry_key(entry: PolicyEntry, suites: Sequence[str], n_seeds: int, duration: float) -> str:
+    """Identifies one policy's results for one benchmark configuration (for resuming)."""
+    desc = json.dumps({"label": entry.label, "info": entry.info, "suites": list(suites), "seeds": n_seeds,
+                       "duration": duration}, sort_keys=True, default=str)
+    return hashlib.sha256(desc.encode()).hexdigest()[:16]
+
+
+def _save_partial(path: Path, result: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    with open(tmp, "wb") as fh:
+        pickle.dump(result, fh)
+    os.replace(tmp, path)
+
+
+def _load_partial(path: Path) -> Any:
+    if not path.is_file():
+        return None
+    try:
+        with open(path, "rb") as fh:
+            return pickle.load(fh)
+    except (OSError, pickle.UnpicklingError, EOFError):
+        return None
+
+
 def _run_job(index: int) -> tuple[int, list[dict[str, Any]], dict[str, Any], float]:
     s = _JOB_STATE
     t0 = time.perf_counter()
@@ -426,6 +454,9 @@ def run_benchmark(entries: Sequence[PolicyEntry], *, suites: Sequence[str], n_se
         show_progress: A progress bar on stderr (steps with one job, policies with several).
         jobs: Worker processes, one policy each at a time (each single-threaded); results do not
             depend on it.
+
+    Each finished policy is saved under ``<out>/.partial/``: an interrupted run (Ctrl-C) resumes
+    from there when rerun with the same arguments; a completed run removes the folder.
     """
     specs = suite_specs(suites)
     per_entry_steps = int(round(duration / 1e-3))
@@ -439,9 +470,17 @@ def run_benchmark(entries: Sequence[PolicyEntry], *, suites: Sequence[str], n_se
         except ImportError:
             bar = None
     results: list[tuple[list[dict[str, Any]], dict[str, Any]] | None] = [None] * len(entries)
+    partial = out / ".partial"
+    keys = [_entry_key(e, suites, n_seeds, duration) for e in entries]
+    for i, key in enumerate(keys):  # an interrupted run left these: resume from them
+        results[i] = _load_partial(partial / f"{key}.pkl")
+        if results[i] is not None and bar is not None:
+            bar.update(per_entry_steps if jobs == 1 else 1)
+    todo = [i for i in range(len(entries)) if results[i] is None]
     t0 = time.perf_counter()
-    if jobs <= 1 or len(entries) <= 1:
-        for i, entry in enumerate(entries):
+    if jobs <= 1 or len(todo) <= 1:
+        for i in todo:
+            entry = entries[i]
             if bar is not None:
                 bar.set_postfix_str(entry.label)
             last = [0]
@@ -452,14 +491,16 @@ def run_benchmark(entries: Sequence[PolicyEntry], *, suites: Sequence[str], n_se
                     last[0] = k
 
             results[i] = evaluate_policy_on(entry, specs, n_seeds=n_seeds, duration=duration, progress=tick)
+            _save_partial(partial / f"{keys[i]}.pkl", results[i])
     else:
         import multiprocessing as mp
 
         _JOB_STATE.update(entries=list(entries), specs=specs, n_seeds=n_seeds, duration=duration)
         # fork: the workers inherit the policy factories (closures) and the compiled kernels' cache
-        with mp.get_context("fork").Pool(min(jobs, len(entries))) as pool:
-            for i, rows_i, traces_i, _ in pool.imap_unordered(_run_job, range(len(entries))):
+        with mp.get_context("fork").Pool(min(jobs, len(todo))) as pool:
+            for i, rows_i, traces_i, _ in pool.imap_unordered(_run_job, todo):
                 results[i] = (rows_i, traces_i)
+                _save_partial(partial / f"{keys[i]}.pkl", results[i])
                 if bar is not None:
                     bar.set_postfix_str(entries[i].label)
                     bar.update(1)
@@ -492,6 +533,7 @@ def run_benchmark(entries: Sequence[PolicyEntry], *, suites: Sequence[str], n_se
         for key, per_policy in traces.items():
             plot_scenario(key, per_policy, out / "plots")
         plot_rmse_box(rows, labels, suites, out / "plots" / "rmse_by_suite.png")
+    shutil.rmtree(partial, ignore_errors=True)
     return rows, text
 
 

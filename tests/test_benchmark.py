@@ -126,3 +126,26 @@ def test_sweeps_write_rows_and_plots(tmp_path):
     assert len(rows) == 2 * len(values)
     assert sorted({r["value"] for r in rows}) == sorted(values)
     assert (tmp_path / "sweeps.csv").is_file() and (tmp_path / "plots" / "sweep_omega0.png").stat().st_size > 1000
+
+
+def test_an_interrupted_benchmark_resumes(tmp_path, monkeypatch):
+    import baselines.benchmark as B
+
+    entries = _entries(["iPD (paper)", "iPDSMC (paper)"])
+    calls = []
+    real = B.evaluate_policy_on
+
+    def flaky(entry, *a, **k):
+        calls.append(entry.label)
+        if entry.label == "iPDSMC (paper)" and calls.count(entry.label) == 1:
+            raise KeyboardInterrupt
+        return real(entry, *a, **k)
+
+    monkeypatch.setattr(B, "evaluate_policy_on", flaky)
+    kw = dict(suites=["paper"], n_seeds=1, duration=0.3, out=tmp_path, plots=False, show_progress=False)
+    with pytest.raises(KeyboardInterrupt):
+        B.run_benchmark(entries, **kw)
+    assert not (tmp_path / "benchmark.csv").exists() and len(list((tmp_path / ".partial").iterdir())) == 1
+    rows, _ = B.run_benchmark(entries, **kw)
+    assert calls == ["iPD (paper)", "iPDSMC (paper)", "iPDSMC (paper)"]  # iPD was not run again
+    assert len(rows) == 2 * len(SUITES["paper"]) and not (tmp_path / ".partial").exists()
