@@ -1,0 +1,8 @@
+"""``python -m tuning``: the same as ``mecanum-tune``."""
+
+import sys
+
+from .cli import main
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,96 @@
+"""PNG plots of a study (Optuna's matplotlib backend, no display needed).
+
+:func:`study_plots` writes, into one folder per study:
+
+- ``history.png``: optimisation history (cost per trial and the running best; log scale, since
+  failed trials cost ≥ 1000); for a multi-objective study, the history of each objective.
+- ``importances.png``: parameter importances (Optuna's default fANOVA evaluator) for the cost.
+- ``slice.png``: the cost against single parameters (ω0 and k2 for the iPDSMC,
+  :data:`tuning.spaces.SLICE_PARAMS`).
+- ``intermediate.png``: the intermediate values the pruner saw (single-objective).
+- ``pareto.png``: the Pareto front of tracking vs. chattering (multi-objective).
+
+A plot that cannot be drawn yet (e.g. importances of a study with fewer than two complete
+trials) is skipped with a warning, not an error.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+
+import optuna
+
+from .spaces import SLICE_PARAMS
+
+__all__ = ["study_plots"]
+
+
+def _target_cost(t: optuna.trial.FrozenTrial) -> float:
+    v = t.user_attrs.get("cost")
+    return float(v) if v is not None else math.nan
+
+
+def study_plots(study: optuna.Study, out_dir: Path, controller: str) -> list[Path]:
+    """Write the study's plots into ``out_dir``; return the files written."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    from optuna.visualization import matplotlib as ovm
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    multi = len(study.directions) > 1
+    names = study.metric_names or ["cost"]
+    written: list[Path] = []
+
+    def save(name: str, draw: Callable[[], object], log_y: bool = False, tight: bool = True) -> None:
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                ax = draw()
+            axes = ax if hasattr(ax, "__len__") else [ax]
+            axes = list(getattr(ax, "flat", axes))
+            fig = axes[0].get_figure()
+            if log_y:
+                for a in axes:
+                    a.set_yscale("log")
+            if tight:  # not for plots with a colorbar axis (slice): tight_layout would overlap them
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    fig.tight_layout()
+            path = out_dir / name
+            fig.savefig(path, dpi=110, bbox_inches="tight")
+            plt.close(fig)
+            written.append(path)
+        except (ValueError, RuntimeError, ZeroDivisionError, IndexError) as exc:
+            warnings.warn(f"skipped {name}: {exc}", stacklevel=2)
+            plt.close("all")
+
+    if multi:
+        for i, name in enumerate(names):
+            save(f"history_{name}.png", lambda i=i, name=name: ovm.plot_optimization_history(
+                study, target=lambda t: t.values[i], target_name=name), log_y=True)
+        save("pareto.png", lambda: ovm.plot_pareto_front(study, target_names=names))
+        save("importances.png", lambda: ovm.plot_param_importances(study, target=_target_cost, target_name="cost"))
+        params = [p for p in SLICE_PARAMS.get(controller, ()) if p in _params(study)]
+        save("slice.png", lambda: ovm.plot_slice(study, params=params or None, target=_target_cost,
+                                                 target_name="cost"), log_y=True, tight=False)
+    else:
+        save("history.png", lambda: ovm.plot_optimization_history(study, target_name="cost"), log_y=True)
+        save("importances.png", lambda: ovm.plot_param_importances(study))
+        params = [p for p in SLICE_PARAMS.get(controller, ()) if p in _params(study)]
+        save("slice.png", lambda: ovm.plot_slice(study, params=params or None, target_name="cost"), log_y=True,
+             tight=False)
+        save("intermediate.png", lambda: ovm.plot_intermediate_values(study), log_y=True)
+    return written
+
+
+def _params(study: optuna.Study) -> set[str]:
+    out: set[str] = set()
+    for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)):
+        out.update(t.params)
+    return out

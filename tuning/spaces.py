@@ -1,0 +1,240 @@
+"""Search spaces of the tuned controllers: one ``suggest`` function per controller.
+
+A suggest function draws a trial's gains from Optuna and returns the *complete* keyword set of
+:func:`baselines.make_policy` (untuned gains at their :data:`baselines.PAPER_GAINS` values); it
+also records derived quantities as trial user attributes. Nothing here runs a simulation:
+:mod:`tuning.objective` evaluates gains, whatever produced them.
+
+The paper's constraints are built into the ranges rather than checked afterwards: every gain is
+strictly positive (its lower bound is > 0), γ ∈ [1.05, 4] (γ > 1), β ∈ [0.05, 0.95] (0 < β < 1).
+Gains that span decades (λ, k1, k2, Kp, Kd, ω0, k, Φ) are drawn on a log scale; the two powers
+γ, β are drawn linearly. Every range contains the paper's value, which each new study evaluates
+first (trial 0, see :func:`paper_params`).
+
+:func:`search_space` returns the distributions (the same source as the suggest functions, by
+running them on a scratch trial) and :func:`space_signature` a JSON form of them, stored with a
+study so that a resumed study with another space is refused (:func:`check_signature`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import optuna
+from optuna.distributions import BaseDistribution, FloatDistribution, distribution_to_json
+
+__all__ = [
+    "CONTROLLERS",
+    "PAPER_GAINS",
+    "SLICE_PARAMS",
+    "SignatureMismatch",
+    "check_signature",
+    "derived",
+    "full_gains",
+    "paper_params",
+    "search_space",
+    "space_signature",
+    "suggest",
+    "suggest_ipd",
+    "suggest_ipdsmc",
+    "suggest_smc",
+]
+
+#: The controllers this package tunes, in the order ``--controller all`` runs them.
+CONTROLLERS: tuple[str, ...] = ("ipdsmc", "ipd", "smc")
+
+#: Parameters of the "slice" plot per controller (cost against each).
+SLICE_PARAMS: dict[str, tuple[str, ...]] = {"ipdsmc": ("omega0", "k2"), "ipd": ("omega0", "kd"),
+                                            "smc": ("lam", "k")}
+
+# The paper's gains (Table 3 + the documented choices of baselines/policies.py), copied here so that
+# building a search space does not import the plant; tests/test_tuning.py checks they agree.
+PAPER_GAINS: dict[str, dict[str, float]] = {
+    "ipd": {"kp": 9.0, "kd": 6.0, "omega0": 100.0, "alpha": 1.2},
+    "smc": {"lam": 3.0, "k": 0.8, "boundary_layer": 0.0},
+    "ipdsmc": {"lam": 3.0, "k1": 0.8, "k2": 0.8, "gamma": 2.0, "beta": 0.6, "omega0": 100.0, "alpha": 1.2},
+}
+
+# LESO bandwidth ω0 [rad/s]: below ~5 rad/s the observer cannot follow the disturbance (0.3-2 Hz in
+# the training scenarios); at 1 kHz sampling, ω0·dt stays <= 0.4 (the exact discretisation is
+# stable for any ω0, but noise amplification grows as ω0²: the cost's chattering term prices it).
+_OMEGA0 = (5.0, 400.0)
+# The ultra-local model's α (optional): the control's gain as the controller assumes it.
+_ALPHA = (0.2, 8.0)
+
+
+def _omega0_alpha(trial: optuna.Trial, tune_alpha: bool) -> dict[str, float]:
+    out = {"omega0": trial.suggest_float("omega0", *_OMEGA0, log=True)}
+    out["alpha"] = trial.suggest_float("alpha", *_ALPHA, log=True) if tune_alpha else PAPER_GAINS["ipd"]["alpha"]
+    return out
+
+
+def suggest_ipdsmc(trial: optuna.Trial, *, tune_alpha: bool = False) -> dict[str, float]:
+    """iPDSMC (eq. 47): λ, k1, k2, γ, β, ω0 (and α with ``tune_alpha``).
+
+    λ [1/s] ∈ [0.3, 30] log: the sliding surface's time constant 1/λ from 3 s down to 33 ms.
+    k1, k2 ∈ [1e-2, 1e3] log: reaching gains (acceleration units), two decades below and three
+    above the paper's 0.8 (a first 200-trial study put k1 at the old bound 100). γ ∈ [1.05, 4] (γ > 1), β ∈ [0.05, 0.95] (0 < β < 1).
+    """
+    gains = {
+        "lam": trial.suggest_float("lam", 0.3, 30.0, log=True),
+        "k1": trial.suggest_float("k1", 1e-2, 1e3, log=True),
+        "k2": trial.suggest_float("k2", 1e-2, 1e3, log=True),
+        "gamma": trial.suggest_float("gamma", 1.05, 4.0),
+        "beta": trial.suggest_float("beta", 0.05, 0.95),
+        **_omega0_alpha(trial, tune_alpha),
+    }
+    _record(trial, derived("ipdsmc", gains))
+    return gains
+
+
+def suggest_ipd(trial: optuna.Trial, *, tune_alpha: bool = False) -> dict[str, float]:
+    """iPD (eq. 21): Kp, Kd, ω0 (and α with ``tune_alpha``).
+
+    Kp [1/s²] ∈ [0.1, 1000] log and Kd [1/s] ∈ [0.1, 100] log: the error dynamics
+    ë + Kd ė + Kp e = F̃ with natural frequency √Kp from 0.3 to 32 rad/s and any damping
+    (recorded as the derived ``omega_n``, ``zeta``).
+    """
+    gains = {
+        "kp": trial.suggest_float("kp", 0.1, 1000.0, log=True),
+        "kd": trial.suggest_float("kd", 0.1, 100.0, log=True),
+        **_omega0_alpha(trial, tune_alpha),
+    }
+    _record(trial, derived("ipd", gains))
+    return gains
+
+
+def suggest_smc(trial: optuna.Trial, *, tune_alpha: bool = False) -> dict[str, float]:
+    """Classical SMC on the nominal model: λ, k and the boundary layer Φ.
+
+    λ [1/s] ∈ [0.3, 30] log (as the iPDSMC); k ∈ [1e-2, 1e2] log (the largest unmodelled
+    acceleration the law rejects); Φ ∈ [1e-4, 10] log: sat(s/Φ) instead of sign(s); Φ = 1e-4 is the
+    discontinuous law in all but name (|s| stays far above it under the sensor noise). The paper's
+    Φ = 0 is outside the log range, so trial 0 (the paper's gains) uses Φ = 1e-4. ``tune_alpha``
+    is ignored (the classical SMC has no α).
+    """
+    del tune_alpha
+    gains = {
+        "lam": trial.suggest_float("lam", 0.3, 30.0, log=True),
+        "k": trial.suggest_float("k", 1e-2, 1e2, log=True),
+        "boundary_layer": trial.suggest_float("boundary_layer", 1e-4, 10.0, log=True),
+    }
+    _record(trial, derived("smc", gains))
+    return gains
+
+
+_SUGGEST: dict[str, Callable[..., dict[str, float]]] = {"ipdsmc": suggest_ipdsmc, "ipd": suggest_ipd,
+                                                        "smc": suggest_smc}
+
+
+def _check_controller(controller: str) -> None:
+    if controller not in _SUGGEST:
+        raise ValueError(f"unknown controller {controller!r}; tunable: {list(CONTROLLERS)}")
+
+
+def suggest(controller: str, trial: optuna.Trial, *, tune_alpha: bool = False) -> dict[str, float]:
+    """The complete gains of ``controller`` for ``trial`` (see the per-controller functions)."""
+    _check_controller(controller)
+    return _SUGGEST[controller](trial, tune_alpha=tune_alpha)
+
+
+def derived(controller: str, gains: Mapping[str, float]) -> dict[str, float]:
+    """Quantities derived from the gains, recorded as trial attributes.
+
+    ipdsmc: the LESO gains β1 = 2ω0, β2 = ω0² (eq. 34), the observer-to-surface bandwidth ratio
+    ω0/λ, and the double-power law's crossover |s| = (k2/k1)^(1/(γ−β)) where the two terms are equal.
+    ipd: ω_n = √Kp, ζ = Kd/(2√Kp), ω0/ω_n, β1, β2. smc: the reaching time bound 1/k of a unit
+    sliding variable and the steady error band Φ/λ inside the boundary layer.
+    """
+    g = {k: float(v) for k, v in gains.items()}
+    if controller == "ipdsmc":
+        return {"leso_beta1": 2 * g["omega0"], "leso_beta2": g["omega0"] ** 2, "omega0_over_lam": g["omega0"] / g["lam"],
+                "s_crossover": (g["k2"] / g["k1"]) ** (1.0 / (g["gamma"] - g["beta"]))}
+    if controller == "ipd":
+        wn = math.sqrt(g["kp"])
+        return {"omega_n": wn, "zeta": g["kd"] / (2 * wn), "omega0_over_omega_n": g["omega0"] / wn,
+                "leso_beta1": 2 * g["omega0"], "leso_beta2": g["omega0"] ** 2}
+    if controller == "smc":
+        return {"reach_time_unit_s": 1.0 / g["k"], "error_band": g["boundary_layer"] / g["lam"]}
+    _check_controller(controller)
+    return {}
+
+
+def _record(trial: optuna.Trial, attrs: Mapping[str, float]) -> None:
+    if isinstance(trial, optuna.Trial):  # FixedTrial has no storage to write to
+        for key, val in attrs.items():
+            trial.set_user_attr(key, float(val))
+
+
+def search_space(controller: str, *, tune_alpha: bool = False) -> dict[str, BaseDistribution]:
+    """The distributions the suggest function of ``controller`` draws from, by parameter name."""
+    _check_controller(controller)
+    rec = _Recorder()
+    suggest(controller, rec, tune_alpha=tune_alpha)  # type: ignore[arg-type]
+    return dict(rec.distributions)
+
+
+class _Recorder:
+    """Stands in for a trial: records the distributions a suggest function asks for."""
+
+    def __init__(self) -> None:
+        self.distributions: dict[str, BaseDistribution] = {}
+
+    def suggest_float(self, name: str, low: float, high: float, *, step: float | None = None,
+                      log: bool = False) -> float:
+        self.distributions[name] = FloatDistribution(low, high, step=step, log=log)
+        return float(low)
+
+
+def space_signature(controller: str, *, tune_alpha: bool = False) -> dict[str, Any]:
+    """JSON-able form of the search space (parameter name → Optuna's distribution JSON)."""
+    return {name: distribution_to_json(d) for name, d in sorted(search_space(controller, tune_alpha=tune_alpha).items())}
+
+
+def paper_params(controller: str, *, tune_alpha: bool = False) -> dict[str, float]:
+    """The paper's gains as the study's parameters (to enqueue as trial 0), clipped into the space."""
+    space = search_space(controller, tune_alpha=tune_alpha)
+    out = {}
+    for name, dist in space.items():
+        val = PAPER_GAINS[controller][name]
+        out[name] = min(max(val, dist.low), dist.high)  # type: ignore[attr-defined]
+    return out
+
+
+def full_gains(controller: str, params: Mapping[str, float]) -> dict[str, float]:
+    """The complete gains of :func:`baselines.make_policy` for a trial's parameters."""
+    _check_controller(controller)
+    gains = dict(PAPER_GAINS[controller])
+    unknown = set(params) - set(gains)
+    if unknown:
+        raise ValueError(f"unknown parameter(s) {sorted(unknown)} for {controller!r}; valid: {list(gains)}")
+    gains.update({k: float(v) for k, v in params.items()})
+    return gains
+
+
+class SignatureMismatch(ValueError):
+    """A stored study was made with another controller, search space, cost or evaluation."""
+
+
+def check_signature(stored: Mapping[str, Any] | None, expected: Mapping[str, Any], *, study_name: str) -> None:
+    """Raise :class:`SignatureMismatch`, naming what differs, unless ``stored == expected``."""
+    if stored is None:
+        raise SignatureMismatch(
+            f"study {study_name!r} exists in the storage but was not created by mecanum-tune (it has no "
+            "search-space signature); pick another --study-name")
+    if dict(stored) == dict(expected):
+        return
+    diffs = []
+    for key in sorted(set(stored) | set(expected)):
+        a, b = stored.get(key), expected.get(key)
+        if a != b:
+            if isinstance(a, Mapping) and isinstance(b, Mapping):
+                sub = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+                diffs.append(f"{key} (differs in {', '.join(map(str, sub))})")
+            else:
+                diffs.append(f"{key} (stored {a!r}, requested {b!r})")
+    raise SignatureMismatch(
+        f"study {study_name!r} was created with a different search space or objective: {'; '.join(diffs)}. "
+        "Resume it with the same settings, or start a new study with another --study-name")
