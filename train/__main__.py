@@ -1,0 +1,5 @@
+"""``python -m train`` = ``mecanum-train``."""
+
+from .cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,145 @@
+"""SB3 algorithms set up for the residual: a zero residual at the start, and warm-up actions near it.
+
+Residual mode starts *at* iPDSMC, not below it:
+
+* the actor's last layer is zeroed (SAC/TD3 ``actor.mu``, PPO ``action_net``), so the
+  deterministic residual is exactly 0 before the first update (tanh(0) = 0 for SAC and TD3);
+* the exploration noise starts small: SAC's log-std head is zeroed with its bias at
+  log(``init_std``), PPO's state-independent log-std is log(``init_std``), TD3 adds Gaussian
+  action noise of std ``init_std``; with SAC's automatic entropy tuning (target −dim(A)) an
+  initial std of 0.1 is already near the target entropy;
+* the critic learns first: for ``actor_delay`` gradient steps the actor's learning rate is 0
+  (SAC/TD3), so the actor does not chase the gradient of an untrained critic away from 0 (without
+  it, a few hundred updates took the residual to its bounds and doubled the error);
+* warm-up (the first ``learning_starts`` steps, before any update) samples the *policy*, i.e. a
+  residual of about ±``init_std`` around 0, instead of SB3's uniform random actions over the
+  whole budget, which would hand the replay buffer episodes of iPDSMC plus large random
+  torques (the trap noted in docs/rl.md).
+
+Direct (from-scratch) mode uses SB3's defaults: standard initialisation and uniform warm-up.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3 import PPO, SAC, TD3
+from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.vec_env import VecEnv
+
+__all__ = ["DEFAULT_HYPERPARAMS", "PolicyWarmupSAC", "PolicyWarmupTD3", "make_model", "zero_init"]
+
+#: Per-algorithm defaults (``mecanum-train --help`` shows the flags that override them).
+DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
+    "sac": dict(learning_rate=3e-4, buffer_size=300_000, batch_size=256, gamma=0.98, tau=0.005, train_freq=1,
+                gradient_steps=2, learning_starts=2_000, ent_coef="auto"),
+    "td3": dict(learning_rate=3e-4, buffer_size=300_000, batch_size=256, gamma=0.98, tau=0.005, train_freq=1,
+                gradient_steps=2, learning_starts=2_000),
+    "ppo": dict(learning_rate=3e-4, n_steps=256, batch_size=256, n_epochs=10, gamma=0.98, gae_lambda=0.95,
+                clip_range=0.2, ent_coef=0.0),
+}
+
+
+class _PolicyWarmup:
+    """Warm-up actions from the policy (plus its noise) instead of uniform random ones, and a
+    critic burn-in: the actor's learning rate is 0 for the first ``actor_delay`` gradient steps."""
+
+    warmup = "uniform"
+    actor_delay = 0
+
+    def _update_learning_rate(self, optimizers: Any) -> None:
+        super()._update_learning_rate(optimizers)  # type: ignore[misc]
+        if self._n_updates < self.actor_delay:  # type: ignore[attr-defined]
+            for group in self.actor.optimizer.param_groups:  # type: ignore[attr-defined]
+                group["lr"] = 0.0
+
+    def _sample_action(self, learning_starts: int, action_noise: Any = None, n_envs: int = 1):
+        if self.warmup == "policy":
+            learning_starts = 0  # the policy acts from the first step; updates still wait for learning_starts
+        return super()._sample_action(learning_starts, action_noise, n_envs)  # type: ignore[misc]
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "warmup", "actor_delay"]  # type: ignore[misc]
+
+
+class PolicyWarmupSAC(_PolicyWarmup, SAC):
+    """SAC whose warm-up may sample the policy (saved and loaded as a plain SAC)."""
+
+
+class PolicyWarmupTD3(_PolicyWarmup, TD3):
+    """TD3 whose warm-up may sample the policy (saved and loaded as a plain TD3)."""
+
+
+def zero_init(model: Any, init_std: float) -> None:
+    """Zero the actor's output layer (deterministic action 0) and set the initial exploration std."""
+    log_std = math.log(init_std)
+    with th.no_grad():
+        if isinstance(model, SAC):
+            model.actor.mu.weight.zero_()
+            model.actor.mu.bias.zero_()
+            model.actor.log_std.weight.zero_()
+            model.actor.log_std.bias.fill_(log_std)
+        elif isinstance(model, TD3):
+            last = [m for m in model.actor.mu if isinstance(m, th.nn.Linear)][-1]
+            last.weight.zero_()
+            last.bias.zero_()
+            model.actor_target.load_state_dict(model.actor.state_dict())
+        elif isinstance(model, PPO):
+            model.policy.action_net.weight.zero_()
+            model.policy.action_net.bias.zero_()
+            model.policy.log_std.fill_(log_std)
+        else:
+            raise ValueError(f"zero_init does not know {type(model).__name__}")
+
+
+def make_model(algo: str, env: VecEnv, *, seed: int, residual: bool, net_arch: Sequence[int] = (128, 128),
+               init_std: float = 0.1, warmup: str | None = None, actor_delay: int | None = None,
+               tensorboard_log: str | None = None,
+               device: str = "cpu", verbose: int = 0, overrides: Mapping[str, Any] | None = None) -> Any:
+    """An SB3 model for the agent env.
+
+    Args:
+        algo: ``"sac"``, ``"td3"`` or ``"ppo"``.
+        env: The training VecEnv (actions in [-1, 1]^k).
+        seed: Seeds torch, numpy, the action space and the env (SB3's ``seed``).
+        residual: Zero-initialise the actor and start with ``init_std`` noise (see the module docstring).
+        net_arch: Hidden layers of actor and critic.
+        init_std: Initial exploration std (in the [-1, 1] action units) in residual mode.
+        warmup: ``"policy"`` or ``"uniform"`` warm-up actions (SAC/TD3); default policy iff residual.
+        actor_delay: Gradient steps before the actor learns (SAC/TD3); default 3000 if residual, else 0.
+        tensorboard_log: TensorBoard folder, or None.
+        overrides: Hyperparameters over :data:`DEFAULT_HYPERPARAMS`.
+    """
+    if algo not in DEFAULT_HYPERPARAMS:
+        raise ValueError(f"unknown algorithm {algo!r}; valid: {list(DEFAULT_HYPERPARAMS)}")
+    if not init_std > 0:
+        raise ValueError(f"init_std must be > 0, got {init_std}")
+    warmup = warmup or ("policy" if residual else "uniform")
+    if warmup not in ("policy", "uniform"):
+        raise ValueError(f"warmup must be 'policy' or 'uniform', got {warmup!r}")
+    hp = dict(DEFAULT_HYPERPARAMS[algo])
+    hp.update(dict(overrides or {}))
+    arch = list(int(x) for x in net_arch)
+    common = dict(seed=seed, device=device, verbose=verbose, tensorboard_log=tensorboard_log)
+    k = env.action_space.shape[0]
+    if algo == "sac":
+        model = PolicyWarmupSAC("MlpPolicy", env, policy_kwargs=dict(net_arch=arch), **common, **hp)
+    elif algo == "td3":
+        noise = NormalActionNoise(np.zeros(k), np.full(k, init_std if residual else 0.1))
+        model = PolicyWarmupTD3("MlpPolicy", env, policy_kwargs=dict(net_arch=arch), action_noise=noise,
+                                **common, **hp)
+    else:
+        pk: dict[str, Any] = dict(net_arch=dict(pi=arch, vf=arch))
+        if residual:
+            pk["log_std_init"] = math.log(init_std)
+        model = PPO("MlpPolicy", env, policy_kwargs=pk, **common, **hp)
+    if algo in ("sac", "td3"):
+        model.warmup = warmup
+        model.actor_delay = int((3000 if residual else 0) if actor_delay is None else actor_delay)
+    if residual:
+        zero_init(model, init_std)
+    return model
