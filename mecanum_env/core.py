@@ -18,10 +18,11 @@ import numba as nb
 import numpy as np
 
 from .disturbances import dist_point
-from .integrator import accel_total, has_disturbance, rk4_point
+from .dynamics import N_COEFFS, Coeffs, accel_cs, coeffs
+from .integrator import TAYLOR_MAX, has_disturbance, rk4_point, rk4_substep, rotate_taylor, stage_torques
 from .observation import OBS_DIM
 from .params import P
-from .references import ref_point
+from .references import ref_eval
 
 __all__ = ["OBS_DIM", "N_WEIGHTS", "batch_step", "batch_observe", "gaussian"]
 
@@ -54,28 +55,170 @@ def _wrap(a):
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
-def _observe_row(i, state, t, k, ref, nstd, key, tau_prev, obs, refbuf):
-    ref_point(ref[i], t[i], refbuf)
-    for c in range(6):
-        v = state[i, c]
-        if nstd[i, c] != 0.0:
-            v += nstd[i, c] * gaussian(key[i], k[i], c)
-        obs[i, c] = v
-    for c in range(9):
-        obs[i, 6 + c] = refbuf[c]
-    for c in range(4):
-        obs[i, 15 + c] = tau_prev[i, c]
+def _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs):
+    """Write the observation of robots ``idx[:m]``, their references evaluated in ``refblk[:, :m]``."""
+    for j in range(m):
+        i = idx[j]
+        for c in range(6):
+            v = state[i, c]
+            if nstd[i, c] != 0.0:
+                v += nstd[i, c] * gaussian(key[i], k[i], c)
+            obs[i, c] = v
+        for c in range(9):
+            obs[i, 6 + c] = refblk[c, j]
+        for c in range(4):
+            obs[i, 15 + c] = tau_prev[i, c]
 
 
 @nb.njit(cache=True, nogil=True)
 def batch_observe(idx, state, t, k, ref, nstd, key, tau_prev, obs):
     """Write the observation of robots ``idx`` (after a reset) into ``obs``."""
-    refbuf = np.empty(9)
-    for n in range(idx.shape[0]):
-        _observe_row(idx[n], state, t, k, ref, nstd, key, tau_prev, obs, refbuf)
+    refblk = np.empty((9, _BLOCK))
+    for start in range(0, idx.shape[0], _BLOCK):
+        part = idx[start:start + _BLOCK]
+        m = part.shape[0]
+        ref_eval(ref, part, m, t, refblk)
+        _observe_block(part, m, state, k, nstd, key, tau_prev, refblk, obs)
 
 
-@nb.njit(cache=True, nogil=True)
+# Rows of the structure-of-arrays block in which batch_step integrates _BLOCK robots at a time: one
+# column per robot, so that the RK4 loop over robots vectorises. The row stride is a compile-time
+# constant, which lets the compiler prove the rows independent without run-time alias checks.
+_BLOCK = 64
+_X = 0  # 0-5: state
+_C, _S = 6, 7  # cos φ, sin φ
+_TA, _TB, _TC = 8, 12, 16  # total wheel torques at the RK4 stage times t, t + h/2, t + h
+_TAU = 20  # 20-23: held (clipped) torque
+_TP = 24  # 24-27: torque of the previous period
+_K = 28  # 28-38: the robot's Coeffs
+_EFF, _SMO = 39, 40  # sums of squared scaled torques and torque changes
+_QDD = 41  # 41-43: q̈ at the end of the period
+_ROWS = 44
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def _coeffs_at(blk: np.ndarray, j: int) -> Coeffs:
+    return Coeffs(blk[_K, j], blk[_K + 1, j], blk[_K + 2, j], blk[_K + 3, j], blk[_K + 4, j], blk[_K + 5, j],
+                  blk[_K + 6, j], blk[_K + 7, j], blk[_K + 8, j], blk[_K + 9, j], blk[_K + 10, j])
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def _torque_at(blk: np.ndarray, row: int, j: int) -> tuple[float, float, float, float]:
+    return blk[row, j], blk[row + 1, j], blk[row + 2, j], blk[row + 3, j]
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def _gather(idx, m, action, state, plant, dist, tau_prev, w, blk, hasd, big):
+    """Load the robots ``idx[:m]`` into the block: state, cos/sin φ, clipped torque, coefficients."""
+    for j in range(m):
+        i = idx[j]
+        # the actuator limit of this episode, never beyond the action space's bound
+        tmax = min(plant[i, _TMAX], w[4])
+        for c in range(4):
+            a = action[i, c]
+            tq = tmax if a > tmax else (-tmax if a < -tmax else a)
+            blk[_TAU + c, j] = tq
+            blk[_TA + c, j] = tq
+            blk[_TB + c, j] = tq
+            blk[_TC + c, j] = tq
+            blk[_TP + c, j] = tau_prev[i, c]
+        for c in range(6):
+            blk[_X + c, j] = state[i, c]
+        blk[_C, j] = math.cos(state[i, 2])
+        blk[_S, j] = math.sin(state[i, 2])
+        k = coeffs(plant, i)
+        for c in range(N_COEFFS):
+            blk[_K + c, j] = k[c]
+        hasd[j] = has_disturbance(dist, i)
+        big[j] = False
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def _integrate(idx, m, state, t, plant, dist, dt, substeps, blk, hasd, big):
+    """RK4 over one control period for the robots of the block, vectorised across robots.
+
+    The vectorised loop takes every stage heading from the Taylor series; a robot for which that is
+    not exact (a stage angle step beyond TAYLOR_MAX, i.e. |φ̇| > 20 rad/s at h = 1 ms) is integrated
+    again by :func:`rk4_point`, so the result is always that of rk4_point.
+    """
+    h = dt / substeps
+    anydist = False
+    for j in range(m):
+        anydist |= hasd[j]
+    for sub in range(substeps):
+        if anydist:
+            for j in range(m):
+                if hasd[j]:
+                    i = idx[j]
+                    ta, tb, tc = stage_torques(_torque_at(blk, _TAU, j), dist, i, t[i] + sub * h, h)
+                    for c in range(4):
+                        blk[_TA + c, j] = ta[c]
+                        blk[_TB + c, j] = tb[c]
+                        blk[_TC + c, j] = tc[c]
+        last = sub + 1 == substeps
+        for j in range(m):
+            c0, s0 = blk[_C, j], blk[_S, j]
+            x0, x1, x2, x3, x4, x5, dphi, bg = rk4_substep(
+                blk[_X, j], blk[_X + 1, j], blk[_X + 2, j], blk[_X + 3, j], blk[_X + 4, j], blk[_X + 5, j],
+                c0, s0, _torque_at(blk, _TA, j), _torque_at(blk, _TB, j), _torque_at(blk, _TC, j),
+                _coeffs_at(blk, j), h, True)
+            if not last:
+                c0, s0 = rotate_taylor(c0, s0, dphi)
+                bg |= abs(dphi) > TAYLOR_MAX
+            blk[_X, j], blk[_X + 1, j], blk[_X + 2, j] = x0, x1, x2
+            blk[_X + 3, j], blk[_X + 4, j], blk[_X + 5, j] = x3, x4, x5
+            blk[_C, j], blk[_S, j] = c0, s0
+            big[j] |= bg
+    redo = False
+    for j in range(m):
+        redo |= big[j]
+    if redo:
+        for j in range(m):
+            if big[j]:
+                i = idx[j]
+                rk4_point(state, i, _torque_at(blk, _TAU, j), plant, dist, t[i], dt, substeps, hasd[j])
+                for c in range(6):
+                    blk[_X + c, j] = state[i, c]
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def _finish(idx, m, state, t, k, dist, dt, w, blk, hasd, tau_dist):
+    """Store the new state and time; q̈ at the end of the period and the effort terms into the block."""
+    for j in range(m):
+        i = idx[j]
+        k[i] += 1
+        ti = k[i] * dt
+        t[i] = ti
+        for c in range(6):
+            state[i, c] = blk[_X + c, j]
+        blk[_C, j] = math.cos(blk[_X + 2, j])
+        blk[_S, j] = math.sin(blk[_X + 2, j])
+        for c in range(4):
+            if hasd[j]:
+                td = dist_point(dist, i, ti, c)
+                tau_dist[i, c] = td
+                blk[_TA + c, j] = blk[_TAU + c, j] + td
+            else:
+                tau_dist[i, c] = 0.0
+                blk[_TA + c, j] = blk[_TAU + c, j]
+    inv_ts = 1.0 / w[4]
+    for j in range(m):  # vectorised
+        a0, a1, a2 = accel_cs(blk[_C, j], blk[_S, j], blk[_X + 3, j], blk[_X + 4, j], blk[_X + 5, j],
+                              blk[_TA, j], blk[_TA + 1, j], blk[_TA + 2, j], blk[_TA + 3, j], _coeffs_at(blk, j))
+        blk[_QDD, j], blk[_QDD + 1, j], blk[_QDD + 2, j] = a0, a1, a2
+        # reward terms: effort and smoothness on the applied torque
+        eff = 0.0
+        smo = 0.0
+        for c in range(4):
+            u = blk[_TAU + c, j] * inv_ts
+            du = (blk[_TAU + c, j] - blk[_TP + c, j]) * inv_ts
+            eff += u * u
+            smo += du * du
+        blk[_EFF, j] = eff
+        blk[_SMO, j] = smo
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_prev, dt, substeps, w,
                obs, terms, err, qdd, tau_dist, diverged):
     """Advance the robots with ``active[i]`` by one control period.
@@ -89,46 +232,41 @@ def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_pre
             for j in range(4):
                 if not math.isfinite(action[i, j]):
                     return i
-    refbuf = np.empty(9)
-    tau = np.empty(4)
-    for i in range(n):
-        if not active[i]:
-            continue
-        p = plant[i]
-        # the actuator limit of this episode, never beyond the action space's bound
-        tmax = min(p[_TMAX], w[4])
-        for j in range(4):
-            a = action[i, j]
-            tau[j] = tmax if a > tmax else (-tmax if a < -tmax else a)
-        has_dist = has_disturbance(dist[i])
-        rk4_point(state[i], tau, p, dist[i], t[i], dt, substeps, has_dist)
-        k[i] += 1
-        t[i] = k[i] * dt
-        s = state[i]
-        a0, a1, a2 = accel_total(s, tau, dist[i], t[i], p, has_dist)
-        qdd[i, 0], qdd[i, 1], qdd[i, 2] = a0, a1, a2
-        # reward terms: tracking on the true state, effort and smoothness on the applied torque
-        inv_ts = 1.0 / w[4]
-        eff = 0.0
-        smo = 0.0
-        for j in range(4):
-            tau_dist[i, j] = dist_point(dist[i], t[i], j) if has_dist else 0.0
-            u = tau[j] * inv_ts
-            du = (tau[j] - tau_prev[i, j]) * inv_ts
-            eff += u * u
-            smo += du * du
-            tau_prev[i, j] = tau[j]
-        _observe_row(i, state, t, k, ref, nstd, key, tau_prev, obs, refbuf)
-        ex = refbuf[0] - s[0]
-        ey = refbuf[1] - s[1]
-        ep = _wrap(refbuf[2] - s[2])
-        err[i, 0], err[i, 1], err[i, 2] = ex, ey, ep
-        terms[i, 0] = -(w[0] * (ex * ex + ey * ey) + w[1] * ep * ep)
-        terms[i, 1] = -w[2] * eff / 4.0
-        terms[i, 2] = -w[3] * smo / 4.0
-        finite = True
-        for c in range(6):
-            if not math.isfinite(s[c]):
-                finite = False
-        diverged[i] = (not finite) or (ex * ex + ey * ey > w[5] * w[5]) or (abs(ep) > w[6])
+    blk = np.empty((_ROWS, _BLOCK))
+    refblk = np.empty((9, _BLOCK))
+    idx = np.empty(_BLOCK, np.int64)
+    hasd = np.empty(_BLOCK, np.bool_)
+    big = np.empty(_BLOCK, np.bool_)
+    i0 = 0
+    while i0 < n:
+        m = 0
+        while i0 < n and m < _BLOCK:
+            if active[i0]:
+                idx[m] = i0
+                m += 1
+            i0 += 1
+        _gather(idx, m, action, state, plant, dist, tau_prev, w, blk, hasd, big)
+        _integrate(idx, m, state, t, plant, dist, dt, substeps, blk, hasd, big)
+        _finish(idx, m, state, t, k, dist, dt, w, blk, hasd, tau_dist)
+        ref_eval(ref, idx, m, t, refblk)
+        for j in range(m):
+            i = idx[j]
+            for c in range(3):
+                qdd[i, c] = blk[_QDD + c, j]
+            for c in range(4):
+                tau_prev[i, c] = blk[_TAU + c, j]
+            # reward terms: tracking on the true state, effort and smoothness on the applied torque
+            terms[i, 1] = -w[2] * blk[_EFF, j] / 4.0
+            terms[i, 2] = -w[3] * blk[_SMO, j] / 4.0
+            ex = refblk[0, j] - blk[_X, j]
+            ey = refblk[1, j] - blk[_X + 1, j]
+            ep = _wrap(refblk[2, j] - blk[_X + 2, j])
+            err[i, 0], err[i, 1], err[i, 2] = ex, ey, ep
+            terms[i, 0] = -(w[0] * (ex * ex + ey * ey) + w[1] * ep * ep)
+            finite = True
+            for c in range(6):
+                if not math.isfinite(blk[_X + c, j]):
+                    finite = False
+            diverged[i] = (not finite) or (ex * ex + ey * ey > w[5] * w[5]) or (abs(ep) > w[6])
+        _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs)
     return -1

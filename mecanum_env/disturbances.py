@@ -20,17 +20,21 @@ _AMP, _OM, _PH, _ST, _SM, _IT, _ID, _IM = 0, 8, 16, 24, 25, 29, 30, 31
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
-def dist_point(d: np.ndarray, t: float, wheel: int) -> float:
-    """τ_d of one wheel (0-3) at time ``t`` [s], [N·m]."""
+def dist_point(rows: np.ndarray, i: int, t: float, wheel: int) -> float:
+    """τ_d of one wheel (0-3) of disturbance ``rows[i]`` at time ``t`` [s], [N·m].
+
+    Takes the rows and an index rather than a row view: a view made per robot in a compiled loop
+    costs two atomic reference-count updates.
+    """
     v = 0.0
     for n in range(2):
-        a = d[_AMP + 2 * wheel + n]
+        a = rows[i, _AMP + 2 * wheel + n]
         if a != 0.0:
-            v += a * math.sin(d[_OM + 2 * wheel + n] * t + d[_PH + 2 * wheel + n])
-    if t >= d[_ST]:
-        v += d[_SM + wheel]
-    if t >= d[_IT] and t < d[_IT] + d[_ID]:
-        v += d[_IM + wheel]
+            v += a * math.sin(rows[i, _OM + 2 * wheel + n] * t + rows[i, _PH + 2 * wheel + n])
+    if t >= rows[i, _ST]:
+        v += rows[i, _SM + wheel]
+    if t >= rows[i, _IT] and t < rows[i, _IT] + rows[i, _ID]:
+        v += rows[i, _IM + wheel]
     return v
 
 
@@ -38,7 +42,7 @@ def dist_point(d: np.ndarray, t: float, wheel: int) -> float:
 def _eval_rows(rows: np.ndarray, t: np.ndarray, out: np.ndarray) -> None:
     for i in range(t.shape[0]):
         for w in range(4):
-            out[i, w] = dist_point(rows[i], t[i], w)
+            out[i, w] = dist_point(rows, i, t[i], w)
 
 
 def evaluate(row: np.ndarray, t: np.ndarray | float) -> np.ndarray:

@@ -18,6 +18,7 @@ integrator, the environments and the array function :func:`accel` all call it.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
@@ -25,7 +26,8 @@ import numpy as np
 from .params import N_PARAMS, P, RobotParams
 
 __all__ = [
-    "accel", "accel_point", "accel_cs", "wheel_speeds", "body_velocity_from_wheels", "kinetic_energy",
+    "accel", "accel_point", "accel_cs", "coeffs", "Coeffs", "N_COEFFS", "wheel_speeds",
+    "body_velocity_from_wheels", "kinetic_energy",
     "jacobian", "jacobian_pinv", "zeta", "zeta_pinv", "zeta_dot", "wheel_mass_matrix", "params_array",
     "inverse_dynamics",
 ]
@@ -35,17 +37,48 @@ _D, _TMAX = P.D, P.TMAX
 _EPS, _INV_R, _KW, _INV_ME, _INV_IZE, _LEV, _FR1 = P.EPS, P.INV_R, P.KW, P.INV_ME, P.INV_IZE, P.LEV, P.FR1
 
 
+class Coeffs(NamedTuple):
+    """The constants of :func:`accel_cs` for one robot, unpacked from a packed parameter row.
+
+    Separate scalars rather than a row, so that a loop over robots can keep them in structure-of-arrays
+    form and be vectorised across robots.
+    """
+
+    inv_r: float  # 1/R [1/m]
+    lev: float  # a + b [m]
+    dv: float  # D_θ [N·m·s/rad]
+    eps2: float  # ε² [rad²/s²]
+    fr1: float  # f_i·R [N·m], wheels 1-4
+    fr2: float
+    fr3: float
+    fr4: float
+    kw: float  # 4 I_w/R² [kg]
+    inv_me: float  # 1/(m + 4 I_w/R²) [1/kg]
+    inv_ize: float  # 1/(I_z + 4 I_w (a+b)²/R²) [1/(kg·m²)]
+
+
+N_COEFFS = len(Coeffs._fields)
+
+
+@nb.njit(inline="always", **_JIT)
+def coeffs(p: np.ndarray, i: int) -> Coeffs:
+    """The :class:`Coeffs` of the packed parameter row ``p[i]`` (rows and index: no per-robot view)."""
+    return Coeffs(p[i, _INV_R], p[i, _LEV], p[i, _D], p[i, _EPS] * p[i, _EPS], p[i, _FR1], p[i, _FR1 + 1],
+                  p[i, _FR1 + 2], p[i, _FR1 + 3], p[i, _KW], p[i, _INV_ME], p[i, _INV_IZE])
+
+
 @nb.njit(inline="always", **_JIT)
 def accel_cs(c: float, s: float, xd: float, yd: float, phid: float,
-             t1: float, t2: float, t3: float, t4: float, p: np.ndarray) -> tuple[float, float, float]:
+             t1: float, t2: float, t3: float, t4: float, k: Coeffs) -> tuple[float, float, float]:
     """q̈ of one robot given c = cos φ, s = sin φ (q̈ does not depend on x, y).
 
-    ``t1..t4`` are the total wheel torques τ + τ_d [N·m]; ``p`` a packed parameter row.
+    ``t1..t4`` are the total wheel torques τ + τ_d [N·m]; ``k`` the robot's :class:`Coeffs`
+    (``coeffs(p, i)`` of a packed parameter row ``p[i]``).
     """
-    inv_r = p[_INV_R]
-    lev = p[_LEV]
-    dv = p[_D]
-    eps2 = p[_EPS] * p[_EPS]
+    inv_r = k.inv_r
+    lev = k.lev
+    dv = k.dv
+    eps2 = k.eps2
     # body-frame velocity: v_b = R(φ)ᵀ q̇
     vx = c * xd + s * yd
     vy = -s * xd + c * yd
@@ -56,26 +89,26 @@ def accel_cs(c: float, s: float, xd: float, yd: float, phid: float,
     w3 = (vx + vy - lw) * inv_r
     w4 = (-vx + vy + lw) * inv_r
     # net wheel torque after viscous and (regularised) Coulomb friction; f_i acts at the rim
-    n1 = t1 - (dv + p[_FR1] / math.sqrt(w1 * w1 + eps2)) * w1
-    n2 = t2 - (dv + p[_FR1 + 1] / math.sqrt(w2 * w2 + eps2)) * w2
-    n3 = t3 - (dv + p[_FR1 + 2] / math.sqrt(w3 * w3 + eps2)) * w3
-    n4 = t4 - (dv + p[_FR1 + 3] / math.sqrt(w4 * w4 + eps2)) * w4
+    n1 = t1 - (dv + k.fr1 / math.sqrt(w1 * w1 + eps2)) * w1
+    n2 = t2 - (dv + k.fr2 / math.sqrt(w2 * w2 + eps2)) * w2
+    n3 = t3 - (dv + k.fr3 / math.sqrt(w3 * w3 + eps2)) * w3
+    n4 = t4 - (dv + k.fr4 / math.sqrt(w4 * w4 + eps2)) * w4
     # generalised force in the body frame: Jᵀ n / R
     fbx = (n1 - n2 + n3 - n4) * inv_r
     fby = (n1 + n2 + n3 + n4) * inv_r
     mz = lev * (n1 - n2 - n3 + n4) * inv_r
-    kw = p[_KW]
+    kw = k.kw
     # rotate to the inertial frame and remove the wheels' gyroscopic term (I_w/R²) ζᵀ ζ̇ q̇
     fx = c * fbx - s * fby - kw * phid * yd
     fy = s * fbx + c * fby + kw * phid * xd
-    return fx * p[_INV_ME], fy * p[_INV_ME], mz * p[_INV_IZE]
+    return fx * k.inv_me, fy * k.inv_me, mz * k.inv_ize
 
 
 @nb.njit(inline="always", **_JIT)
 def accel_point(x: float, y: float, phi: float, xd: float, yd: float, phid: float,
-                t1: float, t2: float, t3: float, t4: float, p: np.ndarray) -> tuple[float, float, float]:
-    """q̈ of one robot. ``t1..t4`` are the total wheel torques τ + τ_d [N·m]; ``p`` a packed parameter row."""
-    return accel_cs(math.cos(phi), math.sin(phi), xd, yd, phid, t1, t2, t3, t4, p)
+                t1: float, t2: float, t3: float, t4: float, p: np.ndarray, i: int) -> tuple[float, float, float]:
+    """q̈ of one robot. ``t1..t4`` are the total wheel torques τ + τ_d [N·m]; ``p[i]`` a packed parameter row."""
+    return accel_cs(math.cos(phi), math.sin(phi), xd, yd, phid, t1, t2, t3, t4, coeffs(p, i))
 
 
 @nb.njit(**_JIT)
@@ -83,7 +116,7 @@ def _accel_rows(q: np.ndarray, qd: np.ndarray, tau: np.ndarray, p: np.ndarray, o
     for i in range(q.shape[0]):
         out[i, 0], out[i, 1], out[i, 2] = accel_point(
             q[i, 0], q[i, 1], q[i, 2], qd[i, 0], qd[i, 1], qd[i, 2],
-            tau[i, 0], tau[i, 1], tau[i, 2], tau[i, 3], p[i])
+            tau[i, 0], tau[i, 1], tau[i, 2], tau[i, 3], p, i)
 
 
 def params_array(params: RobotParams | np.ndarray) -> np.ndarray:

@@ -14,30 +14,29 @@ import numpy as np
 
 from .disturbances import N_DIST, dist_point
 from .disturbances import none as _no_disturbance
-from .dynamics import accel_cs, params_array
+from .dynamics import Coeffs, accel_cs, coeffs, params_array
 from .params import RobotParams
 
-__all__ = ["rk4_point", "rk4_step", "simulate", "accel_total"]
+__all__ = ["rk4_point", "rk4_substep", "rk4_step", "simulate", "has_disturbance", "stage_torques", "rotate",
+           "rotate_taylor", "TAYLOR_MAX"]
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
-def has_disturbance(d: np.ndarray) -> bool:
-    """Whether the disturbance row ``d`` is ever non-zero."""
-    for j in range(8):
-        if d[j] != 0.0:
-            return True
-    return math.isfinite(d[24]) or math.isfinite(d[29])
+def has_disturbance(d: np.ndarray, i: int) -> bool:
+    """Whether the disturbance row ``d[i]`` is ever non-zero."""
+    # branch-free, so that the reference-count updates of ``d`` around an inlined call cancel
+    return ((d[i, 0] != 0.0) | (d[i, 1] != 0.0) | (d[i, 2] != 0.0) | (d[i, 3] != 0.0) | (d[i, 4] != 0.0)
+            | (d[i, 5] != 0.0) | (d[i, 6] != 0.0) | (d[i, 7] != 0.0) | math.isfinite(d[i, 24])
+            | math.isfinite(d[i, 29]))
+
+
+#: Largest |δ| for which :func:`rotate_taylor` is exact to double precision (see :func:`rotate`).
+TAYLOR_MAX = 0.01
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
-def _rotate(c0: float, s0: float, delta: float) -> tuple[float, float]:
-    """(cos, sin) of φ0 + δ from those of φ0.
-
-    For the small angle steps inside one RK4 step a Taylor series of cos δ, sin δ is exact to double
-    precision (truncation < 3e-21 for |δ| <= 0.01) and saves the trigonometric calls.
-    """
-    if abs(delta) > 0.01:
-        return math.cos(math.atan2(s0, c0) + delta), math.sin(math.atan2(s0, c0) + delta)
+def rotate_taylor(c0: float, s0: float, delta: float) -> tuple[float, float]:
+    """(cos, sin) of φ0 + δ from those of φ0 by a Taylor series of cos δ, sin δ; for |δ| <= TAYLOR_MAX."""
     d2 = delta * delta
     cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0)))
     sd = delta * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (1.0 / 5040.0))))
@@ -45,66 +44,108 @@ def _rotate(c0: float, s0: float, delta: float) -> tuple[float, float]:
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
-def accel_total(s: np.ndarray, tau: np.ndarray, d: np.ndarray, t: float, p: np.ndarray,
-                has_dist: bool) -> tuple[float, float, float]:
-    """q̈ of one robot in state ``s`` under held torque ``tau`` plus the disturbance row ``d`` at ``t``."""
-    if not has_dist:
-        return accel_cs(math.cos(s[2]), math.sin(s[2]), s[3], s[4], s[5], tau[0], tau[1], tau[2], tau[3], p)
-    return accel_cs(math.cos(s[2]), math.sin(s[2]), s[3], s[4], s[5],
-                    tau[0] + dist_point(d, t, 0), tau[1] + dist_point(d, t, 1),
-                    tau[2] + dist_point(d, t, 2), tau[3] + dist_point(d, t, 3), p)
+def rotate(c0: float, s0: float, delta: float) -> tuple[float, float]:
+    """(cos, sin) of φ0 + δ from those of φ0.
+
+    For the small angle steps inside one RK4 step a Taylor series of cos δ, sin δ is exact to double
+    precision (truncation < 3e-21 for |δ| <= 0.01) and saves the trigonometric calls.
+    """
+    if abs(delta) > TAYLOR_MAX:
+        return math.cos(math.atan2(s0, c0) + delta), math.sin(math.atan2(s0, c0) + delta)
+    return rotate_taylor(c0, s0, delta)
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
-def rk4_point(s: np.ndarray, tau: np.ndarray, p: np.ndarray, d: np.ndarray, t0: float, dt: float,
-              substeps: int, dist: bool) -> None:
-    """Advance one robot's state ``s`` = (x, y, φ, ẋ, ẏ, φ̇) in place over ``dt`` [s]."""
-    h = dt / substeps
+def rk4_substep(x0: float, x1: float, x2: float, x3: float, x4: float, x5: float, c0: float, s0: float,
+                ta: tuple[float, float, float, float], tb: tuple[float, float, float, float],
+                tc: tuple[float, float, float, float], k: Coeffs, h: float, taylor_only: bool
+                ) -> tuple[float, float, float, float, float, float, float, bool]:
+    """One RK4 step of length ``h`` from (x0..x5), with c0, s0 = cos x2, sin x2.
+
+    ``ta``, ``tb``, ``tc`` are the total wheel torques at the stage times t, t + h/2, t + h.
+    Returns the new state, the heading increment and whether a stage angle step exceeded
+    :data:`TAYLOR_MAX`. With ``taylor_only`` the stage headings always come from :func:`rotate_taylor`
+    (branch-free, so that a loop over robots vectorises), and the result is only exact when the flag
+    is False; otherwise they come from :func:`rotate` and the result always is.
+    """
     hh = 0.5 * h
     h6 = h / 6.0
-    x0, x1, x2, x3, x4, x5 = s[0], s[1], s[2], s[3], s[4], s[5]
-    # torques at the stage times t, t + h/2, t + h (τ held, τ_d evaluated)
-    ta0, ta1, ta2, ta3 = tau[0], tau[1], tau[2], tau[3]
-    tb0, tb1, tb2, tb3 = ta0, ta1, ta2, ta3
-    tc0, tc1, tc2, tc3 = ta0, ta1, ta2, ta3
+    a10, a11, a12 = accel_cs(c0, s0, x3, x4, x5, ta[0], ta[1], ta[2], ta[3], k)
+    k13, k14, k15 = x3, x4, x5
+    k23, k24, k25 = x3 + hh * a10, x4 + hh * a11, x5 + hh * a12
+    d2, d3 = hh * k15, hh * k25
+    if taylor_only:
+        c, sn = rotate_taylor(c0, s0, d2)
+    else:
+        c, sn = rotate(c0, s0, d2)
+    a20, a21, a22 = accel_cs(c, sn, k23, k24, k25, tb[0], tb[1], tb[2], tb[3], k)
+    k33, k34, k35 = x3 + hh * a20, x4 + hh * a21, x5 + hh * a22
+    if taylor_only:
+        c, sn = rotate_taylor(c0, s0, d3)
+    else:
+        c, sn = rotate(c0, s0, d3)
+    a30, a31, a32 = accel_cs(c, sn, k33, k34, k35, tb[0], tb[1], tb[2], tb[3], k)
+    k43, k44, k45 = x3 + h * a30, x4 + h * a31, x5 + h * a32
+    d4 = h * k35
+    if taylor_only:
+        c, sn = rotate_taylor(c0, s0, d4)
+    else:
+        c, sn = rotate(c0, s0, d4)
+    a40, a41, a42 = accel_cs(c, sn, k43, k44, k45, tc[0], tc[1], tc[2], tc[3], k)
+    dphi = h6 * (k15 + 2.0 * (k25 + k35) + k45)
+    x0 += h6 * (k13 + 2.0 * (k23 + k33) + k43)
+    x1 += h6 * (k14 + 2.0 * (k24 + k34) + k44)
+    x2 += dphi
+    x3 += h6 * (a10 + 2.0 * (a20 + a30) + a40)
+    x4 += h6 * (a11 + 2.0 * (a21 + a31) + a41)
+    x5 += h6 * (a12 + 2.0 * (a22 + a32) + a42)
+    big = (abs(d2) > TAYLOR_MAX) | (abs(d3) > TAYLOR_MAX) | (abs(d4) > TAYLOR_MAX)
+    return x0, x1, x2, x3, x4, x5, dphi, big
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def stage_torques(tau: tuple[float, float, float, float], d: np.ndarray, i: int, t: float, h: float
+                  ) -> tuple[tuple[float, float, float, float], tuple[float, float, float, float],
+                             tuple[float, float, float, float]]:
+    """τ + τ_d (disturbance row ``d[i]``) at the stage times t, t + h/2, t + h of one RK4 step."""
+    hh = 0.5 * h
+    ta = (tau[0] + dist_point(d, i, t, 0), tau[1] + dist_point(d, i, t, 1),
+          tau[2] + dist_point(d, i, t, 2), tau[3] + dist_point(d, i, t, 3))
+    tb = (tau[0] + dist_point(d, i, t + hh, 0), tau[1] + dist_point(d, i, t + hh, 1),
+          tau[2] + dist_point(d, i, t + hh, 2), tau[3] + dist_point(d, i, t + hh, 3))
+    tc = (tau[0] + dist_point(d, i, t + h, 0), tau[1] + dist_point(d, i, t + h, 1),
+          tau[2] + dist_point(d, i, t + h, 2), tau[3] + dist_point(d, i, t + h, 3))
+    return ta, tb, tc
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def rk4_point(s: np.ndarray, i: int, tau: tuple[float, float, float, float], p: np.ndarray, d: np.ndarray,
+              t0: float, dt: float, substeps: int, dist: bool) -> None:
+    """Advance robot ``i``'s state ``s[i]`` = (x, y, φ, ẋ, ẏ, φ̇) in place over ``dt`` [s].
+
+    ``tau`` is its held torque, ``p[i]`` its packed parameters, ``d[i]`` its disturbance row (only
+    read if ``dist``), ``t0`` the time at the start of the period.
+    """
+    h = dt / substeps
+    k = coeffs(p, i)
+    x0, x1, x2, x3, x4, x5 = s[i, 0], s[i, 1], s[i, 2], s[i, 3], s[i, 4], s[i, 5]
+    ta, tb, tc = tau, tau, tau
     c0 = math.cos(x2)
     s0 = math.sin(x2)
-    for k in range(substeps):
-        t = t0 + k * h
+    for j in range(substeps):
         if dist:
-            ta0, ta1 = tau[0] + dist_point(d, t, 0), tau[1] + dist_point(d, t, 1)
-            ta2, ta3 = tau[2] + dist_point(d, t, 2), tau[3] + dist_point(d, t, 3)
-            tb0, tb1 = tau[0] + dist_point(d, t + hh, 0), tau[1] + dist_point(d, t + hh, 1)
-            tb2, tb3 = tau[2] + dist_point(d, t + hh, 2), tau[3] + dist_point(d, t + hh, 3)
-            tc0, tc1 = tau[0] + dist_point(d, t + h, 0), tau[1] + dist_point(d, t + h, 1)
-            tc2, tc3 = tau[2] + dist_point(d, t + h, 2), tau[3] + dist_point(d, t + h, 3)
-        a10, a11, a12 = accel_cs(c0, s0, x3, x4, x5, ta0, ta1, ta2, ta3, p)
-        k13, k14, k15 = x3, x4, x5
-        k23, k24, k25 = x3 + hh * a10, x4 + hh * a11, x5 + hh * a12
-        c, sn = _rotate(c0, s0, hh * k15)
-        a20, a21, a22 = accel_cs(c, sn, k23, k24, k25, tb0, tb1, tb2, tb3, p)
-        k33, k34, k35 = x3 + hh * a20, x4 + hh * a21, x5 + hh * a22
-        c, sn = _rotate(c0, s0, hh * k25)
-        a30, a31, a32 = accel_cs(c, sn, k33, k34, k35, tb0, tb1, tb2, tb3, p)
-        k43, k44, k45 = x3 + h * a30, x4 + h * a31, x5 + h * a32
-        c, sn = _rotate(c0, s0, h * k35)
-        a40, a41, a42 = accel_cs(c, sn, k43, k44, k45, tc0, tc1, tc2, tc3, p)
-        dphi = h6 * (k15 + 2.0 * (k25 + k35) + k45)
-        x0 += h6 * (k13 + 2.0 * (k23 + k33) + k43)
-        x1 += h6 * (k14 + 2.0 * (k24 + k34) + k44)
-        x2 += dphi
-        x3 += h6 * (a10 + 2.0 * (a20 + a30) + a40)
-        x4 += h6 * (a11 + 2.0 * (a21 + a31) + a41)
-        x5 += h6 * (a12 + 2.0 * (a22 + a32) + a42)
-        if k + 1 < substeps:
-            c0, s0 = _rotate(c0, s0, dphi)
-    s[0], s[1], s[2], s[3], s[4], s[5] = x0, x1, x2, x3, x4, x5
+            ta, tb, tc = stage_torques(tau, d, i, t0 + j * h, h)
+        x0, x1, x2, x3, x4, x5, dphi, _ = rk4_substep(x0, x1, x2, x3, x4, x5, c0, s0, ta, tb, tc, k, h, False)
+        if j + 1 < substeps:
+            c0, s0 = rotate(c0, s0, dphi)
+    s[i, 0], s[i, 1], s[i, 2], s[i, 3], s[i, 4], s[i, 5] = x0, x1, x2, x3, x4, x5
 
 
 @nb.njit(cache=True, nogil=True)
 def _rk4_rows(s, tau, p, d, t0, dt, substeps):
     for i in range(s.shape[0]):
-        rk4_point(s[i], tau[i], p[i], d[i], t0[i], dt, substeps, has_disturbance(d[i]))
+        rk4_point(s, i, (tau[i, 0], tau[i, 1], tau[i, 2], tau[i, 3]), p, d, t0[i], dt, substeps,
+                  has_disturbance(d, i))
 
 
 def rk4_step(state: np.ndarray, tau: np.ndarray, params: RobotParams | np.ndarray, dt: float, *,

@@ -1,7 +1,7 @@
 """Reference trajectories with analytic first and second derivatives.
 
 Every reference is one packed float64 row of length :data:`N_REF` (so that a batch of robots can
-each follow its own), evaluated by the compiled :func:`ref_point`. A row is the sum of:
+each follow its own), evaluated by the compiled :func:`ref_eval`. A row is the sum of:
 
 * a piecewise-linear part: offset c, rate v and up to two kinks (time t_k, change of rate Δv_k);
 * up to four sinusoids per axis: A sin(ω t + ψ);
@@ -19,7 +19,7 @@ import math
 import numba as nb
 import numpy as np
 
-__all__ = ["N_REF", "REFERENCES", "ref_point", "evaluate", "step", "circle", "figure_eight", "lemniscate",
+__all__ = ["N_REF", "REFERENCES", "ref_eval", "evaluate", "step", "circle", "figure_eight", "lemniscate",
            "random_smooth", "make_reference"]
 
 N_REF = 52
@@ -28,58 +28,69 @@ _NS = 4  # sinusoids per axis
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
-def ref_point(r: np.ndarray, t: float, out: np.ndarray) -> None:
-    """Write q_ref, q̇_ref, q̈_ref of row ``r`` at time ``t`` [s] into ``out`` (length 9)."""
-    for j in range(3):
-        pos = r[_C + j] + r[_V + j] * t
-        vel = r[_V + j]
-        acc = 0.0
-        for kk in range(2):
-            tk = r[_KT + kk]
-            if t >= tk:
-                dv = r[_KV + 3 * kk + j]
-                pos += dv * (t - tk)
-                vel += dv
-        for n in range(_NS):
-            a = r[_AMP + _NS * j + n]
-            if a != 0.0:
-                w = r[_OM + _NS * j + n]
-                arg = w * t + r[_PH + _NS * j + n]
-                sa = math.sin(arg)
-                ca = math.cos(arg)
-                pos += a * sa
-                vel += a * w * ca
-                acc -= a * w * w * sa
-        out[j] = pos
-        out[3 + j] = vel
-        out[6 + j] = acc
-    la = r[_LA]
-    if la != 0.0:
-        w = r[_LW]
-        u = w * t
-        s = math.sin(u)
-        c = math.cos(u)
-        d = 1.0 + s * s
-        d1 = 2.0 * s * c
-        d2 = 2.0 * (c * c - s * s)
-        # x = a cos u / D, y = a sin u cos u / D; quotient rule in u, then d/dt = ω d/du
-        for j in range(2):
-            if j == 0:
-                n0, n1, n2 = c, -s, -c
-            else:
-                n0, n1, n2 = s * c, c * c - s * s, -4.0 * s * c
-            f0 = n0 / d
-            f1 = (n1 * d - n0 * d1) / (d * d)
-            f2 = (n2 * d - n0 * d2) / (d * d) - 2.0 * d1 * (n1 * d - n0 * d1) / (d * d * d)
-            out[j] += la * f0
-            out[3 + j] += la * w * f1
-            out[6 + j] += la * w * w * f2
+def ref_eval(rows: np.ndarray, idx: np.ndarray, m: int, t: np.ndarray, out: np.ndarray) -> None:
+    """For j < m, write q_ref, q̇_ref, q̈_ref of reference ``rows[idx[j]]`` at time ``t[idx[j]]`` [s] into ``out[:, j]``.
+
+    ``out`` has 9 rows. One call evaluates a whole batch: a compiled helper that takes arrays and is
+    called once per robot pays atomic reference-count updates on every call.
+    """
+    for jj in range(m):
+        i = idx[jj]
+        t_i = t[i]
+        for j in range(3):
+            pos = rows[i, _C + j] + rows[i, _V + j] * t_i
+            vel = rows[i, _V + j]
+            acc = 0.0
+            for kk in range(2):
+                tk = rows[i, _KT + kk]
+                if t_i >= tk:
+                    dv = rows[i, _KV + 3 * kk + j]
+                    pos += dv * (t_i - tk)
+                    vel += dv
+            for n in range(_NS):
+                a = rows[i, _AMP + _NS * j + n]
+                if a != 0.0:
+                    w = rows[i, _OM + _NS * j + n]
+                    arg = w * t_i + rows[i, _PH + _NS * j + n]
+                    sa = math.sin(arg)
+                    ca = math.cos(arg)
+                    pos += a * sa
+                    vel += a * w * ca
+                    acc -= a * w * w * sa
+            out[j, jj] = pos
+            out[3 + j, jj] = vel
+            out[6 + j, jj] = acc
+        la = rows[i, _LA]
+        if la != 0.0:
+            w = rows[i, _LW]
+            u = w * t_i
+            s = math.sin(u)
+            c = math.cos(u)
+            d = 1.0 + s * s
+            d1 = 2.0 * s * c
+            d2 = 2.0 * (c * c - s * s)
+            # x = a cos u / D, y = a sin u cos u / D; quotient rule in u, then d/dt = ω d/du
+            for j in range(2):
+                if j == 0:
+                    n0, n1, n2 = c, -s, -c
+                else:
+                    n0, n1, n2 = s * c, c * c - s * s, -4.0 * s * c
+                f0 = n0 / d
+                f1 = (n1 * d - n0 * d1) / (d * d)
+                f2 = (n2 * d - n0 * d2) / (d * d) - 2.0 * d1 * (n1 * d - n0 * d1) / (d * d * d)
+                out[j, jj] += la * f0
+                out[3 + j, jj] += la * w * f1
+                out[6 + j, jj] += la * w * w * f2
 
 
 @nb.njit(cache=True, nogil=True)
 def _eval_rows(rows: np.ndarray, t: np.ndarray, out: np.ndarray) -> None:
-    for i in range(t.shape[0]):
-        ref_point(rows[i], t[i], out[i])
+    n = t.shape[0]
+    buf = np.empty((9, n))
+    ref_eval(rows, np.arange(n), n, t, buf)
+    for i in range(n):
+        for c in range(9):
+            out[i, c] = buf[c, i]
 
 
 def evaluate(row: np.ndarray, t: np.ndarray | float) -> np.ndarray:
