@@ -477,9 +477,25 @@ def run_benchmark(entries: Sequence[PolicyEntry], *, suites: Sequence[str], n_se
         if results[i] is not None and bar is not None:
             bar.update(per_entry_steps if jobs == 1 else 1)
     todo = [i for i in range(len(entries)) if results[i] is None]
+    # torch's thread pools do not survive a fork: models run in this process, controllers in the pool
+    pooled = [i for i in todo if "model" not in entries[i].info] if jobs > 1 and len(todo) > 1 else []
+    local = [i for i in todo if i not in pooled]
     t0 = time.perf_counter()
-    if jobs <= 1 or len(todo) <= 1:
-        for i in todo:
+    if pooled:
+        import multiprocessing as mp
+
+        _JOB_STATE.update(entries=list(entries), specs=specs, n_seeds=n_seeds, duration=duration)
+        # fork: the workers inherit the policy factories (closures) and the compiled kernels' cache
+        with mp.get_context("fork").Pool(min(jobs, len(pooled))) as pool:
+            for i, rows_i, traces_i, _ in pool.imap_unordered(_run_job, pooled):
+                results[i] = (rows_i, traces_i)
+                _save_partial(partial / f"{keys[i]}.pkl", results[i])
+                if bar is not None:
+                    bar.set_postfix_str(entries[i].label)
+                    bar.update(1)
+        _JOB_STATE.clear()
+    if local:
+        for i in local:
             entry = entries[i]
             if bar is not None:
                 bar.set_postfix_str(entry.label)
@@ -490,21 +506,11 @@ def run_benchmark(entries: Sequence[PolicyEntry], *, suites: Sequence[str], n_se
                     bar.update(k - last[0] if k > last[0] else k)
                     last[0] = k
 
-            results[i] = evaluate_policy_on(entry, specs, n_seeds=n_seeds, duration=duration, progress=tick)
+            results[i] = evaluate_policy_on(entry, specs, n_seeds=n_seeds, duration=duration,
+                                            progress=tick if jobs == 1 else None)
             _save_partial(partial / f"{keys[i]}.pkl", results[i])
-    else:
-        import multiprocessing as mp
-
-        _JOB_STATE.update(entries=list(entries), specs=specs, n_seeds=n_seeds, duration=duration)
-        # fork: the workers inherit the policy factories (closures) and the compiled kernels' cache
-        with mp.get_context("fork").Pool(min(jobs, len(todo))) as pool:
-            for i, rows_i, traces_i, _ in pool.imap_unordered(_run_job, todo):
-                results[i] = (rows_i, traces_i)
-                _save_partial(partial / f"{keys[i]}.pkl", results[i])
-                if bar is not None:
-                    bar.set_postfix_str(entries[i].label)
-                    bar.update(1)
-        _JOB_STATE.clear()
+            if bar is not None and jobs > 1:
+                bar.update(1)
     if bar is not None:
         bar.close()
     wall = time.perf_counter() - t0
