@@ -101,10 +101,12 @@ class RobotBatch:
         self.tau_prev = np.zeros((n, 4))
         self.obs = np.zeros((n, OBS_DIM), dtype=np.float32)
         self.terms = np.zeros((n, 3))
+        self.reward = np.zeros(n)
         self.err = np.zeros((n, 3))
         self.qdd = np.zeros((n, 3))
         self.tau_dist = np.zeros((n, 4))
         self.diverged = np.zeros(n, dtype=bool)
+        self.trig = np.full((n, 3), np.nan)  # φ, cos φ, sin φ of the last step (a cache, see batch_step)
         self.active = np.ones(n, dtype=bool)
         self.action = np.zeros((n, 4))
         self.ref_names: list[str] = [""] * n
@@ -123,6 +125,7 @@ class RobotBatch:
         self.key[i] = sc.noise_key
         self.tau_prev[i] = 0.0
         self.terms[i] = 0.0
+        self.reward[i] = 0.0
         self.diverged[i] = False
         self.ref_names[i] = sc.reference_name
         self.err[i] = 0.0
@@ -138,9 +141,13 @@ class RobotBatch:
         batch_observe(idx, self.state, self.t, self.k, self.ref, self.nstd, self.key, self.tau_prev, self.obs)
 
     def step(self, action: np.ndarray, active: np.ndarray) -> None:
-        """Advance the robots flagged in ``active`` under ``action`` (N, 4) [N·m]."""
+        """Advance the robots flagged in ``active`` under ``action`` (N, 4) [N·m], float32 or float64.
+
+        Writes ``terms`` (r_tracking, r_effort, r_smoothness) and their sum ``reward``, equal bit for bit
+        to ``terms.sum(axis=1)``.
+        """
         bad = batch_step(action, active, self.state, self.t, self.k, self.plant, self.ref, self.dist, self.nstd,
                          self.key, self.tau_prev, self.dt, self.substeps, self.w, self.obs, self.terms, self.err,
-                         self.qdd, self.tau_dist, self.diverged)
+                         self.qdd, self.tau_dist, self.diverged, self.reward, self.trig)
         if bad >= 0:
             raise ValueError(f"action must be finite wheel torques [N·m]; robot {bad} got {action[bad].tolist()}")

@@ -108,8 +108,11 @@ def _torque_at(blk: np.ndarray, row: int, j: int) -> tuple[float, float, float, 
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
-def _gather(idx, m, action, state, plant, dist, tau_prev, w, blk, hasd, big):
-    """Load the robots ``idx[:m]`` into the block: state, cos/sin φ, clipped torque, coefficients."""
+def _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, hasd, big):
+    """Load the robots ``idx[:m]`` into the block: state, cos/sin φ, clipped torque, coefficients.
+
+    cos φ and sin φ come from ``trig`` (φ, cos φ, sin φ of the last step's end) when φ has not changed.
+    """
     for j in range(m):
         i = idx[j]
         # the actuator limit of this episode, never beyond the action space's bound
@@ -118,14 +121,15 @@ def _gather(idx, m, action, state, plant, dist, tau_prev, w, blk, hasd, big):
             a = action[i, c]
             tq = tmax if a > tmax else (-tmax if a < -tmax else a)
             blk[_TAU + c, j] = tq
-            blk[_TA + c, j] = tq
-            blk[_TB + c, j] = tq
-            blk[_TC + c, j] = tq
             blk[_TP + c, j] = tau_prev[i, c]
         for c in range(6):
             blk[_X + c, j] = state[i, c]
-        blk[_C, j] = math.cos(state[i, 2])
-        blk[_S, j] = math.sin(state[i, 2])
+        phi = state[i, 2]
+        if phi == trig[i, 0] and phi != 0.0:  # ±0 compare equal but have sines of different sign
+            blk[_C, j], blk[_S, j] = trig[i, 1], trig[i, 2]
+        else:
+            c, s = math.cos(phi), math.sin(phi)
+            blk[_C, j], blk[_S, j] = c, s
         k = coeffs(plant, i)
         for c in range(N_COEFFS):
             blk[_K + c, j] = k[c]
@@ -134,18 +138,47 @@ def _gather(idx, m, action, state, plant, dist, tau_prev, w, blk, hasd, big):
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
+def _rk4_block(m, h, last, blk, big, ra, rb, rc):
+    """One RK4 substep of the robots of the block, vectorised across robots.
+
+    The stage torques are in the rows from ``ra``, ``rb``, ``rc`` (compile-time constants at each call,
+    so that the compiler can tell them apart from the rows written here).
+    """
+    for j in range(m):
+        c0, s0 = blk[_C, j], blk[_S, j]
+        x0, x1, x2, x3, x4, x5, dphi, bg = rk4_substep(
+            blk[_X, j], blk[_X + 1, j], blk[_X + 2, j], blk[_X + 3, j], blk[_X + 4, j], blk[_X + 5, j],
+            c0, s0, _torque_at(blk, ra, j), _torque_at(blk, rb, j), _torque_at(blk, rc, j),
+            _coeffs_at(blk, j), h, True)
+        if not last:
+            c0, s0 = rotate_taylor(c0, s0, dphi)
+            bg |= abs(dphi) > TAYLOR_MAX
+        blk[_X, j], blk[_X + 1, j], blk[_X + 2, j] = x0, x1, x2
+        blk[_X + 3, j], blk[_X + 4, j], blk[_X + 5, j] = x3, x4, x5
+        blk[_C, j], blk[_S, j] = c0, s0
+        big[j] |= bg
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
 def _integrate(idx, m, state, t, plant, dist, dt, substeps, blk, hasd, big):
     """RK4 over one control period for the robots of the block, vectorised across robots.
 
     The vectorised loop takes every stage heading from the Taylor series; a robot for which that is
     not exact (a stage angle step beyond TAYLOR_MAX, i.e. |φ̇| > 20 rad/s at h = 1 ms) is integrated
-    again by :func:`rk4_point`, so the result is always that of rk4_point.
+    again by :func:`rk4_point`, so the result is always that of rk4_point. Returns whether a robot
+    of the block has a disturbance (then its stage torques are in the rows _TA, _TB, _TC).
     """
     h = dt / substeps
     anydist = False
     for j in range(m):
         anydist |= hasd[j]
+    if anydist:
+        for j in range(m):
+            if not hasd[j]:
+                for c in range(4):
+                    blk[_TA + c, j] = blk[_TB + c, j] = blk[_TC + c, j] = blk[_TAU + c, j]
     for sub in range(substeps):
+        last = sub + 1 == substeps
         if anydist:
             for j in range(m):
                 if hasd[j]:
@@ -155,20 +188,9 @@ def _integrate(idx, m, state, t, plant, dist, dt, substeps, blk, hasd, big):
                         blk[_TA + c, j] = ta[c]
                         blk[_TB + c, j] = tb[c]
                         blk[_TC + c, j] = tc[c]
-        last = sub + 1 == substeps
-        for j in range(m):
-            c0, s0 = blk[_C, j], blk[_S, j]
-            x0, x1, x2, x3, x4, x5, dphi, bg = rk4_substep(
-                blk[_X, j], blk[_X + 1, j], blk[_X + 2, j], blk[_X + 3, j], blk[_X + 4, j], blk[_X + 5, j],
-                c0, s0, _torque_at(blk, _TA, j), _torque_at(blk, _TB, j), _torque_at(blk, _TC, j),
-                _coeffs_at(blk, j), h, True)
-            if not last:
-                c0, s0 = rotate_taylor(c0, s0, dphi)
-                bg |= abs(dphi) > TAYLOR_MAX
-            blk[_X, j], blk[_X + 1, j], blk[_X + 2, j] = x0, x1, x2
-            blk[_X + 3, j], blk[_X + 4, j], blk[_X + 5, j] = x3, x4, x5
-            blk[_C, j], blk[_S, j] = c0, s0
-            big[j] |= bg
+            _rk4_block(m, h, last, blk, big, _TA, _TB, _TC)
+        else:
+            _rk4_block(m, h, last, blk, big, _TAU, _TAU, _TAU)
     redo = False
     for j in range(m):
         redo |= big[j]
@@ -179,10 +201,11 @@ def _integrate(idx, m, state, t, plant, dist, dt, substeps, blk, hasd, big):
                 rk4_point(state, i, _torque_at(blk, _TAU, j), plant, dist, t[i], dt, substeps, hasd[j])
                 for c in range(6):
                     blk[_X + c, j] = state[i, c]
+    return anydist
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
-def _finish(idx, m, state, t, k, dist, dt, w, blk, hasd, tau_dist):
+def _finish(idx, m, state, t, k, dist, dt, w, trig, blk, hasd, anydist, tau_dist):
     """Store the new state and time; q̈ at the end of the period and the effort terms into the block."""
     for j in range(m):
         i = idx[j]
@@ -191,8 +214,10 @@ def _finish(idx, m, state, t, k, dist, dt, w, blk, hasd, tau_dist):
         t[i] = ti
         for c in range(6):
             state[i, c] = blk[_X + c, j]
-        blk[_C, j] = math.cos(blk[_X + 2, j])
-        blk[_S, j] = math.sin(blk[_X + 2, j])
+        phi = blk[_X + 2, j]
+        c, s = math.cos(phi), math.sin(phi)
+        blk[_C, j], blk[_S, j] = c, s
+        trig[i, 0], trig[i, 1], trig[i, 2] = phi, c, s
         for c in range(4):
             if hasd[j]:
                 td = dist_point(dist, i, ti, c)
@@ -200,11 +225,20 @@ def _finish(idx, m, state, t, k, dist, dt, w, blk, hasd, tau_dist):
                 blk[_TA + c, j] = blk[_TAU + c, j] + td
             else:
                 tau_dist[i, c] = 0.0
-                blk[_TA + c, j] = blk[_TAU + c, j]
-    inv_ts = 1.0 / w[4]
-    for j in range(m):  # vectorised
+                if anydist:
+                    blk[_TA + c, j] = blk[_TAU + c, j]
+    if anydist:
+        _end_block(m, 1.0 / w[4], blk, _TA)
+    else:
+        _end_block(m, 1.0 / w[4], blk, _TAU)
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def _end_block(m, inv_ts, blk, rq):
+    """q̈ under the total torque in the rows from ``rq``, and the effort sums; vectorised across robots."""
+    for j in range(m):
         a0, a1, a2 = accel_cs(blk[_C, j], blk[_S, j], blk[_X + 3, j], blk[_X + 4, j], blk[_X + 5, j],
-                              blk[_TA, j], blk[_TA + 1, j], blk[_TA + 2, j], blk[_TA + 3, j], _coeffs_at(blk, j))
+                              blk[rq, j], blk[rq + 1, j], blk[rq + 2, j], blk[rq + 3, j], _coeffs_at(blk, j))
         blk[_QDD, j], blk[_QDD + 1, j], blk[_QDD + 2, j] = a0, a1, a2
         # reward terms: effort and smoothness on the applied torque
         eff = 0.0
@@ -220,9 +254,11 @@ def _finish(idx, m, state, t, k, dist, dt, w, blk, hasd, tau_dist):
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_prev, dt, substeps, w,
-               obs, terms, err, qdd, tau_dist, diverged):
+               obs, terms, err, qdd, tau_dist, diverged, reward, trig):
     """Advance the robots with ``active[i]`` by one control period.
 
+    ``trig`` (N, 3) caches φ, cos φ, sin φ of each robot's last step; it is only used where φ still
+    equals the cached one, so it needs no invalidation (initialise φ to NaN).
     Returns -1, or the index of the first active robot whose action is not finite (then nothing
     has been changed).
     """
@@ -245,9 +281,9 @@ def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_pre
                 idx[m] = i0
                 m += 1
             i0 += 1
-        _gather(idx, m, action, state, plant, dist, tau_prev, w, blk, hasd, big)
-        _integrate(idx, m, state, t, plant, dist, dt, substeps, blk, hasd, big)
-        _finish(idx, m, state, t, k, dist, dt, w, blk, hasd, tau_dist)
+        _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, hasd, big)
+        anydist = _integrate(idx, m, state, t, plant, dist, dt, substeps, blk, hasd, big)
+        _finish(idx, m, state, t, k, dist, dt, w, trig, blk, hasd, anydist, tau_dist)
         ref_eval(ref, idx, m, t, refblk)
         for j in range(m):
             i = idx[j]
@@ -256,13 +292,16 @@ def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_pre
             for c in range(4):
                 tau_prev[i, c] = blk[_TAU + c, j]
             # reward terms: tracking on the true state, effort and smoothness on the applied torque
-            terms[i, 1] = -w[2] * blk[_EFF, j] / 4.0
-            terms[i, 2] = -w[3] * blk[_SMO, j] / 4.0
             ex = refblk[0, j] - blk[_X, j]
             ey = refblk[1, j] - blk[_X + 1, j]
             ep = _wrap(refblk[2, j] - blk[_X + 2, j])
             err[i, 0], err[i, 1], err[i, 2] = ex, ey, ep
-            terms[i, 0] = -(w[0] * (ex * ex + ey * ey) + w[1] * ep * ep)
+            r_track = -(w[0] * (ex * ex + ey * ey) + w[1] * ep * ep)
+            r_eff = -w[2] * blk[_EFF, j] / 4.0
+            r_smo = -w[3] * blk[_SMO, j] / 4.0
+            terms[i, 0], terms[i, 1], terms[i, 2] = r_track, r_eff, r_smo
+            # summed from 0.0 and left to right, as numpy's terms.sum(axis=1) does
+            reward[i] = 0.0 + r_track + r_eff + r_smo
             finite = True
             for c in range(6):
                 if not math.isfinite(blk[_X + c, j]):

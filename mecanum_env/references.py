@@ -27,13 +27,33 @@ _C, _V, _KT, _KV, _AMP, _OM, _PH, _LA, _LW = 0, 3, 6, 8, 14, 26, 38, 50, 51
 _NS = 4  # sinusoids per axis
 
 
+_Memo = tuple[float, float, float, float, float, float]
+_NO_MEMO = (math.nan, 0.0, 1.0, math.nan, 0.0, 1.0)
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def _sin_cos(arg: float, memo: _Memo) -> tuple[float, float, _Memo]:
+    """sin and cos of ``arg``, and the memo of the last two distinct arguments (arg, sin, cos) × 2."""
+    # ±0 compare equal but have sines of different sign
+    if arg != 0.0:
+        if arg == memo[0]:
+            return memo[1], memo[2], memo
+        if arg == memo[3]:
+            return memo[4], memo[5], memo
+    sa, ca = math.sin(arg), math.cos(arg)
+    return sa, ca, (arg, sa, ca, memo[0], memo[1], memo[2])
+
+
 @nb.njit(inline="always", cache=True, nogil=True)
 def ref_eval(rows: np.ndarray, idx: np.ndarray, m: int, t: np.ndarray, out: np.ndarray) -> None:
     """For j < m, write q_ref, q̇_ref, q̈_ref of reference ``rows[idx[j]]`` at time ``t[idx[j]]`` [s] into ``out[:, j]``.
 
     ``out`` has 9 rows. One call evaluates a whole batch: a compiled helper that takes arrays and is
-    called once per robot pays atomic reference-count updates on every call.
+    called once per robot pays atomic reference-count updates on every call. A sine whose argument
+    equals one of the last two is not computed again: the circle's x and φ share theirs, and so do
+    robots that follow the same reference in step.
     """
+    memo = _NO_MEMO
     for jj in range(m):
         i = idx[jj]
         t_i = t[i]
@@ -51,9 +71,7 @@ def ref_eval(rows: np.ndarray, idx: np.ndarray, m: int, t: np.ndarray, out: np.n
                 a = rows[i, _AMP + _NS * j + n]
                 if a != 0.0:
                     w = rows[i, _OM + _NS * j + n]
-                    arg = w * t_i + rows[i, _PH + _NS * j + n]
-                    sa = math.sin(arg)
-                    ca = math.cos(arg)
+                    sa, ca, memo = _sin_cos(w * t_i + rows[i, _PH + _NS * j + n], memo)
                     pos += a * sa
                     vel += a * w * ca
                     acc -= a * w * w * sa
@@ -63,9 +81,7 @@ def ref_eval(rows: np.ndarray, idx: np.ndarray, m: int, t: np.ndarray, out: np.n
         la = rows[i, _LA]
         if la != 0.0:
             w = rows[i, _LW]
-            u = w * t_i
-            s = math.sin(u)
-            c = math.cos(u)
+            s, c, memo = _sin_cos(w * t_i, memo)
             d = 1.0 + s * s
             d1 = 2.0 * s * c
             d2 = 2.0 * (c * c - s * s)
