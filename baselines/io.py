@@ -1,0 +1,155 @@
+"""Files: atomic writes, JSON reads that name the file, output-path checks and provenance.
+
+The one home for writing results: every module that writes a file a user keeps (CSV, Markdown,
+JSON, PNG, model configs) writes it through :func:`atomic_write_bytes` (or its text and JSON
+forms), so that a reader never sees a half-written file and an interrupted writer leaves no partial
+one. :func:`provenance` is what every results file records about the code that produced it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from collections.abc import Sequence
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "read_json", "check_writable_dir",
+           "file_sha256", "provenance", "git_state", "library_versions", "REPO_ROOT", "VERSIONED_PACKAGES"]
+
+#: The checkout this package was imported from (meaningful for an editable install only).
+REPO_ROOT = Path(__file__).resolve().parent.parent
+#: The libraries whose versions a results file records.
+VERSIONED_PACKAGES = ("mecanum-track", "numpy", "numba", "gymnasium", "optuna", "stable-baselines3", "torch",
+                      "scipy", "mujoco")
+
+
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes, *, mode: int = 0o644) -> Path:
+    """Write ``data`` to ``path`` atomically: a temporary file in the same folder, fsync, rename.
+
+    Concurrent writers get distinct temporary names; on any failure the temporary file is removed
+    and ``path`` keeps its old content. Missing parent folders are created.
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.chmod(tmp, mode)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
+    """:func:`atomic_write_bytes` of UTF-8 text."""
+    return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_json(path: str | os.PathLike[str], data: Any) -> Path:
+    """:func:`atomic_write_bytes` of ``data`` as indented JSON (NaN and infinity refused)."""
+    return atomic_write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
+
+
+def read_json(path: str | os.PathLike[str], *, what: str = "file") -> Any:
+    """Parse a JSON file; every failure is a one-line ``ValueError`` that names the file.
+
+    Args:
+        path: The file.
+        what: What the file is, for the message (e.g. ``"tuned-gains file"``).
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ValueError(f"{what} {path} does not exist") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{what} {path} cannot be read: {exc}") from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{what} {path} is not valid JSON ({exc}); fix or delete it") from None
+
+
+def check_writable_dir(path: str | os.PathLike[str], *, name: str) -> Path:
+    """Check, before any work, that files can be created in folder ``path`` (created if missing).
+
+    Args:
+        path: The output folder.
+        name: The parameter that named it, for the message (e.g. ``"--out"``).
+
+    Raises:
+        ValueError: One line naming ``name`` if the folder cannot be created or written.
+    """
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as exc:
+        raise ValueError(f"{name} must be a writable folder, got {str(path)!r} ({exc.strerror or exc})") from None
+    return path
+
+
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    """The SHA-256 of a file's bytes, as hex."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def library_versions(packages: Sequence[str] = VERSIONED_PACKAGES) -> dict[str, str | None]:
+    """Installed versions of ``packages`` (None where absent) and of Python, without importing them."""
+    out: dict[str, str | None] = {"python": sys.version.split()[0]}
+    for pkg in packages:
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = None
+    return out
+
+
+def git_state(root: str | os.PathLike[str] = REPO_ROOT) -> dict[str, Any]:
+    """``{"git_revision": sha or None, "git_dirty": bool or None}`` of the checkout at ``root``.
+
+    Dirty means a tracked file differs from the revision (untracked files are ignored).
+    """
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], check=False, cwd=root, capture_output=True,
+                             text=True, timeout=10)
+        if rev.returncode != 0:
+            return {"git_revision": None, "git_dirty": None}
+        st = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], check=False, cwd=root,
+                            capture_output=True, text=True, timeout=10)
+        return {"git_revision": rev.stdout.strip(), "git_dirty": bool(st.stdout.strip())}
+    except (OSError, subprocess.SubprocessError):
+        return {"git_revision": None, "git_dirty": None}
+
+
+def provenance(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    """What a results file records about its origin: command line, git revision and dirty flag, versions.
+
+    Args:
+        argv: The command's arguments (default ``sys.argv``); the program name is reduced to its base name.
+    """
+    args = list(sys.argv if argv is None else argv)
+    if args:
+        args[0] = Path(args[0]).name
+    return {"command": " ".join(args), **git_state(), "versions": library_versions()}
