@@ -73,6 +73,8 @@ from typing import Literal, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .dynamics import wrap_angle
+
 __all__ = ["EPISODE_KEYS", "ERROR_COLUMNS", "N_WHEELS", "ConfidenceInterval", "PairedDifference",
            "bootstrap_ci", "chattering_index", "control_effort", "cvar", "episode_metrics", "iae", "itae",
            "late_rmse", "max_abs", "observer_error", "paired_difference", "rmse", "saturation_ratio",
@@ -192,24 +194,6 @@ def _prep_error(e: ArrayLike, valid: ArrayLike | None, length: ArrayLike | None,
 def _masked_sum(v: Float, mask: Bool) -> Float:
     """Σ over time of v (T, ..., C) where mask (T, ...)."""
     return np.where(mask[..., None], v, 0.0).sum(axis=0)
-
-
-# ----------------------------------------------------------------------------------------- angles
-
-def wrap_angle(a: ArrayLike) -> Float:
-    """Wrap angles to [-π, π).
-
-    Args:
-        a: Angles [rad], any shape. NaN and ±inf give NaN.
-
-    Returns:
-        The wrapped angles [rad], same shape (a 0-d array for a scalar).
-    """
-    arr = np.asarray(a, dtype=np.float64)
-    with np.errstate(invalid="ignore"):
-        w = np.mod(arr + np.pi, 2.0 * np.pi) - np.pi
-    # Rounding in the mod can land exactly on +π for inputs just below -π.
-    return np.where(w >= np.pi, w - 2.0 * np.pi, w)
 
 
 # ----------------------------------------------------------------------------------------- error metrics
