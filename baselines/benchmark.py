@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from mecanum_env import metrics as M
+from . import metrics as M
 
 from .rollout import Rollout, rollout
 from .suites import NOISE, SUITES, ScenarioSpec, suite_specs

@@ -9,19 +9,24 @@ entries through the entry-point group :data:`ENTRY_POINT_GROUP` in their ``pypro
 
 Each entry point names a callable ``() -> list[PolicyEntry]``. It must be cheap: load nothing heavy
 (an SB3 model, say) until the entry's ``make`` is called, so that a benchmark of other rows never
-opens that file. ``baselines`` never imports those packages: dependencies point one way.
+opens that file. Files a user names (``mecanum-bench --model PATH``) go through the group
+:data:`LOADER_GROUP`: callables ``(path) -> PolicyEntry | None`` that return None for a file they do
+not recognise. ``baselines`` never imports those packages: dependencies point one way.
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from importlib import metadata
+from pathlib import Path
 from typing import Any
 
-__all__ = ["PolicyEntry", "ENTRY_POINT_GROUP", "discovered_policies"]
+__all__ = ["PolicyEntry", "ENTRY_POINT_GROUP", "LOADER_GROUP", "discovered_policies", "entry_for_file"]
 
 ENTRY_POINT_GROUP = "mecanum_track.policies"
+LOADER_GROUP = "mecanum_track.model_loaders"
 
 
 @dataclass
@@ -57,3 +62,26 @@ def discovered_policies(group: str = ENTRY_POINT_GROUP) -> list[PolicyEntry]:
             raise ValueError(f"policy provider {ep.name!r} ({ep.value}) must return a list of PolicyEntry")
         entries.extend(provided)
     return entries
+
+
+def entry_for_file(path: str | os.PathLike[str], group: str = LOADER_GROUP) -> PolicyEntry:
+    """The benchmark row for a model file the user named, from the first loader that recognises it.
+
+    Raises:
+        ValueError: One line if the file does not exist or no installed loader recognises it (the
+            message says which extra provides the loaders when none is installed).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"model file {path} does not exist")
+    loaders = sorted(metadata.entry_points(group=group), key=lambda e: e.name)
+    for ep in loaders:
+        try:
+            loader = ep.load()
+        except ImportError:
+            continue
+        entry = loader(path)
+        if entry is not None:
+            return entry
+    hint = "" if loaders else " (no model loaders are installed: the 'rl' extra provides them)"
+    raise ValueError(f"no installed model loader recognises {path}{hint}")

@@ -9,7 +9,7 @@ from baselines import make_policy
 from baselines.benchmark import default_policies, main, make_table, run_benchmark
 from baselines.rollout import rollout
 from baselines.suites import SEED_BASE, SUITES, suite_specs
-from mecanum_env import metrics as M
+from baselines import metrics as M
 
 
 def _entries(labels):

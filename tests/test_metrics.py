@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from mecanum_env import metrics as M
+from baselines import metrics as M
 
 DT = 0.02
 

@@ -117,7 +117,7 @@ def test_robust_mean_and_penalty_analytic():
 def test_cost_matches_rollout_metrics_and_batching_is_exact():
     from baselines import PAPER_GAINS, make_policy
     from baselines.rollout import rollout
-    from mecanum_env import metrics as M
+    from baselines import metrics as M
 
     spec = EvalSpec(episodes=2, duration=1.0)
     g1 = dict(PAPER_GAINS["ipdsmc"])

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from mecanum_env import metrics as M
+from baselines import metrics as M
 
 from .policy import AgentPolicy
 from .residual import AgentConfig
@@ -26,7 +26,7 @@ __all__ = ["TrackingEvalCallback", "evaluate_tracking"]
 
 def evaluate_tracking(policy: Any, *, options: Mapping[str, Any], seeds: list[int], duration: float,
                       dt: float = 1e-3) -> dict[str, np.ndarray]:
-    """Per-episode metrics (:func:`mecanum_env.metrics.episode_metrics`) of ``policy`` on ``seeds``."""
+    """Per-episode metrics (:func:`baselines.metrics.episode_metrics`) of ``policy`` on ``seeds``."""
     from baselines.rollout import rollout
     from mecanum_env.params import P
 

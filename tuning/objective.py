@@ -12,10 +12,10 @@ simulated time and returns the trials to stop.
     J = rmse_pos / 0.01 m + rmse_phi / 0.0175 rad + w_chat · chattering / 1000 N·m/s
 
 - ``rmse_pos``: RMS of the true Euclidean position error ‖(e_x, e_y)‖ [m]; ``rmse_phi``: RMS of
-  the wrapped heading error [rad] (:func:`mecanum_env.metrics.rmse`); the *true* errors, not the
+  the wrapped heading error [rad] (:func:`baselines.metrics.rmse`); the *true* errors, not the
   noisy measurements.
 - ``chattering``: Σ_k Σ_i |τ_i[k+1] − τ_i[k]| / ((P−1)·dt) [N·m/s] of the applied wheel torques
-  (:func:`mecanum_env.metrics.chattering_index`). With sensor noise, a larger ω0 (or Kd, λ, k2)
+  (:func:`baselines.metrics.chattering_index`). With sensor noise, a larger ω0 (or Kd, λ, k2)
   feeds more noise into the torque; this term is what makes a large ω0 cost something.
 - The scales say what is worth what: 1 cm of position RMS = 1° of heading RMS =
   1000 N·m/s of chattering (w_chat = 1). The paper's iPD on the training set scores about
