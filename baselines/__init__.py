@@ -17,7 +17,7 @@ from typing import Any
 
 __all__ = ["CONTROLLERS", "PAPER_GAINS", "ControllerPolicy", "Geometry", "make_policy"]
 
-_EXPORTS = {"make_policy": "policies", "ControllerPolicy": "policies", "PAPER_GAINS": "policies",
+_EXPORTS = {"make_policy": "policies", "ControllerPolicy": "policies", "PAPER_GAINS": "gains",
             "CONTROLLERS": "policies", "Geometry": "allocation"}
 
 

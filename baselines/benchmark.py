@@ -30,14 +30,15 @@ from typing import Any
 import numpy as np
 
 from . import metrics as M
+from .gains import SHIPPED_TUNED_GAINS
 
 from .rollout import Rollout, rollout
 from .suites import NOISE, SUITES, ScenarioSpec, suite_specs
 
 __all__ = ["PolicyEntry", "default_policies", "run_benchmark", "main", "TUNED_GAINS_FILE", "lumped_truth"]
 
-#: Where the tuner writes the tuned gains (``mecanum-tune``), relative to the repository.
-TUNED_GAINS_FILE = Path(__file__).resolve().parent.parent / "results" / "tuned_gains.json"
+#: The tuned gains the benchmark reads by default (package data; see :mod:`baselines.gains`).
+TUNED_GAINS_FILE = SHIPPED_TUNED_GAINS
 #: Where ``mecanum-train`` puts the models the benchmark picks up by default.
 MODELS_DIR = Path(__file__).resolve().parent.parent / "train" / "models"
 REFERENCE_POLICY = "iPDSMC (paper)"

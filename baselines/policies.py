@@ -15,21 +15,12 @@ import numpy as np
 
 from .allocation import Geometry
 from .controllers import IPD, IPDSMC, Controller
+from .gains import PAPER_GAINS
 from .model_based import ClassicalSMC, ComputedTorque
 
 __all__ = ["CONTROLLERS", "PAPER_GAINS", "ControllerPolicy", "make_policy"]
 
 CONTROLLERS: tuple[str, ...] = ("ipd", "smc", "ipdsmc", "computed_torque")
-
-#: The paper's gains (Table 3) and, where it gives none, the documented choices (docs/controllers.md):
-#: Kp = λ², Kd = 2λ (the iPD's error dynamics are the iPDSMC's surface with a linear reaching law),
-#: γ = 2, and for the classical SMC the iPDSMC's λ and k = k1 = k2 with the discontinuous sign(s).
-PAPER_GAINS: dict[str, dict[str, float]] = {
-    "ipd": {"kp": 9.0, "kd": 6.0, "omega0": 100.0, "alpha": 1.2},
-    "smc": {"lam": 3.0, "k": 0.8, "boundary_layer": 0.0},
-    "ipdsmc": {"lam": 3.0, "k1": 0.8, "k2": 0.8, "gamma": 2.0, "beta": 0.6, "omega0": 100.0, "alpha": 1.2},
-    "computed_torque": {"kp": 9.0, "kd": 6.0},
-}
 
 #: Keyword options other than gains that each controller takes.
 _OPTIONS: dict[str, tuple[str, ...]] = {"ipd": ("observer",), "ipdsmc": ("observer",), "smc": ("model",),

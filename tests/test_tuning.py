@@ -474,7 +474,8 @@ def test_single_objective_cli_writes_gains_and_plots(tmp_path):
 
 def test_committed_tuned_gains_load_in_the_benchmark():
     from baselines import make_policy
-    from baselines.benchmark import TUNED_GAINS_FILE, default_policies
+    from baselines.benchmark import default_policies
+    from baselines.gains import SHIPPED_TUNED_GAINS as TUNED_GAINS_FILE
 
     if not Path(TUNED_GAINS_FILE).is_file():
         pytest.skip("results/tuned_gains.json has not been produced (docs/tuning.md)")

@@ -101,7 +101,7 @@ def base_gains(source: str | None = "auto") -> tuple[dict[str, float], str]:
     """iPDSMC's gains for the base controller, and where they came from.
 
     Args:
-        source: ``"paper"`` (:data:`baselines.PAPER_GAINS`), ``"tuned"`` (``results/tuned_gains.json``,
+        source: ``"paper"`` (:data:`baselines.PAPER_GAINS`), ``"tuned"`` (the shipped :data:`baselines.gains.SHIPPED_TUNED_GAINS`,
             error if absent), ``"auto"`` (tuned if that file has iPDSMC gains, else paper) or a path
             to a tuned-gains JSON file.
     """
@@ -109,7 +109,7 @@ def base_gains(source: str | None = "auto") -> tuple[dict[str, float], str]:
     from pathlib import Path
 
     from baselines import PAPER_GAINS
-    from baselines.benchmark import TUNED_GAINS_FILE
+    from baselines.gains import SHIPPED_TUNED_GAINS as TUNED_GAINS_FILE
 
     paper = dict(PAPER_GAINS["ipdsmc"])
     if source in (None, "paper"):

@@ -25,6 +25,8 @@ from typing import Any
 import optuna
 from optuna.distributions import BaseDistribution, FloatDistribution, distribution_to_json
 
+from baselines.gains import PAPER_GAINS
+
 __all__ = [
     "CONTROLLERS",
     "PAPER_GAINS",
@@ -48,14 +50,6 @@ CONTROLLERS: tuple[str, ...] = ("ipdsmc", "ipd", "smc")
 #: Parameters of the "slice" plot per controller (cost against each).
 SLICE_PARAMS: dict[str, tuple[str, ...]] = {"ipdsmc": ("omega0", "k2"), "ipd": ("omega0", "kd"),
                                             "smc": ("lam", "k")}
-
-# The paper's gains (Table 3 + the documented choices of baselines/policies.py), copied here so that
-# building a search space does not import the plant; tests/test_tuning.py checks they agree.
-PAPER_GAINS: dict[str, dict[str, float]] = {
-    "ipd": {"kp": 9.0, "kd": 6.0, "omega0": 100.0, "alpha": 1.2},
-    "smc": {"lam": 3.0, "k": 0.8, "boundary_layer": 0.0},
-    "ipdsmc": {"lam": 3.0, "k1": 0.8, "k2": 0.8, "gamma": 2.0, "beta": 0.6, "omega0": 100.0, "alpha": 1.2},
-}
 
 # LESO bandwidth ω0 [rad/s]: below ~5 rad/s the observer cannot follow the disturbance (0.3-2 Hz in
 # the training scenarios); at 1 kHz sampling, ω0·dt stays <= 0.4 (the exact discretisation is

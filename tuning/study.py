@@ -38,6 +38,8 @@ import numpy as np
 import optuna
 from optuna.trial import TrialState
 
+from baselines.gains import SHIPPED_TUNED_GAINS
+
 from . import spaces
 from .objective import CostSpec, EvalSpec, TrialResult, evaluate
 
@@ -67,7 +69,7 @@ __all__ = [
 REPO_ROOT = Path(__file__).resolve().parent.parent
 #: The default storage: a local SQLite file (no server), relative to the repository.
 DEFAULT_STORAGE = "sqlite:///studies/mecanum.db"
-TUNED_GAINS_FILE = REPO_ROOT / "results" / "tuned_gains.json"
+TUNED_GAINS_FILE = SHIPPED_TUNED_GAINS
 PLOTS_DIR = REPO_ROOT / "results" / "tuning"
 SIGNATURE_KEY = "mecanum_signature"
 FORMAT = "mecanum-tune/1"

@@ -1,0 +1,70 @@
+"""Gains: the paper's, and the tuned gains that ship with the package.
+
+The one home of :data:`PAPER_GAINS` and of the shipped tuned-gains file :data:`SHIPPED_TUNED_GAINS`
+(package data, so an installed wheel benchmarks the same tuned rows as the repository). The file is
+what ``mecanum-tune`` writes (docs/tuning.md): ``{"schema": ..., "controllers": {name: {"gains":
+{...}, ...provenance}}}``; :func:`load_tuned_gains` reads and validates it.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+from .io import read_json
+
+__all__ = ["PAPER_GAINS", "SHIPPED_TUNED_GAINS", "TUNED_CONTROLLERS", "load_tuned_gains"]
+
+#: The paper's gains (Table 3) and, where it gives none, the documented choices (docs/controllers.md):
+#: Kp = λ², Kd = 2λ (the iPD's error dynamics are the iPDSMC's surface with a linear reaching law),
+#: γ = 2, and for the classical SMC the iPDSMC's λ and k = k1 = k2 with the discontinuous sign(s).
+PAPER_GAINS: dict[str, dict[str, float]] = {
+    "ipd": {"kp": 9.0, "kd": 6.0, "omega0": 100.0, "alpha": 1.2},
+    "smc": {"lam": 3.0, "k": 0.8, "boundary_layer": 0.0},
+    "ipdsmc": {"lam": 3.0, "k1": 0.8, "k2": 0.8, "gamma": 2.0, "beta": 0.6, "omega0": 100.0, "alpha": 1.2},
+    "computed_torque": {"kp": 9.0, "kd": 6.0},
+}
+
+#: The tuned gains shipped with the package (written by the documented ``mecanum-tune`` run).
+SHIPPED_TUNED_GAINS = Path(__file__).resolve().parent / "data" / "tuned_gains.json"
+#: The controllers a tuned-gains file may hold.
+TUNED_CONTROLLERS: tuple[str, ...] = ("ipd", "smc", "ipdsmc")
+
+
+def load_tuned_gains(path: str | os.PathLike[str] | None = None) -> dict[str, dict[str, float]]:
+    """The gains per controller of a tuned-gains file (default: the shipped one).
+
+    Args:
+        path: A file written by ``mecanum-tune``; None for :data:`SHIPPED_TUNED_GAINS`.
+
+    Returns:
+        ``{controller: {gain: value}}`` for the controllers the file holds (a subset of
+        :data:`TUNED_CONTROLLERS`), each with exactly the gain names of :data:`PAPER_GAINS`.
+
+    Raises:
+        ValueError: One line naming the file if it is missing, not JSON, not of the expected
+            structure, or holds an unknown controller, a missing or unknown gain or a non-finite value.
+    """
+    path = SHIPPED_TUNED_GAINS if path is None else Path(path)
+    data = read_json(path, what="tuned-gains file")
+    controllers = data.get("controllers") if isinstance(data, dict) else None
+    if not isinstance(controllers, dict):
+        raise ValueError(f"tuned-gains file {path} must be a JSON object with a 'controllers' object")
+    out: dict[str, dict[str, float]] = {}
+    for name, entry in controllers.items():
+        if name not in TUNED_CONTROLLERS:
+            raise ValueError(f"tuned-gains file {path}: unknown controller {name!r}; valid: {list(TUNED_CONTROLLERS)}")
+        gains = entry.get("gains") if isinstance(entry, dict) else None
+        if not isinstance(gains, dict):
+            raise ValueError(f"tuned-gains file {path}: controllers.{name} must hold a 'gains' object")
+        expected = set(PAPER_GAINS[name])
+        if set(gains) != expected:
+            raise ValueError(f"tuned-gains file {path}: controllers.{name}.gains must have exactly "
+                             f"{sorted(expected)}, got {sorted(gains)}")
+        for key, value in gains.items():
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"tuned-gains file {path}: controllers.{name}.gains.{key} must be a finite "
+                                 f"number, got {value!r}")
+        out[name] = {k: float(v) for k, v in gains.items()}
+    return out
