@@ -13,9 +13,12 @@ from typing import Any
 
 import numpy as np
 
+from mecanum_env.validation import check_number, show
+
 from .allocation import Geometry
 from .controllers import IPD, IPDSMC, Controller
 from .model_based import ClassicalSMC, ComputedTorque
+from .observer import METHODS
 
 __all__ = ["CONTROLLERS", "PAPER_GAINS", "ControllerPolicy", "make_policy"]
 
@@ -118,14 +121,21 @@ def make_policy(name: str, *, dt: float = 1e-3, max_torque: float = 20.0, geomet
     Raises:
         ValueError: Unknown controller or keyword, or a value out of its range (the message names it).
     """
-    if name not in _CLASSES:
-        raise ValueError(f"unknown controller {name!r}; valid: {list(CONTROLLERS)}")
+    if not isinstance(name, str) or name not in _CLASSES:
+        raise ValueError(f"unknown controller {show(name)}; valid: {list(CONTROLLERS)}")
     valid = tuple(PAPER_GAINS[name]) + _OPTIONS[name]
     unknown = sorted(set(gains) - set(valid))
     if unknown:
         raise ValueError(f"unknown parameter(s) {unknown} for {name!r}; valid: {list(valid)}")
     if geometry is not None and name in ("smc", "computed_torque"):
         raise ValueError(f"{name!r} uses its model, not a geometry; pass model= instead")
+    # the controllers check these too; here booleans (True is 1 s) and the option names are caught
+    check_number("dt", dt, 0.0, 1.0, low_open=True, unit="s")
+    check_number("max_torque", max_torque, 0.0, low_open=True, unit="N·m")
+    if geometry is not None and not isinstance(geometry, Geometry):
+        raise ValueError(f"geometry must be a baselines.allocation.Geometry or None, got {show(geometry)}")
+    if "observer" in gains and (not isinstance(gains["observer"], str) or gains["observer"] not in METHODS):
+        raise ValueError(f"observer must be one of {list(METHODS)}, got {show(gains['observer'])}")
     kwargs: dict[str, Any] = {**PAPER_GAINS[name], **gains}
     if name in ("ipd", "ipdsmc"):
         kwargs["geometry"] = geometry

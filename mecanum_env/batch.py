@@ -19,6 +19,7 @@ from .observation import OBS_DIM
 from .params import N_PARAMS, RobotParams
 from .references import N_REF
 from .scenarios import FIELDS, Scenario, ScenarioConfig, make_config, sample_scenario
+from .validation import check_mapping, show
 
 __all__ = ["RobotBatch", "DEFAULT_REWARD_WEIGHTS", "episode_config"]
 
@@ -33,9 +34,16 @@ def episode_config(preset: str | ScenarioConfig, overrides: Mapping[str, Any],
                    options: Mapping[str, Any] | None) -> tuple[ScenarioConfig, np.ndarray | None]:
     """The config of one episode: ``preset`` + constructor ``overrides`` + ``reset(options=...)``.
 
-    Returns the config and the initial state given in the options (or None).
+    Checks everything (a pure function: nothing is drawn or changed), so that a reset that gets
+    past it cannot fail.
+
+    Returns:
+        The config and the initial state given in the options, shape (6,), or None.
+
+    Raises:
+        ValueError: Options not a mapping, an unknown key, or any value out of its range.
     """
-    opts = dict(options or {})
+    opts = check_mapping("options", options, "a dict of reset options")
     unknown = set(opts) - _OPTION_KEYS
     if unknown:
         raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid: {sorted(_OPTION_KEYS)}")
@@ -43,17 +51,34 @@ def episode_config(preset: str | ScenarioConfig, overrides: Mapping[str, Any],
     init = opts.pop("initial_state", None)
     if "params" in opts and isinstance(opts["params"], Mapping):
         base = overrides.get("params", RobotParams())
-        base = base if isinstance(base, RobotParams) else RobotParams(**base)
+        base = base if isinstance(base, RobotParams) else RobotParams().replace(**base)
         opts["params"] = base.replace(**opts["params"])
     cfg = make_config(preset, **{**overrides, **opts})
     if init is not None:
-        init = np.asarray(init, dtype=np.float64)
-        if init.shape == (3,):
-            init = np.concatenate([init, np.zeros(3)])
-        if init.shape != (6,) or not np.all(np.isfinite(init)):
-            raise ValueError("initial_state must be 3 (pose) or 6 (pose and velocity) finite numbers, "
-                             f"got {np.asarray(options['initial_state']).tolist()}")
+        init = check_initial_state(init)
     return cfg, init
+
+
+#: Largest |x|, |y| [m] and |φ| [rad], and largest |velocity| [m/s, rad/s] of an ``initial_state``.
+INITIAL_POSE_BOUND, INITIAL_VELOCITY_BOUND = 1e3, 100.0
+
+
+def check_initial_state(value: Any) -> np.ndarray:
+    """An ``initial_state`` option as the state (x, y, φ, ẋ, ẏ, φ̇), shape (6,); 3 values are a pose at rest."""
+    msg = (f"initial_state must be 3 (pose) or 6 (pose and velocity) finite real numbers, |x|, |y|, |φ| <= "
+           f"{INITIAL_POSE_BOUND:g} m/rad and |velocity| <= {INITIAL_VELOCITY_BOUND:g} m/s or rad/s, got {show(value)}")
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError):
+        raise ValueError(msg) from None
+    if arr.dtype.kind not in "iuf" or arr.shape not in ((3,), (6,)):
+        raise ValueError(msg)
+    init = np.zeros(6)
+    init[:arr.shape[0]] = arr
+    bound = np.array([INITIAL_POSE_BOUND] * 3 + [INITIAL_VELOCITY_BOUND] * 3)
+    if not np.all(np.abs(init) <= bound):  # also False for NaN
+        raise ValueError(msg)
+    return init
 
 
 class RobotBatch:

@@ -27,6 +27,8 @@ from .references import ref_eval
 __all__ = ["OBS_DIM", "N_WEIGHTS", "batch_step", "batch_observe", "gaussian"]
 
 _TMAX = P.TMAX
+#: Largest |state| that does not diverge: beyond it the float32 observation (state + bounded noise) overflows.
+_OBS_LIMIT = 3.0e38
 N_WEIGHTS = 7  # w_position, w_heading, w_effort, w_smoothness, torque_scale, max_pos_err, max_heading_err
 _U64 = np.uint64
 
@@ -304,7 +306,7 @@ def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_pre
             reward[i] = 0.0 + r_track + r_eff + r_smo
             finite = True
             for c in range(6):
-                if not math.isfinite(blk[_X + c, j]):
+                if not abs(blk[_X + c, j]) <= _OBS_LIMIT:  # also NaN: the float32 observation must stay finite
                     finite = False
             diverged[i] = (not finite) or (ex * ex + ey * ey > w[5] * w[5]) or (abs(ep) > w[6])
         _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs)

@@ -13,6 +13,7 @@ from gymnasium import spaces
 from .batch import DEFAULT_REWARD_WEIGHTS, RobotBatch, episode_config
 from .observation import OBS_DIM
 from .scenarios import ScenarioConfig
+from .validation import check_int, check_mapping, check_number, check_seed, show
 
 __all__ = ["MecanumTrackEnv", "default_substeps"]
 
@@ -27,13 +28,36 @@ def default_substeps(dt: float) -> int:
 
 
 def _check_timing(dt: float, substeps: int | None) -> int:
-    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and 0 < dt <= 0.1):
-        raise ValueError(f"dt must be a control period in (0, 0.1] s, got {dt!r}")
+    dt = check_number("dt", dt, 0.0, 0.1, low_open=True, unit="s (the control period)")
     if substeps is None:
         return default_substeps(dt)
-    if int(substeps) != substeps or not 1 <= substeps <= 1000:
-        raise ValueError(f"substeps must be an integer in [1, 1000], got {substeps!r}")
-    return int(substeps)
+    return check_int("substeps", substeps, 1, 1000)
+
+
+#: Largest action bound ``max_torque`` [N·m] and reward weight the environments accept.
+MAX_ACTION_BOUND, MAX_REWARD_WEIGHT = 1e4, 1e6
+
+
+def check_env_arguments(*, dt: Any, substeps: Any, max_torque: Any, reward_weights: Any,
+                        max_position_error: Any, max_heading_error: Any) -> int:
+    """Check the constructor arguments shared by the single and the vector environment.
+
+    Returns:
+        The number of RK4 substeps (the default for ``dt`` when ``substeps`` is None).
+
+    Raises:
+        ValueError: One line naming the first bad argument and its valid range.
+    """
+    substeps = _check_timing(dt, substeps)
+    check_number("max_torque", max_torque, 0.0, MAX_ACTION_BOUND, low_open=True, unit="N·m")
+    weights = check_mapping("reward_weights", reward_weights, f"a dict with keys {list(DEFAULT_REWARD_WEIGHTS)}")
+    for key, val in weights.items():
+        if key not in DEFAULT_REWARD_WEIGHTS:
+            raise ValueError(f"unknown reward weight {key!r}; valid: {list(DEFAULT_REWARD_WEIGHTS)}")
+        check_number(f"reward weight {key!r}", val, 0.0, MAX_REWARD_WEIGHT)
+    check_number("max_position_error", max_position_error, 0.0, math.inf, low_open=True, unit="m", allow_inf=True)
+    check_number("max_heading_error", max_heading_error, 0.0, math.inf, low_open=True, unit="rad", allow_inf=True)
+    return substeps
 
 
 class MecanumTrackEnv(gym.Env):
@@ -86,7 +110,8 @@ class MecanumTrackEnv(gym.Env):
     ## Episode End
     - Truncation: after ``duration`` s (``round(duration/dt)`` steps; 30 s by default).
     - Termination (divergence): position error > ``max_position_error`` (1 m), wrapped heading
-      error > ``max_heading_error`` (1.5 rad), or a non-finite state.
+      error > ``max_heading_error`` (1.5 rad), or a state the float32 observation cannot hold
+      (non-finite, or beyond ±3e38).
 
     ## Arguments
     ``gym.make("MecanumTrack-v0", preset="ideal", dt=1e-3, substeps=None, max_torque=20.0,
@@ -119,11 +144,11 @@ class MecanumTrackEnv(gym.Env):
                  max_torque: float = 20.0, reward_weights: Mapping[str, float] | None = None,
                  max_position_error: float = 1.0, max_heading_error: float = 1.5,
                  render_mode: str | None = None, **overrides: Any) -> None:
-        substeps = _check_timing(dt, substeps)
-        if not (math.isfinite(max_torque) and max_torque > 0):
-            raise ValueError(f"max_torque must be a finite number > 0 N·m, got {max_torque!r}")
+        substeps = check_env_arguments(dt=dt, substeps=substeps, max_torque=max_torque, reward_weights=reward_weights,
+                                       max_position_error=max_position_error, max_heading_error=max_heading_error)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
+                             f"got {show(render_mode)}")
         self._preset = preset
         self._overrides = dict(overrides)
         self.config, _ = episode_config(preset, self._overrides, None)  # validates the overrides now
@@ -146,10 +171,12 @@ class MecanumTrackEnv(gym.Env):
     # -- Gymnasium API ----------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
-        super().reset(seed=seed)
+        # everything is checked before the generator is re-seeded or anything changes
+        check_seed("seed", seed)
         cfg, init = episode_config(self._preset, self._overrides, options)
-        self.config = cfg
+        super().reset(seed=seed)
         self._b.reset_rows(np.zeros(1, dtype=np.int64), cfg, [self.np_random], init)
+        self.config = cfg
         self._needs_reset = False
         self._trail = [(float(self._b.state[0, 0]), float(self._b.state[0, 1]))]
         b = self._b
@@ -160,7 +187,10 @@ class MecanumTrackEnv(gym.Env):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._needs_reset:
             raise gym.error.ResetNeeded("call reset() before step()")
-        a = np.asarray(action, dtype=np.float64)
+        a = np.asarray(action)
+        if a.dtype.kind not in "fiu":  # complex, bool, str, object: no silent conversion
+            raise ValueError(f"action must be 4 real wheel torques [N·m], got dtype {a.dtype}")
+        a = np.asarray(a, dtype=np.float64)
         if a.shape != (4,):
             raise ValueError(f"action must have shape (4,) (wheel torques [N·m]), got {a.shape}")
         b = self._b

@@ -10,13 +10,30 @@ the compiled kernels can take one row per robot of a batch; :data:`PARAM_FIELDS`
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-__all__ = ["RobotParams", "PARAM_FIELDS", "N_PARAMS", "P"]
+from .validation import check_number, interval, show
+
+__all__ = ["RobotParams", "PARAM_FIELDS", "PARAM_BOUNDS", "N_PARAMS", "P"]
+
+#: Valid range (low, high, unit) of each field: physically meaningful for a wheeled mobile robot, and
+#: narrow enough that the packed and derived values (1/R, (a+b)², ...) cannot overflow.
+#: ``max_torque`` may also be ``inf`` (no actuator limit beyond the action space's bound).
+PARAM_BOUNDS: dict[str, tuple[float, float, str]] = {
+    "mass": (0.1, 1e4, "kg"),
+    "yaw_inertia": (1e-3, 1e4, "kg·m²"),
+    "wheel_inertia": (0.0, 10.0, "kg·m²"),
+    "wheel_radius": (1e-3, 1.0, "m"),
+    "half_width": (1e-3, 10.0, "m"),
+    "half_length": (1e-3, 10.0, "m"),
+    "viscous_friction": (0.0, 1e3, "N·m·s/rad"),
+    "coulomb_friction": (0.0, 1e4, "N"),
+    "coulomb_speed": (1e-6, 100.0, "rad/s"),
+    "max_torque": (1e-3, 1e4, "N·m"),
+}
 
 
 @dataclass(frozen=True)
@@ -38,6 +55,10 @@ class RobotParams:
         coulomb_speed: Wheel speed [rad/s] below which sign(θ̇) is replaced by the smooth
             θ̇/sqrt(θ̇² + ε²) (see docs/model.md).
         max_torque: Actuator limit of each wheel [N·m]; commands are clipped to ±max_torque.
+
+    Raises:
+        ValueError: A field that is not a number in its range of :data:`PARAM_BOUNDS` (the message
+            names the field and the range).
     """
 
     mass: float = 40.0
@@ -52,22 +73,22 @@ class RobotParams:
     max_torque: float = 20.0
 
     def __post_init__(self) -> None:
-        cf = tuple(float(v) for v in np.broadcast_to(np.asarray(self.coulomb_friction, float), (4,)))
-        object.__setattr__(self, "coulomb_friction", cf)
-        positive = ("mass", "yaw_inertia", "wheel_radius", "half_width", "half_length", "coulomb_speed",
-                    "max_torque")
-        for name in positive:
-            v = float(getattr(self, name))
-            if not (math.isfinite(v) or (name == "max_torque" and v == math.inf)) or v <= 0.0:
-                raise ValueError(f"RobotParams.{name} must be a finite number > 0, got {v!r}")
-            object.__setattr__(self, name, v)
-        for name in ("wheel_inertia", "viscous_friction"):
-            v = float(getattr(self, name))
-            if not math.isfinite(v) or v < 0.0:
-                raise ValueError(f"RobotParams.{name} must be a finite number >= 0, got {v!r}")
-            object.__setattr__(self, name, v)
-        if any((not math.isfinite(v)) or v < 0.0 for v in cf):
-            raise ValueError(f"RobotParams.coulomb_friction must be four finite numbers >= 0, got {cf!r}")
+        lo, hi, unit = PARAM_BOUNDS["coulomb_friction"]
+        cf = self.coulomb_friction
+        try:
+            values = [cf] if np.ndim(cf) == 0 else list(cf)
+            if len(values) not in (1, 4):
+                raise ValueError
+            cf = tuple(check_number("coulomb_friction", v, lo, hi) for v in values)
+        except (TypeError, ValueError):
+            raise ValueError(f"RobotParams.coulomb_friction must be one number or four, each in {interval(lo, hi)} "
+                             f"{unit}, got {show(self.coulomb_friction)}") from None
+        object.__setattr__(self, "coulomb_friction", cf * (4 // len(cf)))
+        for name, (lo, hi, unit) in PARAM_BOUNDS.items():
+            if name != "coulomb_friction":
+                v = check_number(f"RobotParams.{name}", getattr(self, name), lo, hi, unit=unit,
+                                 allow_inf=name == "max_torque")
+                object.__setattr__(self, name, v)
 
     # -- derived quantities -------------------------------------------------------------------------
     @property

@@ -15,12 +15,15 @@ The step's second derivative is a Dirac impulse at the kink; it is reported as 0
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numba as nb
 import numpy as np
 
-__all__ = ["N_REF", "REFERENCES", "ref_eval", "evaluate", "step", "circle", "figure_eight", "lemniscate",
-           "random_smooth", "make_reference"]
+from .validation import check_int, check_mapping, check_number, show
+
+__all__ = ["N_REF", "REFERENCES", "REFERENCE_PARAMS", "ref_eval", "evaluate", "step", "circle", "figure_eight",
+           "lemniscate", "random_smooth", "make_reference", "check_reference_kwargs"]
 
 N_REF = 52
 _C, _V, _KT, _KV, _AMP, _OM, _PH, _LA, _LW = 0, 3, 6, 8, 14, 26, 38, 50, 51
@@ -205,14 +208,68 @@ def random_smooth(rng: np.random.Generator, *, amplitude: float = 0.5, max_omega
 
 REFERENCES = ("step", "circle", "figure_eight", "lemniscate", "random")
 
+_OMEGA = (-100.0, 100.0, False, "rad/s")
+_HEADING = (-math.pi, math.pi, False, "rad")
+_SIZE = (0.0, 100.0, True, "m")
+#: The keyword arguments of each reference builder and their valid ranges (low, high, low excluded,
+#: unit); ``components`` is an integer. Bounded so that the reference and its derivatives stay finite.
+REFERENCE_PARAMS: dict[str, dict[str, tuple[float, float, bool, str]]] = {
+    "step": {"speed": (-10.0, 10.0, False, "m/s"), "switch_time": (0.0, 1e6, False, "s")},
+    "circle": {"radius": _SIZE, "omega": _OMEGA, "heading_amplitude": _HEADING},
+    "figure_eight": {"size": _SIZE, "omega": _OMEGA, "heading_amplitude": _HEADING},
+    "lemniscate": {"size": _SIZE, "omega": _OMEGA, "heading_amplitude": _HEADING},
+    "random": {"amplitude": (0.0, 100.0, False, "m"), "max_omega": (0.05, 100.0, True, "rad/s"),
+               "heading_amplitude": (0.0, math.pi, False, "rad"), "components": (1, _NS, False, "")},
+}
+
+
+def check_reference_kwargs(names: str | tuple[str, ...], kwargs: Any) -> dict[str, float]:
+    """Validate the keyword arguments of the references ``names`` (every one of them may be drawn).
+
+    Each key must be a parameter of *every* reference in ``names`` and its value in that parameter's
+    range of :data:`REFERENCE_PARAMS` for each of them, so that no draw can fail later.
+
+    Returns:
+        The kwargs with the values converted (float, or int for ``components``).
+
+    Raises:
+        ValueError: Not a mapping, an unknown name or key, or a value out of range (one line naming it).
+    """
+    names = (names,) if isinstance(names, str) else tuple(names)
+    kw = check_mapping("reference_kwargs", kwargs, "a mapping of parameter names to numbers")
+    for n in names:
+        if n not in REFERENCE_PARAMS:
+            raise ValueError(f"unknown reference {n!r}; valid: {list(REFERENCES)}")
+    out: dict[str, float] = {}
+    for key, value in kw.items():
+        lacking = [n for n in names if key not in REFERENCE_PARAMS[n]]
+        if lacking:
+            common = sorted(set.intersection(*(set(REFERENCE_PARAMS[n]) for n in names)))
+            if len(names) == 1:
+                raise ValueError(f"unknown reference_kwargs key {key!r} for reference {names[0]!r}; valid: {common}")
+            raise ValueError(f"reference_kwargs key {key!r} is not a parameter of {lacking}, which reference "
+                             f"{list(names)} can draw; valid for all of them: {common}")
+        for n in names:
+            lo, hi, lo_open, unit = REFERENCE_PARAMS[n][key]
+            what = f"reference_kwargs[{key!r}] (reference {n!r})"
+            if key == "components":
+                out[key] = check_int(what, value, int(lo), int(hi))
+            else:
+                out[key] = check_number(what, value, lo, hi, low_open=lo_open, unit=unit)
+    return out
+
 
 def make_reference(name: str, rng: np.random.Generator | None = None, **kwargs: float) -> np.ndarray:
-    """Build a reference row by name (one of :data:`REFERENCES`); ``random`` draws from ``rng``."""
-    builders = {"step": step, "circle": circle, "figure_eight": figure_eight, "lemniscate": lemniscate}
+    """Build a reference row by name (one of :data:`REFERENCES`); ``random`` draws from ``rng``.
+
+    The kwargs are checked against :data:`REFERENCE_PARAMS` (see :func:`check_reference_kwargs`).
+    """
+    if not isinstance(name, str) or name not in REFERENCE_PARAMS:
+        raise ValueError(f"unknown reference {show(name)}; valid: {list(REFERENCES)}")
+    kwargs = check_reference_kwargs(name, kwargs)
     if name == "random":
         if rng is None:
             raise ValueError("reference 'random' needs an rng")
         return random_smooth(rng, **kwargs)
-    if name not in builders:
-        raise ValueError(f"unknown reference {name!r}; valid: {list(REFERENCES)}")
+    builders = {"step": step, "circle": circle, "figure_eight": figure_eight, "lemniscate": lemniscate}
     return builders[name](**kwargs)

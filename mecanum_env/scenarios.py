@@ -7,7 +7,9 @@ component is configured (say, the noise level) leaves the other components' draw
 one-factor sweeps and the paired comparisons rely on that.
 
 Presets (:data:`PRESETS`) are named overrides of the defaults; anything a preset sets can be
-overridden again by keyword. Ranges are documented on the fields and in docs/model.md.
+overridden again by keyword. Ranges are documented on the fields and in docs/model.md; the valid
+bounds of every field are :data:`RANGE_BOUNDS`, :data:`SCALAR_BOUNDS` and (for the plant)
+:data:`~mecanum_env.params.PARAM_BOUNDS`, checked when a config is made (docs/reliability.md).
 """
 
 from __future__ import annotations
@@ -23,11 +25,42 @@ import numpy as np
 from . import disturbances as dist
 from . import references as refs
 from .params import RobotParams
+from .validation import check_number, check_pair, show
 
 __all__ = ["ScenarioConfig", "Scenario", "PRESETS", "make_config", "sample_scenario", "DISTURBANCES"]
 
 DISTURBANCES = ("none", "paper", "random")
 Range = tuple[float, float]
+
+#: Valid bounds (low, high, low excluded, unit) of the range fields: both ends of a (low, high) pair
+#: must lie in them. Scale factors also keep the scaled plant inside :data:`~mecanum_env.params.PARAM_BOUNDS`.
+RANGE_BOUNDS: dict[str, tuple[float, float, bool, str]] = {
+    "mass_range": (0.0, 100.0, True, ""),
+    "yaw_inertia_range": (0.0, 100.0, True, ""),
+    "wheel_inertia_range": (0.0, 100.0, True, ""),
+    "viscous_range": (0.0, 100.0, True, ""),
+    "coulomb_range": (0.0, 100.0, True, ""),
+    "disturbance_amplitude": (0.0, 1e3, False, "N·m"),
+    "disturbance_omega": (0.0, 1e4, False, "rad/s"),
+    "event_time": (0.0, 1e6, False, "s"),
+}
+#: Valid ranges of the scalar fields: physically meaningful, and small enough that no observation,
+#: noise sample or reward can overflow (``max_torque`` may also be None).
+SCALAR_BOUNDS: dict[str, tuple[float, float, bool, str]] = {
+    "step_load_prob": (0.0, 1.0, False, ""),
+    "step_load_magnitude": (0.0, 1e3, False, "N·m"),
+    "impulse_prob": (0.0, 1.0, False, ""),
+    "impulse_magnitude": (0.0, 1e3, False, "N·m"),
+    "impulse_duration": (0.0, 1e6, True, "s"),
+    "position_offset": (0.0, 10.0, False, "m"),
+    "heading_offset": (0.0, math.pi, False, "rad"),
+    "noise_position": (0.0, 1.0, False, "m"),
+    "noise_heading": (0.0, math.pi, False, "rad"),
+    "noise_velocity": (0.0, 10.0, False, "m/s"),
+    "noise_yaw_rate": (0.0, 10.0, False, "rad/s"),
+    "max_torque": (0.0, 1e4, True, "N·m"),
+    "duration": (0.0, 1e6, True, "s"),
+}
 
 
 @dataclass(frozen=True)
@@ -40,7 +73,9 @@ class ScenarioConfig:
     Attributes:
         reference: A reference name (see :data:`mecanum_env.references.REFERENCES`), or a tuple of
             names to draw one from uniformly per episode.
-        reference_kwargs: Keyword arguments of the reference builder (e.g. ``radius``).
+        reference_kwargs: Keyword arguments of the reference builder (e.g. ``radius``), checked
+            against :data:`mecanum_env.references.REFERENCE_PARAMS`; when ``reference`` is a tuple,
+            every key must be a parameter of every reference in it (any of them may be drawn).
         params: Nominal physical parameters (Table 3 by default).
         mass_range: Scale range of the mass m.
         yaw_inertia_range: Scale range of I_z.
@@ -95,43 +130,46 @@ class ScenarioConfig:
     duration: float = 30.0
 
     def __post_init__(self) -> None:
-        names = (self.reference,) if isinstance(self.reference, str) else tuple(self.reference)
-        if not names:
-            raise ValueError("reference must name at least one reference")
+        ref = self.reference
+        if isinstance(ref, str):
+            names: tuple = (ref,)
+        elif isinstance(ref, (tuple, list)) and ref and all(isinstance(n, str) for n in ref):
+            names = tuple(ref)
+        else:
+            raise ValueError(f"reference must be a reference name or a non-empty tuple of names from "
+                             f"{list(refs.REFERENCES)}, got {show(ref)}")
         for n in names:
             if n not in refs.REFERENCES:
                 raise ValueError(f"unknown reference {n!r}; valid: {list(refs.REFERENCES)}")
         object.__setattr__(self, "reference", names[0] if len(names) == 1 else names)
+        object.__setattr__(self, "reference_kwargs", refs.check_reference_kwargs(names, self.reference_kwargs))
         if not isinstance(self.params, RobotParams):
             if isinstance(self.params, Mapping):
-                object.__setattr__(self, "params", RobotParams(**self.params))
+                object.__setattr__(self, "params", RobotParams().replace(**self.params))
             else:
-                raise ValueError(f"params must be a RobotParams or a mapping, got {type(self.params).__name__}")
-        for name in ("mass_range", "yaw_inertia_range", "wheel_inertia_range", "viscous_range", "coulomb_range"):
-            lo, hi = _range(self, name)
-            if not (0.0 < lo <= hi):
-                raise ValueError(f"{name} must satisfy 0 < low <= high, got {(lo, hi)}")
-        for name in ("disturbance_amplitude", "disturbance_omega", "event_time"):
-            lo, hi = _range(self, name)
-            if not (0.0 <= lo <= hi):
-                raise ValueError(f"{name} must satisfy 0 <= low <= high, got {(lo, hi)}")
-        if self.disturbance not in DISTURBANCES:
-            raise ValueError(f"unknown disturbance {self.disturbance!r}; valid: {list(DISTURBANCES)}")
-        for name in ("step_load_prob", "impulse_prob"):
-            v = float(getattr(self, name))
-            if not 0.0 <= v <= 1.0:
-                raise ValueError(f"{name} must be in [0, 1], got {v}")
-        for name in ("step_load_magnitude", "impulse_magnitude", "position_offset", "heading_offset",
-                     "noise_position", "noise_heading", "noise_velocity", "noise_yaw_rate"):
-            v = float(getattr(self, name))
-            if not (math.isfinite(v) and v >= 0.0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {v}")
-        if not (math.isfinite(self.impulse_duration) and self.impulse_duration > 0):
-            raise ValueError(f"impulse_duration must be > 0 s, got {self.impulse_duration}")
-        if self.max_torque is not None and not (self.max_torque > 0):
-            raise ValueError(f"max_torque must be > 0 N·m or None, got {self.max_torque}")
-        if not (math.isfinite(self.duration) and self.duration > 0):
-            raise ValueError(f"duration must be a finite number > 0 s, got {self.duration}")
+                raise ValueError(  # noqa: TRY004
+                    f"params must be a RobotParams or a mapping of its fields, got {show(self.params)}")
+        for name, (lo, hi, lo_open, unit) in RANGE_BOUNDS.items():
+            object.__setattr__(self, name, check_pair(name, getattr(self, name), lo, hi, low_open=lo_open, unit=unit))
+        if not isinstance(self.disturbance, str) or self.disturbance not in DISTURBANCES:
+            raise ValueError(f"disturbance must be one of {list(DISTURBANCES)}, got {show(self.disturbance)}")
+        for name, (lo, hi, lo_open, unit) in SCALAR_BOUNDS.items():
+            if name == "max_torque" and self.max_torque is None:
+                continue
+            object.__setattr__(self, name, check_number(name, getattr(self, name), lo, hi, low_open=lo_open,
+                                                        unit=unit))
+        # the scaled plant at both ends of each range must be a valid RobotParams, so no draw can fail
+        nom = self.params
+        for end in (0, 1):
+            try:
+                nom.replace(mass=nom.mass * self.mass_range[end],
+                            yaw_inertia=nom.yaw_inertia * self.yaw_inertia_range[end],
+                            wheel_inertia=nom.wheel_inertia * self.wheel_inertia_range[end],
+                            viscous_friction=nom.viscous_friction * self.viscous_range[end],
+                            coulomb_friction=tuple(f * self.coulomb_range[end] for f in nom.coulomb_friction))
+            except ValueError as err:
+                raise ValueError(f"the scale ranges take params out of range at their "
+                                 f"{('low', 'high')[end]} end: {err}") from None
 
     def replace(self, **changes: Any) -> ScenarioConfig:
         """A copy with some fields changed; unknown names raise ValueError."""
@@ -139,17 +177,6 @@ class ScenarioConfig:
         if unknown:
             raise ValueError(f"unknown scenario option(s) {sorted(unknown)}; valid: {sorted(FIELDS)}")
         return dataclasses.replace(self, **changes)
-
-
-def _range(cfg: ScenarioConfig, name: str) -> Range:
-    v = getattr(cfg, name)
-    try:
-        lo, hi = (float(x) for x in v)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a pair (low, high), got {v!r}") from None
-    if not (math.isfinite(lo) and math.isfinite(hi)):
-        raise ValueError(f"{name} must be finite, got {v!r}")
-    return lo, hi
 
 
 FIELDS = tuple(f.name for f in dataclasses.fields(ScenarioConfig))
@@ -180,8 +207,8 @@ def make_config(preset: str | ScenarioConfig = "ideal", **overrides: Any) -> Sce
     """A :class:`ScenarioConfig` from a preset name (or a config) and keyword overrides."""
     if isinstance(preset, ScenarioConfig):
         return preset.replace(**overrides) if overrides else preset
-    if preset not in PRESETS:
-        raise ValueError(f"unknown preset {preset!r}; valid: {list(PRESETS)}")
+    if not isinstance(preset, str) or preset not in PRESETS:
+        raise ValueError(f"unknown preset {show(preset)}; valid: {list(PRESETS)} or a ScenarioConfig")
     unknown = set(overrides) - set(FIELDS)
     if unknown:
         raise ValueError(f"unknown scenario option(s) {sorted(unknown)}; valid: {sorted(FIELDS)}")
@@ -230,7 +257,7 @@ def sample_scenario(cfg: ScenarioConfig, rng: np.random.Generator) -> Scenario:
     u = g_par.uniform(size=8)
 
     def scale(r: Range, x: float) -> float:
-        return r[0] + (r[1] - r[0]) * x
+        return min(r[1], r[0] + (r[1] - r[0]) * x)  # min: rounding must not leave the validated range
 
     nom = cfg.params
     coul = np.array(nom.coulomb_friction) * np.array([scale(cfg.coulomb_range, x) for x in u[4:8]])

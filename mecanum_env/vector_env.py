@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import sys
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -14,12 +13,16 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .batch import RobotBatch, episode_config
-from .env import _check_timing
+from .env import check_env_arguments
 from .observation import OBS_DIM
 from .params import RobotParams
 from .scenarios import ScenarioConfig
+from .validation import check_int, check_mapping, check_seed, show
 
-__all__ = ["MecanumTrackVectorEnv"]
+__all__ = ["MecanumTrackVectorEnv", "MAX_NUM_ENVS"]
+
+#: Most robots one vector env holds (over 1 GB of arrays at this size).
+MAX_NUM_ENVS = 2**20
 
 
 class _OutputArrays:
@@ -70,7 +73,9 @@ class MecanumTrackVectorEnv(VectorEnv):
     own: Gymnasium's ``reset_mask`` (N bools) resets only some, and ``env_options`` (a list of N
     option dicts, merged over the common ones) gives each sub-environment its own episode (preset,
     reference, parameters, ...). Like a single env's options, they last one episode: autoresets use
-    the constructor's settings. ``info`` holds batched arrays with ``_key`` masks.
+    the constructor's settings. ``info`` holds batched arrays with ``_key`` masks. A reset is atomic:
+    every row's options are checked before any generator is seeded or any row restarts, so a
+    rejected reset (``ValueError`` naming the option, and ``env_options[i]`` for a row's own) changes nothing.
 
     Args:
         num_envs: Number of robots, >= 1.
@@ -83,13 +88,11 @@ class MecanumTrackVectorEnv(VectorEnv):
                  substeps: int | None = None, max_torque: float = 20.0,
                  reward_weights: Mapping[str, float] | None = None, max_position_error: float = 1.0,
                  max_heading_error: float = 1.5, render_mode: str | None = None, **overrides: Any) -> None:
-        if int(num_envs) != num_envs or num_envs < 1:
-            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        num_envs = check_int("num_envs", num_envs, 1, MAX_NUM_ENVS)
         if render_mode is not None:
             raise ValueError("MecanumTrackVectorEnv does not render; use a single MecanumTrackEnv")
-        substeps = _check_timing(dt, substeps)
-        if not (math.isfinite(max_torque) and max_torque > 0):
-            raise ValueError(f"max_torque must be a finite number > 0 N·m, got {max_torque!r}")
+        substeps = check_env_arguments(dt=dt, substeps=substeps, max_torque=max_torque, reward_weights=reward_weights,
+                                       max_position_error=max_position_error, max_heading_error=max_heading_error)
         overrides.pop("max_episode_steps", None)
         self.num_envs = int(num_envs)
         self._preset = preset
@@ -110,45 +113,64 @@ class MecanumTrackVectorEnv(VectorEnv):
         self._started = False
         self._out = _OutputArrays()
 
-    def _seed(self, seed: int | Sequence[int] | None) -> None:
+    def _check_seeds(self, seed: int | Sequence[int] | None) -> list[int] | None:
+        """The seed of each sub-env (None: keep the generators), checked; nothing is changed."""
         if seed is None:
+            return None
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
+            check_seed("seed", seed)
+            return [int(seed) + i for i in range(self.num_envs)]
+        if isinstance(seed, (str, bytes, Mapping)) or not hasattr(seed, "__len__") or len(seed) != self.num_envs:
+            raise ValueError(f"seed must be None, an integer >= 0 or {self.num_envs} integers >= 0, got {show(seed)}")
+        return [check_seed(f"seed[{i}]", s) for i, s in enumerate(seed)]
+
+    def _seed(self, seeds: list[int] | None) -> None:
+        if seeds is None:
             if self._rngs is None:
                 self._rngs = [seeding.np_random()[0] for _ in range(self.num_envs)]
             return
-        if isinstance(seed, (int, np.integer)):
-            seeds = [int(seed) + i for i in range(self.num_envs)]
-        else:
-            seeds = [int(s) for s in seed]
-            if len(seeds) != self.num_envs:
-                raise ValueError(f"seed must be an int or {self.num_envs} ints, got {len(seeds)}")
         self._rngs = [seeding.np_random(s)[0] for s in seeds]
         self._np_random, self._np_random_seed = self._rngs[0], seeds[0]
 
     def reset(self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
-        self._seed(seed)
-        options = dict(options or {})
+        # Atomic: every row's config is checked first (the checks make its draw infallible), and only
+        # then are the generators seeded and the rows reset; a rejected reset changes nothing.
+        seeds = self._check_seeds(seed)
+        options = check_mapping("options", options, "a dict of reset options")
         mask = options.pop("reset_mask", None)
         per_env = options.pop("env_options", None)
         if mask is None:
             idx = np.arange(self.num_envs)
         else:
-            mask = np.asarray(mask, dtype=bool)
-            if mask.shape != (self.num_envs,):
-                raise ValueError(f"reset_mask must be {self.num_envs} booleans, got shape {mask.shape}")
-            idx = np.flatnonzero(mask)
+            m = np.asarray(mask)
+            if m.shape != (self.num_envs,) or m.dtype.kind not in "biu" or not np.all((m == 0) | (m == 1)):
+                raise ValueError(f"reset_mask must be {self.num_envs} booleans, got {show(mask)}")
+            idx = np.flatnonzero(m)
         if per_env is None:
             cfg, init = episode_config(self._preset, self._overrides, options)
-            self.config = cfg
-            self._b.reset_rows(idx, cfg, self._rngs, init)
+            rows = None
         else:
+            if isinstance(per_env, (str, bytes, Mapping)) or not hasattr(per_env, "__len__"):
+                raise ValueError(f"env_options must be a list of {self.num_envs} option dicts, got {show(per_env)}")
             per_env = list(per_env)
             if len(per_env) != self.num_envs:
                 raise ValueError(f"env_options must hold {self.num_envs} option dicts (one per sub-env), "
                                  f"got {len(per_env)}")
+            rows = []
             for i in idx:
-                cfg, init = episode_config(self._preset, self._overrides, {**options, **dict(per_env[i] or {})})
-                self._b.reset_rows(np.array([i]), cfg, self._rngs, init)
+                row = check_mapping(f"env_options[{i}]", per_env[i], "a dict of reset options")
+                try:
+                    rows.append(episode_config(self._preset, self._overrides, {**options, **row}))
+                except ValueError as err:
+                    raise ValueError(f"env_options[{i}]: {err}") from None
+        self._seed(seeds)
+        if rows is None:
+            self._b.reset_rows(idx, cfg, self._rngs, init)
+            self.config = cfg
+        else:
+            for i, (cfg_i, init_i) in zip(idx, rows):
+                self._b.reset_rows(np.array([i]), cfg_i, self._rngs, init_i)
         self._autoreset[idx] = False
         self._started = True
         return self._b.obs.copy(), {"t": self._b.t.copy(), "state": self._b.state.copy()}
@@ -157,6 +179,8 @@ class MecanumTrackVectorEnv(VectorEnv):
         if not self._started:
             raise RuntimeError("call reset() before step()")
         a = np.asarray(actions)
+        if a.dtype.kind not in "fiu":  # complex, bool, str, object: no silent conversion
+            raise ValueError(f"actions must be real wheel torques [N·m], got dtype {a.dtype}")
         if a.dtype != np.float32:  # the kernel takes float32 or float64 (float32 → float64 is exact)
             a = np.asarray(a, dtype=np.float64)
         if a.shape != (self.num_envs, 4):
