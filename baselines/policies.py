@@ -128,7 +128,7 @@ def make_policy(name: str, *, dt: float = 1e-3, max_torque: float = 20.0, geomet
     if unknown:
         raise ValueError(f"unknown parameter(s) {unknown} for {name!r}; valid: {list(valid)}")
     if geometry is not None and name in ("smc", "computed_torque"):
-        raise ValueError(f"{name!r} uses its model, not a geometry; pass model= instead")
+        raise ValueError(f"geometry must be None for {name!r} (it uses its model; pass model= instead)")
     # the controllers check these too; here booleans (True is 1 s) and the option names are caught
     check_number("dt", dt, 0.0, 1.0, low_open=True, unit="s")
     check_number("max_torque", max_torque, 0.0, low_open=True, unit="N·m")

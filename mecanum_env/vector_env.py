@@ -90,7 +90,8 @@ class MecanumTrackVectorEnv(VectorEnv):
                  max_heading_error: float = 1.5, render_mode: str | None = None, **overrides: Any) -> None:
         num_envs = check_int("num_envs", num_envs, 1, MAX_NUM_ENVS)
         if render_mode is not None:
-            raise ValueError("MecanumTrackVectorEnv does not render; use a single MecanumTrackEnv")
+            raise ValueError(f"render_mode must be None (the vector env does not render; use a single "
+                             f"MecanumTrackEnv), got {show(render_mode)}")
         substeps = check_env_arguments(dt=dt, substeps=substeps, max_torque=max_torque, reward_weights=reward_weights,
                                        max_position_error=max_position_error, max_heading_error=max_heading_error)
         overrides.pop("max_episode_steps", None)
