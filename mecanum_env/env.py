@@ -152,6 +152,7 @@ class MecanumTrackEnv(gym.Env):
         self._preset = preset
         self._overrides = dict(overrides)
         self.config, _ = episode_config(preset, self._overrides, None)  # validates the overrides now
+        self._base_config = self.config  # the episode without reset options (checked once, here)
         self.dt = float(dt)
         self.substeps = substeps
         self.max_torque = float(max_torque)
@@ -173,7 +174,10 @@ class MecanumTrackEnv(gym.Env):
               ) -> tuple[np.ndarray, dict[str, Any]]:
         # everything is checked before the generator is re-seeded or anything changes
         check_seed("seed", seed)
-        cfg, init = episode_config(self._preset, self._overrides, options)
+        if options is None or (isinstance(options, Mapping) and not options):
+            cfg, init = self._base_config, None
+        else:
+            cfg, init = episode_config(self._preset, self._overrides, options)
         super().reset(seed=seed)
         self._b.reset_rows(np.zeros(1, dtype=np.int64), cfg, [self.np_random], init)
         self.config = cfg

@@ -76,7 +76,7 @@ class RobotParams:
         lo, hi, unit = PARAM_BOUNDS["coulomb_friction"]
         cf = self.coulomb_friction
         try:
-            values = [cf] if np.ndim(cf) == 0 else list(cf)
+            values = cf if type(cf) is tuple else [cf] if np.ndim(cf) == 0 else list(cf)
             if len(values) not in (1, 4):
                 raise ValueError
             cf = tuple(check_number("coulomb_friction", v, lo, hi) for v in values)

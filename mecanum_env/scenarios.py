@@ -24,14 +24,17 @@ import numpy as np
 
 from . import disturbances as dist
 from . import references as refs
-from .params import RobotParams
-from .validation import check_number, check_pair, show
+from .params import PARAM_BOUNDS, RobotParams
+from .validation import check_number, check_pair, interval, show
 
 __all__ = ["ScenarioConfig", "Scenario", "PRESETS", "make_config", "sample_scenario", "DISTURBANCES"]
 
 DISTURBANCES = ("none", "paper", "random")
 Range = tuple[float, float]
 
+#: The plant field that each scale range multiplies.
+_SCALED = (("mass", "mass_range"), ("yaw_inertia", "yaw_inertia_range"), ("wheel_inertia", "wheel_inertia_range"),
+           ("viscous_friction", "viscous_range"), ("coulomb_friction", "coulomb_range"))
 #: Valid bounds (low, high, low excluded, unit) of the range fields: both ends of a (low, high) pair
 #: must lie in them. Scale factors also keep the scaled plant inside :data:`~mecanum_env.params.PARAM_BOUNDS`.
 RANGE_BOUNDS: dict[str, tuple[float, float, bool, str]] = {
@@ -160,16 +163,15 @@ class ScenarioConfig:
                                                         unit=unit))
         # the scaled plant at both ends of each range must be a valid RobotParams, so no draw can fail
         nom = self.params
-        for end in (0, 1):
-            try:
-                nom.replace(mass=nom.mass * self.mass_range[end],
-                            yaw_inertia=nom.yaw_inertia * self.yaw_inertia_range[end],
-                            wheel_inertia=nom.wheel_inertia * self.wheel_inertia_range[end],
-                            viscous_friction=nom.viscous_friction * self.viscous_range[end],
-                            coulomb_friction=tuple(f * self.coulomb_range[end] for f in nom.coulomb_friction))
-            except ValueError as err:
-                raise ValueError(f"the scale ranges take params out of range at their "
-                                 f"{('low', 'high')[end]} end: {err}") from None
+        for field_name, range_name in _SCALED:
+            lo, hi, unit = PARAM_BOUNDS[field_name]
+            values = getattr(nom, field_name)
+            for v in (values if isinstance(values, tuple) else (values,)):
+                for end, scale in zip(("low", "high"), getattr(self, range_name)):
+                    if not lo <= v * scale <= hi:
+                        raise ValueError(f"{range_name} takes params.{field_name} ({v:g}) to {v * scale:g} {unit} "
+                                         f"at its {end} end; RobotParams.{field_name} must be in "
+                                         f"{interval(lo, hi)} {unit}")
 
     def replace(self, **changes: Any) -> ScenarioConfig:
         """A copy with some fields changed; unknown names raise ValueError."""

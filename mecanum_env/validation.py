@@ -38,6 +38,14 @@ def interval(low: float, high: float, *, low_open: bool = False, high_open: bool
 
 def _real(value: Any) -> float | None:
     """``value`` as a float if it is a real number (not bool, str, complex or array), else None."""
+    t = type(value)
+    if t is float:  # fast paths: the checks run at every reset
+        return value
+    if t is int:
+        try:
+            return float(value)
+        except OverflowError:
+            return None
     if isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf":
         value = value[()]
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
@@ -59,6 +67,9 @@ def check_number(name: str, value: Any, low: float = -math.inf, high: float = ma
         unit: Unit for the message (e.g. ``"m"``).
         allow_inf: Also accept +inf (e.g. "no limit").
     """
+    if (type(value) is float and math.isfinite(value) and (value > low if low_open else value >= low)
+            and (value < high if high_open else value <= high)):
+        return value  # the common case, without the conversions below
     v = _real(value)
     ok = v is not None and (math.isfinite(v) or (allow_inf and v == math.inf))
     if ok and v != math.inf:
@@ -84,16 +95,16 @@ def check_int(name: str, value: Any, low: int, high: int) -> int:
 def check_pair(name: str, value: Any, low: float = -math.inf, high: float = math.inf, *,
                low_open: bool = False, unit: str = "") -> tuple[float, float]:
     """A (low, high) range: two finite numbers with ``low <= high``, both in the bounds."""
-    rng = interval(low, high, low_open=low_open)
-    msg = f"{name} must be a pair (low, high) with low <= high, both in {rng}{' ' + unit if unit else ''}"
-    if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__len__") or len(value) != 2:
-        raise ValueError(f"{msg}, got {show(value)}")
     try:
+        if isinstance(value, (str, bytes, Mapping)) or len(value) != 2:
+            raise ValueError
         lo, hi = (check_number(name, x, low, high, low_open=low_open) for x in value)
-    except ValueError:
-        raise ValueError(f"{msg}, got {show(value)}") from None
-    if lo > hi:
-        raise ValueError(f"{msg}, got {show(value)}")
+        if lo > hi:
+            raise ValueError
+    except (TypeError, ValueError):
+        rng = interval(low, high, low_open=low_open)
+        raise ValueError(f"{name} must be a pair (low, high) with low <= high, both in {rng}"
+                         f"{' ' + unit if unit else ''}, got {show(value)}") from None
     return lo, hi
 
 

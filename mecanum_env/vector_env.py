@@ -99,6 +99,7 @@ class MecanumTrackVectorEnv(VectorEnv):
         self._preset = preset
         self._overrides = dict(overrides)
         self.config, _ = episode_config(preset, self._overrides, None)
+        self._base_config = self.config  # the episode without reset options (checked once, here)
         self.dt = float(dt)
         self.substeps = substeps
         self.max_torque = float(max_torque)
@@ -149,7 +150,8 @@ class MecanumTrackVectorEnv(VectorEnv):
                 raise ValueError(f"reset_mask must be {self.num_envs} booleans, got {show(mask)}")
             idx = np.flatnonzero(m)
         if per_env is None:
-            cfg, init = episode_config(self._preset, self._overrides, options)
+            # options is a dict here; without any, the constructor's config (checked there) is the episode's
+            cfg, init = episode_config(self._preset, self._overrides, options) if options else (self._base_config, None)
             rows = None
         else:
             if isinstance(per_env, (str, bytes, Mapping)) or not hasattr(per_env, "__len__"):
