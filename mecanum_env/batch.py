@@ -21,7 +21,7 @@ from .references import N_REF
 from .scenarios import FIELDS, Scenario, ScenarioConfig, make_config, sample_scenario
 from .validation import check_mapping, show
 
-__all__ = ["RobotBatch", "DEFAULT_REWARD_WEIGHTS", "episode_config"]
+__all__ = ["RobotBatch", "DEFAULT_REWARD_WEIGHTS", "episode_config", "check_initial_state"]
 
 #: Reward weights: position [1/m²], heading [1/rad²], effort and smoothness (of torques divided by
 #: the action bound); see the environment's docstring.

@@ -148,6 +148,7 @@ def _set_sine(r: np.ndarray, axis: int, slot: int, amp: float, omega: float, pha
 
 def step(*, speed: float = 0.1, switch_time: float = 10.0) -> np.ndarray:
     """Eq. (57): along +y at ``speed`` [m/s] until ``switch_time`` [s], then along +x; φ_ref = 0."""
+    check_reference_kwargs("step", {"speed": speed, "switch_time": switch_time})
     r = _row()
     r[_V + 1] = speed
     r[_KT] = switch_time
@@ -158,6 +159,7 @@ def step(*, speed: float = 0.1, switch_time: float = 10.0) -> np.ndarray:
 
 def circle(*, radius: float = 0.6, omega: float = 0.2, heading_amplitude: float = 0.6) -> np.ndarray:
     """Eq. (58): x = ρ sin(ωt), y = ρ cos(ωt), φ = A_φ sin(ωt) [m, m, rad]."""
+    check_reference_kwargs("circle", {"radius": radius, "omega": omega, "heading_amplitude": heading_amplitude})
     r = _row()
     _set_sine(r, 0, 0, radius, omega, 0.0)
     _set_sine(r, 1, 0, radius, omega, math.pi / 2)
@@ -167,6 +169,7 @@ def circle(*, radius: float = 0.6, omega: float = 0.2, heading_amplitude: float 
 
 def figure_eight(*, size: float = 0.6, omega: float = 0.2, heading_amplitude: float = 0.3) -> np.ndarray:
     """Gerono figure-eight: x = s sin(ωt), y = (s/2) sin(2ωt), φ = A_φ sin(ωt)."""
+    check_reference_kwargs("figure_eight", {"size": size, "omega": omega, "heading_amplitude": heading_amplitude})
     r = _row()
     _set_sine(r, 0, 0, size, omega, 0.0)
     _set_sine(r, 1, 0, size / 2, 2 * omega, 0.0)
@@ -176,6 +179,7 @@ def figure_eight(*, size: float = 0.6, omega: float = 0.2, heading_amplitude: fl
 
 def lemniscate(*, size: float = 0.8, omega: float = 0.2, heading_amplitude: float = 0.3) -> np.ndarray:
     """Bernoulli lemniscate: x = s cos u/(1+sin²u), y = s sin u cos u/(1+sin²u), u = ωt; starts at (0,0)."""
+    check_reference_kwargs("lemniscate", {"size": size, "omega": omega, "heading_amplitude": heading_amplitude})
     r = _row()
     r[_LA] = size
     r[_LW] = omega
@@ -191,10 +195,9 @@ def random_smooth(rng: np.random.Generator, *, amplitude: float = 0.5, max_omega
     Amplitudes are drawn in [0, amplitude]/components per term (heading: heading_amplitude), angular
     frequencies in [0.05, max_omega] rad/s and phases in [0, 2π), all from ``rng``.
     """
-    if not 1 <= components <= _NS:
-        raise ValueError(f"components must be in [1, {_NS}], got {components}")
-    if not max_omega > 0.05:
-        raise ValueError(f"max_omega must be > 0.05 rad/s, got {max_omega}")
+    components = check_reference_kwargs("random", {"amplitude": amplitude, "max_omega": max_omega,
+                                                   "heading_amplitude": heading_amplitude,
+                                                   "components": components})["components"]
     r = _row()
     for axis, amp in ((0, amplitude), (1, amplitude), (2, heading_amplitude)):
         a = rng.uniform(0.0, amp / components, size=components)

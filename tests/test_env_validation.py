@@ -22,6 +22,7 @@ from baselines.policies import make_policy
 from mecanum_env import ENV_ID, RobotParams, make_config, sample_scenario
 from mecanum_env.batch import RobotBatch
 from mecanum_env.env import MecanumTrackEnv
+from mecanum_env import references as refs
 from mecanum_env.references import REFERENCE_PARAMS, check_reference_kwargs
 from mecanum_env.vector_env import MecanumTrackVectorEnv
 
@@ -128,6 +129,11 @@ CALLS = [
     ("config-replace-unknown", lambda: make_config("ideal").replace(colour=1), "colour"),
     ("config-replace-kwargs", lambda: make_config("ideal").replace(reference=("circle", "step"),
                                                                    reference_kwargs={"radius": 1.0}), "radius"),
+    ("builder-circle-nan", lambda: refs.circle(radius=NAN), "radius"),
+    ("builder-step-inf", lambda: refs.step(switch_time=-INF), "switch_time"),
+    ("builder-random-components", lambda: refs.random_smooth(np.random.default_rng(0), components=0), "components"),
+    ("make_reference-unknown", lambda: refs.make_reference("circle", radiu=1.0), "radiu"),
+    ("make_reference-name", lambda: refs.make_reference(["circle"]), "reference"),
     ("vec-num_envs-None", lambda: MecanumTrackVectorEnv(None), "num_envs"),
     ("vec-num_envs-zero", lambda: MecanumTrackVectorEnv(0), "num_envs"),
     ("vec-num_envs-frac", lambda: MecanumTrackVectorEnv(1.5), "num_envs"),
