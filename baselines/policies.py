@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from mecanum_env.env import MAX_ACTION_BOUND
 from mecanum_env.validation import check_number, show
 
 from .allocation import Geometry
@@ -103,6 +104,25 @@ class ControllerPolicy:
         return f"ControllerPolicy({self.controller!r})"
 
 
+#: Largest |gain| make_policy accepts: far beyond any tuned value (the search spaces end at 1e3), and
+#: small enough that no product in the control laws or the LESO (ω0³) can overflow.
+MAX_GAIN = 1e6
+
+
+def _check_gain_magnitude(key: str, value: Any) -> None:
+    """Reject booleans and gains beyond :data:`MAX_GAIN`; the controller checks the rest (form, range)."""
+    msg = f"{key} must be a number, 3 values or an (N, 3) array, each |value| <= {MAX_GAIN:g}, got {show(value)}"
+    try:
+        arr = np.asarray(value)
+        vals = np.asarray(arr, dtype=np.float64)
+    except OverflowError:
+        raise ValueError(msg) from None
+    except (TypeError, ValueError):
+        return  # not numbers: the controller's check names the expected form
+    if arr.dtype.kind == "b" or np.any(np.abs(vals) > MAX_GAIN):
+        raise ValueError(msg)
+
+
 def make_policy(name: str, *, dt: float = 1e-3, max_torque: float = 20.0, geometry: Geometry | None = None,
                 **gains: Any) -> ControllerPolicy:
     """A scripted policy for one of :data:`CONTROLLERS`, with :data:`PAPER_GAINS` as defaults.
@@ -131,7 +151,10 @@ def make_policy(name: str, *, dt: float = 1e-3, max_torque: float = 20.0, geomet
         raise ValueError(f"geometry must be None for {name!r} (it uses its model; pass model= instead)")
     # the controllers check these too; here booleans (True is 1 s) and the option names are caught
     check_number("dt", dt, 0.0, 1.0, low_open=True, unit="s")
-    check_number("max_torque", max_torque, 0.0, low_open=True, unit="N·m")
+    check_number("max_torque", max_torque, 0.0, MAX_ACTION_BOUND, low_open=True, unit="N·m")
+    for key in PAPER_GAINS[name]:
+        if key in gains:
+            _check_gain_magnitude(key, gains[key])
     if geometry is not None and not isinstance(geometry, Geometry):
         raise ValueError(f"geometry must be a baselines.allocation.Geometry or None, got {show(geometry)}")
     if "observer" in gains and (not isinstance(gains["observer"], str) or gains["observer"] not in METHODS):

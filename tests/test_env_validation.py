@@ -108,6 +108,7 @@ MAKE = [
 # (id, zero-argument call, parameter)
 CALLS = [
     ("render_mode-list", lambda: MecanumTrackEnv(render_mode=["x"]), "render_mode"),
+    ("render_mode-array", lambda: MecanumTrackEnv(render_mode=np.array(["a", "b"])), "render_mode"),
     ("render_mode-ansi", lambda: MecanumTrackEnv(render_mode="ansi"), "render_mode"),
     ("params-coulomb-pair", lambda: RobotParams(coulomb_friction=[1, 2]), "coulomb_friction"),
     ("params-coulomb-str", lambda: RobotParams(coulomb_friction="abc"), "coulomb_friction"),
@@ -163,6 +164,11 @@ CALLS = [
     ("policy-model-str", lambda: make_policy("smc", model="x"), "model"),
     ("policy-unknown-gain", lambda: make_policy("ipd", foo=1.0), "foo"),
     ("policy-omega0-neg", lambda: make_policy("ipd", omega0=-5.0), "omega0"),
+    ("policy-omega0-huge", lambda: make_policy("ipdsmc", omega0=1e300), "omega0"),
+    ("policy-kp-bigint", lambda: make_policy("ipd", kp=10**400), "kp"),
+    ("policy-kp-bool", lambda: make_policy("computed_torque", kp=True), "kp"),
+    ("policy-k-row-huge", lambda: make_policy("smc", k=[1.0, 1e300, 1.0]), "k"),
+    ("policy-max_torque-huge", lambda: make_policy("ipd", max_torque=1e300), "max_torque"),
 ]
 
 # (id, keyword arguments of reset on a single env, parameter)
@@ -371,6 +377,9 @@ def test_case_count_is_documented():
 
     text = (Path(__file__).parents[1] / "docs" / "reliability.md").read_text()
     assert f"{len(ALL_CASES)} bad inputs" in text
+    for table, cases in (("MAKE", MAKE), ("CALLS", CALLS), ("RESET", RESET), ("STEP", STEP), ("VRESET", VRESET),
+                         ("VSTEP", VSTEP)):
+        assert re.search(rf"\| `{table}` *\| *{len(cases)} \|", text), table
 
 
 def test_kwargs_shared_by_every_drawn_kind_work_for_every_draw():
