@@ -110,16 +110,17 @@ MAX_GAIN = 1e6
 
 
 def _check_gain_magnitude(key: str, value: Any) -> None:
-    """Reject booleans and gains beyond :data:`MAX_GAIN`; the controller checks the rest (form, range)."""
-    msg = f"{key} must be a number, 3 values or an (N, 3) array, each |value| <= {MAX_GAIN:g}, got {show(value)}"
+    """Reject booleans, complex and gains beyond :data:`MAX_GAIN`; the controller checks the rest (form, range)."""
+    msg = (f"{key} must be a real number, 3 values or an (N, 3) array, each |value| <= {MAX_GAIN:g}, "
+           f"got {show(value)}")
     try:
         arr = np.asarray(value)
-        vals = np.asarray(arr, dtype=np.float64)
+        vals = None if arr.dtype.kind in "bc" else np.asarray(arr, dtype=np.float64)
     except OverflowError:
         raise ValueError(msg) from None
     except (TypeError, ValueError):
         return  # not numbers: the controller's check names the expected form
-    if arr.dtype.kind == "b" or np.any(np.abs(vals) > MAX_GAIN):
+    if vals is None or np.any(np.abs(vals) > MAX_GAIN):
         raise ValueError(msg)
 
 

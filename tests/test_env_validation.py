@@ -167,6 +167,7 @@ CALLS = [
     ("policy-omega0-huge", lambda: make_policy("ipdsmc", omega0=1e300), "omega0"),
     ("policy-kp-bigint", lambda: make_policy("ipd", kp=10**400), "kp"),
     ("policy-kp-bool", lambda: make_policy("computed_torque", kp=True), "kp"),
+    ("policy-lam-complex", lambda: make_policy("ipdsmc", lam=3 + 1j), "lam"),
     ("policy-k-row-huge", lambda: make_policy("smc", k=[1.0, 1e300, 1.0]), "k"),
     ("policy-max_torque-huge", lambda: make_policy("ipd", max_torque=1e300), "max_torque"),
 ]
