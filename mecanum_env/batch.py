@@ -66,7 +66,8 @@ INITIAL_POSE_BOUND, INITIAL_VELOCITY_BOUND = 1e3, 100.0
 def check_initial_state(value: Any) -> np.ndarray:
     """An ``initial_state`` option as the state (x, y, φ, ẋ, ẏ, φ̇), shape (6,); 3 values are a pose at rest."""
     msg = (f"initial_state must be 3 (pose) or 6 (pose and velocity) finite real numbers, |x|, |y|, |φ| <= "
-           f"{INITIAL_POSE_BOUND:g} m/rad and |velocity| <= {INITIAL_VELOCITY_BOUND:g} m/s or rad/s, got {show(value)}")
+           f"{INITIAL_POSE_BOUND:g} m/rad and |velocity| <= {INITIAL_VELOCITY_BOUND:g} m/s or rad/s, "
+           f"got {show(value)}")
     try:
         arr = np.asarray(value)
     except (TypeError, ValueError):

@@ -146,8 +146,9 @@ class MecanumTrackEnv(gym.Env):
                  render_mode: str | None = None, **overrides: Any) -> None:
         substeps = check_env_arguments(dt=dt, substeps=substeps, max_torque=max_torque, reward_weights=reward_weights,
                                        max_position_error=max_position_error, max_heading_error=max_heading_error)
-        if render_mode is not None and not (isinstance(render_mode, str) and render_mode in self.metadata["render_modes"]):
-            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
+        modes = self.metadata["render_modes"]
+        if render_mode is not None and not (isinstance(render_mode, str) and render_mode in modes):
+            raise ValueError(f"render_mode must be None or one of {modes}, "
                              f"got {show(render_mode)}")
         self._preset = preset
         self._overrides = dict(overrides)

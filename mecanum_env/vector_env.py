@@ -151,7 +151,10 @@ class MecanumTrackVectorEnv(VectorEnv):
             idx = np.flatnonzero(m)
         if per_env is None:
             # options is a dict here; without any, the constructor's config (checked there) is the episode's
-            cfg, init = episode_config(self._preset, self._overrides, options) if options else (self._base_config, None)
+            if options:
+                cfg, init = episode_config(self._preset, self._overrides, options)
+            else:
+                cfg, init = self._base_config, None
             rows = None
         else:
             if isinstance(per_env, (str, bytes, Mapping)) or not hasattr(per_env, "__len__"):
