@@ -439,3 +439,20 @@ def test_accepted_inputs_are_stored_converted():
     assert p.coulomb_friction == (1.0, 2.0, 3.0, 4.0) and type(p.mass) is float
     assert RobotParams(coulomb_friction=5).coulomb_friction == (5.0,) * 4
     assert RobotParams(max_torque=INF).max_torque == INF
+
+
+def test_drawn_reference_does_not_decide_a_rejection():
+    """radius=1 on the randomized preset fails for every seed, at construction and at reset, and
+    radius=1 with reference="circle" passes for every seed."""
+    with pytest.raises(ValueError, match="radius"):
+        MecanumTrackVectorEnv(N_VEC, preset="randomized", reference_kwargs={"radius": 1})
+    venv = MecanumTrackVectorEnv(N_VEC, preset="randomized", duration=0.01)
+    venv.reset(seed=0)
+    before = venv.states
+    for seed in range(12):
+        with pytest.raises(ValueError, match="radius"):
+            venv.reset(seed=seed, options={"reference_kwargs": {"radius": 1}})
+        assert np.array_equal(venv.states, before)
+    for seed in range(12):
+        venv.reset(seed=seed, options={"reference": "circle", "reference_kwargs": {"radius": 1}})
+        assert venv.reference_names == ["circle"] * N_VEC and np.all(venv.reference_rows[:, 14] == 1.0)
