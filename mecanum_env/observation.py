@@ -46,7 +46,10 @@ class Observation(NamedTuple):
 
 def unpack(obs: np.ndarray) -> Observation:
     """Split observation(s) of shape (..., OBS_DIM) into named float64 arrays (..., 3) / (..., 4)."""
-    o = np.asarray(obs, dtype=np.float64)
+    o = np.asarray(obs)
+    if o.dtype.kind not in "fiu":  # complex, bool, str, object: no silent conversion
+        raise ValueError(f"observation must be real numbers of shape (..., {OBS_DIM}), got dtype {o.dtype}")
+    o = np.asarray(o, dtype=np.float64)
     if o.shape[-1:] != (OBS_DIM,):
         raise ValueError(f"observation must have shape (..., {OBS_DIM}), got {o.shape}")
     return Observation(**{name: o[..., sl] for name, sl in OBS_SLICES.items()})

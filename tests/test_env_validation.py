@@ -19,7 +19,7 @@ import pytest
 
 from baselines.allocation import Geometry
 from baselines.policies import make_policy
-from mecanum_env import ENV_ID, RobotParams, make_config, sample_scenario
+from mecanum_env import ENV_ID, RobotParams, make_config, sample_scenario, unpack
 from mecanum_env.batch import RobotBatch
 from mecanum_env.env import MecanumTrackEnv
 from mecanum_env import references as refs
@@ -135,6 +135,9 @@ CALLS = [
     ("builder-random-components", lambda: refs.random_smooth(np.random.default_rng(0), components=0), "components"),
     ("make_reference-unknown", lambda: refs.make_reference("circle", radiu=1.0), "radiu"),
     ("make_reference-name", lambda: refs.make_reference(["circle"]), "reference"),
+    ("unpack-complex", lambda: unpack(np.zeros(19, complex)), "observation"),
+    ("unpack-str", lambda: unpack(["a"] * 19), "observation"),
+    ("unpack-shape", lambda: unpack(np.zeros(18)), "observation"),
     ("vec-num_envs-None", lambda: MecanumTrackVectorEnv(None), "num_envs"),
     ("vec-num_envs-zero", lambda: MecanumTrackVectorEnv(0), "num_envs"),
     ("vec-num_envs-frac", lambda: MecanumTrackVectorEnv(1.5), "num_envs"),
