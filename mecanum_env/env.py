@@ -174,7 +174,7 @@ class MecanumTrackEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
         # everything is checked before the generator is re-seeded or anything changes
-        check_seed("seed", seed)
+        seed = check_seed("seed", seed)  # a Python int: Gymnasium refuses numpy integers
         if options is None or (isinstance(options, Mapping) and not options):
             cfg, init = self._base_config, None
         else:

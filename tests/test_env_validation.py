@@ -432,6 +432,13 @@ def test_state_beyond_float32_terminates():
     assert np.all(np.isfinite(b.obs[0])) and not b.diverged[0]
 
 
+def test_numpy_integer_seeds_are_seeds():
+    a, b = MecanumTrackEnv(preset="realistic"), MecanumTrackEnv(preset="realistic")
+    assert np.array_equal(a.reset(seed=np.int64(3))[0], b.reset(seed=3)[0])
+    va, vb = MecanumTrackVectorEnv(2, preset="realistic"), MecanumTrackVectorEnv(2, preset="realistic")
+    assert np.array_equal(va.reset(seed=np.array([4, 5]))[0], vb.reset(seed=4)[0])
+
+
 def test_accepted_inputs_are_stored_converted():
     """What passes the checks is stored as the checked number (numpy scalars, ints, lists of floats)."""
     cfg = make_config("ideal", duration=np.float32(2.0), mass_range=[1, 2], reference=["circle", "step"],
