@@ -13,10 +13,14 @@ from typing import Any
 
 import numpy as np
 
+from mecanum_env.env import MAX_ACTION_BOUND
+from mecanum_env.validation import check_number, show
+
 from .allocation import Geometry
 from .controllers import IPD, IPDSMC, Controller
 from .gains import PAPER_GAINS
 from .model_based import ClassicalSMC, ComputedTorque
+from .observer import METHODS
 
 __all__ = ["CONTROLLERS", "PAPER_GAINS", "ControllerPolicy", "make_policy"]
 
@@ -91,6 +95,26 @@ class ControllerPolicy:
         return f"ControllerPolicy({self.controller!r})"
 
 
+#: Largest |gain| make_policy accepts: far beyond any tuned value (the search spaces end at 1e3), and
+#: small enough that no product in the control laws or the LESO (ω0³) can overflow.
+MAX_GAIN = 1e6
+
+
+def _check_gain_magnitude(key: str, value: Any) -> None:
+    """Reject booleans, complex and gains beyond :data:`MAX_GAIN`; the controller checks the rest (form, range)."""
+    msg = (f"{key} must be a real number, 3 values or an (N, 3) array, each |value| <= {MAX_GAIN:g}, "
+           f"got {show(value)}")
+    try:
+        arr = np.asarray(value)
+        vals = None if arr.dtype.kind in "bc" else np.asarray(arr, dtype=np.float64)
+    except OverflowError:
+        raise ValueError(msg) from None
+    except (TypeError, ValueError):
+        return  # not numbers: the controller's check names the expected form
+    if vals is None or np.any(np.abs(vals) > MAX_GAIN):
+        raise ValueError(msg)
+
+
 def make_policy(name: str, *, dt: float = 1e-3, max_torque: float = 20.0, geometry: Geometry | None = None,
                 **gains: Any) -> ControllerPolicy:
     """A scripted policy for one of :data:`CONTROLLERS`, with :data:`PAPER_GAINS` as defaults.
@@ -109,14 +133,24 @@ def make_policy(name: str, *, dt: float = 1e-3, max_torque: float = 20.0, geomet
     Raises:
         ValueError: Unknown controller or keyword, or a value out of its range (the message names it).
     """
-    if name not in _CLASSES:
-        raise ValueError(f"unknown controller {name!r}; valid: {list(CONTROLLERS)}")
+    if not isinstance(name, str) or name not in _CLASSES:
+        raise ValueError(f"unknown controller {show(name)}; valid: {list(CONTROLLERS)}")
     valid = tuple(PAPER_GAINS[name]) + _OPTIONS[name]
     unknown = sorted(set(gains) - set(valid))
     if unknown:
         raise ValueError(f"unknown parameter(s) {unknown} for {name!r}; valid: {list(valid)}")
     if geometry is not None and name in ("smc", "computed_torque"):
-        raise ValueError(f"{name!r} uses its model, not a geometry; pass model= instead")
+        raise ValueError(f"geometry must be None for {name!r} (it uses its model; pass model= instead)")
+    # the controllers check these too; here booleans (True is 1 s) and the option names are caught
+    check_number("dt", dt, 0.0, 1.0, low_open=True, unit="s")
+    check_number("max_torque", max_torque, 0.0, MAX_ACTION_BOUND, low_open=True, unit="N·m")
+    for key in PAPER_GAINS[name]:
+        if key in gains:
+            _check_gain_magnitude(key, gains[key])
+    if geometry is not None and not isinstance(geometry, Geometry):
+        raise ValueError(f"geometry must be a baselines.allocation.Geometry or None, got {show(geometry)}")
+    if "observer" in gains and (not isinstance(gains["observer"], str) or gains["observer"] not in METHODS):
+        raise ValueError(f"observer must be one of {list(METHODS)}, got {show(gains['observer'])}")
     kwargs: dict[str, Any] = {**PAPER_GAINS[name], **gains}
     if name in ("ipd", "ipdsmc"):
         kwargs["geometry"] = geometry

@@ -15,12 +15,15 @@ The step's second derivative is a Dirac impulse at the kink; it is reported as 0
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numba as nb
 import numpy as np
 
-__all__ = ["N_REF", "REFERENCES", "ref_eval", "evaluate", "step", "circle", "figure_eight", "lemniscate",
-           "random_smooth", "make_reference"]
+from .validation import check_int, check_mapping, check_number, show
+
+__all__ = ["N_REF", "REFERENCES", "REFERENCE_PARAMS", "ref_eval", "evaluate", "step", "circle", "figure_eight",
+           "lemniscate", "random_smooth", "make_reference", "check_reference_kwargs"]
 
 N_REF = 52
 _C, _V, _KT, _KV, _AMP, _OM, _PH, _LA, _LW = 0, 3, 6, 8, 14, 26, 38, 50, 51
@@ -145,6 +148,7 @@ def _set_sine(r: np.ndarray, axis: int, slot: int, amp: float, omega: float, pha
 
 def step(*, speed: float = 0.1, switch_time: float = 10.0) -> np.ndarray:
     """Eq. (57): along +y at ``speed`` [m/s] until ``switch_time`` [s], then along +x; φ_ref = 0."""
+    check_reference_kwargs("step", {"speed": speed, "switch_time": switch_time})
     r = _row()
     r[_V + 1] = speed
     r[_KT] = switch_time
@@ -155,6 +159,7 @@ def step(*, speed: float = 0.1, switch_time: float = 10.0) -> np.ndarray:
 
 def circle(*, radius: float = 0.6, omega: float = 0.2, heading_amplitude: float = 0.6) -> np.ndarray:
     """Eq. (58): x = ρ sin(ωt), y = ρ cos(ωt), φ = A_φ sin(ωt) [m, m, rad]."""
+    check_reference_kwargs("circle", {"radius": radius, "omega": omega, "heading_amplitude": heading_amplitude})
     r = _row()
     _set_sine(r, 0, 0, radius, omega, 0.0)
     _set_sine(r, 1, 0, radius, omega, math.pi / 2)
@@ -164,6 +169,7 @@ def circle(*, radius: float = 0.6, omega: float = 0.2, heading_amplitude: float 
 
 def figure_eight(*, size: float = 0.6, omega: float = 0.2, heading_amplitude: float = 0.3) -> np.ndarray:
     """Gerono figure-eight: x = s sin(ωt), y = (s/2) sin(2ωt), φ = A_φ sin(ωt)."""
+    check_reference_kwargs("figure_eight", {"size": size, "omega": omega, "heading_amplitude": heading_amplitude})
     r = _row()
     _set_sine(r, 0, 0, size, omega, 0.0)
     _set_sine(r, 1, 0, size / 2, 2 * omega, 0.0)
@@ -173,6 +179,7 @@ def figure_eight(*, size: float = 0.6, omega: float = 0.2, heading_amplitude: fl
 
 def lemniscate(*, size: float = 0.8, omega: float = 0.2, heading_amplitude: float = 0.3) -> np.ndarray:
     """Bernoulli lemniscate: x = s cos u/(1+sin²u), y = s sin u cos u/(1+sin²u), u = ωt; starts at (0,0)."""
+    check_reference_kwargs("lemniscate", {"size": size, "omega": omega, "heading_amplitude": heading_amplitude})
     r = _row()
     r[_LA] = size
     r[_LW] = omega
@@ -188,10 +195,9 @@ def random_smooth(rng: np.random.Generator, *, amplitude: float = 0.5, max_omega
     Amplitudes are drawn in [0, amplitude]/components per term (heading: heading_amplitude), angular
     frequencies in [0.05, max_omega] rad/s and phases in [0, 2π), all from ``rng``.
     """
-    if not 1 <= components <= _NS:
-        raise ValueError(f"components must be in [1, {_NS}], got {components}")
-    if not max_omega > 0.05:
-        raise ValueError(f"max_omega must be > 0.05 rad/s, got {max_omega}")
+    components = check_reference_kwargs("random", {"amplitude": amplitude, "max_omega": max_omega,
+                                                   "heading_amplitude": heading_amplitude,
+                                                   "components": components})["components"]
     r = _row()
     for axis, amp in ((0, amplitude), (1, amplitude), (2, heading_amplitude)):
         a = rng.uniform(0.0, amp / components, size=components)
@@ -205,14 +211,68 @@ def random_smooth(rng: np.random.Generator, *, amplitude: float = 0.5, max_omega
 
 REFERENCES = ("step", "circle", "figure_eight", "lemniscate", "random")
 
+_OMEGA = (-100.0, 100.0, False, "rad/s")
+_HEADING = (-math.pi, math.pi, False, "rad")
+_SIZE = (0.0, 100.0, True, "m")
+#: The keyword arguments of each reference builder and their valid ranges (low, high, low excluded,
+#: unit); ``components`` is an integer. Bounded so that the reference and its derivatives stay finite.
+REFERENCE_PARAMS: dict[str, dict[str, tuple[float, float, bool, str]]] = {
+    "step": {"speed": (-10.0, 10.0, False, "m/s"), "switch_time": (0.0, 1e6, False, "s")},
+    "circle": {"radius": _SIZE, "omega": _OMEGA, "heading_amplitude": _HEADING},
+    "figure_eight": {"size": _SIZE, "omega": _OMEGA, "heading_amplitude": _HEADING},
+    "lemniscate": {"size": _SIZE, "omega": _OMEGA, "heading_amplitude": _HEADING},
+    "random": {"amplitude": (0.0, 100.0, False, "m"), "max_omega": (0.05, 100.0, True, "rad/s"),
+               "heading_amplitude": (0.0, math.pi, False, "rad"), "components": (1, _NS, False, "")},
+}
+
+
+def check_reference_kwargs(names: str | tuple[str, ...], kwargs: Any) -> dict[str, float]:
+    """Validate the keyword arguments of the references ``names`` (every one of them may be drawn).
+
+    Each key must be a parameter of *every* reference in ``names`` and its value in that parameter's
+    range of :data:`REFERENCE_PARAMS` for each of them, so that no draw can fail later.
+
+    Returns:
+        The kwargs with the values converted (float, or int for ``components``).
+
+    Raises:
+        ValueError: Not a mapping, an unknown name or key, or a value out of range (one line naming it).
+    """
+    names = (names,) if isinstance(names, str) else tuple(names)
+    kw = check_mapping("reference_kwargs", kwargs, "a mapping of parameter names to numbers")
+    for n in names:
+        if n not in REFERENCE_PARAMS:
+            raise ValueError(f"unknown reference {n!r}; valid: {list(REFERENCES)}")
+    out: dict[str, float] = {}
+    for key, value in kw.items():
+        lacking = [n for n in names if key not in REFERENCE_PARAMS[n]]
+        if lacking:
+            common = sorted(set.intersection(*(set(REFERENCE_PARAMS[n]) for n in names)))
+            if len(names) == 1:
+                raise ValueError(f"unknown reference_kwargs key {key!r} for reference {names[0]!r}; valid: {common}")
+            raise ValueError(f"reference_kwargs key {key!r} is not a parameter of {lacking}, which reference "
+                             f"{list(names)} can draw; valid for all of them: {common}")
+        for n in names:
+            lo, hi, lo_open, unit = REFERENCE_PARAMS[n][key]
+            what = f"reference_kwargs[{key!r}] (reference {n!r})"
+            if key == "components":
+                out[key] = check_int(what, value, int(lo), int(hi))
+            else:
+                out[key] = check_number(what, value, lo, hi, low_open=lo_open, unit=unit)
+    return out
+
 
 def make_reference(name: str, rng: np.random.Generator | None = None, **kwargs: float) -> np.ndarray:
-    """Build a reference row by name (one of :data:`REFERENCES`); ``random`` draws from ``rng``."""
-    builders = {"step": step, "circle": circle, "figure_eight": figure_eight, "lemniscate": lemniscate}
+    """Build a reference row by name (one of :data:`REFERENCES`); ``random`` draws from ``rng``.
+
+    The kwargs are checked against :data:`REFERENCE_PARAMS` (see :func:`check_reference_kwargs`).
+    """
+    if not isinstance(name, str) or name not in REFERENCE_PARAMS:
+        raise ValueError(f"unknown reference {show(name)}; valid: {list(REFERENCES)}")
+    kwargs = check_reference_kwargs(name, kwargs)
     if name == "random":
         if rng is None:
             raise ValueError("reference 'random' needs an rng")
         return random_smooth(rng, **kwargs)
-    if name not in builders:
-        raise ValueError(f"unknown reference {name!r}; valid: {list(REFERENCES)}")
+    builders = {"step": step, "circle": circle, "figure_eight": figure_eight, "lemniscate": lemniscate}
     return builders[name](**kwargs)
