@@ -20,11 +20,18 @@ ENV_ID = "MecanumTrack-v0"
 
 
 def register_envs() -> None:
-    """Register ``MecanumTrack-v0`` with Gymnasium (idempotent)."""
+    """Register ``MecanumTrack-v0`` with Gymnasium (idempotent).
+
+    Its ``max_episode_steps`` is the default episode's length, ``round(30 s / 1 ms)`` = 30 000 steps,
+    which the env also truncates at; see the env's docstring (Episode End) for other durations and ``dt``.
+    """
     if ENV_ID in gym.registry:
         return
+    from .env import DEFAULT_DT, episode_steps
+
     gym.register(id=ENV_ID, entry_point="mecanum_env.env:MecanumTrackEnv",
-                 vector_entry_point="mecanum_env.vector_env:MecanumTrackVectorEnv")
+                 vector_entry_point="mecanum_env.vector_env:MecanumTrackVectorEnv",
+                 max_episode_steps=episode_steps(ScenarioConfig().duration, DEFAULT_DT))
 
 
 register_envs()

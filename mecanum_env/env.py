@@ -14,7 +14,10 @@ from .batch import DEFAULT_REWARD_WEIGHTS, RobotBatch, episode_config
 from .observation import OBS_DIM
 from .scenarios import ScenarioConfig
 
-__all__ = ["MecanumTrackEnv", "default_substeps"]
+__all__ = ["MecanumTrackEnv", "default_substeps", "episode_steps", "DEFAULT_DT"]
+
+#: The default control period [s] (the paper's 1 kHz loop).
+DEFAULT_DT = 1e-3
 
 #: Largest RK4 step the default substep count allows [s] (the friction regularisation's stiffness
 #: needs h·λ < 2.78; λ ≈ 500 1/s for the nominal robot, see docs/model.md).
@@ -24,6 +27,15 @@ MAX_RK4_STEP = 1e-3
 def default_substeps(dt: float) -> int:
     """Fewest RK4 substeps that keep the step at or below :data:`MAX_RK4_STEP`."""
     return max(1, math.ceil(dt / MAX_RK4_STEP - 1e-9))
+
+
+def episode_steps(duration: float, dt: float) -> int:
+    """Control steps of an episode of ``duration`` s at period ``dt`` s: ``max(1, round(duration/dt))``.
+
+    The environment truncates after this many steps; ``MecanumTrack-v0`` is registered with the value
+    of the default duration and ``dt`` as its ``max_episode_steps``.
+    """
+    return max(1, int(round(duration / dt)))
 
 
 def _check_timing(dt: float, substeps: int | None) -> int:
@@ -113,9 +125,9 @@ class MecanumTrackEnv(gym.Env):
     - v0: initial version.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 1.0 / DEFAULT_DT}
 
-    def __init__(self, *, preset: str | ScenarioConfig = "ideal", dt: float = 1e-3, substeps: int | None = None,
+    def __init__(self, *, preset: str | ScenarioConfig = "ideal", dt: float = DEFAULT_DT, substeps: int | None = None,
                  max_torque: float = 20.0, reward_weights: Mapping[str, float] | None = None,
                  max_position_error: float = 1.0, max_heading_error: float = 1.5,
                  render_mode: str | None = None, **overrides: Any) -> None:
@@ -131,6 +143,9 @@ class MecanumTrackEnv(gym.Env):
         self.substeps = substeps
         self.max_torque = float(max_torque)
         self.render_mode = render_mode
+        self._max_steps = episode_steps(self.config.duration, self.dt)
+        # one frame per control period: RecordVideo's clips play in real time at any dt
+        self.metadata = {**type(self).metadata, "render_fps": 1.0 / self.dt}
         self.action_space = spaces.Box(-self.max_torque, self.max_torque, shape=(4,), dtype=np.float32)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_DIM,), dtype=np.float32)
         self._b = RobotBatch(1, dt=self.dt, substeps=substeps, action_bound=self.max_torque,
@@ -187,6 +202,14 @@ class MecanumTrackEnv(gym.Env):
         return render_frame(b.state[0], b.ref[0], float(b.t[0]), self._trail, self.true_params)
 
     # -- conveniences ----------------------------------------------------------------------------
+    @property
+    def max_episode_steps(self) -> int:
+        """Steps after which the constructor's episodes truncate: ``round(duration/dt)``.
+
+        A ``reset(options={"duration": ...})`` changes the length of that episode only.
+        """
+        return self._max_steps
+
     @property
     def true_params(self):
         """The true physical parameters of the current episode (a :class:`~mecanum_env.RobotParams`)."""
