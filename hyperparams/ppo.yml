@@ -1,0 +1,28 @@
+# rl-zoo3 hyperparameters for MecanumTrack-v0 (docs/ecosystem.md). Run from the repository root:
+#   python -m rl_zoo3.train --algo ppo --env MecanumTrack-v0 --gym-packages mecanum_env \
+#     -conf hyperparams/ppo.yml --seed 0 --log-folder runs/zoo
+# The env at 100 Hz (dt = 10 ms, 500-step episodes of 5 s): plain RL gets a horizon it can credit-assign;
+# max_episode_steps makes gym.make's TimeLimit (and env.spec) match the env's own round(duration/dt).
+MecanumTrack-v0:
+  n_envs: 8
+  n_timesteps: !!float 2e5
+  policy: 'MlpPolicy'
+  env_kwargs:
+    preset: ideal
+    dt: 0.01
+    duration: 5.0
+    max_episode_steps: 500
+  env_wrapper:
+    - gymnasium.wrappers.RescaleAction:
+        min_action: -1.0
+        max_action: 1.0
+  normalize: "{'norm_obs': True, 'norm_reward': True}"
+  n_steps: 512
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.98
+  gae_lambda: 0.95
+  learning_rate: !!float 3e-4
+  ent_coef: 0.0
+  clip_range: 0.2
+  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), log_std_init=-1.0)"
