@@ -88,7 +88,21 @@ class MecanumTrackEnv(gym.Env):
     - ``r_effort = -w_effort·mean((τ/max_torque)²)`` on the applied torque;
     - ``r_smoothness = -w_smoothness·mean((Δτ/max_torque)²)``, Δτ the change since the last period.
 
-    Default weights: position 100 1/m², heading 10 1/rad², effort 0.01, smoothness 1.
+    Default weights: position 100 1/m², heading 10 1/rad², effort 0.01, smoothness 1. What they weigh:
+    1 cm of position error costs 0.01 per step, 0.01 rad of heading 0.001; holding the full torque
+    costs 0.01; a torque jump of ``max_torque`` on every wheel costs 1, so a chattering command is
+    charged heavily. The reward is per *step*: returns scale with ``round(duration/dt)``. Typical
+    30 s returns of the paper's controllers (8 seeds, ``python benchmarks/reward_scale.py``):
+
+    | preset     | iPD    | SMC     | iPDSMC |
+    |------------|--------|---------|--------|
+    | ideal      | -23    | -273    | -32    |
+    | disturbed  | -28    | -185    | -32    |
+    | randomized | -105   | -3499   | -126   |
+    | realistic  | -108   | -3534   | -132   |
+
+    The SMC's -273 on ``ideal`` is almost all smoothness (-270.5: its sign(s) chatters), although
+    its tracking term (-1.4) is the best; README.md has the per-term sums.
 
     ## Starting State
     At rest on the reference's start pose, plus a uniform offset of ±``position_offset`` m and
@@ -96,9 +110,23 @@ class MecanumTrackEnv(gym.Env):
     sets it exactly (3 pose values, or 6 with the velocity).
 
     ## Episode End
-    - Truncation: after ``duration`` s (``round(duration/dt)`` steps; 30 s by default).
+    - Truncation: after ``duration`` s (``round(duration/dt)`` steps, :attr:`max_episode_steps`;
+      30 s by default). ``MecanumTrack-v0`` is registered with ``max_episode_steps`` = 30 000, the
+      default episode, so ``gym.make`` adds that TimeLimit (TimeAwareObservation and other
+      TimeLimit-aware tools accept the env). With another ``duration`` or ``dt`` pass
+      ``max_episode_steps=round(duration/dt)`` to ``gym.make`` as well, so that ``env.spec`` states
+      the env's own limit (without it the env still truncates at its own limit, but ``env.spec``
+      keeps 30 000, and a longer episode is cut at 30 000 steps). ``gym.make(..., max_episode_steps=n)``
+      alone ends episodes after ``n`` steps. The native vector env ends episodes at ``duration``.
     - Termination (divergence): position error > ``max_position_error`` (1 m), wrapped heading
       error > ``max_heading_error`` (1.5 rad), or a non-finite state.
+
+    ## Rendering
+    ``render_mode="rgb_array"``: a 400×400 top-down frame (reference path, trail, robot, target
+    point), about 3 ms each. ``metadata["render_fps"]`` is ``1/dt`` (1000 by default): one frame per
+    control period, so ``RecordVideo`` clips play in real time (a 30 s episode is 30 000 frames).
+    For a watchable real-time GIF or MP4 of a controller, ``mecanum-render`` keeps every
+    ``1/(fps·dt)``-th frame (docs/ecosystem.md).
 
     ## Arguments
     ``gym.make("MecanumTrack-v0", preset="ideal", dt=1e-3, substeps=None, max_torque=20.0,
