@@ -1,6 +1,9 @@
 # rl-zoo3 hyperparameters for MecanumTrack-v0 (docs/ecosystem.md). Run from the repository root:
 #   python -m rl_zoo3.train --algo ppo --env MecanumTrack-v0 --gym-packages mecanum_env \
-#     -conf hyperparams/ppo.yml --seed 0 --log-folder runs/zoo
+#     -conf hyperparams/ppo.yml --eval-env-kwargs dt:0.01 duration:5.0 max_episode_steps:500 \
+#     --seed 0 --log-folder runs/zoo
+# (rl-zoo3 2.x gives its evaluation env the CLI's --env-kwargs only, not this file's env_kwargs:
+# without --eval-env-kwargs it evaluates on the default 30 s episodes at 1 kHz.)
 # The env at 100 Hz (dt = 10 ms, 500-step episodes of 5 s): plain RL gets a horizon it can credit-assign;
 # max_episode_steps makes gym.make's TimeLimit (and env.spec) match the env's own round(duration/dt).
 MecanumTrack-v0:

@@ -160,6 +160,9 @@ def test_sb3_vec_env_attributes_actions_and_render():
     with pytest.raises(ValueError, match="indices must cover"):
         venv.set_attr("max_torque", 3.0, indices=[0])
     assert venv.render().shape == (800, 400, 3)
+    venv.set_options([{"reference": "circle"}, {}])  # one episode each, as SB3's set_options
+    venv.reset()
+    assert venv.get_attr("reference_names") == ["circle", "step"]
     assert venv.env_method("close") == [None, None]
     with pytest.raises(ValueError, match="info_keys"):
         MecanumTrackSB3VecEnv(1, info_keys=("nope",))
@@ -217,3 +220,16 @@ def test_package_registers_on_import_for_gym_packages():
     assert ENV_ID in gym.registry
     mecanum_env.register_envs()  # idempotent
     assert gym.spec(ENV_ID).vector_entry_point == "mecanum_env.vector_env:MecanumTrackVectorEnv"
+
+
+@pytest.mark.skipif(importlib.util.find_spec("rl_zoo3") is None, reason="needs the zoo extra (rl_zoo3)")
+def test_rl_zoo3_trains_a_few_steps(tmp_path):
+    cmd = [sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", ENV_ID, "--gym-packages", "mecanum_env",
+           "-conf", "hyperparams/ppo.yml", "--env-kwargs", "dt:0.01", "duration:0.5", "max_episode_steps:50",
+           "--hyperparams", "n_envs:2", "n_steps:64", "batch_size:64", "n_epochs:1", "-n", "256",
+           "--eval-freq", "-1", "--seed", "0", "--num-threads", "1", "--log-folder", str(tmp_path)]
+    subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True, timeout=300)
+    (run,) = (tmp_path / "ppo").iterdir()
+    assert (run / f"{ENV_ID}.zip").is_file()
+    rows = [line.split(",") for line in (run / "0.monitor.csv").read_text().splitlines()[2:]]
+    assert len(rows) >= 2 and all(int(r[1]) == 50 for r in rows)  # 50-step episodes (max_episode_steps)
