@@ -28,6 +28,7 @@ import numpy as np
 import mecanum_env
 from mecanum_env import ENV_ID
 from mecanum_env._imports import try_import
+from mecanum_env.env import episode_steps
 from mecanum_env.references import REFERENCES
 
 from .io import atomic_write_bytes, check_writable_dir
@@ -40,7 +41,7 @@ with try_import("imageio and imageio-ffmpeg", extra="plot") as _ffmpeg:
     import imageio.v2 as imageio
     import imageio_ffmpeg  # noqa: F401  (the encoder imageio writes MP4 with)
 
-__all__ = ["render_clip", "clip_stride", "main", "DEFAULT_DIR", "FORMATS"]
+__all__ = ["DEFAULT_DIR", "FORMATS", "clip_stride", "main", "render_clip"]
 
 #: Where clips go by default (git-ignored).
 DEFAULT_DIR = Path("runs") / "render"
@@ -68,7 +69,7 @@ def clip_stride(*, fps: float, speed: float, dt: float, suffix: str) -> int:
     if abs(stride - round(stride)) > 1e-6 * max(1.0, stride) or round(stride) < 1:
         raise ValueError(f"--speed/--fps = {speed}/{fps} s per frame must be a whole number of control periods "
                          f"(dt = {dt} s)")
-    return int(round(stride))
+    return round(stride)
 
 
 def _check_out(out: Path) -> Path:
@@ -116,7 +117,7 @@ def render_clip(policy: str, out: str | Path, *, reference: str = "circle", pres
         raise ValueError(f"--duration must be in (0, 600] s, got {duration}")
     stride = clip_stride(fps=fps, speed=speed, dt=dt, suffix=out.suffix.lower())
     env = gym.make(ENV_ID, preset=preset, reference=reference, duration=duration, dt=dt,
-                   render_mode="rgb_array", max_episode_steps=mecanum_env.env.episode_steps(duration, dt))
+                   render_mode="rgb_array", max_episode_steps=episode_steps(duration, dt))
     ctrl = make_policy(policy, dt=dt, max_torque=float(env.unwrapped.max_torque))
     obs, _ = env.reset(seed=seed)
     frames = [env.render()]
@@ -137,7 +138,7 @@ def render_clip(policy: str, out: str | Path, *, reference: str = "circle", pres
     if out.suffix.lower() == ".gif":
         buf = io.BytesIO()
         imgs = [Image.fromarray(f).quantize(colors=64, method=Image.Quantize.MEDIANCUT) for f in frames]
-        imgs[0].save(buf, format="GIF", save_all=True, append_images=imgs[1:], duration=int(round(1000 / fps)),
+        imgs[0].save(buf, format="GIF", save_all=True, append_images=imgs[1:], duration=round(1000 / fps),
                      loop=0, optimize=False)
         data = buf.getvalue()
     else:

@@ -35,7 +35,7 @@ def episode_steps(duration: float, dt: float) -> int:
     The environment truncates after this many steps; ``MecanumTrack-v0`` is registered with the value
     of the default duration and ``dt`` as its ``max_episode_steps``.
     """
-    return max(1, int(round(duration / dt)))
+    return max(1, round(duration / dt))
 
 
 def _check_timing(dt: float, substeps: int | None) -> int:
