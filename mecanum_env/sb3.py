@@ -57,6 +57,7 @@ class MecanumTrackSB3VecEnv(_Base):  # type: ignore[misc,valid-type]
             carry ``terminal_observation``; every step carries ``TimeLimit.truncated`` (as in SB3's own VecEnvs).
         render_mode: ``None`` or ``"rgb_array"``: :meth:`render` tiles every robot's top-down frame
             (about 3 ms per robot and frame); the trails are recorded only in this mode.
+            ``metadata["render_fps"]`` is ``1/dt``, so SB3's ``VecVideoRecorder`` clips play in real time.
         **env_kwargs: As for ``gym.make("MecanumTrack-v0", ...)``: ``preset``, ``dt``, ``max_torque``,
             ``reward_weights``, any :class:`~mecanum_env.scenarios.ScenarioConfig` field (``duration``, ...).
 
@@ -82,6 +83,7 @@ class MecanumTrackSB3VecEnv(_Base):  # type: ignore[misc,valid-type]
         bound = v.max_torque
         act = (spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32) if self._unit else v.single_action_space)
         super().__init__(v.num_envs, v.single_observation_space, act)
+        self.metadata["render_fps"] = 1.0 / v.dt  # one frame per control period, as the single env
         self._scale = bound
         self._actions: np.ndarray | None = None
         self._started = False

@@ -144,6 +144,24 @@ def test_sb3_vec_env_equals_make_vec_env(preset):
 
 
 @needs_sb3
+def test_vec_video_recorder_on_the_native_batch_is_real_time(tmp_path):
+    pytest.importorskip("moviepy")
+    iio = pytest.importorskip("imageio.v2")
+    from stable_baselines3.common.vec_env import VecVideoRecorder
+
+    from mecanum_env.sb3 import MecanumTrackSB3VecEnv
+
+    venv = MecanumTrackSB3VecEnv(2, dt=0.02, render_mode="rgb_array")
+    rec = VecVideoRecorder(venv, str(tmp_path), record_video_trigger=lambda step: step == 0, video_length=10)
+    rec.reset()
+    for _ in range(10):
+        rec.step(np.zeros((2, 4), np.float32))
+    rec.close()
+    (clip,) = tmp_path.glob("*.mp4")
+    assert iio.get_reader(clip).get_meta_data()["fps"] == pytest.approx(50.0)
+
+
+@needs_sb3
 def test_sb3_vec_env_attributes_actions_and_render():
     from mecanum_env.sb3 import MecanumTrackSB3VecEnv
 
