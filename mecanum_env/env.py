@@ -155,7 +155,7 @@ class MecanumTrackEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 1.0 / DEFAULT_DT}
 
-    def __init__(self, *, preset: str | ScenarioConfig = "ideal", dt: float = DEFAULT_DT, substeps: int | None = None,
+    def __init__(self, *, preset: str | ScenarioConfig = "ideal", dt: float = 1e-3, substeps: int | None = None,
                  max_torque: float = 20.0, reward_weights: Mapping[str, float] | None = None,
                  max_position_error: float = 1.0, max_heading_error: float = 1.5,
                  render_mode: str | None = None, **overrides: Any) -> None:
