@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import inspect
 import subprocess
 import sys
 from pathlib import Path
@@ -14,7 +15,7 @@ from gymnasium.wrappers import RecordVideo, TimeAwareObservation
 
 import mecanum_env
 from mecanum_env import ENV_ID, ScenarioConfig
-from mecanum_env.env import DEFAULT_DT, episode_steps
+from mecanum_env.env import DEFAULT_DT, MecanumTrackEnv, episode_steps
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -31,6 +32,7 @@ def _run_episode(env, action=None) -> tuple[int, bool, bool, np.ndarray]:
 
 # -- max_episode_steps --------------------------------------------------------------------------------
 def test_registered_time_limit_is_the_default_episode():
+    assert inspect.signature(MecanumTrackEnv).parameters["dt"].default == DEFAULT_DT
     steps = episode_steps(ScenarioConfig().duration, DEFAULT_DT)
     assert gym.spec(ENV_ID).max_episode_steps == steps == 30_000
     env = gym.make(ENV_ID)
