@@ -253,3 +253,12 @@ def test_rl_zoo3_trains_a_few_steps(tmp_path):
     assert (run / f"{ENV_ID}.zip").is_file()
     rows = [line.split(",") for line in (run / "0.monitor.csv").read_text().splitlines()[2:]]
     assert len(rows) >= 2 and all(int(r[1]) == 50 for r in rows)  # 50-step episodes (max_episode_steps)
+
+
+def test_tune_extra_reads_studies_as_data_frames():
+    optuna = pytest.importorskip("optuna")
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = optuna.create_study()
+    study.optimize(lambda t: t.suggest_float("lam", 1.0, 5.0) ** 2, n_trials=3)
+    df = study.trials_dataframe()  # needs pandas, which the tune extra installs
+    assert len(df) == 3 and "params_lam" in df.columns
