@@ -35,7 +35,7 @@ from .vector_env import MecanumTrackVectorEnv
 with try_import("stable-baselines3", extra="rl") as _sb3:
     from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
-__all__ = ["MecanumTrackSB3VecEnv"]
+__all__ = ["INFO_KEYS", "MecanumTrackSB3VecEnv"]
 
 #: Per-step infos the native env reports, which :class:`MecanumTrackSB3VecEnv` can copy into SB3's.
 INFO_KEYS: tuple[str, ...] = ("t", "state", "qdd", "tau_applied", "tau_disturbance", "error", "r_tracking",
