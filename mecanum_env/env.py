@@ -15,7 +15,10 @@ from .observation import OBS_DIM
 from .scenarios import ScenarioConfig
 from .validation import check_int, check_mapping, check_number, check_seed, show
 
-__all__ = ["MecanumTrackEnv", "default_substeps"]
+__all__ = ["MecanumTrackEnv", "default_substeps", "episode_steps", "DEFAULT_DT"]
+
+#: The default control period [s] (the paper's 1 kHz loop).
+DEFAULT_DT = 1e-3
 
 #: Largest RK4 step the default substep count allows [s] (the friction regularisation's stiffness
 #: needs h·λ < 2.78; λ ≈ 500 1/s for the nominal robot, see docs/model.md).
@@ -25,6 +28,15 @@ MAX_RK4_STEP = 1e-3
 def default_substeps(dt: float) -> int:
     """Fewest RK4 substeps that keep the step at or below :data:`MAX_RK4_STEP`."""
     return max(1, math.ceil(dt / MAX_RK4_STEP - 1e-9))
+
+
+def episode_steps(duration: float, dt: float) -> int:
+    """Control steps of an episode of ``duration`` s at period ``dt`` s: ``max(1, round(duration/dt))``.
+
+    The environment truncates after this many steps; ``MecanumTrack-v0`` is registered with the value
+    of the default duration and ``dt`` as its ``max_episode_steps``.
+    """
+    return max(1, round(duration / dt))
 
 
 def _check_timing(dt: float, substeps: int | None) -> int:
@@ -100,7 +112,21 @@ class MecanumTrackEnv(gym.Env):
     - ``r_effort = -w_effort·mean((τ/max_torque)²)`` on the applied torque;
     - ``r_smoothness = -w_smoothness·mean((Δτ/max_torque)²)``, Δτ the change since the last period.
 
-    Default weights: position 100 1/m², heading 10 1/rad², effort 0.01, smoothness 1.
+    Default weights: position 100 1/m², heading 10 1/rad², effort 0.01, smoothness 1. What they weigh:
+    1 cm of position error costs 0.01 per step, 0.01 rad of heading 0.001; holding the full torque
+    costs 0.01; a torque jump of ``max_torque`` on every wheel costs 1, so a chattering command is
+    charged heavily. The reward is per *step*: returns scale with ``round(duration/dt)``. Typical
+    30 s returns of the paper's controllers (8 seeds, ``python benchmarks/reward_scale.py``):
+
+    | preset     | iPD    | SMC     | iPDSMC |
+    |------------|--------|---------|--------|
+    | ideal      | -23    | -273    | -32    |
+    | disturbed  | -28    | -185    | -32    |
+    | randomized | -105   | -3499   | -126   |
+    | realistic  | -108   | -3534   | -132   |
+
+    The SMC's -273 on ``ideal`` is almost all smoothness (-270.5: its sign(s) chatters), although
+    its tracking term (-1.4) is the best; README.md has the per-term sums.
 
     ## Starting State
     At rest on the reference's start pose, plus a uniform offset of ±``position_offset`` m and
@@ -108,10 +134,24 @@ class MecanumTrackEnv(gym.Env):
     sets it exactly (3 pose values, or 6 with the velocity).
 
     ## Episode End
-    - Truncation: after ``duration`` s (``round(duration/dt)`` steps; 30 s by default).
+    - Truncation: after ``duration`` s (``round(duration/dt)`` steps, :attr:`max_episode_steps`;
+      30 s by default). ``MecanumTrack-v0`` is registered with ``max_episode_steps`` = 30 000, the
+      default episode, so ``gym.make`` adds that TimeLimit (TimeAwareObservation and other
+      TimeLimit-aware tools accept the env). With another ``duration`` or ``dt`` pass
+      ``max_episode_steps=round(duration/dt)`` to ``gym.make`` as well, so that ``env.spec`` states
+      the env's own limit (without it the env still truncates at its own limit, but ``env.spec``
+      keeps 30 000, and a longer episode is cut at 30 000 steps). ``gym.make(..., max_episode_steps=n)``
+      alone ends episodes after ``n`` steps. The native vector env ends episodes at ``duration``.
     - Termination (divergence): position error > ``max_position_error`` (1 m), wrapped heading
       error > ``max_heading_error`` (1.5 rad), or a state the float32 observation cannot hold
       (non-finite, or beyond ±3e38).
+
+    ## Rendering
+    ``render_mode="rgb_array"``: a 400×400 top-down frame (reference path, trail, robot, target
+    point), about 3 ms each. ``metadata["render_fps"]`` is ``1/dt`` (1000 by default): one frame per
+    control period, so ``RecordVideo`` clips play in real time (a 30 s episode is 30 000 frames).
+    For a watchable real-time GIF or MP4 of a controller, ``mecanum-render`` keeps every
+    ``1/(fps·dt)``-th frame (docs/ecosystem.md).
 
     ## Arguments
     ``gym.make("MecanumTrack-v0", preset="ideal", dt=1e-3, substeps=None, max_torque=20.0,
@@ -138,7 +178,7 @@ class MecanumTrackEnv(gym.Env):
     - v0: initial version.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 1.0 / DEFAULT_DT}
 
     def __init__(self, *, preset: str | ScenarioConfig = "ideal", dt: float = 1e-3, substeps: int | None = None,
                  max_torque: float = 20.0, reward_weights: Mapping[str, float] | None = None,
@@ -158,6 +198,9 @@ class MecanumTrackEnv(gym.Env):
         self.substeps = substeps
         self.max_torque = float(max_torque)
         self.render_mode = render_mode
+        self._max_steps = episode_steps(self.config.duration, self.dt)
+        # one frame per control period: RecordVideo's clips play in real time at any dt
+        self.metadata = {**type(self).metadata, "render_fps": 1.0 / self.dt}
         self.action_space = spaces.Box(-self.max_torque, self.max_torque, shape=(4,), dtype=np.float32)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_DIM,), dtype=np.float32)
         self._b = RobotBatch(1, dt=self.dt, substeps=substeps, action_bound=self.max_torque,
@@ -222,6 +265,14 @@ class MecanumTrackEnv(gym.Env):
         return render_frame(b.state[0], b.ref[0], float(b.t[0]), self._trail, self.true_params)
 
     # -- conveniences ----------------------------------------------------------------------------
+    @property
+    def max_episode_steps(self) -> int:
+        """Steps after which the constructor's episodes truncate: ``round(duration/dt)``.
+
+        A ``reset(options={"duration": ...})`` changes the length of that episode only.
+        """
+        return self._max_steps
+
     @property
     def true_params(self):
         """The true physical parameters of the current episode (a :class:`~mecanum_env.RobotParams`)."""
