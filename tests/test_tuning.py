@@ -1,4 +1,7 @@
-"""Tuning (issue 5): search spaces, the cost, studies on SQLite/PostgreSQL, workers, holdout, file, CLI.
+"""Tuning: search spaces, the cost, studies on SQLite/PostgreSQL, workers, holdout, file, CLI.
+
+Bad inputs: tests/test_tuning_errors.py; faults (signals, killed workers): tests/test_tuning_faults.py;
+default paths: tests/test_tuning_paths.py.
 
 Everything runs tiny studies (a few trials of 1-2 episodes of 0.5-1 s). The PostgreSQL test needs
 ``MECANUM_PG_URL`` (``.ci/run`` starts a server and sets it).
@@ -20,19 +23,14 @@ import pytest
 from tuning import spaces
 from tuning.cli import build_parser, configs_from_args, main
 from tuning.objective import CostSpec, EvalSpec, episode_costs, evaluate, robust_mean
-from tuning.study import (
-    TuneConfig,
-    TuneError,
-    export_pareto,
-    open_storage,
-    open_study,
-    run_worker,
-    select_winner,
-    signature,
-    study_counts,
-    worker_command,
-    write_tuned_gains,
-)
+from tuning.config import TuneConfig, TuneError, signature
+from tuning.export import export_pareto
+from tuning.gainsfile import write_tuned_gains
+from tuning.selection import select_winner
+from tuning.storage import STORAGE_ENV, open_storage
+from tuning.study import open_study, study_counts
+from tuning.worker import run_worker
+from tuning.workers import worker_command, worker_environment
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 
@@ -222,7 +220,7 @@ def test_resume_continues_to_the_total_and_keeps_trials(tmp_path):
 
 
 def test_ctrl_c_saves_finished_trials_and_a_rerun_resumes(tmp_path, monkeypatch):
-    import tuning.study as ts
+    import tuning.worker as ts
 
     real = ts.evaluate
     calls = {"n": 0}
@@ -301,46 +299,15 @@ def test_two_workers_on_one_sqlite_file_share_the_study(tmp_path):
     _check_shared(optuna.load_study(study_name="ipd", storage=_url(tmp_path)), 6)
 
 
-@pytest.mark.slow
-def test_sigint_stops_local_workers_cleanly_and_a_rerun_finishes(tmp_path):
-    """A real Ctrl-C (SIGINT to the parent of two workers): no trial left RUNNING; a rerun finishes (~15 s)."""
-    import signal
-    import subprocess
-    import sys
-    import time
-
-    db = tmp_path / "s.db"
-    argv = [sys.executable, "-m", "tuning", "--controller", "ipd", "--trials", "40", "--batch", "1", "--workers", "2",
-            "--storage", str(db), "--no-holdout", "--no-plots", "--episodes", "1", "--duration", "1.0",
-            "--report-every", "0.5", "--no-progress"]
-    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parent.parent))
-    proc = subprocess.Popen(argv, env=env, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 60
-    while time.time() < deadline:  # wait for the first finished trials
-        time.sleep(0.5)
-        if db.exists():
-            with contextlib.suppress(Exception):
-                c = study_counts(optuna.load_study(study_name="ipd", storage=_url(tmp_path)))
-                if c["COMPLETE"] + c["PRUNED"] >= 2:
-                    break
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
-    c = study_counts(optuna.load_study(study_name="ipd", storage=_url(tmp_path)))
-    assert c["RUNNING"] == 0 and 2 <= c["COMPLETE"] + c["PRUNED"] < 40  # stopped early, nothing left running
-    rerun = list(argv)
-    rerun[rerun.index("--trials") + 1] = str(c["COMPLETE"] + c["PRUNED"] + 2)
-    assert subprocess.run(rerun, env=env, capture_output=True, timeout=120, check=False).returncode == 0
-    c2 = study_counts(optuna.load_study(study_name="ipd", storage=_url(tmp_path)))
-    assert c2["COMPLETE"] + c2["PRUNED"] == c["COMPLETE"] + c["PRUNED"] + 2 and c2["RUNNING"] == 0
-
-
 def _check_shared(st: optuna.Study, n: int) -> None:
+    """Exactly ``n`` finished trials, none running, none duplicated; both workers worked."""
     trials = st.trials
-    assert [t.number for t in trials] == list(range(n))  # none lost
-    assert all(t.state.name in ("COMPLETE", "PRUNED") for t in trials)
-    assert len({tuple(sorted(t.params.items())) for t in trials}) == n  # none duplicated
-    assert {t.user_attrs["worker"] for t in trials} == {0, 1}  # both worked
+    finished = [t for t in trials if t.state.name in ("COMPLETE", "PRUNED")]
+    assert len(finished) == n and not [t for t in trials if t.state.name == "RUNNING"]
+    assert [t.number for t in trials] == list(range(len(trials)))
+    assert all(t.user_attrs.get("over_budget") for t in trials if t.state.name == "FAIL")
+    assert len({tuple(sorted(t.params.items())) for t in finished}) == n  # none duplicated
+    assert {t.user_attrs["worker"] for t in finished} == {0, 1}  # both worked
 
 
 @pytest.mark.postgres
@@ -393,12 +360,23 @@ def test_unknown_flags_are_argparse_errors():
         main(["--trials", "0"])
 
 
-def test_worker_command_round_trips(tmp_path):
-    cfg = _tiny_cfg(tmp_path, multi_objective=True, tune_alpha=True, seed=None, batch=3)
-    args = build_parser().parse_args(worker_command(cfg, worker_index=1, quota=2)[3:])
+def test_worker_command_round_trips_and_carries_no_storage_url(tmp_path, monkeypatch):
+    cfg = _tiny_cfg(tmp_path, multi_objective=True, tune_alpha=True, seed=None, batch=3, heartbeat=2,
+                    grace_period=7)
+    cmd = worker_command(cfg, worker_index=1)
+    env = worker_environment(cfg)
+    assert not any(str(tmp_path) in a for a in cmd)  # the URL (and any password in it) is not on the command line
+    assert env[STORAGE_ENV] == "sqlite:///" + str(tmp_path / "s.db")
+    monkeypatch.setenv(STORAGE_ENV, env[STORAGE_ENV])
+    args = build_parser().parse_args(cmd[3:])
     (back,) = configs_from_args(args)
-    assert signature(back) == signature(cfg) and back.name == cfg.name and back.storage_url == cfg.storage_url
-    assert (back.batch, back.seed, back.trials, args.worker_index, args.quota) == (3, None, 4, 1, 2)
+    assert signature(back) == signature(cfg) and back.name == cfg.name
+    assert (back.batch, back.seed, back.trials, back.worker_index, back.heartbeat, back.grace_period) == \
+        (3, None, 4, 1, 2, 7)
+    assert args.worker_only and back.output is None and back.plots_dir is None
+    from tuning.storage import resolve_storage_url
+
+    assert resolve_storage_url(back.storage) == resolve_storage_url(cfg.storage)
 
 
 # ----------------------------------------------------------------------------- holdout and output
@@ -437,9 +415,11 @@ def test_holdout_picks_the_best_on_held_out_seeds_and_the_file_is_what_the_bench
     write_tuned_gains(path, "smc", {**entry, "gains": dict(spaces.PAPER_GAINS["smc"], k=2.0)})
     data = json.loads(path.read_text())
     assert set(data["controllers"]) == {"ipd", "smc"}  # merged, not overwritten
-    for key in ("objective", "seeds", "study", "versions", "git_revision"):
+    for key in ("objective", "seeds", "study", "versions", "git_revision", "git_dirty", "command"):
         assert key in data["controllers"]["ipd"]
-    assert data["controllers"]["ipd"]["versions"]["optuna"] == optuna.__version__
+    versions = data["controllers"]["ipd"]["versions"]
+    assert versions["optuna"] == optuna.__version__ and versions["numpy"] == np.__version__
+    assert {"numba", "gymnasium", "stable-baselines3", "torch"} <= set(versions)
     assert sorted(p.name for p in path.parent.iterdir()) == ["tuned.json"]  # no temporary or lock file left
     labels = {e.label: e for e in default_policies(tuned_file=path)}
     assert labels["iPD (tuned)"].info["gains"]["kp"] == 10.0 and "SMC (tuned)" in labels
@@ -454,7 +434,9 @@ def test_multi_objective_study_plots_and_exports_the_pareto_front(tmp_path):
     out = tmp_path / "plots" / "ipdsmc-mo"
     for name in ("pareto.png", "history_tracking.png", "history_chattering.png", "slice.png", "pareto.csv"):
         assert (out / name).stat().st_size > 0, name
-    front = json.loads((out / "pareto.json").read_text())["trials"]
+    pareto = json.loads((out / "pareto.json").read_text())
+    assert pareto["versions"]["optuna"] == optuna.__version__ and "git_revision" in pareto and pareto["command"]
+    front = pareto["trials"]
     assert {t["trial"] for t in front} == {t.number for t in st.best_trials}
     assert not (tmp_path / "tuned.json").exists()  # multi-objective writes gains only with --output
     assert export_pareto(st, tmp_path / "again")[0].read_text().startswith("trial,tracking,chattering")
@@ -490,6 +472,9 @@ def test_committed_tuned_gains_load_in_the_benchmark():
     assert {"iPD (tuned)", "SMC (tuned)", "iPDSMC (tuned)"} <= set(labels)
 
 
-def test_open_storage_accepts_a_path(tmp_path):
-    s = open_storage(str(tmp_path / "deep" / "x.db"))
-    assert isinstance(s, optuna.storages.RDBStorage) and (tmp_path / "deep" / "x.db").exists()
+def test_open_storage_accepts_a_path_but_creates_no_folder(tmp_path):
+    s = open_storage(str(tmp_path / "x.db"))
+    assert isinstance(s, optuna.storages.RDBStorage) and (tmp_path / "x.db").exists()
+    with pytest.raises(TuneError, match="does not exist"):
+        open_storage(str(tmp_path / "deep" / "x.db"))
+    assert not (tmp_path / "deep").exists()

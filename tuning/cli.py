@@ -2,108 +2,118 @@
 
 Examples::
 
-    mecanum-tune --controller ipdsmc --trials 200              # one worker, local SQLite file
-    mecanum-tune --controller all --workers 2                  # the documented default run
-    mecanum-tune --controller ipdsmc --storage postgresql://u:p@db:5432/mecanum --worker-only
-    mecanum-tune --controller ipdsmc --multi-objective --trials 100
+    mecanum-tune --controller ipdsmc --trials 200              # one worker; everything under runs/tune/
+    mecanum-tune --controller all --workers 2 --output baselines/data/tuned_gains.json \\
+        --plots-dir results/tuning                              # the documented reproduction run
+    MECANUM_TUNE_STORAGE=postgresql://u:p@db:5432/mecanum mecanum-tune --controller ipdsmc --worker-only
 
 A rerun of the same command resumes the study (``--trials`` is the study's total); Ctrl-C keeps every
-finished trial.
+finished trial. Every argument is checked, and every output path tried, before any work: a bad one
+is a one-line error naming it, exit status 2.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import signal
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any, NoReturn
 
 from . import spaces
+from .config import DEFAULT_OUTPUT, DEFAULT_PLOTS_DIR, DEFAULT_STORAGE, LIMITS, TuneConfig, TuneError
 from .objective import CostSpec, EvalSpec
-from .study import (
-    DEFAULT_STORAGE,
-    PLOTS_DIR,
-    TUNED_GAINS_FILE,
-    TuneConfig,
-    TuneError,
-    export_pareto,
-    fail_running,
-    open_storage,
-    open_study,
-    run_local_workers,
-    run_worker,
-    safe_url,
-    select_winner,
-    study_counts,
-    write_tuned_gains,
-)
+from .storage import STORAGE_ENV, open_storage, resolve_storage_url, safe_url
 
 __all__ = ["build_parser", "configs_from_args", "main"]
+
+_PROG = "mecanum-tune"
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (the usage is one ``--help`` away)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{_PROG}: error: {message} (see {_PROG} --help)\n")
+
+
+def _int_in(low: int, high: int) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer in [{low}, {high}], got {text!r}") from None
+        if not low <= v <= high:
+            raise argparse.ArgumentTypeError(f"must be an integer in [{low}, {high}], got {text!r}")
+        return v
+
+    return parse
+
+
+def _float_in(low: float, high: float, *, low_open: bool = True) -> Callable[[str], float]:
+    lo = "(" if low_open else "["
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            v = math.nan
+        if not (math.isfinite(v) and (v > low if low_open else v >= low) and v <= high):
+            raise argparse.ArgumentTypeError(f"must be a number in {lo}{low:g}, {high:g}], got {text!r}")
+        return v
+
+    return parse
 
 
 def _seed(text: str) -> int | None:
     if text.lower() == "none":
         return None
     try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"seed must be an integer or 'none', got {text!r}") from None
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
-    if not (v > 0 and math.isfinite(v)):
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
-    return v
-
-
-def _nonneg_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
-    if not v >= 0 or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
-    return v
-
-
-def _positive_int(text: str) -> int:
-    try:
         v = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+        v = -1
+    if not 0 <= v <= LIMITS["seed"]:
+        raise argparse.ArgumentTypeError(f"must be an integer in [0, {LIMITS['seed']}] or 'none', got {text!r}")
     return v
+
+
+def _name(text: str) -> str:
+    if not text or text.strip() != text or len(text) > 500:
+        raise argparse.ArgumentTypeError(f"must be 1 to 500 characters without surrounding spaces, got {text!r}")
+    return text
+
+
+def _path(text: str) -> Path:
+    if not text or "\x00" in text:
+        raise argparse.ArgumentTypeError(f"must be a non-empty path, got {text!r}")
+    return Path(text)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
-        prog="mecanum-tune",
+    ap = _Parser(
+        prog=_PROG,
         description="Tune the controllers' gains with Optuna on the robust tracking cost (docs/tuning.md). "
                     "A rerun with the same study resumes it; Ctrl-C keeps every finished trial.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     g = ap.add_argument_group("study")
     g.add_argument("--controller", default="ipdsmc", choices=[*spaces.CONTROLLERS, "all"],
                    help="controller to tune; 'all' tunes ipdsmc, ipd and smc one after the other with the same budget")
-    g.add_argument("--trials", type=_positive_int, default=200,
+    g.add_argument("--trials", type=_int_in(1, LIMITS["trials"]), default=200,
                    help="the study's total of finished (complete or pruned) trials; a rerun continues up to it")
-    g.add_argument("--batch", type=_positive_int, default=25,
+    g.add_argument("--batch", type=_int_in(1, LIMITS["batch"]), default=25,
                    help="trials asked at once and run as one vector-env batch (batch x episodes robots)")
-    g.add_argument("--workers", type=_positive_int, default=1,
+    g.add_argument("--workers", type=_int_in(1, LIMITS["workers"]), default=1,
                    help="worker processes to start on this machine, all on the same storage")
     g.add_argument("--seed", type=_seed, default=0, help="sampler seed ('none': random); worker i uses seed + i")
     g.add_argument("--storage", default=None,
-                   help=f"Optuna storage URL (sqlite:///FILE.db, postgresql://USER:PASS@HOST:PORT/DB) or a .db path "
-                        f"[default: {DEFAULT_STORAGE}, in the repository]")
-    g.add_argument("--study-name", default=None,
+                   help=f"Optuna storage URL (sqlite:///FILE.db, postgresql://USER:PASS@HOST:PORT/DB) or a .db path; "
+                        f"a SQLite file's folder must exist [default: ${STORAGE_ENV}, else {DEFAULT_STORAGE}]")
+    g.add_argument("--study-name", type=_name, default=None,
                    help="study to create or resume [default: the controller's name, plus -mo / -alpha]; with "
                         "--controller all, a prefix")
     g.add_argument("--multi-objective", action="store_true",
@@ -112,123 +122,180 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--pruner", choices=("median", "none"), default="median",
                    help="pruner of single-objective studies (intermediate values every --report-every s)")
     g.add_argument("--fail-running", action="store_true",
-                   help="first mark the study's RUNNING trials FAIL (left by a killed run; only when no worker is alive)")
+                   help="first mark every RUNNING trial of the study FAIL (only when no worker is alive; dead "
+                        "workers' trials are otherwise failed automatically, see --grace-period)")
     e = ap.add_argument_group("evaluation (part of the study's signature)")
-    e.add_argument("--episodes", type=_positive_int, default=16, help="training episodes per trial")
-    e.add_argument("--duration", type=_positive_float, default=30.0, help="episode length [s]")
-    e.add_argument("--dt", type=_positive_float, default=1e-3, help="control period [s]")
-    e.add_argument("--report-every", type=_positive_float, default=5.0,
+    e.add_argument("--episodes", type=_int_in(1, LIMITS["robots"]), default=16, help="training episodes per trial")
+    e.add_argument("--duration", type=_float_in(0.0, 86_400.0), default=30.0, help="episode length [s]")
+    e.add_argument("--dt", type=_float_in(0.0, 0.1), default=1e-3, help="control period [s]")
+    e.add_argument("--report-every", type=_float_in(0.0, 86_400.0), default=5.0,
                    help="simulated seconds between intermediate values")
-    e.add_argument("--chatter-weight", type=_nonneg_float, default=1.0,
+    e.add_argument("--chatter-weight", type=_float_in(0.0, 1e6, low_open=False), default=1.0,
                    help="weight of the chattering term (1: 1000 N·m/s of chattering = 1 cm of position RMS)")
-    h = ap.add_argument_group("selection and output")
-    h.add_argument("--top", type=_positive_int, default=5, help="top trials re-evaluated on held-out seeds")
-    h.add_argument("--holdout-episodes", type=_positive_int, default=32, help="held-out episodes per candidate")
-    h.add_argument("--output", type=Path, default=None,
-                   help=f"tuned-gains file to merge the winner into [default: {TUNED_GAINS_FILE} for "
-                        "single-objective studies; multi-objective studies write one only when given]")
+    h = ap.add_argument_group("selection and output (checked before the study runs)")
+    h.add_argument("--top", type=_int_in(1, LIMITS["top"]), default=5, help="top trials re-evaluated on held-out seeds")
+    h.add_argument("--holdout-episodes", type=_int_in(1, LIMITS["robots"]), default=32,
+                   help="held-out episodes per candidate")
+    h.add_argument("--output", type=_path, default=None,
+                   help=f"tuned-gains file to merge the winner into [default: {DEFAULT_OUTPUT} for single-objective "
+                        "studies; multi-objective studies write one only when given]. The shipped file is "
+                        "baselines/data/tuned_gains.json")
     h.add_argument("--no-holdout", action="store_true", help="skip the held-out selection and the tuned-gains file")
-    h.add_argument("--plots-dir", type=Path, default=PLOTS_DIR, help="folder of the study plots (one per study)")
+    h.add_argument("--plots-dir", type=_path, default=DEFAULT_PLOTS_DIR,
+                   help="folder of the study plots and Pareto exports (one subfolder per study)")
     h.add_argument("--no-plots", action="store_true", help="skip the plots")
     h.add_argument("--no-progress", action="store_true", help="no progress bar")
     h.add_argument("--verbose", action="store_true", help="Optuna's per-trial log lines")
-    w = ap.add_argument_group("worker mode (for extra workers, on this machine or others)")
+    w = ap.add_argument_group("workers (on this machine or others)")
     w.add_argument("--worker-only", action="store_true",
                    help="only run trials (no selection, file or plots): what extra workers on other machines run")
-    w.add_argument("--worker-index", type=int, default=0, help="this worker's index (sampler seed offset)")
-    w.add_argument("--quota", type=_positive_int, default=None,
-                   help="run exactly this many trials here (set by --workers), instead of up to --trials in total")
+    w.add_argument("--worker-index", type=_int_in(0, LIMITS["worker_index"]), default=0,
+                   help="this worker's index (sampler seed offset); give each machine a distinct one")
+    w.add_argument("--heartbeat", type=_int_in(1, 3600), default=5,
+                   help="seconds between the heartbeats a worker records for its running trials")
+    w.add_argument("--grace-period", type=_int_in(2, 86_400), default=30,
+                   help="seconds without a heartbeat after which another worker's running trial is failed and rerun")
     return ap
 
 
+_FLAGS = {"episodes": "--episodes", "duration": "--duration", "dt": "--dt", "report_every": "--report-every",
+          "chatter_weight": "--chatter-weight", "trials": "--trials", "batch": "--batch", "workers": "--workers",
+          "top": "--top", "holdout_episodes": "--holdout-episodes", "worker_index": "--worker-index",
+          "seed": "--seed", "heartbeat": "--heartbeat", "grace_period": "--grace-period",
+          "study_name": "--study-name", "batch x episodes": "--batch x --episodes",
+          "(top + 1) x holdout_episodes": "(--top + 1) x --holdout-episodes"}
+
+
+def _as_flags(message: str) -> str:
+    """A config error in the CLI's words: its leading field name replaced by the flag."""
+    for field_name in sorted(_FLAGS, key=len, reverse=True):
+        if message.startswith(field_name + " "):
+            return _FLAGS[field_name] + message[len(field_name):]
+    return message
+
+
 def configs_from_args(args: argparse.Namespace) -> list[TuneConfig]:
-    """One :class:`TuneConfig` per controller named by the parsed arguments."""
+    """One :class:`TuneConfig` per controller named by the parsed arguments.
+
+    Raises:
+        TuneError: A combination of arguments is out of range (the message names the flags).
+    """
     controllers = list(spaces.CONTROLLERS) if args.controller == "all" else [args.controller]
-    eval_spec = EvalSpec(episodes=args.episodes, duration=args.duration, dt=args.dt, report_every=args.report_every)
-    cost = CostSpec(chatter_weight=args.chatter_weight)
-    output = args.output if args.output is not None else (None if args.multi_objective else TUNED_GAINS_FILE)
+    storage = args.storage if args.storage is not None else os.environ.get(STORAGE_ENV) or None
+    output = args.output if args.output is not None else (None if args.multi_objective else DEFAULT_OUTPUT)
     out = []
-    for ctrl in controllers:
-        name = args.study_name
-        if name and len(controllers) > 1:
-            name = f"{name}-{ctrl}"
-        out.append(TuneConfig(controller=ctrl, trials=args.trials, batch=args.batch, workers=args.workers,
-                              seed=args.seed, storage=args.storage, study_name=name,
-                              multi_objective=args.multi_objective, tune_alpha=args.tune_alpha, pruner=args.pruner,
-                              eval=eval_spec, cost=cost, holdout_episodes=args.holdout_episodes, top=args.top,
-                              output=None if args.no_holdout else output,
-                              plots_dir=None if args.no_plots else args.plots_dir,
-                              progress=not args.no_progress))
+    try:
+        eval_spec = EvalSpec(episodes=args.episodes, duration=args.duration, dt=args.dt,
+                             report_every=args.report_every)
+        cost = CostSpec(chatter_weight=args.chatter_weight)
+        for ctrl in controllers:
+            name = args.study_name
+            if name and len(controllers) > 1:
+                name = f"{name}-{ctrl}"
+            out.append(TuneConfig(controller=ctrl, trials=args.trials, batch=args.batch, workers=args.workers,
+                                  seed=args.seed, worker_index=args.worker_index, storage=storage, study_name=name,
+                                  multi_objective=args.multi_objective, tune_alpha=args.tune_alpha,
+                                  pruner=args.pruner, eval=eval_spec, cost=cost,
+                                  holdout_episodes=args.holdout_episodes, top=args.top,
+                                  output=None if (args.no_holdout or args.worker_only) else output,
+                                  plots_dir=None if (args.no_plots or args.worker_only) else args.plots_dir,
+                                  progress=not args.no_progress, heartbeat=args.heartbeat,
+                                  grace_period=args.grace_period))
+    except ValueError as exc:
+        raise TuneError(_as_flags(str(exc))) from None
     return out
 
 
+def _preflight(configs: Sequence[TuneConfig]) -> Any:
+    """Every check that needs no study: output paths writable, plotting available; then open the storage."""
+    from .gainsfile import check_output
+
+    for cfg in configs:
+        if cfg.output is not None:
+            check_output(cfg.output)
+        if cfg.plots_dir is not None:
+            from .plots import check_plots_dir
+
+            check_plots_dir(cfg.plots_dir)
+    cfg = configs[0]
+    return open_storage(cfg.storage, heartbeat=cfg.heartbeat, grace_period=cfg.grace_period)
+
+
 class _Progress:
-    """Optuna's own progress bar (the one ``study.optimize(show_progress_bar=True)`` draws)."""
+    """A tqdm bar of finished trials with the best value so far."""
 
-    def __init__(self, total: int, enabled: bool) -> None:
+    def __init__(self, total: int, enabled: bool, name: str) -> None:
         self._bar = None
-        self._t0 = time.perf_counter()
         if enabled and total > 0:
-            try:
-                from optuna.progress_bar import _ProgressBar
+            from tqdm.auto import tqdm
 
-                self._bar = _ProgressBar(True, n_trials=total)
-            except Exception:  # noqa: BLE001 - a private API; fall back to plain tqdm
-                from tqdm.auto import tqdm
+            self._bar = tqdm(total=total, desc=name, unit="trial")
 
-                self._bar = tqdm(total=total)
-
-    def advance(self, study, n: int = 1) -> None:
+    def advance(self, study: Any, n: int = 1) -> None:
         if self._bar is None:
             return
-        for _ in range(n):
-            if hasattr(self._bar, "_n_trials"):
-                self._bar.update(time.perf_counter() - self._t0, study)
-            else:
-                self._bar.update(1)
+        self._bar.update(n)
+        if len(study.directions) == 1:
+            import contextlib
+
+            with contextlib.suppress(ValueError):
+                self._bar.set_postfix(best=f"{study.best_value:.4g}")
 
     def close(self) -> None:
         if self._bar is not None:
             self._bar.close()
 
 
-def _run_one(cfg: TuneConfig, args: argparse.Namespace) -> None:
-    storage = open_storage(cfg.storage)
-    study = open_study(cfg, storage, worker_index=args.worker_index)
-    shown = safe_url(cfg.storage_url)
+def _say(message: str) -> None:
+    print(f"{_PROG}: {message}", file=sys.stderr, flush=True)
+
+
+def _run_trials(cfg: TuneConfig, args: argparse.Namespace, storage: Any) -> Any:
+    """Run the study's trials (here or in local workers); return the study."""
+    from .liveness import fail_running
+    from .study import finished_count, open_study, study_counts
+    from .worker import run_worker
+    from .workers import run_local_workers
+
+    study = open_study(cfg, storage)
     if args.fail_running:
-        n = fail_running(study)
-        print(f"marked {n} RUNNING trial(s) of {cfg.name!r} FAIL")
+        print(f"marked {fail_running(study)} RUNNING trial(s) of {cfg.name!r} FAIL")
     c = study_counts(study)
     finished0 = c["COMPLETE"] + c["PRUNED"]
-    total = cfg.trials if args.quota is None else finished0 + args.quota
     if not args.worker_only:
-        print(f"study {cfg.name!r} in {shown}: {finished0} finished trial(s), target {cfg.trials}; "
-              f"{cfg.workers} worker(s), batch {cfg.batch}, {cfg.eval.episodes} episodes x {cfg.eval.duration:g} s")
-    bar = _Progress(max(0, total - finished0 - c["RUNNING"]), cfg.progress)
+        print(f"study {cfg.name!r} in {safe_url(resolve_storage_url(cfg.storage))}: {finished0} finished trial(s), "
+              f"target {cfg.trials}; {cfg.workers} worker(s), batch {cfg.batch}, {cfg.eval.episodes} episodes x "
+              f"{cfg.eval.duration:g} s", flush=True)
+    bar = _Progress(max(0, cfg.trials - finished0), cfg.progress, cfg.name)
     t0 = time.perf_counter()
     try:
-        if cfg.workers > 1 and args.quota is None:
+        if cfg.workers > 1:
             run_local_workers(cfg, storage, on_progress=lambda k: bar.advance(study, k))
         else:
-            run_worker(cfg, storage, worker_index=args.worker_index, quota=args.quota,
-                       on_trial=lambda s, t: bar.advance(s))
+            run_worker(cfg, storage, on_trial=lambda s, t: bar.advance(s), on_message=_say)
     finally:
         bar.close()
     elapsed = time.perf_counter() - t0
-    c = study_counts(study)
-    ran = c["COMPLETE"] + c["PRUNED"] - finished0
-    if args.worker_only:
-        return
-    rate = f", {ran / elapsed * 60:.1f} trials/min" if ran and elapsed > 0 else ""
-    print(f"{cfg.name}: {ran} trial(s) in {elapsed:.1f} s{rate}; study now {c['COMPLETE']} complete, "
-          f"{c['PRUNED']} pruned, {c['FAIL']} failed")
+    if not args.worker_only:
+        c = study_counts(study)
+        ran = finished_count(study) - finished0
+        rate = f", {ran / elapsed * 60:.1f} trials/min" if ran and elapsed > 0 else ""
+        print(f"{cfg.name}: {ran} trial(s) in {elapsed:.1f} s{rate}; study now {c['COMPLETE']} complete, "
+              f"{c['PRUNED']} pruned, {c['FAIL']} failed")
+    return study
+
+
+def _results(cfg: TuneConfig, study: Any) -> None:
+    """After the trials: the plots and Pareto export, the held-out selection and the tuned-gains file."""
     if cfg.multi_objective:
-        front = study.best_trials
-        print(f"Pareto front: {len(front)} trial(s)")
-    elif c["COMPLETE"]:
+        print(f"Pareto front: {len(study.best_trials)} trial(s)")
+    elif any(t.state.name == "COMPLETE" for t in study.get_trials(deepcopy=False)):
         print(f"best training cost {study.best_value:.4g} (trial {study.best_trial.number})")
     if cfg.plots_dir is not None:
+        import matplotlib
+
+        matplotlib.use("Agg")  # the CLI draws files only; library code leaves the backend to its caller
+        from .export import export_pareto
         from .plots import study_plots
 
         out_dir = Path(cfg.plots_dir) / cfg.name
@@ -236,12 +303,15 @@ def _run_one(cfg: TuneConfig, args: argparse.Namespace) -> None:
         if cfg.multi_objective:
             files += export_pareto(study, out_dir)
         print(f"plots: {', '.join(str(f) for f in files)}")
-    if cfg.output is not None and not args.no_holdout:
+    if cfg.output is not None:
+        from .gainsfile import write_tuned_gains
+        from .selection import select_winner
+
         entry = select_winner(study, cfg)
         write_tuned_gains(cfg.output, cfg.controller, entry)
         print(f"held-out ({cfg.holdout_episodes} episodes) cost: tuned {entry['objective']['holdout']['cost']:.4g} "
-              f"(trial {entry['trial']}), paper {entry['paper']['holdout']['cost']:.4g}; "
-              f"training cost: tuned {entry['objective']['train']['cost']:.4g}, paper {entry['paper']['train']['cost']:.4g}")
+              f"(trial {entry['trial']}), paper {entry['paper']['holdout']['cost']:.4g}; training cost: tuned "
+              f"{entry['objective']['train']['cost']:.4g}, paper {entry['paper']['train']['cost']:.4g}")
         print(f"wrote {cfg.controller} to {cfg.output}: {entry['gains']}")
 
 
@@ -249,33 +319,43 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``mecanum-tune`` and ``python -m tuning``; returns the exit status."""
     args = build_parser().parse_args(argv)
 
-    def _terminate(signum, frame):  # SIGTERM (kill, a batch system) ends a run like Ctrl-C does
+    def _terminate(signum: int, frame: Any) -> None:  # kill, a batch system, a closed terminal: like Ctrl-C
         raise KeyboardInterrupt
 
+    previous = {}
     if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, _terminate)
-    else:
-        previous = None
+        for sig in (signal.SIGTERM, signal.SIGHUP):
+            previous[sig] = signal.signal(sig, _terminate)
     try:
         return _main(args)
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def _main(args: argparse.Namespace) -> int:
     import optuna
 
+    from .workers import PARENT_ENV, WorkerError, bind_to_parent
+
     optuna.logging.set_verbosity(optuna.logging.INFO if args.verbose else optuna.logging.WARNING)
     try:
+        if args.worker_only and os.environ.get(PARENT_ENV, "").isdigit():
+            bind_to_parent(int(os.environ[PARENT_ENV]))
         configs = configs_from_args(args)
+        storage = _preflight(configs)
         for cfg in configs:
-            _run_one(cfg, args)
+            study = _run_trials(cfg, args, storage)
+            if not args.worker_only:
+                _results(cfg, study)
     except TuneError as exc:
-        print(f"mecanum-tune: error: {exc}", file=sys.stderr)
+        print(f"{_PROG}: error: {exc}", file=sys.stderr)
         return 2
+    except WorkerError as exc:
+        print(f"{_PROG}: error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
-        print("\nmecanum-tune: interrupted; every finished trial is saved, unfinished ones are marked FAIL. "
+        print(f"\n{_PROG}: interrupted; every finished trial is saved, unfinished ones are marked FAIL. "
               "Run the same command again to continue.", file=sys.stderr)
         return 130
     return 0

@@ -73,6 +73,11 @@ class CostSpec:
     cvar_weight: float = 0.5  #: ρ
 
     def __post_init__(self) -> None:
+        for name in ("position_scale", "heading_scale", "chatter_scale", "fail_penalty", "chatter_weight",
+                     "cvar_alpha", "cvar_weight"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ValueError(f"{name} must be a number, got {v!r}")
         for name in ("position_scale", "heading_scale", "chatter_scale", "fail_penalty"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
@@ -106,14 +111,16 @@ class EvalSpec:
     report_every: float = 5.0  #: s of simulated time between intermediate values
 
     def __post_init__(self) -> None:
-        if int(self.episodes) != self.episodes or self.episodes < 1:
-            raise ValueError(f"episodes must be an integer >= 1, got {self.episodes!r}")
-        if not (math.isfinite(self.duration) and self.duration > 0):
-            raise ValueError(f"duration must be a number of seconds > 0, got {self.duration!r}")
-        if not (math.isfinite(self.dt) and 0 < self.dt <= 0.1):
-            raise ValueError(f"dt must be in (0, 0.1] s, got {self.dt!r}")
-        if not (math.isfinite(self.report_every) and self.report_every > 0):
-            raise ValueError(f"report_every must be a number of seconds > 0, got {self.report_every!r}")
+        if isinstance(self.episodes, bool) or not isinstance(self.episodes, int) or not 1 <= self.episodes <= 100_000:
+            raise ValueError(f"episodes must be an integer in [1, 100000], got {self.episodes!r}")
+        for name, low, high in (("duration", 0.0, 86_400.0), ("dt", 0.0, 0.1), ("report_every", 0.0, 86_400.0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and low < v <= high):
+                raise ValueError(f"{name} must be a number of seconds in ({low:g}, {high:g}], got {v!r}")
+        if self.dt > self.duration:
+            raise ValueError(f"dt must be at most duration ({self.duration!r} s), got {self.dt!r}")
+        if not isinstance(self.options, Mapping):
+            raise ValueError(f"options must be a mapping of reset options, got {type(self.options).__name__}")
         from baselines.suites import SEED_BASE
 
         if self.use not in SEED_BASE:
@@ -229,29 +236,111 @@ def _gain_arrays(gains_list: Sequence[Mapping[str, float]], episodes: int) -> di
     return out
 
 
-class _Sums:
-    """Running per-robot sums from which the metrics of any prefix of the episodes follow."""
+class _Batch:
+    """Running per-robot sums of one evaluation batch, from which the metrics of any prefix follow.
 
-    def __init__(self, n: int) -> None:
+    Robot ``j·E + i`` is trial ``j`` on episode ``i``. A robot accumulates while it is *alive*: not
+    failed, not ended, and its trial not stopped by the caller.
+    """
+
+    def __init__(self, n_trials: int, n_episodes: int, dt: float, cost: CostSpec) -> None:
+        n = n_trials * n_episodes
+        self.n_trials, self.n_episodes, self.dt, self.cost = n_trials, n_episodes, dt, cost
         self.e2_pos = np.zeros(n)
         self.e2_phi = np.zeros(n)
         self.dtau = np.zeros(n)
         self.count = np.zeros(n)
         self.failed = np.zeros(n, dtype=bool)
         self.fail_time = np.full(n, np.nan)
+        self.alive = np.ones(n, dtype=bool)
+        self._alive_f = np.ones(n)
+        self._tau_last: np.ndarray | None = None
+        self.stopped = np.zeros(n_trials, dtype=bool)
+        self.pruned_at: list[float | None] = [None] * n_trials
+        self.frozen: dict[int, tuple[Any, ...]] = {}
 
-    def metrics(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _set_alive(self, alive: np.ndarray) -> None:
+        self.alive = alive
+        self._alive_f = alive.astype(np.float64)
+
+    def fail(self, rows: np.ndarray, t: float) -> None:
+        """Mark the alive robots among ``rows`` (bool, (N,)) failed at time ``t`` [s]."""
+        newly = rows & self.alive
+        if newly.any():
+            self.failed[newly] = True
+            self.fail_time[newly] = t
+            self._set_alive(self.alive & ~newly)
+
+    def accumulate(self, info: Mapping[str, np.ndarray]) -> None:
+        """Add one control step's squared errors and torque increments (the vector env's ``info``)."""
+        err, tau = info["error"], info["tau_applied"]
+        e2 = err * err
+        self.e2_pos += (e2[:, 0] + e2[:, 1]) * self._alive_f
+        self.e2_phi += e2[:, 2] * self._alive_f
+        if self._tau_last is not None:
+            self.dtau += np.abs(tau - self._tau_last).sum(axis=1) * self._alive_f
+        self.count += self._alive_f
+        self._tau_last = tau
+
+    def end(self, term: np.ndarray, trunc: np.ndarray, t: float) -> None:
+        """Robots that terminated (diverged: failed at ``t``) or were truncated stop accumulating."""
+        ended = self.alive & (term | trunc)
+        if ended.any():
+            div = ended & term
+            self.failed[div] = True
+            self.fail_time[div] = t
+            self._set_alive(self.alive & ~ended)
+
+    def metrics(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per robot: RMS position error [m], RMS heading error [rad], chattering index [N·m/s]."""
         with np.errstate(all="ignore"):
             c = np.maximum(self.count, 1.0)
             rmse_pos = np.sqrt(self.e2_pos / c)
             rmse_phi = np.sqrt(self.e2_phi / c)
-            chat = np.where(self.count > 1, self.dtau / (np.maximum(self.count - 1.0, 1.0) * dt), 0.0)
+            chat = np.where(self.count > 1, self.dtau / (np.maximum(self.count - 1.0, 1.0) * self.dt), 0.0)
         return rmse_pos, rmse_phi, chat
+
+    def trial_costs(self, horizon: float) -> list[float | None]:
+        """The robust cost of each trial so far (None for stopped trials)."""
+        rp, rf, ci = self.metrics()
+        J, _, _ = episode_costs(rp, rf, ci, self.failed, self.fail_time, horizon, self.cost)
+        agg = robust_mean(J.reshape(self.n_trials, self.n_episodes), self.cost)
+        return [None if self.stopped[j] else float(v) for j, v in enumerate(agg)]
+
+    def snapshot(self, j: int, horizon: float) -> tuple[Any, ...]:
+        """Trial ``j``'s (cost, tracking, chattering, J, rmse_pos, rmse_phi, chattering, failed, fail_time)."""
+        sl = slice(j * self.n_episodes, (j + 1) * self.n_episodes)
+        rp, rf, ci = (a[sl].copy() for a in self.metrics())
+        ft = self.fail_time[sl].copy()
+        fl = self.failed[sl] | ~np.isfinite(rp + rf + ci)
+        J, tr, ch = episode_costs(rp, rf, ci, fl, ft, horizon, self.cost)
+        return (float(robust_mean(J, self.cost)), float(robust_mean(tr, self.cost)), float(robust_mean(ch, self.cost)),
+                J, rp, rf, ci, fl, ft)
+
+    def stop(self, trials: Sequence[int], t: float) -> None:
+        """Stop (prune) ``trials`` at time ``t``: freeze their result, stop their robots."""
+        alive = self.alive.copy()
+        for j in trials:
+            j = int(j)
+            if 0 <= j < self.n_trials and not self.stopped[j]:
+                self.frozen[j] = self.snapshot(j, t)
+                self.stopped[j] = True
+                self.pruned_at[j] = t
+                alive[j * self.n_episodes:(j + 1) * self.n_episodes] = False
+        self._set_alive(alive)
+
+    def results(self, horizon: float) -> list[TrialResult]:
+        out = []
+        for j in range(self.n_trials):
+            c, tr, ch, J, rp, rf, ci, fl, ft = self.frozen.get(j) or self.snapshot(j, horizon)
+            out.append(TrialResult(cost=c, tracking=tr, chattering=ch, episode_cost=J, rmse_pos=rp, rmse_phi=rf,
+                                   chattering_index=ci, failed=fl, fail_time=ft, pruned_at=self.pruned_at[j]))
+        return out
 
 
 def evaluate(controller: str, gains_list: Sequence[Mapping[str, float]], *, spec: EvalSpec | None = None,
              cost: CostSpec | None = None, seeds: Sequence[int] | None = None,
-             on_checkpoint: Callable[[float, list[float]], Sequence[int]] | None = None,
+             on_checkpoint: Callable[[float, list[float | None]], Sequence[int]] | None = None,
              max_torque: float = 20.0) -> list[TrialResult]:
     """Run every gain set on the same episodes, all in one vector-env batch; return one result each.
 
@@ -277,95 +366,41 @@ def evaluate(controller: str, gains_list: Sequence[Mapping[str, float]], *, spec
     if not gains_list:
         raise ValueError("gains_list must hold at least one gain set")
     seeds = list(spec.seeds if seeds is None else seeds)
-    n_ep = len(seeds)
-    n_tr = len(gains_list)
-    n = n_ep * n_tr
-    dt = spec.dt
-    steps = spec.steps
-    policy = make_policy(controller, dt=dt, max_torque=max_torque, **_gain_arrays(gains_list, n_ep))
-    env = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", dt=dt,
-                       duration=steps * dt)
-    report = max(1, round(spec.report_every / dt))
-    sums = _Sums(n)
-    stopped = np.zeros(n_tr, dtype=bool)
-    pruned_at: list[float | None] = [None] * n_tr
-    frozen: dict[int, tuple[float, float, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                            np.ndarray]] = {}
+    if not seeds:
+        raise ValueError("seeds must hold at least one seed")
+    batch = _Batch(len(gains_list), len(seeds), spec.dt, cost)
+    policy = make_policy(controller, dt=spec.dt, max_torque=max_torque, **_gain_arrays(gains_list, len(seeds)))
+    env = gym.make_vec(ENV_ID, num_envs=len(seeds) * len(gains_list), vectorization_mode="vector_entry_point",
+                       dt=spec.dt, duration=spec.steps * spec.dt)
     try:
-        obs, _ = env.reset(seed=[int(s) for s in seeds] * n_tr, options=dict(spec.options))
-        alive = np.ones(n, dtype=bool)  # still accumulating (not failed, ended or stopped)
-        alive_f = alive.astype(np.float64)
-        episode_start = np.ones(n, dtype=bool)
-        tau_last = None
-        with np.errstate(all="ignore"):
-            for k in range(steps):
-                if not np.isfinite(obs).all():  # rows that failed last step; their control is ignored
-                    obs = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
-                act, _ = policy.predict(obs, episode_start=episode_start)
-                episode_start[:] = False
-                bad_act = ~np.isfinite(act).all(axis=1)
-                if bad_act.any():
-                    act = np.where(bad_act[:, None], 0.0, act)
-                    newly = bad_act & alive
-                    sums.failed[newly] = True
-                    sums.fail_time[newly] = k * dt
-                    alive &= ~newly
-                    alive_f = alive.astype(np.float64)
-                obs, _, term, trunc, info = env.step(act)
-                err = info["error"]
-                tau = info["tau_applied"]
-                e2 = err * err
-                sums.e2_pos += (e2[:, 0] + e2[:, 1]) * alive_f
-                sums.e2_phi += e2[:, 2] * alive_f
-                if tau_last is not None:
-                    sums.dtau += np.abs(tau - tau_last).sum(axis=1) * alive_f
-                sums.count += alive_f
-                tau_last = tau
-                ended = alive & (term | trunc)
-                if ended.any():
-                    div = ended & term
-                    sums.failed[div] = True
-                    sums.fail_time[div] = (k + 1) * dt
-                    alive &= ~ended
-                    alive_f = alive.astype(np.float64)
-                if on_checkpoint is not None and (k + 1) % report == 0 and k + 1 < steps:
-                    t = (k + 1) * dt
-                    running = [None if stopped[j] else c for j, c in enumerate(_trial_costs(sums, dt, t, n_tr, n_ep, cost)[0])]
-                    for j in on_checkpoint(t, running):
-                        j = int(j)
-                        if 0 <= j < n_tr and not stopped[j]:
-                            stopped[j] = True
-                            pruned_at[j] = t
-                            frozen[j] = _trial_snapshot(sums, dt, t, j, n_ep, cost)
-                            alive[j * n_ep:(j + 1) * n_ep] = False
-                            alive_f = alive.astype(np.float64)
-                if not alive.any():
-                    break
+        obs, _ = env.reset(seed=[int(s) for s in seeds] * len(gains_list), options=dict(spec.options))
+        _run_steps(env, policy, obs, batch, spec, on_checkpoint)
     finally:
         env.close()
-    results = []
-    horizon = steps * dt
-    for j in range(n_tr):
-        snap = frozen.get(j) or _trial_snapshot(sums, dt, horizon, j, n_ep, cost)
-        c, tr, ch, J, rp, rf, ci, fl, ft = snap
-        results.append(TrialResult(cost=c, tracking=tr, chattering=ch, episode_cost=J, rmse_pos=rp, rmse_phi=rf,
-                                   chattering_index=ci, failed=fl, fail_time=ft, pruned_at=pruned_at[j]))
-    return results
+    return batch.results(spec.steps * spec.dt)
 
 
-def _trial_costs(sums: _Sums, dt: float, horizon: float, n_tr: int, n_ep: int, cost: CostSpec
-                 ) -> tuple[list[float], np.ndarray]:
-    rp, rf, ci = sums.metrics(dt)
-    J, _, _ = episode_costs(rp, rf, ci, sums.failed, sums.fail_time, horizon, cost)
-    agg = robust_mean(J.reshape(n_tr, n_ep), cost)
-    return [float(v) for v in agg], J
-
-
-def _trial_snapshot(sums: _Sums, dt: float, horizon: float, j: int, n_ep: int, cost: CostSpec):
-    sl = slice(j * n_ep, (j + 1) * n_ep)
-    rp, rf, ci = (a[sl].copy() for a in sums.metrics(dt))
-    ft = sums.fail_time[sl].copy()
-    fl = sums.failed[sl] | ~np.isfinite(rp + rf + ci)
-    J, tr, ch = episode_costs(rp, rf, ci, fl, ft, horizon, cost)
-    return (float(robust_mean(J, cost)), float(robust_mean(tr, cost)), float(robust_mean(ch, cost)), J, rp, rf, ci,
-            fl, ft)
+def _run_steps(env: Any, policy: Any, obs: np.ndarray, batch: _Batch, spec: EvalSpec,
+               on_checkpoint: Callable[[float, list[float | None]], Sequence[int]] | None) -> None:
+    """The closed loop: controller, env step, running sums; checkpoints; stops when no robot is alive."""
+    dt, steps = spec.dt, spec.steps
+    report = max(1, round(spec.report_every / dt))
+    episode_start = np.ones(len(obs), dtype=bool)
+    with np.errstate(all="ignore"):
+        for k in range(steps):
+            if not np.isfinite(obs).all():  # rows that failed last step; their control is ignored
+                obs = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
+            act, _ = policy.predict(obs, episode_start=episode_start)
+            episode_start[:] = False
+            bad_act = ~np.isfinite(act).all(axis=1)
+            if bad_act.any():
+                act = np.where(bad_act[:, None], 0.0, act)
+                batch.fail(bad_act, k * dt)
+            obs, _, term, trunc, info = env.step(act)
+            batch.accumulate(info)
+            batch.end(term, trunc, (k + 1) * dt)
+            if on_checkpoint is not None and (k + 1) % report == 0 and k + 1 < steps:
+                t = (k + 1) * dt
+                batch.stop(on_checkpoint(t, batch.trial_costs(t)), t)
+            if not batch.alive.any():
+                break

@@ -16,16 +16,39 @@ trials) is skipped with a warning, not an error.
 
 from __future__ import annotations
 
+import io
+import json
 import math
+import os
 import warnings
 from collections.abc import Callable
 from pathlib import Path
 
 import optuna
 
+from baselines.io import atomic_write_bytes, provenance
+from mecanum_env._imports import try_import
+
+from .config import TuneError, check_output_dir
 from .spaces import SLICE_PARAMS
 
-__all__ = ["study_plots"]
+with try_import("matplotlib", extra="tune") as _matplotlib:
+    import matplotlib  # noqa: F401
+
+__all__ = ["check_plots_dir", "study_plots"]
+
+
+def check_plots_dir(path: str | os.PathLike[str]) -> Path:
+    """Check, before any work, that plots can be drawn and written into ``path`` (nothing is created).
+
+    Raises:
+        TuneError: One line naming ``--plots-dir``: the folder is not writable or matplotlib is missing.
+    """
+    try:
+        _matplotlib.check()
+    except ImportError as exc:
+        raise TuneError(f"--plots-dir: {str(exc).splitlines()[0]} (or pass --no-plots)") from None
+    return check_output_dir(path, name="--plots-dir")
 
 
 def _target_cost(t: optuna.trial.FrozenTrial) -> float:
@@ -34,15 +57,17 @@ def _target_cost(t: optuna.trial.FrozenTrial) -> float:
 
 
 def study_plots(study: optuna.Study, out_dir: Path, controller: str) -> list[Path]:
-    """Write the study's plots into ``out_dir``; return the files written."""
-    import matplotlib
+    """Write the study's plots into ``out_dir``; return the files written.
 
-    matplotlib.use("Agg", force=False)
+    Each PNG is written atomically and records :func:`baselines.io.provenance` in its
+    ``Description`` text chunk. The caller picks the matplotlib backend (the CLI uses Agg).
+    """
+    _matplotlib.check()
     import matplotlib.pyplot as plt
     from optuna.visualization import matplotlib as ovm
 
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    meta = {"Software": "mecanum-tune", "Description": json.dumps(provenance(), sort_keys=True)}
     multi = len(study.directions) > 1
     names = study.metric_names or ["cost"]
     written: list[Path] = []
@@ -62,10 +87,10 @@ def study_plots(study: optuna.Study, out_dir: Path, controller: str) -> list[Pat
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
                     fig.tight_layout()
-            path = out_dir / name
-            fig.savefig(path, dpi=110, bbox_inches="tight")
+            buf = io.BytesIO()
+            fig.savefig(buf, format="png", dpi=110, bbox_inches="tight", metadata=meta)
             plt.close(fig)
-            written.append(path)
+            written.append(atomic_write_bytes(out_dir / name, buf.getvalue()))
         except (ValueError, RuntimeError, ZeroDivisionError, IndexError) as exc:
             warnings.warn(f"skipped {name}: {exc}", stacklevel=2)
             plt.close("all")
