@@ -319,12 +319,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``mecanum-tune`` and ``python -m tuning``; returns the exit status."""
     args = build_parser().parse_args(argv)
 
+    stopping = []
+
     def _terminate(signum: int, frame: Any) -> None:  # kill, a batch system, a closed terminal: like Ctrl-C
-        raise KeyboardInterrupt
+        if not stopping:  # once: a second signal must not cut the cleanup (telling trials FAIL) short
+            stopping.append(signum)
+            raise KeyboardInterrupt
 
     previous = {}
     if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGTERM, signal.SIGHUP):
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
             previous[sig] = signal.signal(sig, _terminate)
     try:
         return _main(args)

@@ -22,10 +22,11 @@ from __future__ import annotations
 import contextlib
 import datetime as _dt
 import os
+import signal
 import socket
 import threading
 import warnings
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -33,9 +34,31 @@ from typing import Any
 import optuna
 from optuna.trial import FrozenTrial, TrialState
 
-__all__ = ["OWNER_KEY", "Heartbeat", "fail_running", "owner", "owner_alive", "recover_stale"]
+__all__ = ["OWNER_KEY", "STOP_SIGNALS", "Heartbeat", "fail_running", "owner", "owner_alive", "quiet_thread",
+           "recover_stale"]
 
 OWNER_KEY = "owner"
+#: The signals that stop a run (as KeyboardInterrupt in the main thread).
+STOP_SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM, signal.SIGHUP})
+
+
+def quiet_thread(target: Callable[[], None], name: str) -> threading.Thread:
+    """A started daemon thread that never receives :data:`STOP_SIGNALS`.
+
+    Python runs signal handlers in the main thread, but the kernel may deliver a signal to any
+    thread that does not block it; a helper thread that blocks them leaves the main thread's own
+    mask in charge (it defers them while a trial is asked or told).
+    """
+    thread = threading.Thread(target=target, name=name, daemon=True)
+    if hasattr(signal, "pthread_sigmask"):
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)  # the new thread inherits the mask
+        try:
+            thread.start()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+    else:
+        thread.start()
+    return thread
 
 
 @lru_cache(maxsize=1)
@@ -47,12 +70,15 @@ def _machine() -> str:
 
 
 def _start_time(pid: int) -> str | None:
-    """The process's start time in clock ticks since boot (Linux), which tells a reused pid apart."""
+    """The process's start time in clock ticks since boot (Linux), which tells a reused pid apart.
+
+    None if there is no such process or it has exited (a zombie waiting for its parent's ``wait``).
+    """
     try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
         return None
-    return stat.rsplit(")", 1)[1].split()[19]
+    return None if fields[0] in ("Z", "X") else fields[19]
 
 
 def owner() -> dict[str, Any]:
@@ -126,7 +152,7 @@ class Heartbeat:
         self._ids: set[int] = set()
         self._lock = threading.Lock()
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="mecanum-tune-heartbeat", daemon=True)
+        self._thread: threading.Thread | None = None
 
     def track(self, numbers: Iterable[int]) -> None:
         """Beat for these trial numbers from now on (one beat at once, so the trial is never bare)."""
@@ -155,10 +181,10 @@ class Heartbeat:
 
     def __enter__(self) -> Heartbeat:
         if self._enabled:
-            self._thread.start()
+            self._thread = quiet_thread(self._run, "mecanum-tune-heartbeat")
         return self
 
     def __exit__(self, *exc: object) -> None:
         self._stop.set()
-        if self._thread.is_alive():
+        if self._thread is not None:
             self._thread.join(timeout=5)

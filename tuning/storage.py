@@ -40,7 +40,6 @@ ACCEPTED = ("--storage takes an Optuna RDB storage URL: sqlite:///PATH.db (a loc
             f"{DEFAULT_STORAGE}), postgresql://USER:PASSWORD@HOST:PORT/DATABASE (many machines), "
             "mysql+pymysql://USER:PASSWORD@HOST/DATABASE; or a path to a .db file")
 _BACKENDS = ("sqlite", "postgresql", "mysql", "mariadb", "oracle", "mssql")
-_SQLITE_MAGIC = b"SQLite format 3\x00"
 
 
 def _default_path() -> Path:
@@ -117,12 +116,11 @@ def _check_sqlite_file(db: Path, shown: str) -> None:
     if db.exists():
         if not db.is_file():
             raise TuneError(f"bad --storage {shown!r}: {db} exists and is not a file")
+        # No open() of the file here: closing any descriptor of a database drops every POSIX lock this
+        # process holds on it (SQLite's locks of an open storage included), which corrupts it. A file
+        # that is not a database is refused by SQLite itself below.
         if not os.access(db, os.R_OK | os.W_OK):
             raise TuneError(f"bad --storage {shown!r}: {db} is not readable and writable")
-        with open(db, "rb") as fh:
-            head = fh.read(len(_SQLITE_MAGIC))
-        if head and head != _SQLITE_MAGIC:
-            raise TuneError(f"bad --storage {shown!r}: {db} exists and is not a SQLite database")
 
 
 def _driver(parsed: Any, shown: str) -> Any:
@@ -189,7 +187,7 @@ def open_storage(url: str | None, *, heartbeat: int | None = None,
                                                  grace_period=grace_period)
     except Exception as exc:  # noqa: BLE001 - sqlalchemy/driver errors of every kind
         if created is not None:
-            for path in (created, created.with_name(created.name + "-journal")):
+            for path in [created] + [created.with_name(created.name + x) for x in ("-journal", "-wal", "-shm")]:
                 with contextlib.suppress(FileNotFoundError):
                     path.unlink()
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
@@ -202,6 +200,8 @@ def open_storage(url: str | None, *, heartbeat: int | None = None,
 def _serialise_sqlite(engine: Any) -> None:
     """Make every SQLite transaction ``BEGIN IMMEDIATE`` (take the write lock when it starts).
 
+    Also: write-ahead logging with ``synchronous=NORMAL`` (one machine only, which SQLite needs anyway).
+
     Optuna's RDB storage relies on ``SELECT ... FOR UPDATE`` for read-modify-write steps, e.g. popping
     a queued (WAITING) trial; SQLite ignores it, so two processes could both read "WAITING" and both
     run the same trial. With the write lock taken up front, such steps are serialised (the busy
@@ -212,6 +212,11 @@ def _serialise_sqlite(engine: Any) -> None:
     @event.listens_for(engine, "connect")
     def _no_implicit_begin(dbapi_connection: Any, record: Any) -> None:
         dbapi_connection.isolation_level = None  # let SQLAlchemy, not pysqlite, emit BEGIN
+        # write-ahead log without an fsync per commit: each trial writes ~20 small transactions, which
+        # otherwise wait for the disk; a crash of a process loses nothing, a power cut at most the
+        # last trials (a rerun runs them again)
+        dbapi_connection.execute("PRAGMA journal_mode=WAL")
+        dbapi_connection.execute("PRAGMA synchronous=NORMAL")
 
     @event.listens_for(engine, "begin")
     def _begin_immediate(conn: Any) -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import time
 import warnings
 
+import numpy as np
 import optuna
 from optuna.trial import TrialState
 
@@ -22,12 +23,17 @@ __all__ = ["FINISHED", "finished_count", "open_study", "study_counts"]
 FINISHED = (TrialState.COMPLETE, TrialState.PRUNED)
 
 
-def _sampler(cfg: TuneConfig) -> optuna.samplers.BaseSampler:
+def _sampler(cfg: TuneConfig, resumed_at: int = 0) -> optuna.samplers.BaseSampler:
+    """TPE seeded with ``cfg.sampler_seed``; in a resumed study (``resumed_at`` trials) a seed derived
+    from both, so that a rerun does not draw the first run's random startup points again."""
+    seed = cfg.sampler_seed
+    if seed is not None and resumed_at > 0:
+        seed = int(np.random.SeedSequence([seed, resumed_at]).generate_state(1)[0])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         # constant_liar: trials asked but not yet told (the rest of a batch, other workers' trials)
         # count as bad, so that one batch spreads out instead of asking K times the same point.
-        return optuna.samplers.TPESampler(seed=cfg.sampler_seed, multivariate=True, constant_liar=True,
+        return optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True,
                                           n_startup_trials=10)
 
 
@@ -43,7 +49,8 @@ def open_study(cfg: TuneConfig, storage: optuna.storages.BaseStorage | None = No
 
     A new study records :func:`~tuning.config.signature` as a study attribute and enqueues the
     paper's gains (clipped into the space) as its first trial, so the search starts from the
-    published design. The sampler is seeded with ``cfg.sampler_seed``.
+    published design. The sampler is seeded with ``cfg.sampler_seed`` (mixed with the number of
+    trials already in a resumed study).
 
     Raises:
         TuneError: The study exists with another signature (search space, objectives, episodes,
@@ -70,6 +77,9 @@ def open_study(cfg: TuneConfig, storage: optuna.storages.BaseStorage | None = No
             study.set_metric_names(cfg.objective_names)
         study.enqueue_trial(spaces.paper_params(cfg.controller, tune_alpha=cfg.tune_alpha), user_attrs={"paper": True})
         return study
+    n = len(study.get_trials(deepcopy=False))
+    if n:
+        study = optuna.load_study(study_name=cfg.name, storage=storage, sampler=_sampler(cfg, n), pruner=pruner)
     stored = study.user_attrs.get(SIGNATURE_KEY)
     for _ in range(50):  # another worker may have created it an instant ago and not yet signed it
         if stored is not None:

@@ -24,7 +24,7 @@ from optuna.trial import TrialState
 
 from . import spaces
 from .config import TuneConfig
-from .liveness import OWNER_KEY, Heartbeat, owner, recover_stale
+from .liveness import OWNER_KEY, STOP_SIGNALS, Heartbeat, owner, recover_stale
 from .objective import TrialResult, evaluate
 from .storage import open_storage
 from .study import open_study
@@ -67,7 +67,8 @@ def run_worker(cfg: TuneConfig, storage: optuna.storages.BaseStorage | None = No
     with Heartbeat(study, storage, cfg.heartbeat) as heart:
         try:
             while (want := _free_budget(study, cfg, say, poll)) > 0:
-                pending = _ask(study, cfg, want, heart)
+                pending = []
+                _ask(study, cfg, want, heart, pending)
                 if not pending:
                     continue
                 t0 = time.perf_counter()
@@ -120,39 +121,43 @@ def _free_budget(study: optuna.Study, cfg: TuneConfig, say: Callable[[str], None
         time.sleep(poll)
 
 
-def _ask(study: optuna.Study, cfg: TuneConfig, want: int, heart: Heartbeat) -> Pending:
-    """Ask ``want`` trials (each owned by this process), then tell FAIL those beyond the budget."""
-    pending: Pending = []
+def _ask(study: optuna.Study, cfg: TuneConfig, want: int, heart: Heartbeat, pending: Pending) -> None:
+    """Ask ``want`` trials into ``pending`` (each owned by this process); tell FAIL those beyond the budget.
+
+    ``pending`` is filled in place, so that an interrupt delivered as the block ends finds every
+    asked trial there (and the caller tells it FAIL).
+    """
     with _signals_deferred():  # a Ctrl-C here would leave a trial RUNNING that no one tracks
         me = owner()
         for _ in range(want):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # "heartbeat is supposed to be used with Study.optimize"
                 trial = study.ask()
+            pending.append((trial, {}))
             trial.set_user_attr(OWNER_KEY, me)
             trial.set_user_attr("worker", cfg.worker_index)
-            pending.append((trial, spaces.suggest(cfg.controller, trial, tune_alpha=cfg.tune_alpha)))
+            pending[-1] = (trial, spaces.suggest(cfg.controller, trial, tune_alpha=cfg.tune_alpha))
         heart.track(t.number for t, _ in pending)
         active = sorted(t.number for t in study.get_trials(deepcopy=False, states=_ACTIVE))
-        keep: Pending = []
-        for trial, gains in pending:
-            if bisect.bisect_left(active, trial.number) < cfg.trials:
-                keep.append((trial, gains))
-            else:  # another worker asked the same free slot first
+        for trial, gains in list(pending):
+            if bisect.bisect_left(active, trial.number) >= cfg.trials:  # another worker took this slot first
                 trial.set_user_attr("over_budget", True)
                 study.tell(trial, state=TrialState.FAIL)
-        heart.track(t.number for t, _ in keep)
-    return keep
+                pending.remove((trial, gains))
+        heart.track(t.number for t, _ in pending)
 
 
 @contextlib.contextmanager
 def _signals_deferred() -> Iterator[None]:
-    """Hold SIGINT, SIGTERM and SIGHUP until the block ends (they are delivered right after)."""
-    sigs = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
+    """Hold SIGINT, SIGTERM and SIGHUP until the block ends (they are delivered right after).
+
+    This process's helper threads block them for good (:func:`tuning.liveness.quiet_thread`), so
+    the kernel can deliver them only to the main thread, and only after this block.
+    """
     if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
     try:
         yield
     finally:

@@ -19,7 +19,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -27,6 +26,7 @@ from pathlib import Path
 import optuna
 
 from .config import TuneConfig, TuneError
+from .liveness import quiet_thread
 from .storage import STORAGE_ENV, open_storage, resolve_storage_url
 from .study import finished_count, open_study
 
@@ -171,4 +171,4 @@ def bind_to_parent(parent: int, *, interval: float = 0.5, grace: float = 60.0) -
         time.sleep(grace)
         os._exit(143)  # the SIGTERM handler did not end the process (e.g. stuck on a lock)
 
-    threading.Thread(target=watch, name="mecanum-tune-parent-watchdog", daemon=True).start()
+    quiet_thread(watch, "mecanum-tune-parent-watchdog")
