@@ -22,10 +22,10 @@ import pytest
 
 from tuning import spaces
 from tuning.cli import build_parser, configs_from_args, main
-from tuning.objective import CostSpec, EvalSpec, episode_costs, evaluate, robust_mean
 from tuning.config import TuneConfig, TuneError, signature
 from tuning.export import export_pareto
 from tuning.gainsfile import write_tuned_gains
+from tuning.objective import CostSpec, EvalSpec, episode_costs, evaluate, robust_mean
 from tuning.selection import select_winner
 from tuning.storage import STORAGE_ENV, open_storage
 from tuning.study import open_study, study_counts
@@ -114,8 +114,8 @@ def test_robust_mean_and_penalty_analytic():
 
 def test_cost_matches_rollout_metrics_and_batching_is_exact():
     from baselines import PAPER_GAINS, make_policy
-    from baselines.rollout import rollout
     from baselines import metrics as M
+    from baselines.rollout import rollout
 
     spec = EvalSpec(episodes=2, duration=1.0)
     g1 = dict(PAPER_GAINS["ipdsmc"])

@@ -29,7 +29,7 @@ import warnings
 from collections.abc import Callable, Iterable
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 import optuna
 from optuna.trial import FrozenTrial, TrialState
@@ -179,7 +179,7 @@ class Heartbeat:
                 ids = list(self._ids)
             self._beat(ids)
 
-    def __enter__(self) -> Heartbeat:
+    def __enter__(self) -> Self:
         if self._enabled:
             self._thread = quiet_thread(self._run, "mecanum-tune-heartbeat")
         return self

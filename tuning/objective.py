@@ -77,7 +77,7 @@ class CostSpec:
                      "cvar_alpha", "cvar_weight"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ValueError(f"{name} must be a number, got {v!r}")
+                raise ValueError(f"{name} must be a number, got {v!r}")  # noqa: TRY004 - the house rule: ValueError
         for name in ("position_scale", "heading_scale", "chatter_scale", "fail_penalty"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
@@ -120,7 +120,7 @@ class EvalSpec:
         if self.dt > self.duration:
             raise ValueError(f"dt must be at most duration ({self.duration!r} s), got {self.dt!r}")
         if not isinstance(self.options, Mapping):
-            raise ValueError(f"options must be a mapping of reset options, got {type(self.options).__name__}")
+            raise ValueError(f"options must be a mapping of reset options, got {type(self.options).__name__}")  # noqa: TRY004
         from baselines.suites import SEED_BASE
 
         if self.use not in SEED_BASE:
