@@ -251,3 +251,34 @@ def test_worker_command_never_holds_the_password(tmp_path):
     cfg = TuneConfig(controller="ipd", storage="postgresql://tuner:s3cret@db.example:5432/mecanum")
     assert not any("s3cret" in a for a in worker_command(cfg, worker_index=0))
     assert worker_environment(cfg)[STORAGE_ENV] == "postgresql://tuner:s3cret@db.example:5432/mecanum"
+
+
+@pytest.mark.postgres
+def test_workers_on_postgresql_get_the_url_with_its_password_only_through_the_environment(tmp_path):
+    import uuid
+
+    from sqlalchemy.engine import make_url
+
+    url = os.environ.get("MECANUM_PG_URL")
+    if not url:
+        pytest.skip("MECANUM_PG_URL is not set (.ci/run starts a PostgreSQL server and sets it)")
+    name = f"ci-{uuid.uuid4().hex[:8]}"
+    env = dict(_env(), **{STORAGE_ENV: url})
+    argv = [sys.executable, "-m", "tuning", "--controller", "ipd", "--trials", "6", "--workers", "2",
+            "--study-name", name, *TINY]
+    proc = subprocess.Popen(argv, env=env, stderr=subprocess.PIPE, text=True)
+    try:
+        secret = make_url(url).password
+        for pid in _worker_pids(proc.pid):
+            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().decode()
+            assert url not in cmdline and "--storage" not in cmdline
+            assert not secret or secret not in cmdline
+        _, err = proc.communicate(timeout=180)
+        assert proc.returncode == 0, err
+        assert not secret or secret not in err
+        _check_exact(optuna.load_study(study_name=name, storage=open_storage(url)), 6)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        with contextlib.suppress(KeyError):
+            optuna.delete_study(study_name=name, storage=open_storage(url))
