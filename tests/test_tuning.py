@@ -449,6 +449,7 @@ def test_single_objective_cli_writes_gains_and_plots(tmp_path):
     assert main(argv) == 0
     entry = json.loads(out.read_text())["controllers"]["ipdsmc"]
     assert entry["study"]["name"] == "ipdsmc" and len(entry["seeds"]["holdout"]) == 2
+    assert entry["command"] == "mecanum-tune " + " ".join(argv) and isinstance(entry["git_dirty"], bool)
     assert set(entry["gains"]) == set(spaces.PAPER_GAINS["ipdsmc"])
     for name in ("history.png", "slice.png", "importances.png"):
         assert (tmp_path / "plots" / "ipdsmc" / name).stat().st_size > 0, name

@@ -28,7 +28,8 @@ from tuning.study import open_study, study_counts
 from tuning.worker import run_worker
 from tuning.workers import worker_command, worker_environment
 
-pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="process tests read /proc")
+pytestmark = [pytest.mark.skipif(not sys.platform.startswith("linux"), reason="process tests read /proc"),
+              pytest.mark.filterwarnings("ignore:Heartbeat of storage is supposed to be used:UserWarning")]
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -285,7 +285,7 @@ def _run_trials(cfg: TuneConfig, args: argparse.Namespace, storage: Any) -> Any:
     return study
 
 
-def _results(cfg: TuneConfig, study: Any) -> None:
+def _results(cfg: TuneConfig, study: Any, command: Sequence[str]) -> None:
     """After the trials: the plots and Pareto export, the held-out selection and the tuned-gains file."""
     if cfg.multi_objective:
         print(f"Pareto front: {len(study.best_trials)} trial(s)")
@@ -299,15 +299,15 @@ def _results(cfg: TuneConfig, study: Any) -> None:
         from .plots import study_plots
 
         out_dir = Path(cfg.plots_dir) / cfg.name
-        files = study_plots(study, out_dir, cfg.controller)
+        files = study_plots(study, out_dir, cfg.controller, command=command)
         if cfg.multi_objective:
-            files += export_pareto(study, out_dir)
+            files += export_pareto(study, out_dir, command=command)
         print(f"plots: {', '.join(str(f) for f in files)}")
     if cfg.output is not None:
         from .gainsfile import write_tuned_gains
         from .selection import select_winner
 
-        entry = select_winner(study, cfg)
+        entry = select_winner(study, cfg, command=command)
         write_tuned_gains(cfg.output, cfg.controller, entry)
         print(f"held-out ({cfg.holdout_episodes} episodes) cost: tuned {entry['objective']['holdout']['cost']:.4g} "
               f"(trial {entry['trial']}), paper {entry['paper']['holdout']['cost']:.4g}; training cost: tuned "
@@ -317,7 +317,9 @@ def _results(cfg: TuneConfig, study: Any) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``mecanum-tune`` and ``python -m tuning``; returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
+    args.command = [_PROG, *argv]
 
     stopping = []
 
@@ -351,7 +353,7 @@ def _main(args: argparse.Namespace) -> int:
         for cfg in configs:
             study = _run_trials(cfg, args, storage)
             if not args.worker_only:
-                _results(cfg, study)
+                _results(cfg, study, args.command)
     except TuneError as exc:
         print(f"{_PROG}: error: {exc}", file=sys.stderr)
         return 2

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import os
+from collections.abc import Sequence
 from pathlib import Path
 
 import optuna
@@ -17,12 +18,14 @@ from .gainsfile import json_clean
 __all__ = ["export_pareto"]
 
 
-def export_pareto(study: optuna.Study, out_dir: str | os.PathLike[str]) -> list[Path]:
+def export_pareto(study: optuna.Study, out_dir: str | os.PathLike[str], *,
+                  command: Sequence[str] | None = None) -> list[Path]:
     """Write the Pareto-optimal trials of a multi-objective study as ``pareto.csv`` and ``pareto.json``.
 
     One row per trial of the front, sorted by the first objective: trial number, the objectives, the
     scalar cost and the parameters (``param_*``). ``pareto.json`` also records
-    :func:`baselines.io.provenance`. Both files are written atomically.
+    :func:`baselines.io.provenance` (of ``command``, default ``sys.argv``). Both files are written
+    atomically.
 
     Returns:
         The two paths.
@@ -45,5 +48,5 @@ def export_pareto(study: optuna.Study, out_dir: str | os.PathLike[str]) -> list[
                      for r in rows)
     csv_path = atomic_write_text(out_dir / "pareto.csv", buf.getvalue())
     json_path = atomic_write_json(out_dir / "pareto.json", {"study": study.study_name, "objectives": names,
-                                                            "trials": json_clean(rows), **provenance()})
+                                                            "trials": json_clean(rows), **provenance(command)})
     return [csv_path, json_path]

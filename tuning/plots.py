@@ -21,7 +21,7 @@ import json
 import math
 import os
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import optuna
@@ -56,18 +56,19 @@ def _target_cost(t: optuna.trial.FrozenTrial) -> float:
     return float(v) if v is not None else math.nan
 
 
-def study_plots(study: optuna.Study, out_dir: Path, controller: str) -> list[Path]:
+def study_plots(study: optuna.Study, out_dir: Path, controller: str, *,
+                command: Sequence[str] | None = None) -> list[Path]:
     """Write the study's plots into ``out_dir``; return the files written.
 
     Each PNG is written atomically and records :func:`baselines.io.provenance` in its
-    ``Description`` text chunk. The caller picks the matplotlib backend (the CLI uses Agg).
+    ``Description`` text chunk (``command`` defaults to ``sys.argv``). The caller picks the matplotlib backend (the CLI uses Agg).
     """
     _matplotlib.check()
     import matplotlib.pyplot as plt
     from optuna.visualization import matplotlib as ovm
 
     out_dir = Path(out_dir)
-    meta = {"Software": "mecanum-tune", "Description": json.dumps(provenance(), sort_keys=True)}
+    meta = {"Software": "mecanum-tune", "Description": json.dumps(provenance(command), sort_keys=True)}
     multi = len(study.directions) > 1
     names = study.metric_names or ["cost"]
     written: list[Path] = []

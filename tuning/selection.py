@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -43,13 +43,20 @@ def top_trials(study: optuna.Study, cfg: TuneConfig) -> list[optuna.trial.Frozen
 
 
 def select_winner(study: optuna.Study, cfg: TuneConfig,
-                  evaluate_fn: Callable[..., list[TrialResult]] = evaluate) -> dict[str, Any]:
+                  evaluate_fn: Callable[..., list[TrialResult]] = evaluate, *,
+                  command: Sequence[str] | None = None) -> dict[str, Any]:
     """Re-evaluate the top ``cfg.top`` trials on ``cfg.holdout_episodes`` held-out seeds; pick the best.
 
     The top trials (:func:`top_trials`) and the paper's gains run as one batch on
     ``SEED_BASE["tune_holdout"] + i``, seeds the search never saw; the winner is the candidate with
     the lowest held-out cost (the paper's gains are a reference, not a candidate, unless a trial
     holds them). The paper's training cost is evaluated too.
+
+    Args:
+        study: The study.
+        cfg: Its run.
+        evaluate_fn: The evaluation (:func:`tuning.objective.evaluate`).
+        command: The command line to record (default ``sys.argv``).
 
     Returns:
         The tuned-gains entry of the controller (see :func:`tuning.gainsfile.write_tuned_gains`),
@@ -85,7 +92,7 @@ def select_winner(study: optuna.Study, cfg: TuneConfig,
         "evaluation": {"train": cfg.eval.to_dict(), "holdout": hold_spec.to_dict()},
         "cost": cfg.cost.to_dict(),
         "study": _study_record(study, cfg),
-        **provenance(),
+        **provenance(command),
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
     }
 
