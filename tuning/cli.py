@@ -270,7 +270,7 @@ def _run_trials(cfg: TuneConfig, args: argparse.Namespace, storage: Any) -> Any:
     t0 = time.perf_counter()
     try:
         if cfg.workers > 1:
-            run_local_workers(cfg, storage, on_progress=lambda k: bar.advance(study, k))
+            run_local_workers(cfg, storage, on_progress=lambda k: bar.advance(study, k), on_message=_say)
         else:
             run_worker(cfg, storage, on_trial=lambda s, t: bar.advance(s), on_message=_say)
     finally:

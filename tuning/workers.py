@@ -77,7 +77,8 @@ def _describe(rc: int) -> str:
 
 
 def run_local_workers(cfg: TuneConfig, storage: optuna.storages.BaseStorage | None = None,
-                      on_progress: Callable[[int], None] | None = None, poll: float = 0.5) -> list[int]:
+                      on_progress: Callable[[int], None] | None = None, poll: float = 0.5, *,
+                      on_message: Callable[[str], None] | None = None) -> list[int]:
     """Start up to ``cfg.workers`` worker processes on this machine, all on ``cfg``'s storage; wait for them.
 
     Worker ``i`` seeds its sampler with ``seed + worker_index + i``. Ctrl-C, SIGTERM or SIGHUP of this
@@ -85,11 +86,15 @@ def run_local_workers(cfg: TuneConfig, storage: optuna.storages.BaseStorage | No
     unfinished trials FAIL and exits; then KeyboardInterrupt propagates. No worker is left running
     when this function returns or raises.
 
+    A worker that fails or is killed while the others fill the study is reported through
+    ``on_message``; if the study is left short of ``cfg.trials``, :class:`WorkerError` is raised.
+
     Returns:
         The pids of the workers (all of them have exited).
 
     Raises:
-        WorkerError: A worker failed or was killed; the message names it and the study's count.
+        WorkerError: A worker failed or was killed and the study is short; the message names the
+            worker and the study's count.
     """
     storage = storage if storage is not None else open_storage(cfg.storage, heartbeat=cfg.heartbeat,
                                                                grace_period=cfg.grace_period)
@@ -113,8 +118,12 @@ def run_local_workers(cfg: TuneConfig, storage: optuna.storages.BaseStorage | No
     bad = [f"worker #{cfg.worker_index + i} (pid {p.pid}) {_describe(p.returncode)}"
            for i, p in enumerate(procs) if p.returncode != 0]
     if bad:
-        raise WorkerError(f"{'; '.join(bad)}; study {cfg.name!r} has {finished_count(study)} of {cfg.trials} "
-                          "finished trials: rerun the same command to continue")
+        have = finished_count(study)
+        msg = f"{'; '.join(bad)}; study {cfg.name!r} has {have} of {cfg.trials} finished trials"
+        if have < cfg.trials:
+            raise WorkerError(msg + ": rerun the same command to continue")
+        if on_message is not None:
+            on_message(msg + " (the other workers ran its share)")
     return [p.pid for p in procs]
 
 
