@@ -15,6 +15,7 @@ is a one-line error naming it, exit status 2.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import signal
@@ -236,9 +237,7 @@ class _Progress:
             return
         self._bar.update(n)
         if len(study.directions) == 1:
-            import contextlib
-
-            with contextlib.suppress(ValueError):
+            with contextlib.suppress(ValueError):  # no complete trial yet
                 self._bar.set_postfix(best=f"{study.best_value:.4g}")
 
     def close(self) -> None:
