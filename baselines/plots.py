@@ -1,31 +1,43 @@
-"""PNG plots of the benchmark: per-scenario traces, RMSE by suite, robustness sweeps (matplotlib, Agg)."""
+"""PNG plots of the benchmark: per-scenario traces, RMSE by suite, robustness sweeps.
+
+Figures are :class:`matplotlib.figure.Figure` objects, never pyplot: no backend is chosen and no
+global figure state is touched, so a library caller's own matplotlib setup is left alone.
+"""
 
 from __future__ import annotations
 
-import os
+import io
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["plot_scenario", "plot_rmse_box", "plot_sweeps"]
+from mecanum_env._imports import try_import
+
+from .io import atomic_write_bytes
+
+with try_import("matplotlib", extra="plot") as _mpl:
+    from matplotlib.figure import Figure
+
+__all__ = ["new_figure", "save_figure", "plot_scenario", "plot_rmse_box", "plot_sweeps"]
 
 
-def _plt():
-    import matplotlib
+def new_figure(**kwargs: Any) -> Any:
+    """A pyplot-free :class:`matplotlib.figure.Figure` (ImportError naming the 'plot' extra without it)."""
+    _mpl.check()
+    return Figure(**kwargs)
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    return plt
+def save_figure(fig: Any, path: str | Path, *, dpi: int = 110, **kwargs: Any) -> Path:
+    """Write ``fig`` as a PNG to ``path`` atomically (parent folders created)."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, **kwargs)
+    return atomic_write_bytes(path, buf.getvalue())
 
 
 def _save(fig: Any, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
-    os.replace(tmp, path)
+    save_figure(fig, path, bbox_inches="tight")
 
 
 def _decimate(n: int, max_points: int = 4000) -> slice:
@@ -41,8 +53,8 @@ def plot_scenario(key: str, traces: Mapping[str, Mapping[str, Any]], out_dir: Pa
             ``error`` (T, 3), ``tau`` (T, 4), ``limit`` [N·m], ``F_hat``/``F_true`` (T, 3) or None.
         out_dir: Folder of the PNG.
     """
-    plt = _plt()
-    fig, axes = plt.subplots(2, 3, figsize=(16, 9))
+    fig = new_figure(figsize=(16, 9))
+    axes = fig.subplots(2, 3)
     ax_xy, ax_ex, ax_ey = axes[0]
     ax_ep, ax_tau, ax_f = axes[1]
     first = next(iter(traces.values()))
@@ -90,15 +102,14 @@ def plot_scenario(key: str, traces: Mapping[str, Mapping[str, Any]], out_dir: Pa
     fig.tight_layout()
     path = out_dir / (key.replace("/", "_") + ".png")
     _save(fig, path)
-    plt.close(fig)
     return path
 
 
 def plot_rmse_box(rows: Sequence[Mapping[str, Any]], policies: Sequence[str], suites: Sequence[str], path: Path) -> Path:
     """Box plot of the position RMSE [mm] per policy, one panel per suite (log scale)."""
-    plt = _plt()
     suites = [s for s in suites if any(r["suite"] == s for r in rows)]
-    fig, axes = plt.subplots(1, len(suites), figsize=(4 * len(suites), 4.5), squeeze=False)
+    fig = new_figure(figsize=(4 * len(suites), 4.5))
+    axes = fig.subplots(1, len(suites), squeeze=False)
     for ax, suite in zip(axes[0], suites):
         data, labels = [], []
         for pol in policies:
@@ -115,20 +126,19 @@ def plot_rmse_box(rows: Sequence[Mapping[str, Any]], policies: Sequence[str], su
         ax.grid(alpha=0.3, which="both")
     fig.tight_layout()
     _save(fig, path)
-    plt.close(fig)
     return path
 
 
 def plot_sweeps(rows: Sequence[Mapping[str, Any]], table: Mapping[str, tuple[str, list[float], Any]],
                 out_dir: Path) -> list[Path]:
     """Mean position RMSE [mm] against each swept factor, one line per policy (one PNG per factor)."""
-    plt = _plt()
     paths = []
     for factor, (label, values, _) in table.items():
         fr = [r for r in rows if r.get("factor") == factor]
         if not fr:
             continue
-        fig, ax = plt.subplots(figsize=(6, 4))
+        fig = new_figure(figsize=(6, 4))
+        ax = fig.subplots()
         for pol in dict.fromkeys(r["policy"] for r in fr):
             means = []
             for v in values:
@@ -143,6 +153,5 @@ def plot_sweeps(rows: Sequence[Mapping[str, Any]], table: Mapping[str, tuple[str
         fig.tight_layout()
         p = out_dir / f"sweep_{factor}.png"
         _save(fig, p)
-        plt.close(fig)
         paths.append(p)
     return paths

@@ -12,15 +12,14 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from mecanum_env.scenarios import NOISE
+
 __all__ = ["ScenarioSpec", "SUITES", "SEED_BASE", "suite_specs", "NOISE", "TRAIN_OPTIONS", "TRAIN_SUITE"]
 
 #: First seed of each use; seeds of one use never reach the next base.
 SEED_BASE: dict[str, int] = {"benchmark": 0, "tune": 100_000, "tune_holdout": 200_000, "train": 300_000,
                              "train_eval": 400_000}
 
-#: Sensor noise of the "realistic" preset (std. dev.: m, rad, m/s, rad/s).
-NOISE: dict[str, float] = {"noise_position": 1e-3, "noise_heading": 2e-3, "noise_velocity": 5e-3,
-                           "noise_yaw_rate": 1e-2}
 _SHAPES = ("circle", "figure_eight", "lemniscate", "random")
 
 
@@ -73,15 +72,17 @@ _OOD = dict(preset="realistic", mass_range=(0.5, 2.0), yaw_inertia_range=(0.5, 2
             heading_offset=0.1, **{k: 2 * v for k, v in NOISE.items()})
 
 SUITES: dict[str, list[ScenarioSpec]] = {
-    # the paper's section 5: deterministic, one episode each
+    # the paper's section 5, deterministic, one episode each: scenario 1 (ideal), scenario 2 (eq. 59
+    # disturbance) and scenario 3 (the disturbed circle with ω0 = 50 rad/s); the disturbed step at
+    # ω0 = 50 is not in the paper (its Figs. 7-8 show the circle only) and completes the pair
     "paper": [
         ScenarioSpec("paper", "ideal-step", dict(preset="ideal", reference="step"), n_seeds=1),
         ScenarioSpec("paper", "ideal-circle", dict(preset="ideal", reference="circle"), n_seeds=1),
         ScenarioSpec("paper", "disturbed-step", dict(preset="disturbed", reference="step"), n_seeds=1),
         ScenarioSpec("paper", "disturbed-circle", dict(preset="disturbed", reference="circle"), n_seeds=1),
-        ScenarioSpec("paper", "omega50-circle", dict(preset="ideal", reference="circle"), n_seeds=1,
+        ScenarioSpec("paper", "omega50-disturbed-circle", dict(preset="disturbed", reference="circle"), n_seeds=1,
                      policy_overrides={"omega0": 50.0}),
-        ScenarioSpec("paper", "omega50-step", dict(preset="ideal", reference="step"), n_seeds=1,
+        ScenarioSpec("paper", "omega50-disturbed-step", dict(preset="disturbed", reference="step"), n_seeds=1,
                      policy_overrides={"omega0": 50.0}),
     ],
     # mass, inertias, friction, disturbance, loads, initial offset from the "randomized" preset

@@ -24,7 +24,7 @@ from . import disturbances as dist
 from . import references as refs
 from .params import RobotParams
 
-__all__ = ["ScenarioConfig", "Scenario", "PRESETS", "make_config", "sample_scenario", "DISTURBANCES"]
+__all__ = ["ScenarioConfig", "Scenario", "PRESETS", "make_config", "sample_scenario", "DISTURBANCES", "NOISE"]
 
 DISTURBANCES = ("none", "paper", "random")
 Range = tuple[float, float]
@@ -162,6 +162,11 @@ _RANDOMISED: dict[str, Any] = dict(
     step_load_prob=0.5, impulse_prob=0.5, position_offset=0.05, heading_offset=0.05,
 )
 
+#: Sensor noise of the "realistic" preset (std. dev.: m, rad, m/s, rad/s); the benchmark's noisy
+#: suites use it too.
+NOISE: dict[str, float] = {"noise_position": 1e-3, "noise_heading": 2e-3, "noise_velocity": 5e-3,
+                           "noise_yaw_rate": 1e-2}
+
 #: Named overrides of :class:`ScenarioConfig`'s defaults.
 PRESETS: dict[str, dict[str, Any]] = {
     # the paper's scenario 1: constant nominal parameters, no disturbance
@@ -171,8 +176,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     # randomised plant, disturbance and loads, without noise or a low torque limit
     "randomized": dict(_RANDOMISED),
     # randomised plus sensor noise and a 5 N·m actuator limit
-    "realistic": dict(_RANDOMISED, noise_position=1e-3, noise_heading=2e-3, noise_velocity=5e-3,
-                      noise_yaw_rate=1e-2, max_torque=5.0),
+    "realistic": dict(_RANDOMISED, **NOISE, max_torque=5.0),
 }
 
 

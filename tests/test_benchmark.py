@@ -89,7 +89,7 @@ def test_cli_rejects_bad_arguments(capsys):
         main(["--suites", "nope"])
     with pytest.raises(SystemExit):
         main(["--policies", "nope", "--no-progress"])
-    assert "unknown policies" in capsys.readouterr().err
+    assert "--policies: unknown" in capsys.readouterr().err
 
 
 def test_computed_torque_knows_each_episodes_true_plant():
@@ -129,11 +129,13 @@ def test_sweeps_write_rows_and_plots(tmp_path):
 
 
 def test_an_interrupted_benchmark_resumes(tmp_path, monkeypatch):
-    import baselines.benchmark as B
+    import baselines.benchmark.run as R
 
     entries = _entries(["iPD (paper)", "iPDSMC (paper)"])
+    kw = dict(suites=["paper"], n_seeds=1, duration=0.3, plots=False, show_progress=False)
+    whole, _ = R.run_benchmark(entries, out=tmp_path / "whole", **kw)
     calls = []
-    real = B.evaluate_policy_on
+    real = R.evaluate_policy_on
 
     def flaky(entry, *a, **k):
         calls.append(entry.label)
@@ -141,11 +143,13 @@ def test_an_interrupted_benchmark_resumes(tmp_path, monkeypatch):
             raise KeyboardInterrupt
         return real(entry, *a, **k)
 
-    monkeypatch.setattr(B, "evaluate_policy_on", flaky)
-    kw = dict(suites=["paper"], n_seeds=1, duration=0.3, out=tmp_path, plots=False, show_progress=False)
+    monkeypatch.setattr(R, "evaluate_policy_on", flaky)
+    out = tmp_path / "cut"
     with pytest.raises(KeyboardInterrupt):
-        B.run_benchmark(entries, **kw)
-    assert not (tmp_path / "benchmark.csv").exists() and len(list((tmp_path / ".partial").iterdir())) == 1
-    rows, _ = B.run_benchmark(entries, **kw)
+        R.run_benchmark(entries, out=out, **kw)
+    assert not (out / "benchmark.csv").exists()
+    assert sorted(p.suffix for p in (out / ".partial").iterdir()) == [".json", ".npz"]  # no pickle
+    rows, _ = R.run_benchmark(entries, out=out, **kw)
     assert calls == ["iPD (paper)", "iPDSMC (paper)", "iPDSMC (paper)"]  # iPD was not run again
-    assert len(rows) == 2 * len(SUITES["paper"]) and not (tmp_path / ".partial").exists()
+    assert len(rows) == 2 * len(SUITES["paper"]) and not (out / ".partial").exists()
+    assert (out / "benchmark.csv").read_bytes() == (tmp_path / "whole" / "benchmark.csv").read_bytes()

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from baselines.paper import CRITERIA, RunResult, evaluate_claims, main, reproduce, run_metrics, sweep_slopes
+from baselines import metrics as M
 from baselines.rollout import Rollout
 
 
@@ -29,7 +30,9 @@ def test_run_metrics_on_known_signals():
     np.testing.assert_allclose(m[0]["rmse"], [0.01, math.sqrt(0.5) * 0.002, 0.05], rtol=1e-12)
     np.testing.assert_allclose(m[0]["late_rmse"], [0.01, 0.002, 0.0], rtol=1e-12)
     np.testing.assert_allclose(m[0]["max_abs"], [0.01, 0.002, 0.5])
-    np.testing.assert_allclose(m[0]["chattering"], 99 / (steps * 0.1))  # N·m/s
+    # baselines.metrics.chattering_index: 4 wheels × 99 unit steps over 99 intervals of 0.1 s
+    np.testing.assert_allclose(m[0]["chattering"], 4 * 99 / (99 * 0.1))  # N·m/s
+    assert m[0]["chattering"] == pytest.approx(float(M.chattering_index(tau, dt=0.1)[0]))
     assert m[0]["diverged"] is False
 
 

@@ -1,0 +1,109 @@
+"""``mecanum-bench``: the benchmark's command line.
+
+    mecanum-bench                         # all policies, all suites, 32 seeds, 20 s, into runs/bench
+    mecanum-bench --policies ipdsmc ipd --suites paper randomized --seeds 8 --duration 10
+    mecanum-bench --out results           # the documented reproduction (make bench)
+    mecanum-bench --sweep                 # the one-factor-at-a-time robustness sweeps as well
+
+Every argument is checked, and the output folder tried for writing, before any episode runs; a bad
+one is a one-line error naming it (exit status 2). Ctrl-C keeps the finished policies: the same
+command resumes (exit status 130).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from ..gains import SHIPPED_TUNED_GAINS
+from ..io import check_writable_dir, provenance
+from ..suites import SUITES
+from .policies import default_policies, select_policies
+from .resume import PartialStore
+from .run import MAX_DURATION, run_benchmark
+from .sweeps import run_sweeps
+
+__all__ = ["main", "build_parser", "DEFAULT_OUT"]
+
+#: Where a plain ``mecanum-bench`` writes (git-ignored); ``make bench`` names ``results/``.
+DEFAULT_OUT = Path("runs/bench")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an int >= 1, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be an int >= 1, got {text!r}")
+    return v
+
+
+def _duration(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not (math.isfinite(v) and 0 < v <= MAX_DURATION):
+        raise argparse.ArgumentTypeError(f"must be a number of seconds in (0, {MAX_DURATION:g}], got {text!r}")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``mecanum-bench``."""
+    ap = argparse.ArgumentParser(prog="mecanum-bench", description=(__doc__ or "").split("\n\n")[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("--policies", nargs="+", default=None,
+                    help="labels or controller names to run (default: all available)")
+    ap.add_argument("--suites", nargs="+", default=list(SUITES), choices=list(SUITES), help="scenario suites")
+    ap.add_argument("--seeds", type=_positive_int, default=32,
+                    help="episodes per randomised suite (split across its scenarios)")
+    ap.add_argument("--duration", type=_duration, default=20.0, help="episode length [s]")
+    ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder")
+    ap.add_argument("--tuned", type=Path, default=SHIPPED_TUNED_GAINS,
+                    help="tuned-gains file written by mecanum-tune (default: the shipped one)")
+    ap.add_argument("--no-tuned", action="store_true", help="no tuned-gain rows")
+    ap.add_argument("--model", type=Path, nargs="*", default=None,
+                    help="model files saved by mecanum-train (default: the models installed packages register; "
+                         "--model with no file: none)")
+    ap.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    ap.add_argument("--sweep", action="store_true", help="also run the one-factor-at-a-time robustness sweeps")
+    ap.add_argument("--sweep-seeds", type=_positive_int, default=8, help="episodes per sweep point")
+    ap.add_argument("--jobs", type=_positive_int, default=min(2, os.cpu_count() or 1),
+                    help="worker processes (one policy each; results do not depend on it)")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console entry point ``mecanum-bench``; returns the exit status."""
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    try:
+        out = check_writable_dir(args.out, name="--out")
+        entries = default_policies(tuned_file=None if args.no_tuned else args.tuned, models=args.model or (),
+                                   discover=args.model is None)
+        entries = select_policies(entries, args.policies)
+    except ValueError as exc:
+        ap.error(str(exc))
+    origin = provenance(["mecanum-bench", *(sys.argv[1:] if argv is None else argv)])
+    try:
+        rows, text = run_benchmark(entries, suites=args.suites, n_seeds=args.seeds, duration=args.duration, out=out,
+                                   plots=not args.no_plots, show_progress=not args.no_progress, jobs=args.jobs,
+                                   origin=origin)
+        print(text)
+        if args.sweep:
+            run_sweeps(entries, n_seeds=args.sweep_seeds, duration=args.duration, out=out, plots=not args.no_plots)
+    except ValueError as exc:
+        ap.error(str(exc))
+    except KeyboardInterrupt:
+        kept = PartialStore(out / ".partial").count()
+        print(f"mecanum-bench: interrupted; {kept} of {len(entries)} policies finished and are kept in "
+              f"{out / '.partial'}; rerun the same command to resume", file=sys.stderr)
+        return 130
+    print(f"\nwrote {out / 'benchmark.md'} and {out / 'benchmark.csv'}", file=sys.stderr)
+    return 0

@@ -1,0 +1,123 @@
+"""The benchmark's rows: the scripted controllers, the computed-torque reference, tuned gains and
+whatever installed packages register (trained models, through :mod:`baselines.registry`)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..gains import PAPER_GAINS, SHIPPED_TUNED_GAINS, load_tuned_gains
+from ..io import file_sha256
+from ..registry import PolicyEntry, discovered_policies, entry_for_file
+
+__all__ = ["REFERENCE_POLICY", "REFERENCE_CT_GAINS", "PAPER_LABELS", "TUNED_LABELS", "controller_entry",
+           "default_policies", "select_policies"]
+
+REFERENCE_POLICY = "iPDSMC (paper)"
+#: The computed-torque reference: critically damped error dynamics at 10 rad/s on the true plant (its
+#: error is then bounded by the unmodelled disturbance and the sensor noise, not by the model).
+REFERENCE_CT_GAINS = {"kp": 100.0, "kd": 20.0}
+#: Labels of the paper-gain rows, by controller.
+PAPER_LABELS = {"ipd": "iPD (paper)", "smc": "SMC (paper)", "ipdsmc": REFERENCE_POLICY}
+#: Labels of the tuned rows, by controller.
+TUNED_LABELS = {"ipd": "iPD (tuned)", "smc": "SMC (tuned)", "ipdsmc": "iPDSMC (tuned)"}
+
+
+class _TrueModelPolicy:
+    """The computed-torque reference: rebuilt on each batch with every episode's true parameters."""
+
+    def __init__(self, dt: float, gains: Mapping[str, Any]) -> None:
+        from ..policies import make_policy
+
+        self._make = lambda model: make_policy("computed_torque", dt=dt, model=model, **gains)
+        self._policy = self._make(None)
+
+    @property
+    def controller(self) -> Any:
+        """The current computed-torque controller."""
+        return self._policy.controller
+
+    def bind_env(self, venv: Any) -> None:
+        """Rebuild the controller on the batch's true plants (``venv.true_params``)."""
+        self._policy = self._make(venv.true_params)
+
+    def predict(self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """SB3's ``predict``."""
+        return self._policy.predict(observation, state=state, episode_start=episode_start,
+                                    deterministic=deterministic)
+
+
+def controller_entry(label: str, name: str, gains: Mapping[str, Any], **info: Any) -> PolicyEntry:
+    """A row for a scripted controller with ``gains``; scenario overrides replace the gains they name."""
+    from ..policies import make_policy
+
+    def make(dt: float, overrides: Mapping[str, Any]) -> Any:
+        g = dict(gains)
+        if name == "computed_torque":
+            return _TrueModelPolicy(dt, g)
+        g.update({k: v for k, v in overrides.items() if k in g})
+        return make_policy(name, dt=dt, **g)
+
+    return PolicyEntry(label, make, dict(info, controller=name, gains=dict(gains)))
+
+
+def default_policies(*, tuned_file: str | os.PathLike[str] | None = SHIPPED_TUNED_GAINS,
+                     models: Sequence[str | os.PathLike[str]] | None = (),
+                     discover: bool = False) -> list[PolicyEntry]:
+    """Paper-gain controllers, the computed-torque reference, tuned gains, and trained models.
+
+    Args:
+        tuned_file: A tuned-gains file (read and validated by :func:`baselines.gains.load_tuned_gains`;
+            a missing or bad file is an error); None for no tuned rows.
+        models: Model files the user names (each through :func:`baselines.registry.entry_for_file`).
+        discover: Also add the entries installed packages register (:func:`discovered_policies`:
+            the shipped models). Their files are opened only when a row's ``make`` is called.
+
+    Raises:
+        ValueError: One line naming the tuned-gains or model file that cannot be used.
+    """
+    entries = [controller_entry(PAPER_LABELS[n], n, PAPER_GAINS[n]) for n in ("ipd", "smc", "ipdsmc")]
+    entries.append(controller_entry("computed torque (true model)", "computed_torque", REFERENCE_CT_GAINS))
+    if tuned_file is not None:
+        tuned = load_tuned_gains(tuned_file)
+        for name, label in TUNED_LABELS.items():
+            if name in tuned:
+                entries.append(controller_entry(label, name, tuned[name], source=str(tuned_file)))
+    if discover:
+        entries.extend(discovered_policies())
+    for path in models or ():
+        entry = entry_for_file(path)
+        entry.info.setdefault("model", str(path))
+        entry.info.setdefault("model_sha256", file_sha256(path))
+        entries.append(entry)
+    labels = [e.label for e in entries]
+    dup = sorted({x for x in labels if labels.count(x) > 1})
+    if dup:
+        raise ValueError(f"two policies share the label(s) {dup}; rename a model or drop a duplicate --model")
+    return entries
+
+
+def select_policies(entries: Sequence[PolicyEntry], wanted: Sequence[str] | None) -> list[PolicyEntry]:
+    """The entries whose label or controller name is in ``wanted`` (all when None), in entry order.
+
+    Raises:
+        ValueError: One line naming the unknown names and the available labels.
+    """
+    if not wanted:
+        return list(entries)
+    want = set(wanted)
+    chosen = [e for e in entries if e.label in want or e.info.get("controller") in want]
+    missing = want - {e.label for e in chosen} - {e.info.get("controller") for e in chosen}
+    if missing:
+        raise ValueError(f"--policies: unknown {sorted(missing)}; available: {[e.label for e in entries]}")
+    return chosen
+
+
+def model_files(entries: Sequence[PolicyEntry]) -> list[Path]:
+    """The model files the entries name in ``info["model"]`` (for the resume key)."""
+    return [Path(e.info["model"]) for e in entries if "model" in e.info]

@@ -1,0 +1,244 @@
+"""The benchmark driver: every policy on every suite, in worker processes, resumable, then the outputs.
+
+Each policy's results are kept under ``<out>/.partial/`` as soon as it finishes
+(:mod:`baselines.benchmark.resume`), so an interrupted run loses at most the policies in progress;
+the same call again resumes. Workers are forked processes that receive their job as an argument
+(no module state) and ignore SIGINT: the parent alone decides, on Ctrl-C, to stop them.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+import os
+import queue
+import signal
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from mecanum_env._imports import try_import
+
+from ..io import atomic_write_json, atomic_write_text, check_writable_dir, file_sha256, provenance
+from ..registry import PolicyEntry
+from ..suites import ScenarioSpec, suite_specs
+from .evaluate import episodes, evaluate_policy_on
+from .report import make_table, write_csv
+from .resume import OutputLock, PartialStore, entry_key
+
+with try_import("tqdm", extra="dev") as _tqdm:
+    from tqdm import tqdm
+
+__all__ = ["run_benchmark", "BenchJob", "MAX_DURATION"]
+
+#: Longest episode the benchmark accepts [s].
+MAX_DURATION = 600.0
+Result = tuple[list[dict[str, Any]], dict[str, Any]]
+
+
+@dataclass(frozen=True)
+class BenchJob:
+    """What every policy of a run is evaluated on (passed to the workers as an argument)."""
+
+    entries: tuple[PolicyEntry, ...]
+    specs: tuple[ScenarioSpec, ...]
+    n_seeds: int
+    duration: float
+
+    def evaluate(self, index: int, progress: Callable[[int], None] | None = None) -> Result:
+        """Evaluate entry ``index`` on all specs."""
+        return evaluate_policy_on(self.entries[index], list(self.specs), n_seeds=self.n_seeds,
+                                  duration=self.duration, progress=progress)
+
+
+def _worker(job: BenchJob, tasks: Any, results: Any) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the workers
+    while (index := tasks.get()) is not None:
+        try:
+            rows, traces = job.evaluate(index)
+            results.put((index, rows, traces, None))
+        except Exception as exc:  # noqa: BLE001 - reported by the parent, with the policy's label
+            results.put((index, None, None, f"{type(exc).__name__}: {exc}"))
+
+
+def _run_pooled(job: BenchJob, indices: Sequence[int], n_workers: int,
+                on_done: Callable[[int, Result], None]) -> None:
+    # fork: the workers inherit the policy factories (closures) and the compiled kernels
+    ctx = mp.get_context("fork")
+    tasks, results = ctx.Queue(), ctx.Queue()
+    for i in indices:
+        tasks.put(i)
+    for _ in range(n_workers):
+        tasks.put(None)
+    procs = [ctx.Process(target=_worker, args=(job, tasks, results), daemon=True) for _ in range(n_workers)]
+    for p in procs:
+        p.start()
+    try:
+        left = len(indices)
+        while left:
+            try:
+                i, rows, traces, err = results.get(timeout=1.0)
+            except queue.Empty:
+                if not any(p.is_alive() for p in procs):
+                    raise RuntimeError("every benchmark worker process died; rerun to resume") from None
+                continue
+            if err is not None:
+                raise RuntimeError(f"policy {job.entries[i].label!r} failed: {err}")
+            on_done(i, (rows, traces))
+            left -= 1
+    finally:
+        for p in procs:
+            if p.is_alive():
+                p.terminate()
+        for p in procs:
+            p.join()
+        for q in (tasks, results):  # nothing left to deliver: exit without waiting on the pipes
+            q.cancel_join_thread()
+            q.close()
+
+
+def _check(n_seeds: int, duration: float, jobs: int) -> None:
+    if isinstance(n_seeds, bool) or not isinstance(n_seeds, int) or n_seeds < 1:
+        raise ValueError(f"n_seeds must be an int >= 1, got {n_seeds!r}")
+    if not (isinstance(duration, (int, float)) and math.isfinite(duration) and 0 < duration <= MAX_DURATION):
+        raise ValueError(f"duration must be in (0, {MAX_DURATION:g}] s, got {duration!r}")
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ValueError(f"jobs must be an int >= 1, got {jobs!r}")
+
+
+class _Progress:
+    """A tqdm bar over steps (one job) or policies (several), or nothing."""
+
+    def __init__(self, *, enabled: bool, total: int, steps_per_entry: int, by_steps: bool) -> None:
+        self.by_steps, self.steps = by_steps, steps_per_entry
+        self.bar = None
+        if enabled and _tqdm.is_successful():
+            self.bar = tqdm(total=total * (steps_per_entry if by_steps else 1), unit="step" if by_steps else "policy",
+                            desc="benchmark", file=sys.stderr, mininterval=1.0)
+
+    def entry_done(self, label: str, *, counted: bool = False) -> None:
+        if self.bar is not None:
+            self.bar.set_postfix_str(label)
+            if not counted:
+                self.bar.update(self.steps if self.by_steps else 1)
+
+    def step_callback(self) -> Callable[[int], None] | None:
+        if self.bar is None or not self.by_steps:
+            return None
+        last = [0]
+
+        def tick(k: int) -> None:
+            self.bar.update(k - last[0] if k > last[0] else k)
+            last[0] = k
+
+        return tick
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _compute(job: BenchJob, todo: Sequence[int], jobs: int, bar: _Progress,
+             on_done: Callable[[int, Result], None]) -> None:
+    # torch's thread pools do not survive a fork: models run in this process, controllers in the pool
+    pooled = [i for i in todo if "model" not in job.entries[i].info] if jobs > 1 and len(todo) > 1 else []
+    if pooled:
+        _run_pooled(job, pooled, min(jobs, len(pooled)), on_done)
+    for i in (i for i in todo if i not in pooled):
+        tick = bar.step_callback()
+        on_done(i, job.evaluate(i, progress=tick))
+
+
+def _write_outputs(rows: list[dict[str, Any]], traces: Mapping[str, dict[str, Any]], *, labels: Sequence[str],
+                   suites: Sequence[str], out: Path, plots: bool, meta: dict[str, Any],
+                   prov: Mapping[str, Any]) -> str:
+    text = make_table(rows, policies=labels, suites=suites, meta=meta)
+    write_csv(rows, out / "benchmark.csv")
+    atomic_write_text(out / "benchmark.md", text + "\n")
+    written = ["benchmark.csv", "benchmark.md"]
+    if plots:
+        from ..plots import plot_rmse_box, plot_scenario
+
+        for key, per_policy in traces.items():
+            written.append(str(plot_scenario(key, per_policy, out / "plots").relative_to(out)))
+        written.append(str(plot_rmse_box(rows, labels, suites, out / "plots" / "rmse_by_suite.png").relative_to(out)))
+    atomic_write_json(out / "benchmark.provenance.json",
+                      {**prov, "policies": list(labels), "suites": list(suites),
+                       "files": {name: file_sha256(out / name) for name in written}})
+    return text
+
+
+def run_benchmark(entries: Sequence[PolicyEntry], *, suites: Sequence[str], n_seeds: int, duration: float,
+                  out: str | os.PathLike[str], plots: bool = True, show_progress: bool = True,
+                  jobs: int = 1, origin: Mapping[str, Any] | None = None) -> tuple[list[dict[str, Any]], str]:
+    """Evaluate every entry on every suite; write the CSV, the Markdown table, the plots and the provenance.
+
+    Args:
+        entries: The policies (labels unique).
+        suites: Suite names (see :data:`baselines.suites.SUITES`).
+        n_seeds: Episodes per randomised suite, >= 1.
+        duration: Episode length [s], in (0, 600].
+        out: Output folder: checked for writing before any work, locked against a second run.
+        plots: Write the PNG plots (needs matplotlib).
+        show_progress: A progress bar on stderr (steps with one job, policies with several).
+        jobs: Worker processes, one policy each at a time (each single-threaded); results do not
+            depend on it.
+        origin: What the results record about their origin (default :func:`baselines.io.provenance`).
+
+    Returns:
+        ``(rows, markdown)``: the CSV rows and the report.
+
+    Raises:
+        ValueError: A bad argument, an unwritable ``out``, or ``out`` in use by another run.
+        KeyboardInterrupt: Interrupted; the finished policies are kept under ``<out>/.partial/``
+            and the same call resumes from them.
+    """
+    _check(n_seeds, duration, jobs)
+    specs = tuple(suite_specs(suites))
+    labels = [e.label for e in entries]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"entries must have unique labels, got {labels}")
+    out = check_writable_dir(out, name="out")
+    prov = dict(origin) if origin is not None else provenance()
+    job = BenchJob(tuple(entries), specs, n_seeds, float(duration))
+    n_rows = len(episodes(specs, n_seeds))
+    with OutputLock(out):
+        store = PartialStore(out / ".partial")
+        keys = [entry_key(e, suites=suites, n_seeds=n_seeds, duration=duration) for e in entries]
+        results: list[Result | None] = [store.load(k, n_rows=n_rows, label=e.label) for k, e in zip(keys, entries)]
+        bar = _Progress(enabled=show_progress, total=len(entries), steps_per_entry=int(round(duration / 1e-3)),
+                        by_steps=jobs == 1)
+        for r, e in zip(results, entries):
+            if r is not None:
+                bar.entry_done(e.label)
+
+        def done(i: int, res: Result) -> None:
+            results[i] = res
+            store.save(keys[i], res[0], res[1])
+            bar.entry_done(entries[i].label, counted=bar.by_steps)
+
+        t0 = time.perf_counter()
+        try:
+            _compute(job, [i for i, r in enumerate(results) if r is None], jobs, bar, done)
+        finally:
+            bar.close()
+        wall = time.perf_counter() - t0
+        rows: list[dict[str, Any]] = []
+        traces: dict[str, dict[str, Any]] = {}
+        for entry, res in zip(entries, results):
+            assert res is not None
+            rows.extend(res[0])
+            for key, trace in res[1].items():
+                traces.setdefault(key, {})[entry.label] = trace
+        meta = {"command": prov.get("command"),
+                "code": f"git {prov.get('git_revision')}" + (" (modified)" if prov.get("git_dirty") else ""),
+                "episodes": f"{len(rows)} ({len(entries)} policies × {len(rows) // max(1, len(entries))})",
+                "episode length": f"{duration:g} s at a 1 kHz control rate",
+                "wall time": f"{wall:.1f} s with {jobs} worker process(es)",
+                "simulated robot-seconds per wall-second": f"{sum(x['duration'] for x in rows) / max(wall, 1e-9):,.0f}"}
+        text = _write_outputs(rows, traces, labels=labels, suites=suites, out=out, plots=plots, meta=meta, prov=prov)
+        store.clear()
+    return rows, text

@@ -1,0 +1,74 @@
+"""``mecanum-paper``: the paper reproduction's command line.
+
+    mecanum-paper                         # everything, 30 s episodes, into runs/paper
+    mecanum-paper --out results/paper     # the documented reproduction (make paper)
+    mecanum-paper --duration 20 --no-sensitivity --omega0 20,50,100,200
+
+Arguments and the output folder are checked before any run; a bad one is a one-line error naming
+it (exit status 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from ..io import check_writable_dir, provenance
+from .experiments import DEFAULT_OMEGA0, _log_default, reproduce
+from .report import write_results
+
+__all__ = ["main", "build_parser", "DEFAULT_OUT"]
+
+#: Where a plain ``mecanum-paper`` writes (git-ignored); ``make paper`` names ``results/paper``.
+DEFAULT_OUT = Path("runs/paper")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``mecanum-paper``."""
+    ap = argparse.ArgumentParser(prog="mecanum-paper", description=(__doc__ or "").split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--duration", type=float, default=30.0, help="episode length [s] (>= 15; default 30)")
+    ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output directory (default {DEFAULT_OUT})")
+    ap.add_argument("--omega0", type=str, default=",".join(f"{w:g}" for w in DEFAULT_OMEGA0),
+                    help="comma-separated ω0 values of the sweep [rad/s]")
+    ap.add_argument("--no-sweep", action="store_true", help="skip the ω0 sweep")
+    ap.add_argument("--no-sensitivity", action="store_true", help="skip the sensitivity experiments")
+    ap.add_argument("--no-figures", action="store_true", help="write the tables only")
+    ap.add_argument("--quiet", action="store_true", help="no progress output")
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console entry point ``mecanum-paper``; returns the exit status."""
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    try:
+        w0s = [float(v) for v in args.omega0.split(",") if v.strip()]
+    except ValueError:
+        ap.error(f"--omega0 must be comma-separated numbers, got {args.omega0!r}")
+    if args.duration < 15 or args.duration != args.duration:
+        ap.error(f"--duration must be >= 15 s (the step turns at 10 s), got {args.duration:g}")
+    if not args.no_sweep and (not w0s or not all(0 < w < float("inf") for w in w0s)):
+        ap.error(f"--omega0 must be positive numbers, got {args.omega0!r}")
+    try:
+        out = check_writable_dir(args.out, name="--out")
+    except ValueError as exc:
+        ap.error(str(exc))
+    origin = provenance(["mecanum-paper", *(sys.argv[1:] if argv is None else argv)])
+    say = None if args.quiet else _log_default
+    try:
+        res = reproduce(duration=args.duration, out_dir=None, sweep=not args.no_sweep,
+                        sensitivity=not args.no_sensitivity, omega0_values=w0s, log=say)
+    except ValueError as exc:
+        ap.error(str(exc))
+    except KeyboardInterrupt:
+        print("mecanum-paper: interrupted; nothing was written", file=sys.stderr)
+        return 130
+    write_results(res, out, figures=not args.no_figures, origin=origin)
+    if say is not None:
+        say(f"wrote {out}/")
+    for c in res.claims:
+        print(f"claim {c['claim']}: {'reproduced' if c['reproduced'] else 'NOT reproduced'} — {c['evidence']}")
+    return 0
