@@ -228,7 +228,7 @@ def reproduce(*, duration: float = 30.0, out_dir: str | Path | None = None, swee
 
 
 def _implied_alpha() -> list[float]:
-    from .allocation import Geometry, implied_alpha
+    from ..allocation import Geometry, implied_alpha
 
     p = RobotParams()
     g = Geometry(half_width=p.half_width, half_length=p.half_length, wheel_radius=p.wheel_radius)
