@@ -1,0 +1,194 @@
+"""The benchmark's CLI contract and fault tolerance: bad arguments, a busy or damaged output folder,
+stale or damaged resume state, a broken model file, Ctrl-C, and the provenance of what it writes."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import baselines.benchmark.cli as cli
+import baselines.benchmark.policies as pol
+import baselines.benchmark.resume as resume
+import baselines.benchmark.run as R
+from baselines.benchmark import default_policies, run_benchmark, select_policies
+from baselines.io import file_sha256
+from baselines.registry import PolicyEntry
+
+ROOT = Path(__file__).resolve().parents[1]
+FAST = ["--suites", "paper", "--duration", "0.2", "--no-plots", "--no-progress", "--jobs", "1"]
+
+
+def _entries(*labels: str) -> list[PolicyEntry]:
+    return select_policies(default_policies(tuned_file=None), list(labels))
+
+
+def _cli_error(capsys, argv: list[str]) -> str:
+    with pytest.raises(SystemExit) as ex:
+        cli.main(argv)
+    assert ex.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("mecanum-bench: error:")
+    return err[-1]
+
+
+@pytest.fixture
+def no_compute(monkeypatch):
+    def boom(*a, **k):
+        raise AssertionError("the benchmark ran although its arguments were bad")
+
+    monkeypatch.setattr(cli, "run_benchmark", boom)
+
+
+@pytest.mark.parametrize(("argv", "names"), [
+    (["--seeds", "0"], "--seeds"), (["--seeds", "abc"], "--seeds"), (["--sweep-seeds", "0"], "--sweep-seeds"),
+    (["--jobs", "-1"], "--jobs"), (["--duration", "0"], "--duration"), (["--duration", "nan"], "--duration"),
+    (["--duration", "inf"], "--duration"), (["--duration", "601"], "--duration"), (["--suites", "nope"], "--suites"),
+    (["--out", "/proc/x"], "--out"), (["--tuned", "/typo.json"], "/typo.json"),
+    (["--model", "/no/such/model.zip"], "/no/such/model.zip"), (["--policies", "nope"], "--policies"),
+])
+def test_every_bad_argument_is_one_line_naming_it_before_any_work(capsys, no_compute, argv, names):
+    assert names in _cli_error(capsys, argv)
+
+
+def test_a_damaged_tuned_gains_file_is_an_error_naming_it(capsys, no_compute, tmp_path):
+    bad = tmp_path / "gains.json"
+    for text in ("{not json", '{"controllers": {"ipd": {"gains": {"kp": 1}}}}', "[]"):
+        bad.write_text(text)
+        assert str(bad) in _cli_error(capsys, ["--tuned", str(bad)])
+
+
+def test_a_second_run_on_the_same_folder_is_refused(tmp_path, capsys):
+    with resume.OutputLock(tmp_path):
+        with pytest.raises(ValueError, match="in use by another running benchmark"):
+            run_benchmark(_entries("ipd"), suites=["paper"], n_seeds=1, duration=0.1, out=tmp_path, plots=False,
+                          show_progress=False)
+        assert "in use" in _cli_error(capsys, ["--policies", "ipd", "--out", str(tmp_path), *FAST])
+    rows, _ = run_benchmark(_entries("ipd"), suites=["paper"], n_seeds=1, duration=0.1, out=tmp_path, plots=False,
+                            show_progress=False)  # released: the folder is usable again
+    assert len(rows) == 6
+
+
+def _interrupted_run(tmp_path: Path, monkeypatch) -> tuple[list[PolicyEntry], dict]:
+    """A run of two policies interrupted in the second: the first is kept in .partial."""
+    entries = _entries("ipd", "ipdsmc")
+    kw = dict(suites=["paper"], n_seeds=1, duration=0.2, out=tmp_path, plots=False, show_progress=False)
+    real = R.evaluate_policy_on
+
+    def second_interrupts(entry, *a, **k):
+        if entry.label == "iPDSMC (paper)":
+            raise KeyboardInterrupt
+        return real(entry, *a, **k)
+
+    monkeypatch.setattr(R, "evaluate_policy_on", second_interrupts)
+    with pytest.raises(KeyboardInterrupt):
+        run_benchmark(entries, **kw)
+    monkeypatch.setattr(R, "evaluate_policy_on", real)
+    return entries, kw
+
+
+@pytest.mark.parametrize("damage", ["garbage", "empty rows", "truncated npz", "no npz"])
+def test_a_damaged_resume_file_is_recomputed_with_a_warning(tmp_path, monkeypatch, damage):
+    entries, kw = _interrupted_run(tmp_path, monkeypatch)
+    js = next((tmp_path / ".partial").glob("*.json"))
+    npz = js.with_suffix(".npz")
+    if damage == "garbage":
+        js.write_text("{garbage")
+    elif damage == "empty rows":
+        js.write_text(json.dumps({"key": js.stem, "rows": []}))
+    elif damage == "truncated npz":
+        npz.write_bytes(npz.read_bytes()[:100])
+    else:
+        npz.unlink()
+    with pytest.warns(RuntimeWarning, match="damaged resume file"):
+        rows, _ = run_benchmark(entries, **kw)
+    assert len(rows) == 12 and {r["policy"] for r in rows} == {"iPD (paper)", "iPDSMC (paper)"}
+
+
+def test_resume_state_is_plain_data(tmp_path, monkeypatch):
+    _interrupted_run(tmp_path, monkeypatch)
+    files = sorted((tmp_path / ".partial").iterdir())
+    assert [f.suffix for f in files] == [".json", ".npz"]
+    json.loads(files[0].read_text())
+    with np.load(files[1], allow_pickle=False) as z:  # object arrays would need pickle: refused here
+        assert all(z[k].dtype != object for k in z.files)
+
+
+def test_the_resume_key_follows_the_code_and_the_model_file(tmp_path, monkeypatch):
+    model = tmp_path / "m.zip"
+    model.write_bytes(b"one")
+    entry = PolicyEntry("m", lambda dt, ov: None, {"model": str(model)})
+    kw = dict(suites=["paper"], n_seeds=1, duration=1.0)
+    k1 = resume.entry_key(entry, **kw)
+    assert resume.entry_key(entry, **kw) == k1
+    model.write_bytes(b"two")
+    k2 = resume.entry_key(entry, **kw)
+    assert k2 != k1
+    monkeypatch.setattr(resume, "code_version", lambda extra=(): "other code")
+    assert resume.entry_key(entry, **kw) != k2
+    assert resume.entry_key(entry, **dict(kw, duration=2.0)) != k2
+
+
+def test_stale_results_of_other_code_are_not_reused(tmp_path, monkeypatch):
+    entries, kw = _interrupted_run(tmp_path, monkeypatch)
+    monkeypatch.setattr(resume, "code_version", lambda extra=(): "edited sources")
+    calls = []
+    real = R.evaluate_policy_on
+    monkeypatch.setattr(R, "evaluate_policy_on", lambda e, *a, **k: calls.append(e.label) or real(e, *a, **k))
+    run_benchmark(entries, **kw)
+    assert calls == ["iPD (paper)", "iPDSMC (paper)"]
+
+
+def test_a_broken_model_breaks_only_its_own_row(tmp_path, monkeypatch):
+    truncated = tmp_path / "broken.zip"
+    truncated.write_bytes(b"PK\x03\x04 truncated")
+
+    def make(dt, overrides):
+        raise ValueError(f"model file {truncated} is truncated")
+
+    monkeypatch.setattr(pol, "discovered_policies", lambda: [PolicyEntry("broken", make, {"model": str(truncated)})])
+    entries = default_policies(tuned_file=None, discover=True)
+    assert "broken" in [e.label for e in entries]  # listed without opening the file
+    assert cli.main(["--policies", "iPD (paper)", "--out", str(tmp_path / "out"), *FAST]) == 0
+    with pytest.raises(ValueError, match="truncated"):
+        run_benchmark(select_policies(entries, ["broken"]), suites=["paper"], n_seeds=1, duration=0.1,
+                      out=tmp_path / "b", plots=False, show_progress=False)
+
+
+def test_every_output_records_its_provenance(tmp_path):
+    run_benchmark(_entries("ipd"), suites=["paper"], n_seeds=1, duration=0.1, out=tmp_path, plots=False,
+                  show_progress=False, origin={"command": "probe", "git_revision": "abc", "git_dirty": True,
+                                               "versions": {"numpy": np.__version__}})
+    prov = json.loads((tmp_path / "benchmark.provenance.json").read_text())
+    assert prov["command"] == "probe" and prov["versions"]["numpy"] == np.__version__
+    assert prov["files"]["benchmark.csv"] == file_sha256(tmp_path / "benchmark.csv")
+    md = (tmp_path / "benchmark.md").read_text()
+    assert "- command: probe" in md and "git abc (modified)" in md
+
+
+def test_ctrl_c_to_the_parent_alone_keeps_finished_work_and_says_how_to_resume(tmp_path):
+    """A real SIGINT to the parent process only (the workers are left running by the signal)."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    cmd = [sys.executable, "-m", "baselines.benchmark", "--policies", "ipd", "smc", "ipdsmc", "computed_torque",
+           "--suites", "paper", "--duration", "15", "--jobs", "2", "--no-plots", "--no-progress", "--no-tuned",
+           "--model", "--out", str(tmp_path)]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 240
+    while not list((tmp_path / ".partial").glob("*.json")) and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()
+    os.kill(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "rerun the same command to resume" in lines[0], err
+    kept = list((tmp_path / ".partial").glob("*.json"))
+    assert 1 <= len(kept) < 4
+    assert not (tmp_path / "benchmark.csv").exists()
