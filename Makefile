@@ -1,6 +1,8 @@
 # Two commands set everything up on a fresh clone:
-#   make bench   -> the benchmark table (results/benchmark.md)
+#   make bench   -> the benchmark table (results/benchmark.md) and the README's results table from it
 #   make test    -> the test suite
+# make bench and make paper are the documented reproductions: they write into results/ on purpose
+# (the CLIs alone default to the git-ignored runs/).
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -9,7 +11,7 @@ export NUMBA_NUM_THREADS ?= 1
 export OMP_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 
-.PHONY: bench test test-all paper install lint clean
+.PHONY: bench test test-all test-e2e paper install lint clean
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m venv $(VENV)
@@ -20,16 +22,21 @@ $(STAMP): pyproject.toml constraints.txt
 install: $(STAMP)
 
 bench: $(STAMP)
-	$(BIN)/mecanum-bench
+	$(BIN)/mecanum-bench --out results
+	$(BIN)/python -m baselines.benchmark.readme --csv results/benchmark.csv --readme README.md --write
 
 paper: $(STAMP)
-	$(BIN)/mecanum-paper
+	$(BIN)/mecanum-paper --out results/paper
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow"
 
 test-all: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+# the end-to-end runs that the default suite leaves out, at a reduced length (run by .ci/run)
+test-e2e: $(STAMP)
+	$(BIN)/python -m pytest -q -m e2e
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -594,21 +594,33 @@ def bootstrap_ci(x: ArrayLike, *, n_boot: int = 2000, level: float = 0.95, rng: 
     return _boot(arr[~nan], n_boot, level, gen)
 
 
-def cvar(x: ArrayLike, *, alpha: float = 0.2, nan_policy: NanPolicy = "propagate") -> float:
+def cvar(x: ArrayLike, *, alpha: float = 0.2, nan_policy: NanPolicy = "propagate",
+         axis: int | None = None) -> float | Float:
     """Conditional value at risk: the mean of the worst (largest) ``alpha`` fraction of the values.
 
     With n values sorted from the worst, m = alpha·n of them are averaged: the first floor(m) with
     weight 1 and the next with weight m − floor(m), divided by m. So alpha = 0.2 of 10 values is the
-    mean of the 2 largest, alpha = 1 the plain mean, and the result is continuous in alpha.
+    mean of the 2 largest, alpha = 1 the plain mean, and the result is continuous in alpha. Where
+    alpha·n is a whole number this is the mean of the worst ⌈alpha·n⌉ values.
 
     Args:
-        x: Values (n,), larger is worse.
+        x: Values (n,), larger is worse; with ``axis``, any shape.
         alpha: Tail fraction in (0, 1].
         nan_policy: "propagate", "omit" or "raise" (see the module docstring).
+        axis: None for 1-D ``x``; else the axis of the values (e.g. episodes), the others are a batch.
 
     Returns:
-        The CVaR, in x's units; NaN under "propagate" with a NaN, or under "omit" with none left.
+        The CVaR, in x's units (a float; with ``axis``, an array of the batch shape); NaN under
+        "propagate" with a NaN, or under "omit" with none left.
     """
+    if axis is not None:
+        arr = np.asarray(x, dtype=np.float64)
+        if arr.ndim == 0 or not isinstance(axis, (int, np.integer)) or not -arr.ndim <= axis < arr.ndim:
+            raise ValueError(f"axis must index an axis of x (ndim {arr.ndim}), got {axis!r}")
+        moved = np.moveaxis(arr, axis, -1)
+        flat = moved.reshape(-1, moved.shape[-1])
+        vals = [cvar(row, alpha=alpha, nan_policy=nan_policy) for row in flat]
+        return np.asarray(vals, dtype=np.float64).reshape(moved.shape[:-1])
     arr = _sample("x", x)
     alpha = _real_in("alpha", alpha, 0.0, 1.0, hi_closed=True)
     nan = np.isnan(arr)

@@ -325,3 +325,30 @@ def test_paired_difference_and_win_rate():
 def test_bad_arguments_raise_value_error_naming_the_parameter(call, param):
     with pytest.raises(ValueError, match=param):
         call()
+
+
+def test_bootstrap_ci_agrees_with_scipy():
+    """The percentile interval is scipy.stats.bootstrap's (method="percentile"), within Monte-Carlo error."""
+    stats = pytest.importorskip("scipy.stats")
+    x = np.random.default_rng(3).lognormal(size=40)
+    ours = M.bootstrap_ci(x, n_boot=20_000, level=0.9, rng=0)
+    ref = stats.bootstrap((x,), np.mean, n_resamples=20_000, confidence_level=0.9, method="percentile",
+                          vectorized=True, random_state=np.random.default_rng(1)).confidence_interval
+    width = ref.high - ref.low
+    assert ours.mean == pytest.approx(x.mean(), rel=1e-12)
+    assert abs(ours.low - ref.low) < 0.03 * width and abs(ours.high - ref.high) < 0.03 * width
+    # and a different interval is told apart: the 50% interval is far inside
+    half = M.bootstrap_ci(x, n_boot=20_000, level=0.5, rng=0)
+    assert half.low - ref.low > 0.1 * width and ref.high - half.high > 0.1 * width
+
+
+def test_cvar_along_an_axis_is_the_cvar_of_each_row():
+    x = np.random.default_rng(0).normal(size=(5, 16))
+    x[2, 3] = np.nan
+    for alpha in (0.25, 0.2, 1.0):
+        rows = M.cvar(x, alpha=alpha, axis=-1, nan_policy="omit")
+        assert rows.shape == (5,)
+        np.testing.assert_array_equal(rows, [M.cvar(r, alpha=alpha, nan_policy="omit") for r in x])
+    assert np.isnan(M.cvar(x, alpha=0.25, axis=1)[2]) and np.isfinite(M.cvar(x, alpha=0.25, axis=1)[0])
+    np.testing.assert_array_equal(M.cvar(x.T, alpha=0.5, axis=0, nan_policy="omit"),
+                                  M.cvar(x, alpha=0.5, axis=1, nan_policy="omit"))

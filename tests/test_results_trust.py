@@ -1,0 +1,83 @@
+"""The committed results are tied to the code: the paper-gain rows of results/benchmark.csv rerun to the
+same numbers, and the README's results table is the one generated from that CSV."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from baselines import metrics as M
+from baselines.benchmark import default_policies, evaluate_policy_on, read_csv, select_policies
+from baselines.benchmark.policies import PAPER_LABELS
+from baselines.benchmark.readme import BEGIN, END, readme_table, replace_table, results_table
+from baselines.suites import SUITES
+
+ROOT = Path(__file__).resolve().parents[1]
+CSV = ROOT / "results" / "benchmark.csv"
+#: Measured: 0 (bit-identical) on the machine that wrote the CSV; the tolerance leaves room for another
+#: CPU's rounding of the same arithmetic, far below any change of behaviour (the smallest metric
+#: differences between two controllers are ~1e-3 relative).
+RTOL = 1e-7
+
+
+@pytest.mark.parametrize("controller", ["ipd", "smc", "ipdsmc"])
+def test_the_committed_paper_suite_rows_rerun_to_the_same_numbers(controller):
+    label = PAPER_LABELS[controller]
+    committed = [r for r in read_csv(CSV) if r["policy"] == label and r["suite"] == "paper"]
+    assert len(committed) == len(SUITES["paper"])
+    assert not any(r["failed"] for r in committed)  # so each row's duration is the run's episode length
+    durations = {r["duration"] for r in committed}
+    assert len(durations) == 1
+    specs = [s for s in SUITES["paper"] if s.name in {r["scenario"] for r in committed}]
+    assert len(specs) == len(committed)
+    entry = select_policies(default_policies(tuned_file=None), [label])[0]
+    rows, _ = evaluate_policy_on(entry, specs, n_seeds=1, duration=durations.pop(), keep_traces=False)
+    by_key = {(r["scenario"], r["seed"]): r for r in committed}
+    for row in rows:
+        ref = by_key[(row["scenario"], row["seed"])]
+        assert row["reference"] == ref["reference"]
+        for key in M.EPISODE_KEYS:
+            a, b = float(row[key]), float(ref[key])
+            if math.isnan(b):
+                assert math.isnan(a), (row["scenario"], key)
+            else:
+                assert a == pytest.approx(b, rel=RTOL, abs=1e-12), (row["scenario"], key, a, b)
+
+
+def test_the_readme_table_is_generated_from_the_csv():
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert readme_table(CSV) in readme, "run `python -m baselines.benchmark.readme --write`"
+
+
+def test_results_table_means_and_failures():
+    rows = [{"policy": "A", "suite": "paper", "rmse_pos": 0.001, "failed": False},
+            {"policy": "A", "suite": "paper", "rmse_pos": 0.003, "failed": True},
+            {"policy": "B", "suite": "ood", "rmse_pos": float("nan"), "failed": True}]
+    assert results_table(rows).splitlines() == [
+        "| policy | paper | ood |", "|---|---:|---:|", "| A | 2.00 (50% failed) | – |", "| B | – | – (100% failed) |"]
+    with pytest.raises(ValueError, match="markers"):
+        replace_table("no table here", "x")
+    assert replace_table(f"a\n{BEGIN}\nold\n{END}\nb", "NEW") == "a\nNEW\nb"
+
+
+@pytest.mark.parametrize("change", ["untracked", "modified"])
+def test_ci_refuses_a_tree_with_untracked_or_modified_files(tmp_path, change):
+    import shutil
+    import subprocess
+
+    (tmp_path / ".ci").mkdir()
+    shutil.copy(ROOT / ".ci" / "run", tmp_path / ".ci" / "run")
+    (tmp_path / "tracked.txt").write_text("a\n")
+    git = ["git", "-c", "user.name=ci", "-c", "user.email=ci@example.invalid"]
+    for cmd in (["init", "-q"], ["add", "-A"], ["commit", "-q", "-m", "x"]):
+        subprocess.run([*git, *cmd], cwd=tmp_path, check=True, capture_output=True)
+    if change == "untracked":
+        (tmp_path / "model.zip").write_bytes(b"untracked model")
+    else:
+        (tmp_path / "tracked.txt").write_text("b\n")
+    out = subprocess.run(["bash", str(tmp_path / ".ci" / "run")], cwd=tmp_path, capture_output=True, text=True,
+                         timeout=60, check=False)
+    assert out.returncode == 1
+    assert "refusing to run" in out.stderr and ("model.zip" in out.stderr or "tracked.txt" in out.stderr)
