@@ -20,7 +20,7 @@ from .io import atomic_write_bytes
 with try_import("matplotlib", extra="plot") as _mpl:
     from matplotlib.figure import Figure
 
-__all__ = ["new_figure", "save_figure", "plot_scenario", "plot_rmse_box", "plot_sweeps"]
+__all__ = ["new_figure", "plot_rmse_box", "plot_scenario", "plot_sweeps", "save_figure"]
 
 
 def new_figure(**kwargs: Any) -> Any:

@@ -14,7 +14,7 @@ from typing import Any
 
 from mecanum_env.scenarios import NOISE
 
-__all__ = ["ScenarioSpec", "SUITES", "SEED_BASE", "suite_specs", "NOISE", "TRAIN_OPTIONS", "TRAIN_SUITE"]
+__all__ = ["NOISE", "SEED_BASE", "SUITES", "TRAIN_OPTIONS", "TRAIN_SUITE", "ScenarioSpec", "suite_specs"]
 
 #: First seed of each use; seeds of one use never reach the next base.
 SEED_BASE: dict[str, int] = {"benchmark": 0, "tune": 100_000, "tune_holdout": 200_000, "train": 300_000,

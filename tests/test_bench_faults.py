@@ -14,11 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import baselines.benchmark.cli as cli
 import baselines.benchmark.policies as pol
-import baselines.benchmark.resume as resume
 import baselines.benchmark.run as R
-from baselines.benchmark import default_policies, run_benchmark, select_policies
+from baselines.benchmark import cli, default_policies, resume, run_benchmark, select_policies
 from baselines.io import file_sha256
 from baselines.registry import PolicyEntry
 

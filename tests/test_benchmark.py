@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from baselines import make_policy
+from baselines import metrics as M
 from baselines.benchmark import default_policies, main, make_table, run_benchmark
 from baselines.rollout import rollout
 from baselines.suites import SEED_BASE, SUITES, suite_specs
-from baselines import metrics as M
 
 
 def _entries(labels):
@@ -133,7 +133,7 @@ def test_an_interrupted_benchmark_resumes(tmp_path, monkeypatch):
 
     entries = _entries(["iPD (paper)", "iPDSMC (paper)"])
     kw = dict(suites=["paper"], n_seeds=1, duration=0.3, plots=False, show_progress=False)
-    whole, _ = R.run_benchmark(entries, out=tmp_path / "whole", **kw)
+    R.run_benchmark(entries, out=tmp_path / "whole", **kw)
     calls = []
     real = R.evaluate_policy_on
 

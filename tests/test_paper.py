@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from baselines.paper import CRITERIA, RunResult, evaluate_claims, main, reproduce, run_metrics, sweep_slopes
 from baselines import metrics as M
+from baselines.paper import CRITERIA, RunResult, evaluate_claims, main, reproduce, run_metrics, sweep_slopes
 from baselines.rollout import Rollout
 
 
@@ -93,7 +93,7 @@ def test_cli_help_and_argument_errors(capsys):
 
 
 def test_cli_checks_the_output_folder_before_any_run(capsys, monkeypatch):
-    import baselines.paper.cli as cli
+    from baselines.paper import cli
 
     monkeypatch.setattr(cli, "reproduce", lambda **k: pytest.fail("ran although --out is unwritable"))
     with pytest.raises(SystemExit) as ex:

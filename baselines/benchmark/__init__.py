@@ -19,14 +19,35 @@ from __future__ import annotations
 
 from ..registry import PolicyEntry
 from .evaluate import LATE_WINDOW, evaluate_policy_on, lumped_truth
-from .policies import REFERENCE_CT_GAINS, REFERENCE_POLICY, controller_entry, default_policies, select_policies
+from .policies import (
+    REFERENCE_CT_GAINS,
+    REFERENCE_POLICY,
+    controller_entry,
+    default_policies,
+    select_policies,
+)
 from .report import make_table, read_csv, write_csv
 from .run import run_benchmark
 from .sweeps import run_sweeps, sweep_factors
 
-__all__ = ["LATE_WINDOW", "PolicyEntry", "REFERENCE_CT_GAINS", "REFERENCE_POLICY", "controller_entry",
-           "default_policies", "evaluate_policy_on", "lumped_truth", "main", "make_table", "read_csv",
-           "run_benchmark", "run_sweeps", "select_policies", "sweep_factors", "write_csv"]
+__all__ = [
+    "LATE_WINDOW",
+    "REFERENCE_CT_GAINS",
+    "REFERENCE_POLICY",
+    "PolicyEntry",
+    "controller_entry",
+    "default_policies",
+    "evaluate_policy_on",
+    "lumped_truth",
+    "main",
+    "make_table",
+    "read_csv",
+    "run_benchmark",
+    "run_sweeps",
+    "select_policies",
+    "sweep_factors",
+    "write_csv",
+]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -27,7 +27,7 @@ from .resume import PartialStore
 from .run import MAX_DURATION, run_benchmark
 from .sweeps import run_sweeps
 
-__all__ = ["main", "build_parser", "DEFAULT_OUT"]
+__all__ = ["DEFAULT_OUT", "build_parser", "main"]
 
 #: Where a plain ``mecanum-bench`` writes (git-ignored); ``make bench`` names ``results/``.
 DEFAULT_OUT = Path("runs/bench")
@@ -92,7 +92,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         ap.error(str(exc))
     origin = provenance(["mecanum-bench", *(sys.argv[1:] if argv is None else argv)])
     try:
-        rows, text = run_benchmark(entries, suites=args.suites, n_seeds=args.seeds, duration=args.duration, out=out,
+        _, text = run_benchmark(entries, suites=args.suites, n_seeds=args.seeds, duration=args.duration, out=out,
                                    plots=not args.no_plots, show_progress=not args.no_progress, jobs=args.jobs,
                                    origin=origin)
         print(text)

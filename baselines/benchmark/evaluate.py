@@ -14,7 +14,7 @@ from ..registry import PolicyEntry
 from ..rollout import Rollout, rollout
 from ..suites import ScenarioSpec
 
-__all__ = ["LATE_WINDOW", "evaluate_policy_on", "episodes", "lumped_truth", "per_robot_overrides"]
+__all__ = ["LATE_WINDOW", "episodes", "evaluate_policy_on", "lumped_truth", "per_robot_overrides"]
 
 #: Window of the late-time (steady-state) RMSE [s].
 LATE_WINDOW = 5.0

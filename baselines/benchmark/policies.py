@@ -14,8 +14,15 @@ from ..gains import PAPER_GAINS, SHIPPED_TUNED_GAINS, load_tuned_gains
 from ..io import file_sha256
 from ..registry import PolicyEntry, discovered_policies, entry_for_file
 
-__all__ = ["REFERENCE_POLICY", "REFERENCE_CT_GAINS", "PAPER_LABELS", "TUNED_LABELS", "controller_entry",
-           "default_policies", "select_policies"]
+__all__ = [
+    "PAPER_LABELS",
+    "REFERENCE_CT_GAINS",
+    "REFERENCE_POLICY",
+    "TUNED_LABELS",
+    "controller_entry",
+    "default_policies",
+    "select_policies",
+]
 
 REFERENCE_POLICY = "iPDSMC (paper)"
 #: The computed-torque reference: critically damped error dynamics at 10 rad/s on the true plant (its

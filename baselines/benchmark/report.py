@@ -15,7 +15,7 @@ from .. import metrics as M
 from ..io import atomic_write_text
 from .policies import REFERENCE_POLICY
 
-__all__ = ["CSV_FIRST", "csv_text", "write_csv", "read_csv", "make_table", "fmt"]
+__all__ = ["CSV_FIRST", "csv_text", "fmt", "make_table", "read_csv", "write_csv"]
 
 #: The identifying columns of a CSV row; the metrics (:data:`baselines.metrics.EPISODE_KEYS`) follow.
 CSV_FIRST: tuple[str, ...] = ("policy", "suite", "scenario", "seed", "reference")
@@ -88,8 +88,8 @@ _LEGEND = ("Position errors in mm, heading errors in mrad; mean over episodes wi
 
 
 def _suite_table(srows: Sequence[Mapping[str, Any]], policies: Sequence[str], rng: np.random.Generator) -> list[str]:
-    out = ["| policy | RMSE pos [mm] | CVaR₂₀ pos [mm] | late RMSE pos [mm] | RMSE φ [mrad] | max pos [mm] "
-           "| chattering | effort | sat | fail | F̂ err x |",
+    out = [("| policy | RMSE pos [mm] | CVaR₂₀ pos [mm] | late RMSE pos [mm] | RMSE φ [mrad] | max pos [mm] "
+            "| chattering | effort | sat | fail | F̂ err x |"),
            "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for pol in policies:
         pr = [r for r in srows if r["policy"] == pol]
@@ -110,8 +110,8 @@ def _paired_table(srows: Sequence[Mapping[str, Any]], policies: Sequence[str], r
     ref = {(r["scenario"], r["seed"]): r for r in srows if r["policy"] == reference}
     if not ref:
         return []
-    out = [f"Paired against {reference} (RMSE pos, mm; negative = better than {reference}; "
-           "win rate = share of episodes where the policy's RMSE is lower):", "",
+    out = [(f"Paired against {reference} (RMSE pos, mm; negative = better than {reference}; "
+            "win rate = share of episodes where the policy's RMSE is lower):"), "",
            "| policy | mean difference [95% CI] | win rate | pairs |", "|---|---|---:|---:|"]
     for pol in policies:
         if pol == reference:

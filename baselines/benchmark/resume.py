@@ -16,10 +16,10 @@ import contextlib
 import fcntl
 import functools
 import hashlib
+import importlib.util
 import io
 import json
 import os
-import sys
 import warnings
 import zipfile
 from collections.abc import Sequence
@@ -37,16 +37,16 @@ __all__ = ["OutputLock", "PartialStore", "code_version", "entry_key"]
 _ROOT_PACKAGES = ("mecanum_env", "baselines")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _package_hash(package: str) -> str:
     """SHA-256 over the relative paths and bytes of a package's ``.py`` files ('' if not importable)."""
-    mod = sys.modules.get(package)
-    if mod is None:
-        try:
-            mod = __import__(package)
-        except ImportError:
-            return ""
-    root = Path(getattr(mod, "__file__", "") or "").parent
+    try:
+        spec = importlib.util.find_spec(package)  # locates the sources without importing them
+    except (ImportError, ValueError):
+        return ""
+    if spec is None or not spec.origin:
+        return ""
+    root = Path(spec.origin).parent
     h = hashlib.sha256()
     for path in sorted(root.rglob("*.py")):
         h.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
@@ -167,7 +167,7 @@ class OutputLock:
 
     def __enter__(self) -> OutputLock:
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        fh = open(self.path, "a+")  # noqa: SIM115 - held for the lock's lifetime
+        fh = open(self.path, "a+")
         try:
             fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:

@@ -32,7 +32,7 @@ from .resume import OutputLock, PartialStore, entry_key
 with try_import("tqdm", extra="dev") as _tqdm:
     from tqdm import tqdm
 
-__all__ = ["run_benchmark", "BenchJob", "MAX_DURATION"]
+__all__ = ["MAX_DURATION", "BenchJob", "run_benchmark"]
 
 #: Longest episode the benchmark accepts [s].
 MAX_DURATION = 600.0
@@ -209,7 +209,7 @@ def run_benchmark(entries: Sequence[PolicyEntry], *, suites: Sequence[str], n_se
         store = PartialStore(out / ".partial")
         keys = [entry_key(e, suites=suites, n_seeds=n_seeds, duration=duration) for e in entries]
         results: list[Result | None] = [store.load(k, n_rows=n_rows, label=e.label) for k, e in zip(keys, entries)]
-        bar = _Progress(enabled=show_progress, total=len(entries), steps_per_entry=int(round(duration / 1e-3)),
+        bar = _Progress(enabled=show_progress, total=len(entries), steps_per_entry=round(duration / 1e-3),
                         by_steps=jobs == 1)
         for r, e in zip(results, entries):
             if r is not None:

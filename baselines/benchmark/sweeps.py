@@ -15,7 +15,7 @@ from ..suites import ScenarioSpec
 from .evaluate import evaluate_policy_on
 from .report import CSV_FIRST, write_csv
 
-__all__ = ["sweep_factors", "run_sweeps", "SWEEP_FIRST"]
+__all__ = ["SWEEP_FIRST", "run_sweeps", "sweep_factors"]
 
 #: The identifying columns of ``sweeps.csv``.
 SWEEP_FIRST: tuple[str, ...] = ("factor", "value", *CSV_FIRST)

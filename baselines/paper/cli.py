@@ -19,7 +19,7 @@ from ..io import check_writable_dir, provenance
 from .experiments import DEFAULT_OMEGA0, _log_default, reproduce
 from .report import write_results
 
-__all__ = ["main", "build_parser", "DEFAULT_OUT"]
+__all__ = ["DEFAULT_OUT", "build_parser", "main"]
 
 #: Where a plain ``mecanum-paper`` writes (git-ignored); ``make paper`` names ``results/paper``.
 DEFAULT_OUT = Path("runs/paper")

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["RunResult", "PaperResults"]
+__all__ = ["PaperResults", "RunResult"]
 
 
 @dataclass
