@@ -127,6 +127,8 @@ def test_cli_end_to_end_at_the_shortest_length(tmp_path):
                  "fig7_omega50_circle", "fig8_omega50_errors", "fig_omega0_sweep"):
         assert (tmp_path / f"{name}.png").stat().st_size > 10_000
     assert not (tmp_path / "fig_sensitivity.png").exists()
+    files = json.loads((tmp_path / "paper.provenance.json").read_text())["files"]
+    assert set(files) >= {"metrics.json", "claims.md", "fig3_ideal_step.png"}
 
 
 @pytest.mark.slow

@@ -97,7 +97,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                                    origin=origin)
         print(text)
         if args.sweep:
-            run_sweeps(entries, n_seeds=args.sweep_seeds, duration=args.duration, out=out, plots=not args.no_plots)
+            run_sweeps(entries, n_seeds=args.sweep_seeds, duration=args.duration, out=out, plots=not args.no_plots,
+                       origin=origin)
     except ValueError as exc:
         ap.error(str(exc))
     except KeyboardInterrupt:

@@ -155,6 +155,8 @@ def _compute(job: BenchJob, todo: Sequence[int], jobs: int, bar: _Progress,
 def _write_outputs(rows: list[dict[str, Any]], traces: Mapping[str, dict[str, Any]], *, labels: Sequence[str],
                    suites: Sequence[str], out: Path, plots: bool, meta: dict[str, Any],
                    prov: Mapping[str, Any]) -> str:
+    meta = dict(meta)
+    config = {"n_seeds": meta.pop("n_seeds"), "duration": meta.pop("duration")}
     text = make_table(rows, policies=labels, suites=suites, meta=meta)
     write_csv(rows, out / "benchmark.csv")
     atomic_write_text(out / "benchmark.md", text + "\n")
@@ -166,8 +168,7 @@ def _write_outputs(rows: list[dict[str, Any]], traces: Mapping[str, dict[str, An
             written.append(str(plot_scenario(key, per_policy, out / "plots").relative_to(out)))
         written.append(str(plot_rmse_box(rows, labels, suites, out / "plots" / "rmse_by_suite.png").relative_to(out)))
     atomic_write_json(out / "benchmark.provenance.json",
-                      {**prov, "policies": list(labels), "suites": list(suites),
-                       "files": {name: file_sha256(out / name) for name in written}})
+                      {**prov, "policies": list(labels), "suites": list(suites), **config, "files": {name: file_sha256(out / name) for name in written}})
     return text
 
 
@@ -238,7 +239,8 @@ def run_benchmark(entries: Sequence[PolicyEntry], *, suites: Sequence[str], n_se
                 "episodes": f"{len(rows)} ({len(entries)} policies × {len(rows) // max(1, len(entries))})",
                 "episode length": f"{duration:g} s at a 1 kHz control rate",
                 "wall time": f"{wall:.1f} s with {jobs} worker process(es)",
-                "simulated robot-seconds per wall-second": f"{sum(x['duration'] for x in rows) / max(wall, 1e-9):,.0f}"}
+                "simulated robot-seconds per wall-second": f"{sum(x['duration'] for x in rows) / max(wall, 1e-9):,.0f}",
+                "n_seeds": n_seeds, "duration": float(duration)}
         text = _write_outputs(rows, traces, labels=labels, suites=suites, out=out, plots=plots, meta=meta, prov=prov)
         store.clear()
     return rows, text

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import os
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from mecanum_env.scenarios import NOISE
 
+from ..io import atomic_write_json, file_sha256, provenance
 from ..registry import PolicyEntry
 from ..suites import ScenarioSpec
 from .evaluate import evaluate_policy_on
@@ -40,8 +41,11 @@ def sweep_factors() -> dict[str, tuple[str, list[float], Callable[[float], dict[
 
 
 def run_sweeps(entries: Sequence[PolicyEntry], *, n_seeds: int, duration: float, out: str | os.PathLike[str],
-               factors: Sequence[str] | None = None, plots: bool = True) -> list[dict[str, Any]]:
-    """Run the sweeps; write ``<out>/sweeps.csv`` and (``plots``) ``<out>/plots/sweep_<factor>.png``.
+               factors: Sequence[str] | None = None, plots: bool = True,
+               origin: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
+    """Run the sweeps; write ``<out>/sweeps.csv``, (``plots``) ``<out>/plots/sweep_<factor>.png`` and
+    ``<out>/sweeps.provenance.json`` (``origin``, default :func:`baselines.io.provenance`, with the
+    files' SHA-256).
 
     Args:
         entries: The policies.
@@ -76,9 +80,13 @@ def run_sweeps(entries: Sequence[PolicyEntry], *, n_seeds: int, duration: float,
                     row.update(factor=fname, value=v)
                 rows.extend(r)
             print(f"  sweep {fname} = {v:g} done", file=sys.stderr)
-    write_csv(rows, out / "sweeps.csv", first=SWEEP_FIRST)
+    prov = dict(origin) if origin is not None else provenance()
+    written = [write_csv(rows, out / "sweeps.csv", first=SWEEP_FIRST)]
     if plots:
         from ..plots import plot_sweeps
 
-        plot_sweeps(rows, {k: table[k] for k in names}, out / "plots")
+        written += plot_sweeps(rows, {k: table[k] for k in names}, out / "plots")
+    atomic_write_json(out / "sweeps.provenance.json",
+                      {**prov, "policies": [e.label for e in entries], "factors": names, "n_seeds": n_seeds,
+                       "duration": duration, "files": {str(p.relative_to(out)): file_sha256(p) for p in written}})
     return rows

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from ..gains import PAPER_GAINS
-from ..io import atomic_write_text, check_writable_dir, provenance
+from ..io import atomic_write_json, atomic_write_text, check_writable_dir, file_sha256, provenance
 from .claims import CRITERIA, fmt_axes
 from .results import PaperResults
 
@@ -92,7 +92,8 @@ def claims_markdown(res: PaperResults, *, origin: Mapping[str, Any] | None = Non
 
 def write_results(res: PaperResults, out_dir: str | os.PathLike[str], *, figures: bool = True,
                   origin: Mapping[str, Any] | None = None) -> list[Path]:
-    """Write ``metrics.json``, ``claims.md`` and (``figures``) the PNG figures into ``out_dir``, atomically.
+    """Write ``metrics.json``, ``claims.md``, (``figures``) the PNG figures, and ``paper.provenance.json``
+    (the provenance with every file's SHA-256) into ``out_dir``, atomically.
 
     Args:
         res: The results.
@@ -112,4 +113,6 @@ def write_results(res: PaperResults, out_dir: str | os.PathLike[str], *, figures
         from .figures import write_figures
 
         paths += write_figures(res, out)
+    atomic_write_json(out / "paper.provenance.json",
+                      {**prov, "duration": res.duration, "files": {p.name: file_sha256(p) for p in paths}})
     return paths
