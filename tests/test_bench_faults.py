@@ -171,18 +171,23 @@ def test_every_output_records_its_provenance(tmp_path):
     assert "- command: probe" in md and "git abc (modified)" in md
 
 
-def test_ctrl_c_to_the_parent_alone_keeps_finished_work_and_says_how_to_resume(tmp_path):
-    """A real SIGINT to the parent process only (the workers are left running by the signal)."""
+@pytest.mark.parametrize("target", ["parent", "group"])
+def test_ctrl_c_keeps_finished_work_and_says_how_to_resume(tmp_path, target):
+    """A real SIGINT to the parent process only, or to its process group as a terminal's Ctrl-C sends it."""
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     cmd = [sys.executable, "-m", "baselines.benchmark", "--policies", "ipd", "smc", "ipdsmc", "computed_torque",
            "--suites", "paper", "--duration", "15", "--jobs", "2", "--no-plots", "--no-progress", "--no-tuned",
            "--model", "--out", str(tmp_path)]
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
     deadline = time.monotonic() + 240
     while not list((tmp_path / ".partial").glob("*.json")) and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.05)
     assert proc.poll() is None, proc.communicate()
-    os.kill(proc.pid, signal.SIGINT)
+    if target == "parent":
+        os.kill(proc.pid, signal.SIGINT)
+    else:
+        os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     lines = err.strip().splitlines()

@@ -14,6 +14,7 @@ import os
 import queue
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -74,8 +75,15 @@ def _run_pooled(job: BenchJob, indices: Sequence[int], n_workers: int,
     for _ in range(n_workers):
         tasks.put(None)
     procs = [ctx.Process(target=_worker, args=(job, tasks, results), daemon=True) for _ in range(n_workers)]
-    for p in procs:
-        p.start()
+    # the workers are born ignoring SIGINT (no window for a traceback between fork and their own handler)
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main_thread else None
+    try:
+        for p in procs:
+            p.start()
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGINT, previous)
     try:
         left = len(indices)
         while left:
