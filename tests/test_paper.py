@@ -85,9 +85,12 @@ def test_cli_help_and_argument_errors(capsys):
     with pytest.raises(SystemExit) as ex:
         main(["--duration", "5", "--quiet"])
     assert ex.value.code == 2
-    with pytest.raises(SystemExit) as ex:
-        main(["--omega0", "10,abc", "--quiet"])
-    assert ex.value.code == 2
+    for bad in (["--omega0", "10,abc"], ["--omega0", "-5"], ["--duration", "nan"], ["--duration", "inf"],
+                ["--duration", "x"]):
+        with pytest.raises(SystemExit) as ex:
+            main([*bad, "--quiet"])
+        assert ex.value.code == 2
+        assert bad[0] in capsys.readouterr().err.strip().splitlines()[-1]
     with pytest.raises(ValueError, match="omega0"):
         reproduce(duration=20.0, out_dir=None, omega0_values=[-1.0], log=None)
 

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from ..io import check_writable_dir, provenance
-from .experiments import DEFAULT_OMEGA0, _log_default, reproduce
+from .experiments import DEFAULT_OMEGA0, reproduce
 from .report import write_results
 
 __all__ = ["DEFAULT_OUT", "build_parser", "main"]
@@ -48,7 +48,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         w0s = [float(v) for v in args.omega0.split(",") if v.strip()]
     except ValueError:
         ap.error(f"--omega0 must be comma-separated numbers, got {args.omega0!r}")
-    if args.duration < 15 or args.duration != args.duration:
+    if not args.duration >= 15 or args.duration == float("inf"):
         ap.error(f"--duration must be >= 15 s (the step turns at 10 s), got {args.duration:g}")
     if not args.no_sweep and (not w0s or not all(0 < w < float("inf") for w in w0s)):
         ap.error(f"--omega0 must be positive numbers, got {args.omega0!r}")
@@ -57,7 +57,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         ap.error(str(exc))
     origin = provenance(["mecanum-paper", *(sys.argv[1:] if argv is None else argv)])
-    say = None if args.quiet else _log_default
+    say = None if args.quiet else (lambda msg: print(msg, flush=True))
     try:
         res = reproduce(duration=args.duration, out_dir=None, sweep=not args.no_sweep,
                         sensitivity=not args.no_sensitivity, omega0_values=w0s, log=say)
