@@ -52,8 +52,10 @@ def no_compute(monkeypatch):
     (["--out", "/proc/x"], "--out"), (["--tuned", "/typo.json"], "/typo.json"),
     (["--model", "/no/such/model.zip"], "/no/such/model.zip"), (["--policies", "nope"], "--policies"),
 ])
-def test_every_bad_argument_is_one_line_naming_it_before_any_work(capsys, no_compute, argv, names):
-    assert names in _cli_error(capsys, argv)
+def test_every_bad_argument_is_one_line_naming_it_before_any_work(capsys, no_compute, tmp_path, argv, names):
+    out = ["--out", str(tmp_path / "out")] if "--out" not in argv else []
+    assert names in _cli_error(capsys, [*argv, *out])
+    assert not (tmp_path / "out").exists()  # a refused run creates nothing
 
 
 def test_a_damaged_tuned_gains_file_is_an_error_naming_it(capsys, no_compute, tmp_path):

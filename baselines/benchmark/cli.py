@@ -83,11 +83,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point ``mecanum-bench``; returns the exit status."""
     ap = build_parser()
     args = ap.parse_args(argv)
-    try:
-        out = check_writable_dir(args.out, name="--out")
+    try:  # the output folder last: a run refused for another reason creates nothing
         entries = default_policies(tuned_file=None if args.no_tuned else args.tuned, models=args.model or (),
                                    discover=args.model is None)
         entries = select_policies(entries, args.policies)
+        out = check_writable_dir(args.out, name="--out")
     except ValueError as exc:
         ap.error(str(exc))
     origin = provenance(["mecanum-bench", *(sys.argv[1:] if argv is None else argv)])
