@@ -79,7 +79,7 @@ def test_a_second_run_on_the_same_folder_is_refused(tmp_path, capsys):
 def _interrupted_run(tmp_path: Path, monkeypatch) -> tuple[list[PolicyEntry], dict]:
     """A run of two policies interrupted in the second: the first is kept in .partial."""
     entries = _entries("ipd", "ipdsmc")
-    kw = dict(suites=["paper"], n_seeds=1, duration=0.2, out=tmp_path, plots=False, show_progress=False)
+    kw = {"suites": ["paper"], "n_seeds": 1, "duration": 0.2, "out": tmp_path, "plots": False, "show_progress": False}
     real = R.evaluate_policy_on
 
     def second_interrupts(entry, *a, **k):
@@ -125,7 +125,7 @@ def test_the_resume_key_follows_the_code_and_the_model_file(tmp_path, monkeypatc
     model = tmp_path / "m.zip"
     model.write_bytes(b"one")
     entry = PolicyEntry("m", lambda dt, ov: None, {"model": str(model)})
-    kw = dict(suites=["paper"], n_seeds=1, duration=1.0)
+    kw = {"suites": ["paper"], "n_seeds": 1, "duration": 1.0}
     k1 = resume.entry_key(entry, **kw)
     assert resume.entry_key(entry, **kw) == k1
     model.write_bytes(b"two")

@@ -106,17 +106,22 @@ def test_cli_checks_the_output_folder_before_any_run(capsys, monkeypatch):
     assert err[-1].startswith("mecanum-paper: error:") and "--out" in err[-1]
 
 
-def test_reproduce_writes_nothing_by_default(tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-    res = reproduce(duration=15.0, sweep=False, sensitivity=False, log=None)
-    assert list(tmp_path.iterdir()) == []
-    assert {c["claim"] for c in res.claims} == {1, 2, 3, 4}
+def test_reproduce_writes_nothing_by_default():
+    import inspect
+
+    assert inspect.signature(reproduce).parameters["out_dir"].default is None  # exercised for real below
 
 
-def test_cli_end_to_end_at_the_shortest_length(tmp_path):
-    """``mecanum-paper`` at 15 s episodes with a 2-point sweep: every file, with its provenance."""
-    assert main(["--duration", "15", "--no-sensitivity", "--omega0", "50,100", "--out", str(tmp_path),
-                 "--quiet"]) == 0
+def test_cli_end_to_end_at_the_shortest_length(tmp_path, monkeypatch):
+    """``mecanum-paper`` at 15 s episodes with a 2-point sweep: every file, with its provenance, and
+    nothing anywhere else (it computes with ``reproduce(out_dir=None)``, then writes ``--out``)."""
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    monkeypatch.chdir(cwd)
+    out = tmp_path / "out"
+    assert main(["--duration", "15", "--no-sensitivity", "--omega0", "50,100", "--out", str(out), "--quiet"]) == 0
+    assert list(cwd.iterdir()) == []
+    tmp_path = out
     doc = json.loads((tmp_path / "metrics.json").read_text())
     assert doc["provenance"]["command"].startswith("mecanum-paper --duration 15")
     assert {"git_revision", "git_dirty", "versions"} <= set(doc["provenance"])

@@ -165,7 +165,7 @@ class OutputLock:
         self.path = Path(out) / ".bench.lock"
         self._fh: Any = None
 
-    def __enter__(self) -> OutputLock:
+    def __enter__(self) -> OutputLock:  # noqa: PYI034 - not meant to be subclassed
         self.path.parent.mkdir(parents=True, exist_ok=True)
         fh = open(self.path, "a+")
         try:
