@@ -29,12 +29,12 @@ paper: $(STAMP)
 	$(BIN)/mecanum-paper --out results/paper
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q -m "not slow and not e2e"
 
 test-all: $(STAMP)
 	$(BIN)/python -m pytest -q
 
-# the end-to-end runs that the default suite leaves out, at a reduced length (run by .ci/run)
+# the end-to-end runs that the default suite leaves out, at reduced lengths (.ci/run runs them after make test)
 test-e2e: $(STAMP)
 	$(BIN)/python -m pytest -q -m e2e
 

@@ -112,6 +112,7 @@ def test_reproduce_writes_nothing_by_default():
     assert inspect.signature(reproduce).parameters["out_dir"].default is None  # exercised for real below
 
 
+@pytest.mark.e2e
 def test_cli_end_to_end_at_the_shortest_length(tmp_path, monkeypatch):
     """``mecanum-paper`` at 15 s episodes with a 2-point sweep: every file, with its provenance, and
     nothing anywhere else (it computes with ``reproduce(out_dir=None)``, then writes ``--out``)."""
@@ -125,7 +126,9 @@ def test_cli_end_to_end_at_the_shortest_length(tmp_path, monkeypatch):
     doc = json.loads((tmp_path / "metrics.json").read_text())
     assert doc["provenance"]["command"].startswith("mecanum-paper --duration 15")
     assert {"git_revision", "git_dirty", "versions"} <= set(doc["provenance"])
-    assert doc["claims"][0]["reproduced"]  # the ideal case tracks, at any length
+    # at 15 s the late window starts when the step turns, so only the circle's checks are length-independent
+    checks = doc["claims"][0]["checks"]
+    assert checks["circle/ipd"] and checks["circle/smc"] and checks["circle/ipdsmc"]
     runs = doc["runs"]
     assert runs["s2/circle/smc"]["chattering"] > 100 * runs["s2/circle/ipdsmc"]["chattering"]
     assert doc["sweep"]["omega0"] == [50.0, 100.0]
