@@ -1,6 +1,7 @@
 """The benchmark: paired episodes, rows per policy × scenario × seed, the report and the CLI."""
 
 import csv
+import json
 
 import numpy as np
 import pytest
@@ -126,6 +127,8 @@ def test_sweeps_write_rows_and_plots(tmp_path):
     assert len(rows) == 2 * len(values)
     assert sorted({r["value"] for r in rows}) == sorted(values)
     assert (tmp_path / "sweeps.csv").is_file() and (tmp_path / "plots" / "sweep_omega0.png").stat().st_size > 1000
+    prov = json.loads((tmp_path / "sweeps.provenance.json").read_text())
+    assert set(prov["files"]) == {"sweeps.csv", "plots/sweep_omega0.png"} and prov["n_seeds"] == 2
 
 
 def test_an_interrupted_benchmark_resumes(tmp_path, monkeypatch):

@@ -10,11 +10,12 @@ from typing import Any
 
 from mecanum_env.scenarios import NOISE
 
-from ..io import atomic_write_json, file_sha256, provenance
+from ..io import atomic_write_json, check_writable_dir, file_sha256, provenance
 from ..registry import PolicyEntry
 from ..suites import ScenarioSpec
 from .evaluate import evaluate_policy_on
 from .report import CSV_FIRST, write_csv
+from .resume import OutputLock
 
 __all__ = ["SWEEP_FIRST", "run_sweeps", "sweep_factors"]
 
@@ -65,7 +66,14 @@ def run_sweeps(entries: Sequence[PolicyEntry], *, n_seeds: int, duration: float,
         raise ValueError(f"factors: unknown {unknown}; valid: {list(table)}")
     if isinstance(n_seeds, bool) or not isinstance(n_seeds, int) or n_seeds < 1:
         raise ValueError(f"n_seeds must be an int >= 1, got {n_seeds!r}")
-    out = Path(out)
+    out = check_writable_dir(out, name="out")
+    with OutputLock(out):
+        return _sweep(entries, table, names, n_seeds=n_seeds, duration=duration, out=out, plots=plots,
+                      prov=dict(origin) if origin is not None else provenance())
+
+
+def _sweep(entries: Sequence[PolicyEntry], table: Mapping[str, Any], names: Sequence[str], *, n_seeds: int,
+           duration: float, out: Path, plots: bool, prov: Mapping[str, Any]) -> list[dict[str, Any]]:
     rows: list[dict[str, Any]] = []
     for fname in names:
         _, values, fn = table[fname]
@@ -80,7 +88,6 @@ def run_sweeps(entries: Sequence[PolicyEntry], *, n_seeds: int, duration: float,
                     row.update(factor=fname, value=v)
                 rows.extend(r)
             print(f"  sweep {fname} = {v:g} done", file=sys.stderr)
-    prov = dict(origin) if origin is not None else provenance()
     written = [write_csv(rows, out / "sweeps.csv", first=SWEEP_FIRST)]
     if plots:
         from ..plots import plot_sweeps
