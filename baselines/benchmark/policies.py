@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -124,7 +123,3 @@ def select_policies(entries: Sequence[PolicyEntry], wanted: Sequence[str] | None
         raise ValueError(f"--policies: unknown {sorted(missing)}; available: {[e.label for e in entries]}")
     return chosen
 
-
-def model_files(entries: Sequence[PolicyEntry]) -> list[Path]:
-    """The model files the entries name in ``info["model"]`` (for the resume key)."""
-    return [Path(e.info["model"]) for e in entries if "model" in e.info]
