@@ -29,12 +29,12 @@ paper: $(STAMP)
 	$(BIN)/mecanum-paper --out results/paper
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not slow and not e2e"
+	$(BIN)/python -m pytest -q -m "not slow"
 
 test-all: $(STAMP)
 	$(BIN)/python -m pytest -q
 
-# the end-to-end runs that the default suite leaves out, at reduced lengths (.ci/run runs them after make test)
+# the end-to-end runs alone (reduced lengths; make test includes them)
 test-e2e: $(STAMP)
 	$(BIN)/python -m pytest -q -m e2e
 
