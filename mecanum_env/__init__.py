@@ -25,6 +25,8 @@ def register_envs() -> None:
         return
     gym.register(id=ENV_ID, entry_point="mecanum_env.env:MecanumTrackEnv",
                  vector_entry_point="mecanum_env.vector_env:MecanumTrackVectorEnv")
+    from .mujoco import register_env as register_mujoco  # MecanumTrackMuJoCo-v0, where mujoco is installed
+    register_mujoco()
 
 
 register_envs()

@@ -24,7 +24,7 @@ from .observation import OBS_DIM
 from .params import P
 from .references import ref_eval
 
-__all__ = ["OBS_DIM", "N_WEIGHTS", "batch_step", "batch_observe", "gaussian"]
+__all__ = ["OBS_DIM", "N_WEIGHTS", "batch_step", "batch_observe", "score_external", "gaussian"]
 
 _TMAX = P.TMAX
 N_WEIGHTS = 7  # w_position, w_heading, w_effort, w_smoothness, torque_scale, max_pos_err, max_heading_err
@@ -241,15 +241,32 @@ def _end_block(m, inv_ts, blk, rq):
                               blk[rq, j], blk[rq + 1, j], blk[rq + 2, j], blk[rq + 3, j], _coeffs_at(blk, j))
         blk[_QDD, j], blk[_QDD + 1, j], blk[_QDD + 2, j] = a0, a1, a2
         # reward terms: effort and smoothness on the applied torque
-        eff = 0.0
-        smo = 0.0
-        for c in range(4):
-            u = blk[_TAU + c, j] * inv_ts
-            du = (blk[_TAU + c, j] - blk[_TP + c, j]) * inv_ts
-            eff += u * u
-            smo += du * du
-        blk[_EFF, j] = eff
-        blk[_SMO, j] = smo
+        blk[_EFF, j], blk[_SMO, j] = _effort_sums(_torque_at(blk, _TAU, j), _torque_at(blk, _TP, j), inv_ts)
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def _effort_sums(tau, tau_prev, inv_ts):
+    """Σ (τ/scale)² and Σ (Δτ/scale)² over the four wheels (of the applied and the previous torque)."""
+    eff = 0.0
+    smo = 0.0
+    for c in range(4):
+        u = tau[c] * inv_ts
+        du = (tau[c] - tau_prev[c]) * inv_ts
+        eff += u * u
+        smo += du * du
+    return eff, smo
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def _score(ex, ey, ep, eff, smo, finite, w):
+    """Reward terms (tracking, effort, smoothness), their sum and the divergence flag of one robot."""
+    r_track = -(w[0] * (ex * ex + ey * ey) + w[1] * ep * ep)
+    r_eff = -w[2] * eff / 4.0
+    r_smo = -w[3] * smo / 4.0
+    # summed from 0.0 and left to right, as numpy's terms.sum(axis=1) does
+    total = 0.0 + r_track + r_eff + r_smo
+    diverged = (not finite) or (ex * ex + ey * ey > w[5] * w[5]) or (abs(ep) > w[6])
+    return r_track, r_eff, r_smo, total, diverged
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -296,16 +313,45 @@ def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_pre
             ey = refblk[1, j] - blk[_X + 1, j]
             ep = _wrap(refblk[2, j] - blk[_X + 2, j])
             err[i, 0], err[i, 1], err[i, 2] = ex, ey, ep
-            r_track = -(w[0] * (ex * ex + ey * ey) + w[1] * ep * ep)
-            r_eff = -w[2] * blk[_EFF, j] / 4.0
-            r_smo = -w[3] * blk[_SMO, j] / 4.0
-            terms[i, 0], terms[i, 1], terms[i, 2] = r_track, r_eff, r_smo
-            # summed from 0.0 and left to right, as numpy's terms.sum(axis=1) does
-            reward[i] = 0.0 + r_track + r_eff + r_smo
             finite = True
             for c in range(6):
                 if not math.isfinite(blk[_X + c, j]):
                     finite = False
-            diverged[i] = (not finite) or (ex * ex + ey * ey > w[5] * w[5]) or (abs(ep) > w[6])
+            r_track, r_eff, r_smo, reward[i], diverged[i] = _score(ex, ey, ep, blk[_EFF, j], blk[_SMO, j], finite, w)
+            terms[i, 0], terms[i, 1], terms[i, 2] = r_track, r_eff, r_smo
         _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs)
     return -1
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def score_external(idx, tau, state, t, k, ref, nstd, key, tau_prev, w, obs, terms, err, diverged, reward):
+    """The bookkeeping of :func:`batch_step` after a step integrated by another physics (e.g. MuJoCo).
+
+    For the robots ``idx``, whose true ``state`` and time ``t`` (= ``k``·dt, ``k`` already advanced)
+    are those at the end of the period and which were driven by the clipped torque ``tau`` (N, 4):
+    evaluate the reference, write the reward ``terms``, their sum ``reward``, ``err``, ``diverged``,
+    set ``tau_prev`` to ``tau`` and write the observation, with exactly :func:`batch_step`'s arithmetic.
+    """
+    refblk = np.empty((9, _BLOCK))
+    inv_ts = 1.0 / w[4]
+    for start in range(0, idx.shape[0], _BLOCK):
+        part = idx[start:start + _BLOCK]
+        m = part.shape[0]
+        ref_eval(ref, part, m, t, refblk)
+        for j in range(m):
+            i = part[j]
+            eff, smo = _effort_sums((tau[i, 0], tau[i, 1], tau[i, 2], tau[i, 3]),
+                                    (tau_prev[i, 0], tau_prev[i, 1], tau_prev[i, 2], tau_prev[i, 3]), inv_ts)
+            ex = refblk[0, j] - state[i, 0]
+            ey = refblk[1, j] - state[i, 1]
+            ep = _wrap(refblk[2, j] - state[i, 2])
+            err[i, 0], err[i, 1], err[i, 2] = ex, ey, ep
+            finite = True
+            for c in range(6):
+                if not math.isfinite(state[i, c]):
+                    finite = False
+            r_track, r_eff, r_smo, reward[i], diverged[i] = _score(ex, ey, ep, eff, smo, finite, w)
+            terms[i, 0], terms[i, 1], terms[i, 2] = r_track, r_eff, r_smo
+            for c in range(4):
+                tau_prev[i, c] = tau[i, c]
+        _observe_block(part, m, state, k, nstd, key, tau_prev, refblk, obs)

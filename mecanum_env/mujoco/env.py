@@ -1,0 +1,252 @@
+"""MecanumTrackMuJoCo-v0: the MecanumTrack-v0 task on a MuJoCo plant with passive rollers."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from .._imports import try_import
+from ..batch import RobotBatch, episode_config
+from ..core import score_external
+from ..disturbances import evaluate as disturbance_at
+from ..dynamics import wheel_speeds
+from ..integrator import has_disturbance
+from ..env import _check_timing as check_timing
+from ..observation import OBS_DIM
+from ..params import P, RobotParams
+from ..scenarios import ScenarioConfig
+from .model import MUJOCO_FIELDS, MuJoCoOptions, compile_model, set_params
+
+with try_import("mujoco", extra="mujoco") as _mujoco:
+    import mujoco
+
+__all__ = ["MecanumTrackMuJoCoEnv", "SETTLE_TIME"]
+
+#: Time the robot settles on its rollers at every reset, before the episode starts [s].
+SETTLE_TIME = 0.2
+_IDX0 = np.zeros(1, dtype=np.int64)
+_MODEL_CACHE_SIZE = 4
+
+
+class MecanumTrackMuJoCoEnv(gym.Env):
+    """MecanumTrack-v0 with MuJoCo as the plant: 4 wheels with passive rollers in contact with a floor.
+
+    Observation, action, reward, ``info``, presets, episode end and every argument are those of
+    :class:`mecanum_env.env.MecanumTrackEnv` (see its docstring): the same seed draws the same
+    scenario (true parameters, reference, τ_d, events, initial pose, noise stream), so that a policy
+    can be run on both plants on paired episodes. What differs is the physics (docs/mujoco.md):
+
+    - the plant is the multibody of :mod:`mecanum_env.mujoco.model` (chassis with free joint, hubs,
+      ``n_rollers`` passive rollers per wheel), stepped by MuJoCo (``implicitfast``) at
+      ``dt/substeps`` (1 ms by default), contacts and all; the wheel torque τ + τ_d(t) is applied by
+      motors on the wheel joints, τ held over the period, τ_d taken at each physics step;
+    - the state is the chassis' planar pose (x, y, φ; φ continuous, not wrapped) and velocity; the
+      chassis also heaves, pitches and rolls, which the observation does not show;
+    - ``info["qdd"]`` is the mean acceleration over the period, (q̇(t) − q̇(t − dt))/dt;
+    - at every reset the robot first settles on its rollers for :data:`SETTLE_TIME` s (not part of
+      the episode), then is placed at the initial pose; the initial velocity sets the chassis and the
+      wheels (by eq. 1), the rollers start at rest.
+
+    Extra argument: ``mujoco``, a :class:`~mecanum_env.mujoco.model.MuJoCoOptions` or a mapping of
+    its fields (ground friction, contact softness, rollers, ...); ``reset(options={"mujoco": {...}})``
+    overrides them for one episode.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+
+    def __init__(self, *, preset: str | ScenarioConfig = "ideal", dt: float = 1e-3, substeps: int | None = None,
+                 max_torque: float = 20.0, reward_weights: Mapping[str, float] | None = None,
+                 max_position_error: float = 1.0, max_heading_error: float = 1.5,
+                 render_mode: str | None = None, mujoco: MuJoCoOptions | Mapping[str, Any] | None = None,
+                 **overrides: Any) -> None:
+        _mujoco.check()
+        substeps = check_timing(dt, substeps)
+        if not (math.isfinite(max_torque) and max_torque > 0):
+            raise ValueError(f"max_torque must be a finite number > 0 N·m, got {max_torque!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+        self._preset = preset
+        self._overrides = dict(overrides)
+        self.config, _ = episode_config(preset, self._overrides, None)  # validates the overrides now
+        self.mujoco_options = _options(MuJoCoOptions(), mujoco)
+        self.dt = float(dt)
+        self.substeps = substeps
+        self.max_torque = float(max_torque)
+        self.render_mode = render_mode
+        self.action_space = spaces.Box(-self.max_torque, self.max_torque, shape=(4,), dtype=np.float32)
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_DIM,), dtype=np.float32)
+        self._b = RobotBatch(1, dt=self.dt, substeps=substeps, action_bound=self.max_torque,
+                             reward_weights=reward_weights, max_position_error=max_position_error,
+                             max_heading_error=max_heading_error)
+        self.reward_weights = dict(self._b.reward_weights)
+        self._tau = np.zeros((1, 4))
+        self._models: dict[tuple[Any, ...], Any] = {}
+        self._model = None
+        self._data = None
+        self._episode_options = self.mujoco_options
+        self._wheel_dofs = np.zeros(4, dtype=np.int64)
+        self._has_dist = False
+        self._needs_reset = True
+        self._trail: list[tuple[float, float]] = []
+
+    # -- Gymnasium API ----------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        opts = dict(options or {})
+        mj_opts = _options(self.mujoco_options, opts.pop("mujoco", None))
+        cfg, init = episode_config(self._preset, self._overrides, opts)
+        self.config = cfg
+        b = self._b
+        b.reset_rows(_IDX0, cfg, [self.np_random], init)
+        self._episode_options = mj_opts
+        self._load_plant(RobotParams.from_array(b.plant[0]), mj_opts, b.state[0])
+        self._has_dist = bool(has_disturbance(b.dist, 0))
+        self._needs_reset = False
+        self._trail = [(float(b.state[0, 0]), float(b.state[0, 1]))]
+        info = {"t": 0.0, "state": b.state[0].copy(), "reference": b.ref_names[0], "params": self.true_params}
+        return b.obs[0].copy(), info
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self._needs_reset:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (4,):
+            raise ValueError(f"action must have shape (4,) (wheel torques [N·m]), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite wheel torques [N·m]; robot 0 got {a.tolist()}")
+        b, model, data = self._b, self._model, self._data
+        limit = min(float(b.plant[0, P.TMAX]), self.max_torque)
+        tau = self._tau
+        np.clip(a, -limit, limit, out=tau[0])
+        qd_start = b.state[0, 3:].copy()
+        h = self.dt / self.substeps
+        t0 = float(b.t[0])
+        for j in range(self.substeps):
+            if self._has_dist:
+                data.ctrl[:] = tau[0] + disturbance_at(b.dist[0], t0 + j * h)
+            else:
+                data.ctrl[:] = tau[0]
+            mujoco.mj_step(model, data)
+        b.k[0] += 1
+        b.t[0] = b.k[0] * self.dt
+        self._read_state(b.state[0])
+        b.qdd[0] = (b.state[0, 3:] - qd_start) / self.dt
+        b.tau_dist[0] = disturbance_at(b.dist[0], float(b.t[0])) if self._has_dist else 0.0
+        score_external(_IDX0, tau, b.state, b.t, b.k, b.ref, b.nstd, b.key, b.tau_prev, b.w, b.obs, b.terms,
+                       b.err, b.diverged, b.reward)
+        terms = b.terms[0]
+        terminated = bool(b.diverged[0])
+        truncated = bool(b.k[0] >= b.n_steps[0])
+        self._needs_reset = terminated or truncated
+        if self.render_mode is not None:
+            self._trail.append((float(b.state[0, 0]), float(b.state[0, 1])))
+        info = {"t": float(b.t[0]), "state": b.state[0].copy(), "qdd": b.qdd[0].copy(),
+                "tau_applied": b.tau_prev[0].copy(), "tau_disturbance": b.tau_dist[0].copy(),
+                "error": b.err[0].copy(), "r_tracking": float(terms[0]), "r_effort": float(terms[1]),
+                "r_smoothness": float(terms[2])}
+        return b.obs[0].copy(), float(terms[0] + terms[1] + terms[2]), terminated, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array":
+            return None
+        from ..render import render_frame
+
+        b = self._b
+        return render_frame(b.state[0], b.ref[0], float(b.t[0]), self._trail, self.true_params)
+
+    # -- conveniences ----------------------------------------------------------------------------
+    @property
+    def true_params(self) -> RobotParams:
+        """The true physical parameters of the current episode."""
+        return RobotParams.from_array(self._b.plant[0])
+
+    @property
+    def state(self) -> np.ndarray:
+        """The true planar state (x, y, φ, ẋ, ẏ, φ̇), a copy."""
+        return self._b.state[0].copy()
+
+    @property
+    def reference_row(self) -> np.ndarray:
+        """The packed reference of the current episode (see :mod:`mecanum_env.references`)."""
+        return self._b.ref[0].copy()
+
+    @property
+    def model(self) -> Any:
+        """The current episode's ``mujoco.MjModel`` (None before the first reset)."""
+        return self._model
+
+    @property
+    def data(self) -> Any:
+        """The current episode's ``mujoco.MjData`` (None before the first reset)."""
+        return self._data
+
+    @property
+    def episode_options(self) -> MuJoCoOptions:
+        """The MuJoCo options of the current episode."""
+        return self._episode_options
+
+    # -- internals -------------------------------------------------------------------------------
+    def _load_plant(self, params: RobotParams, opts: MuJoCoOptions, state0: np.ndarray) -> None:
+        """Model of this episode's plant, settled on its rollers, placed at ``state0``."""
+        key = (params.wheel_radius, params.half_width, params.half_length, opts)
+        entry = self._models.get(key)
+        if entry is None:
+            if len(self._models) >= _MODEL_CACHE_SIZE:
+                self._models.pop(next(iter(self._models)))
+            model = compile_model(params, opts, timestep=self.dt / self.substeps)
+            entry = (model, mujoco.MjData(model))
+            self._models[key] = entry
+        model, data = entry
+        set_params(model, params, opts)
+        self._model, self._data = model, data
+        self._wheel_dofs = np.array([model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"wheel{i}")]
+                                     for i in range(1, 5)])
+        mujoco.mj_resetData(model, data)
+        for _ in range(max(1, round(SETTLE_TIME / model.opt.timestep))):
+            mujoco.mj_step(model, data)
+        x, y, phi, xd, yd, phid = (float(v) for v in state0)
+        q = data.qpos
+        # the settled chassis, turned to φ about the vertical and moved to (x, y)
+        turn = np.array([math.cos(phi / 2), 0.0, 0.0, math.sin(phi / 2)])
+        quat = np.empty(4)
+        mujoco.mju_mulQuat(quat, turn, q[3:7].copy())
+        q[0], q[1] = x, y
+        q[3:7] = quat
+        data.qvel[:] = 0.0
+        data.qvel[0], data.qvel[1] = xd, yd
+        data.qvel[5] = phid
+        data.qvel[self._wheel_dofs] = wheel_speeds(state0[:3], state0[3:], params)
+        data.time = 0.0
+        data.qacc_warmstart[:] = 0.0
+        mujoco.mj_forward(model, data)
+        self._phi = phi
+
+    def _read_state(self, out: np.ndarray) -> None:
+        """The chassis' planar state into ``out`` (φ continued from the last step's)."""
+        q, v = self._data.qpos, self._data.qvel
+        w, qx, qy, qz = q[3], q[4], q[5], q[6]
+        yaw = math.atan2(2.0 * (w * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+        d = (yaw - self._phi + math.pi) % (2.0 * math.pi) - math.pi
+        self._phi += d
+        out[0], out[1], out[2] = q[0], q[1], self._phi
+        out[3], out[4] = v[0], v[1]
+        # world yaw rate: the third row of the chassis' rotation applied to its body-frame angular velocity
+        out[5] = (2.0 * (qx * qz - w * qy) * v[3] + 2.0 * (qy * qz + w * qx) * v[4]
+                  + (1.0 - 2.0 * (qx * qx + qy * qy)) * v[5])
+
+
+def _options(base: MuJoCoOptions, given: MuJoCoOptions | Mapping[str, Any] | None) -> MuJoCoOptions:
+    if given is None:
+        return base
+    if isinstance(given, MuJoCoOptions):
+        return given
+    if not isinstance(given, Mapping):
+        raise ValueError(f"mujoco must be a MuJoCoOptions or a mapping of {list(MUJOCO_FIELDS)}, "
+                         f"got {type(given).__name__}")
+    return base.replace(**dict(given))
