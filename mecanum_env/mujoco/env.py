@@ -187,6 +187,11 @@ class MecanumTrackMuJoCoEnv(gym.Env):
         return self._data
 
     @property
+    def wheel_dofs(self) -> np.ndarray:
+        """Indices of the four wheel joints in ``data.qvel`` (wheel order of eq. 1), a copy."""
+        return self._wheel_dofs.copy()
+
+    @property
     def episode_options(self) -> MuJoCoOptions:
         """The MuJoCo options of the current episode."""
         return self._episode_options

@@ -207,7 +207,7 @@ def build_mjcf(params: RobotParams, options: MuJoCoOptions, *, timestep: float =
         lines += [
             f'      <body name="wheel{i}" pos="{_f(sx * a)} {_f(sy * b)} 0">',
             # axis −x: a positive angle moves the hub forward (+y_b)
-            f'        <joint name="wheel{i}" type="hinge" axis="-1 0 0"/>',
+            f'        <joint name="wheel{i}" type="hinge" axis="-1 0 0" solimpfriction="0.999 0.9999 0.001"/>',
             '        <inertial pos="0 0 0" mass="1" diaginertia="1 1 1"/>',
             f'        <geom type="cylinder" size="{_f(0.5 * geo.centre)} {_f(0.5 * width)}" '
             'zaxis="1 0 0" rgba="0.1 0.1 0.1 1"/>',

@@ -1,0 +1,150 @@
+"""Cross-validation of the two plants: the same wheel torques on eq. 13 (MecanumTrack-v0) and on MuJoCo.
+
+:func:`open_loop` drives both environments with one torque profile from the same initial state and
+returns both trajectories; :func:`agreement` reduces them to the numbers docs/mujoco.md reports.
+:data:`PROFILES` are the torque profiles used there: a slow, mixed motion in the no-slip regime, and
+the cases where the plants part (slip at high torque, stiction below breakaway, roller friction).
+The plots and the table are made by ``python benchmarks/mujoco_crossval.py``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from .. import ENV_ID
+from . import ENV_ID as MUJOCO_ENV_ID
+
+__all__ = ["Trajectories", "open_loop", "agreement", "PROFILES", "NO_SLIP"]
+
+#: MuJoCo options of the no-slip regime: dry rubber on concrete (μ = 1; a higher μ makes MuJoCo's
+#: pyramidal friction cone dissipate more when the rollers spin, see docs/mujoco.md).
+NO_SLIP: dict[str, float] = {"ground_friction": 1.0}
+
+# body-frame torque patterns of eq. 1 (docs/model.md §1): forward, strafe right, turn left
+_FWD = np.array([1.0, 1.0, 1.0, 1.0])
+_STRAFE = np.array([1.0, -1.0, 1.0, -1.0])
+_TURN = np.array([1.0, -1.0, -1.0, 1.0])
+
+
+def _mixed(t: np.ndarray) -> np.ndarray:
+    """Slow forward drive with a sideways sway and a yaw oscillation: up to 0.15 m/s and 0.25 rad/s."""
+    return (1.0 * _FWD + 0.25 * np.sin(0.6 * t)[..., None] * _STRAFE
+            + 0.2 * np.sin(0.35 * t + 1.0)[..., None] * _TURN)
+
+
+#: Torque profiles τ(t) [N·m], (T,) → (T, 4), with the MuJoCo options and duration each is run with.
+PROFILES: dict[str, dict[str, Any]] = {
+    # the no-slip regime: μ = 1, slow motion (<= 0.15 m/s), all four wheels turning
+    "mixed": {"torque": _mixed, "mujoco": NO_SLIP, "duration": 10.0},
+    # the same with μ = 2: MuJoCo's pyramidal cone dissipates more as the rollers spin
+    "mixed-mu2": {"torque": _mixed, "mujoco": {"ground_friction": 2.0}, "duration": 10.0},
+    # 10 N·m forward on μ = 0.5: eq. 13 knows no traction limit (12 m/s²), the rollers slip at ≈ μg
+    "slip": {"torque": lambda t: 10.0 * _FWD + 0.0 * t[..., None], "mujoco": {"ground_friction": 0.5},
+             "duration": 1.0},
+    # 0.5 N·m forward, 2/3 of the Coulomb breakaway: eq. 13's smooth friction creeps, MuJoCo's sticks
+    "stiction": {"torque": lambda t: 0.5 * _FWD + 0.0 * t[..., None], "mujoco": NO_SLIP, "duration": 3.0},
+    # strafing at 1.5 N·m with roller bearings of 0.002 N·m·s/rad, friction that eq. 13 has no place for
+    "roller-friction": {"torque": lambda t: 1.5 * _STRAFE + 0.0 * t[..., None],
+                        "mujoco": {**NO_SLIP, "roller_damping": 0.002}, "duration": 3.0},
+    # forward on capsule rollers: the rolling radius ripples at the roller-passing frequency
+    "capsule-bumps": {"torque": lambda t: 1.5 * _FWD + 0.0 * t[..., None],
+                      "mujoco": {**NO_SLIP, "roller_shape": "capsule"}, "duration": 3.0},
+}
+
+
+@dataclass
+class Trajectories:
+    """One torque profile on both plants.
+
+    Attributes:
+        t: Sample times [s], (T,): sample k is after control step k + 1.
+        torque: Applied wheel torques [N·m], (T, 4).
+        eq13: States (x, y, φ, ẋ, ẏ, φ̇) of MecanumTrack-v0, (T, 6).
+        mujoco: States of MecanumTrackMuJoCo-v0, (T, 6).
+        heave: The MuJoCo chassis' height above the floor [m], (T,).
+        wheel_speed: The MuJoCo wheels' speeds [rad/s], (T, 4).
+    """
+
+    t: np.ndarray
+    torque: np.ndarray
+    eq13: np.ndarray
+    mujoco: np.ndarray
+    heave: np.ndarray
+    wheel_speed: np.ndarray
+
+
+def open_loop(torque: Callable[[np.ndarray], np.ndarray], *, duration: float,
+              mujoco: Mapping[str, Any] | None = None, params: Mapping[str, Any] | None = None,
+              initial_state: np.ndarray | None = None, dt: float = 1e-3) -> Trajectories:
+    """Drive both plants with ``torque(t)`` held over each control period, from the same state.
+
+    Args:
+        torque: τ(t) [N·m], vectorised over t: (T,) → (T, 4); sampled at the start of each period.
+        duration: Length [s] (> 0).
+        mujoco: :class:`~mecanum_env.mujoco.model.MuJoCoOptions` fields.
+        params: :class:`~mecanum_env.RobotParams` fields (nominal Table 3 otherwise).
+        initial_state: (x, y, φ) or (x, y, φ, ẋ, ẏ, φ̇); at rest at the origin by default.
+        dt: Control period [s].
+    """
+    if not (math.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be a finite number > 0 s, got {duration!r}")
+    n = max(1, round(duration / dt))
+    tau = np.asarray(torque(np.arange(n) * dt), dtype=np.float64)
+    if tau.shape != (n, 4) or not np.all(np.isfinite(tau)):
+        raise ValueError(f"torque(t) must return finite values of shape (T, 4), got {tau.shape}")
+    opts: dict[str, Any] = {"initial_state": np.zeros(6) if initial_state is None else initial_state}
+    if params:
+        opts["params"] = dict(params)
+    out = {}
+    for env_id in (ENV_ID, MUJOCO_ENV_ID):
+        extra = {"mujoco": dict(mujoco or {})} if env_id == MUJOCO_ENV_ID else {}
+        env = gym.make(env_id, preset="ideal", dt=dt, duration=n * dt, max_torque=max(20.0, float(np.abs(tau).max())),
+                       max_position_error=1e6, max_heading_error=1e6)
+        try:
+            env.reset(seed=0, options={**opts, **extra})
+            base = env.unwrapped
+            states, heave, wheels = np.empty((n, 6)), np.empty(n), np.empty((n, 4))
+            for k in range(n):
+                _, _, term, _, info = env.step(tau[k].astype(np.float32))
+                states[k] = info["state"]
+                if env_id == MUJOCO_ENV_ID:
+                    heave[k] = base.data.qpos[2]
+                    wheels[k] = base.data.qvel[base.wheel_dofs]
+                if term:
+                    states[k + 1:] = np.nan
+                    break
+            out[env_id] = (states, heave, wheels)
+        finally:
+            env.close()
+    return Trajectories(t=(np.arange(n) + 1) * dt, torque=tau, eq13=out[ENV_ID][0], mujoco=out[MUJOCO_ENV_ID][0],
+                        heave=out[MUJOCO_ENV_ID][1], wheel_speed=out[MUJOCO_ENV_ID][2])
+
+
+def agreement(tr: Trajectories) -> dict[str, float]:
+    """How far MuJoCo's trajectory is from eq. 13's.
+
+    Returns:
+        ``max_position_dev`` [m] and ``max_heading_dev`` [rad] over the run, ``path_length`` [m] of the
+        eq. 13 path, ``position_dev_per_path`` (the first over the second), ``speed_ratio`` (MuJoCo's
+        mean planar speed over eq. 13's), ``velocity_rms_dev`` [m/s] and ``yaw_rate_rms_dev`` [rad/s].
+    """
+    a, b = tr.eq13, tr.mujoco
+    pos = np.hypot(b[:, 0] - a[:, 0], b[:, 1] - a[:, 1])
+    dt = float(tr.t[1] - tr.t[0]) if tr.t.size > 1 else float(tr.t[0])
+    speed_a, speed_b = np.hypot(a[:, 3], a[:, 4]), np.hypot(b[:, 3], b[:, 4])
+    path = float(np.sum(speed_a) * dt)
+    return {
+        "max_position_dev": float(np.max(pos)),
+        "max_heading_dev": float(np.max(np.abs(b[:, 2] - a[:, 2]))),
+        "path_length": path,
+        "position_dev_per_path": float(np.max(pos) / path) if path > 0 else math.nan,
+        "speed_ratio": float(np.mean(speed_b) / np.mean(speed_a)) if np.mean(speed_a) > 0 else math.nan,
+        "velocity_rms_dev": float(np.sqrt(np.mean((b[:, 3] - a[:, 3]) ** 2 + (b[:, 4] - a[:, 4]) ** 2))),
+        "yaw_rate_rms_dev": float(np.sqrt(np.mean((b[:, 5] - a[:, 5]) ** 2))),
+    }

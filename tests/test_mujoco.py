@@ -1,0 +1,232 @@
+"""MecanumTrackMuJoCo-v0: the MJCF model, the environment's contract, and its agreement with eq. 13.
+
+The tests that need MuJoCo are skipped where the ``mujoco`` extra is not installed.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import mecanum_env
+from mecanum_env import RobotParams
+from mecanum_env.batch import RobotBatch
+from mecanum_env.core import score_external
+from mecanum_env.mujoco import ENV_ID, available
+
+needs_mujoco = pytest.mark.skipif(not available(), reason="needs the mujoco extra")
+
+
+def test_score_external_repeats_batch_step_bit_for_bit():
+    """The bookkeeping an external physics uses is batch_step's own, given batch_step's state."""
+    cfg = mecanum_env.make_config("realistic")
+    n = 5
+    b = RobotBatch(n, dt=1e-3, substeps=1, action_bound=20.0, reward_weights=None, max_position_error=1.0,
+                   max_heading_error=1.5)
+    b.reset_rows(np.arange(n), cfg, [np.random.default_rng(s) for s in range(n)])
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        tau_prev = b.tau_prev.copy()
+        act = rng.uniform(-3, 3, size=(n, 4))  # inside the 5 N·m limit: the applied torque is the action
+        b.step(act, b.active)
+        obs, terms, reward, err, div = b.obs.copy(), b.terms.copy(), b.reward.copy(), b.err.copy(), b.diverged.copy()
+        b.tau_prev[:] = tau_prev
+        b.obs[:] = 0.0
+        b.terms[:] = 0.0
+        score_external(np.arange(n), act, b.state, b.t, b.k, b.ref, b.nstd, b.key, b.tau_prev, b.w, b.obs,
+                       b.terms, b.err, b.diverged, b.reward)
+        np.testing.assert_array_equal(b.obs, obs)
+        np.testing.assert_array_equal(b.terms, terms)
+        np.testing.assert_array_equal(b.reward, reward)
+        np.testing.assert_array_equal(b.err, err)
+        np.testing.assert_array_equal(b.diverged, div)
+        np.testing.assert_array_equal(b.tau_prev, act)
+
+
+@pytest.fixture(scope="module")
+def mj():
+    return pytest.importorskip("mujoco")
+
+
+@needs_mujoco
+@pytest.mark.parametrize("params", [RobotParams(), RobotParams(mass=48.0, yaw_inertia=4.9, wheel_inertia=0.004,
+                                                               viscous_friction=0.35,
+                                                               coulomb_friction=(6.0, 12.0, 9.0, 14.0))])
+def test_model_carries_the_params(mj, params):
+    """Total mass, yaw inertia, wheel spin inertia and wheel friction are those of RobotParams."""
+    from mecanum_env.mujoco.model import MuJoCoOptions, compile_model
+
+    model = compile_model(params, MuJoCoOptions())
+    data = mj.MjData(model)
+    mj.mj_forward(model, data)
+    full = np.zeros((model.nv, model.nv))
+    mj.mj_fullM(model, data, full)
+    assert full[0, 0] == pytest.approx(params.mass, rel=1e-12)
+    assert full[5, 5] == pytest.approx(params.yaw_inertia, rel=1e-9)
+    for i in range(1, 5):
+        dof = model.jnt_dofadr[mj.mj_name2id(model, mj.mjtObj.mjOBJ_JOINT, f"wheel{i}")]
+        assert full[dof, dof] == pytest.approx(params.wheel_inertia, rel=1e-9)
+        assert model.dof_damping[dof] == params.viscous_friction
+        assert model.dof_frictionloss[dof] == pytest.approx(params.coulomb_friction[i - 1] * params.wheel_radius)
+    assert model.opt.timestep == 1e-3
+    assert model.opt.integrator == mj.mjtIntegrator.mjINT_IMPLICITFAST
+
+
+@needs_mujoco
+def test_rollers_roll_at_the_wheel_radius():
+    from mecanum_env.mujoco.model import roller_geometry
+
+    turn = np.linspace(0, 2 * np.pi, 3601)
+    ell = roller_geometry(0.075, 10, np.pi / 4, "ellipsoid")
+    cap = roller_geometry(0.075, 10, np.pi / 4, "capsule")
+    for geo in (ell, cap):
+        assert geo.envelope(10, np.pi / 4, turn).mean() == pytest.approx(0.075, abs=2e-6)
+    assert ell.ripple(10, np.pi / 4) < 5e-5 < 5e-4 < cap.ripple(10, np.pi / 4)
+
+
+@needs_mujoco
+def test_registered_with_the_same_spaces():
+    env = gym.make(ENV_ID)
+    ref = gym.make("MecanumTrack-v0")
+    assert env.observation_space == ref.observation_space
+    assert env.action_space == ref.action_space
+    env.close()
+    ref.close()
+
+
+@needs_mujoco
+def test_check_env_gymnasium_and_sb3():
+    from gymnasium.utils.env_checker import check_env
+
+    from mecanum_env.mujoco.env import MecanumTrackMuJoCoEnv
+
+    check_env(MecanumTrackMuJoCoEnv(preset="realistic", duration=0.05), skip_render_check=False)
+    sb3 = pytest.importorskip("stable_baselines3.common.env_checker")
+    sb3.check_env(MecanumTrackMuJoCoEnv(preset="realistic", duration=0.05), warn=True)
+
+
+def _run(env, seed, steps, options=None):
+    obs0, info0 = env.reset(seed=seed, options=options)
+    rng = np.random.default_rng(7)
+    out = [obs0]
+    infos = [info0]
+    for _ in range(steps):
+        obs, r, te, tr, info = env.step(rng.uniform(-3, 3, 4).astype(np.float32))
+        out.append(obs)
+        infos.append(info)
+        if te or tr:
+            break
+    return np.array(out), infos
+
+
+@needs_mujoco
+def test_same_seed_same_episode_and_paired_with_eq13():
+    """Same seed: bit-identical episodes (after another episode too); the scenario is eq. 13's."""
+    env = gym.make(ENV_ID, preset="realistic")
+    a, ia = _run(env, 3, 200)
+    _run(env, 4, 50)
+    b, ib = _run(env, 3, 200)
+    np.testing.assert_array_equal(a, b)
+    assert [sorted(i) for i in ia] == [sorted(i) for i in ib]
+    ref = gym.make("MecanumTrack-v0", preset="realistic")
+    c, ic = _run(ref, 3, 200)
+    # the same scenario: reset observation (initial pose, reference, noise sample 0) and true plant
+    np.testing.assert_array_equal(a[0], c[0])
+    assert ia[0]["params"] == ic[0]["params"]
+    assert ia[0]["reference"] == ic[0]["reference"]
+    assert sorted(ia[1]) == sorted(ic[1]) and sorted(ia[0]) == sorted(ic[0])
+    # the reference part of the observation is the same function of time
+    np.testing.assert_array_equal(a[:, 6:15], c[:, 6:15])
+    env.close()
+    ref.close()
+
+
+@needs_mujoco
+def test_reward_and_info_follow_the_eq13_env_definitions():
+    env = gym.make(ENV_ID, preset="realistic", duration=0.1)
+    env.reset(seed=1)
+    limit = 5.0
+    prev = np.zeros(4)
+    for k in range(100):
+        act = np.array([9.0, -9.0, 2.0, -1.0], np.float32)
+        obs, r, te, tr, info = env.step(act)
+        np.testing.assert_allclose(info["tau_applied"], np.clip(act, -limit, limit))
+        assert r == pytest.approx(info["r_tracking"] + info["r_effort"] + info["r_smoothness"], abs=1e-15)
+        u = info["tau_applied"] / 20.0
+        assert info["r_effort"] == pytest.approx(-0.01 * np.mean(u**2), rel=1e-12)
+        assert info["r_smoothness"] == pytest.approx(-np.mean(((info["tau_applied"] - prev) / 20.0) ** 2), rel=1e-12)
+        e = info["error"]
+        assert info["r_tracking"] == pytest.approx(-(100 * (e[0] ** 2 + e[1] ** 2) + 10 * e[2] ** 2), rel=1e-12)
+        np.testing.assert_array_equal(obs[15:], info["tau_applied"].astype(np.float32))
+        prev = info["tau_applied"]
+    assert tr and not te and info["t"] == pytest.approx(0.1)
+    env.close()
+
+
+@needs_mujoco
+def test_wheel_patterns_move_along_eq1_axes():
+    """Forward, strafe and turn torque patterns move the robot along +y_b, +x_b and +φ (docs/model.md §1)."""
+    from mecanum_env.mujoco.crossval import open_loop
+
+    for pattern, axis in (([1, 1, 1, 1], 1), ([1, -1, 1, -1], 0), ([1, -1, -1, 1], 2)):
+        tr = open_loop(lambda t, p=pattern: 1.5 * np.tile(p, (t.size, 1)), duration=0.6)
+        end = tr.mujoco[-1]
+        assert end[3 + axis] > 0.05
+        others = [c for c in range(3) if c != axis]
+        assert np.all(np.abs(end[[3 + c for c in others]]) < 0.02 * abs(end[3 + axis]))
+
+
+@needs_mujoco
+def test_follows_eq13_in_the_no_slip_regime():
+    """The documented bound (docs/mujoco.md): slow mixed motion, μ = 1, 10 s, 1.15 m of path.
+
+    Measured: position 65 mm (5.6 % of the path), heading 6.6 mrad, mean speed 0.94 of eq. 13's.
+    """
+    from mecanum_env.mujoco.crossval import PROFILES, agreement, open_loop
+
+    pr = PROFILES["mixed"]
+    ag = agreement(open_loop(pr["torque"], duration=pr["duration"], mujoco=pr["mujoco"]))
+    assert ag["path_length"] == pytest.approx(1.15, abs=0.01)
+    assert ag["position_dev_per_path"] < 0.07
+    assert ag["max_heading_dev"] < 0.01
+    assert 0.92 < ag["speed_ratio"] < 1.0
+
+
+@needs_mujoco
+def test_slip_at_high_torque_and_stiction_below_breakaway():
+    from mecanum_env.mujoco.crossval import PROFILES, open_loop
+
+    slip = open_loop(PROFILES["slip"]["torque"], duration=0.1, mujoco=PROFILES["slip"]["mujoco"])
+    acc13 = slip.eq13[-1, 4] / 0.1
+    acc_mj = slip.mujoco[-1, 4] / 0.1
+    assert acc13 > 9.0  # 4 (τ − f R)/(R m') = 11.2 m/s² at rest: eq. 13 has no traction limit
+    assert acc_mj < 0.5 * 9.81 * 1.05  # μ g on μ = 0.5
+    st = open_loop(PROFILES["stiction"]["torque"], duration=1.0, mujoco=PROFILES["stiction"]["mujoco"])
+    assert st.eq13[-1, 1] > 1e-3  # eq. 13's smooth Coulomb term creeps
+    assert abs(st.mujoco[-1, 1]) < 2e-4  # MuJoCo's friction loss holds
+
+
+@needs_mujoco
+def test_bad_mujoco_options_raise():
+    with pytest.raises(ValueError, match="n_rollers"):
+        gym.make(ENV_ID, mujoco={"n_rollers": 3})
+    with pytest.raises(ValueError, match="unknown MuJoCo option"):
+        gym.make(ENV_ID, mujoco={"rollers": 3})
+    env = gym.make(ENV_ID)
+    with pytest.raises(ValueError, match="ground_friction"):
+        env.reset(seed=0, options={"mujoco": {"ground_friction": -1.0}})
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([np.nan, 0, 0, 0], np.float32))
+    env.close()
+
+
+@needs_mujoco
+def test_render_rgb_array():
+    env = gym.make(ENV_ID, render_mode="rgb_array")
+    env.reset(seed=0)
+    env.step(np.ones(4, np.float32))
+    img = env.render()
+    assert img.shape == (400, 400, 3) and img.dtype == np.uint8 and img.std() > 0
+    env.close()
