@@ -117,7 +117,7 @@ def test_robust_mean_and_penalty_analytic():
 def test_cost_matches_rollout_metrics_and_batching_is_exact():
     from baselines import PAPER_GAINS, make_policy
     from baselines.rollout import rollout
-    from mecanum_env import metrics as M
+    from baselines import metrics as M
 
     spec = EvalSpec(episodes=2, duration=1.0)
     g1 = dict(PAPER_GAINS["ipdsmc"])
@@ -474,7 +474,8 @@ def test_single_objective_cli_writes_gains_and_plots(tmp_path):
 
 def test_committed_tuned_gains_load_in_the_benchmark():
     from baselines import make_policy
-    from baselines.benchmark import TUNED_GAINS_FILE, default_policies
+    from baselines.benchmark import default_policies
+    from baselines.gains import SHIPPED_TUNED_GAINS as TUNED_GAINS_FILE
 
     if not Path(TUNED_GAINS_FILE).is_file():
         pytest.skip("results/tuned_gains.json has not been produced (docs/tuning.md)")
