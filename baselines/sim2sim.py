@@ -41,7 +41,7 @@ from .io import atomic_write_json, atomic_write_text, check_writable_dir, proven
 from .registry import PolicyEntry
 from .suites import SUITES, TRAIN_OPTIONS, ScenarioSpec
 
-__all__ = ["PHYSICS", "SIM2SIM_SPECS", "scripted_entries", "run_sim2sim", "write_report", "main"]
+__all__ = ["PHYSICS", "SIM2SIM_SPECS", "main", "run_sim2sim", "scripted_entries", "write_report"]
 
 MUJOCO_ENV_ID = "MecanumTrackMuJoCo-v0"
 #: The two plants, by the name the table uses, and their Gymnasium ids.

@@ -18,11 +18,11 @@ import time
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import gymnasium as gym  # noqa: E402
-import numpy as np  # noqa: E402
+import gymnasium as gym
+import numpy as np
 
-import mecanum_env  # noqa: E402,F401
-from baselines.io import atomic_write_text, provenance  # noqa: E402
+import mecanum_env  # noqa: F401
+from baselines.io import atomic_write_text, provenance
 
 
 def _time_env(env_id: str, seconds: float, **kwargs) -> float:

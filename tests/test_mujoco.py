@@ -82,7 +82,8 @@ def test_rollers_roll_at_the_wheel_radius():
     cap = roller_geometry(0.075, 10, np.pi / 4, "capsule")
     for geo in (ell, cap):
         assert geo.envelope(10, np.pi / 4, turn).mean() == pytest.approx(0.075, abs=2e-6)
-    assert ell.ripple(10, np.pi / 4) < 5e-5 < 5e-4 < cap.ripple(10, np.pi / 4)
+    assert ell.ripple(10, np.pi / 4) < 5e-5
+    assert cap.ripple(10, np.pi / 4) > 5e-4
 
 
 @needs_mujoco
@@ -112,7 +113,7 @@ def _run(env, seed, steps, options=None):
     out = [obs0]
     infos = [info0]
     for _ in range(steps):
-        obs, r, te, tr, info = env.step(rng.uniform(-3, 3, 4).astype(np.float32))
+        obs, _, te, tr, info = env.step(rng.uniform(-3, 3, 4).astype(np.float32))
         out.append(obs)
         infos.append(info)
         if te or tr:

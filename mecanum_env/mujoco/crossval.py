@@ -20,7 +20,7 @@ import numpy as np
 from .. import ENV_ID
 from . import ENV_ID as MUJOCO_ENV_ID
 
-__all__ = ["Trajectories", "open_loop", "agreement", "PROFILES", "NO_SLIP"]
+__all__ = ["NO_SLIP", "PROFILES", "Trajectories", "agreement", "open_loop"]
 
 #: MuJoCo options of the no-slip regime: dry rubber on concrete (μ = 1; a higher μ makes MuJoCo's
 #: pyramidal friction cone dissipate more when the rollers spin, see docs/mujoco.md).

@@ -15,8 +15,8 @@ from ..batch import RobotBatch, episode_config
 from ..core import score_external
 from ..disturbances import evaluate as disturbance_at
 from ..dynamics import wheel_speeds
-from ..integrator import has_disturbance
 from ..env import _check_timing as check_timing
+from ..integrator import has_disturbance
 from ..observation import OBS_DIM
 from ..params import P, RobotParams
 from ..scenarios import ScenarioConfig
@@ -25,7 +25,7 @@ from .model import MUJOCO_FIELDS, MuJoCoOptions, compile_model, set_params
 with try_import("mujoco", extra="mujoco") as _mujoco:
     import mujoco
 
-__all__ = ["MecanumTrackMuJoCoEnv", "SETTLE_TIME"]
+__all__ = ["SETTLE_TIME", "MecanumTrackMuJoCoEnv"]
 
 #: Time the robot settles on its rollers at every reset, before the episode starts [s].
 SETTLE_TIME = 0.2

@@ -38,8 +38,17 @@ from ..params import RobotParams
 with try_import("mujoco", extra="mujoco") as _mujoco:
     import mujoco
 
-__all__ = ["MuJoCoOptions", "WHEEL_LAYOUT", "build_mjcf", "compile_model", "set_params", "roller_geometry",
-           "RollerGeometry", "ROLLER_SHAPES", "MUJOCO_FIELDS"]
+__all__ = [
+    "MUJOCO_FIELDS",
+    "ROLLER_SHAPES",
+    "WHEEL_LAYOUT",
+    "MuJoCoOptions",
+    "RollerGeometry",
+    "build_mjcf",
+    "compile_model",
+    "roller_geometry",
+    "set_params",
+]
 
 #: Per wheel (docs/model.md §1): sign of x_b (±a), sign of y_b (±b), roller hand k_i.
 WHEEL_LAYOUT: tuple[tuple[int, int, int], ...] = ((1, -1, 1), (-1, -1, -1), (-1, 1, 1), (1, 1, -1))
