@@ -249,8 +249,8 @@ def summary(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
         seeds = sorted(set(sel["eq13"]) & set(sel["mujoco"]))
         a = np.array([sel["eq13"][s]["rmse_pos"] for s in seeds])
         b = np.array([sel["mujoco"][s]["rmse_pos"] for s in seeds])
-        fa = np.array([sel["eq13"][s]["failed"] for s in seeds])
-        fb = np.array([sel["mujoco"][s]["failed"] for s in seeds])
+        fa = np.array([sel["eq13"][s]["failed"] for s in seeds], dtype=bool)
+        fb = np.array([sel["mujoco"][s]["failed"] for s in seeds], dtype=bool)
         ok = ~(fa | fb)
         logr = np.log(b[ok] / a[ok]) if ok.any() else np.array([])
         ci = M.bootstrap_ci(logr, rng=0) if logr.size > 1 else None

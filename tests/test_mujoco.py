@@ -231,3 +231,30 @@ def test_render_rgb_array():
     img = env.render()
     assert img.shape == (400, 400, 3) and img.dtype == np.uint8 and img.std() > 0
     env.close()
+
+
+@needs_mujoco
+def test_run_sim2sim_pairs_the_episodes_and_resumes(tmp_path):
+    from baselines.sim2sim import run_sim2sim, scripted_entries
+    from baselines.suites import TRAIN_OPTIONS, ScenarioSpec
+
+    entries = scripted_entries(tuned_file=None)[:1]
+    spec = ScenarioSpec("realistic", "realistic", dict(TRAIN_OPTIONS), seed_offset=6000)
+    kw = dict(n_seeds=2, duration=0.2, workers=1, out=tmp_path, cache=tmp_path / "jobs", specs=[spec],
+              progress=False)
+    rows = run_sim2sim(entries, **kw)
+    assert [(r["physics"], r["seed"]) for r in rows] == [("eq13", 6000), ("eq13", 6001), ("mujoco", 6000),
+                                                          ("mujoco", 6001)]
+    assert [r["reference"] for r in rows[:2]] == [r["reference"] for r in rows[2:]]
+    assert all(r["policy"] == "iPD (paper)" and not r["failed"] and r["rmse_pos"] > 0 for r in rows)
+    assert (tmp_path / "sim2sim.md").is_file() and (tmp_path / "sim2sim.csv").is_file()
+    jobs = sorted((tmp_path / "jobs").iterdir())
+    assert len(jobs) == 2
+    stamps = [p.stat().st_mtime_ns for p in jobs]
+    again = run_sim2sim(entries, **kw)  # resumes: nothing is run again
+    assert [p.stat().st_mtime_ns for p in sorted((tmp_path / "jobs").iterdir())] == stamps
+    assert [r["rmse_pos"] for r in again] == [r["rmse_pos"] for r in rows]
+    with pytest.raises(ValueError, match="n_seeds"):
+        run_sim2sim(entries, n_seeds=0)
+    with pytest.raises(ValueError, match="workers"):
+        run_sim2sim(entries, workers=0)
