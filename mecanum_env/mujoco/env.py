@@ -7,13 +7,14 @@ from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
+import numba as nb
 import numpy as np
 from gymnasium import spaces
 
 from .._imports import try_import
 from ..batch import RobotBatch, episode_config
 from ..core import score_external
-from ..disturbances import evaluate as disturbance_at
+from ..disturbances import dist_point
 from ..dynamics import wheel_speeds
 from ..env import _check_timing as check_timing
 from ..integrator import has_disturbance
@@ -31,6 +32,13 @@ __all__ = ["SETTLE_TIME", "MecanumTrackMuJoCoEnv"]
 SETTLE_TIME = 0.2
 _IDX0 = np.zeros(1, dtype=np.int64)
 _MODEL_CACHE_SIZE = 4
+
+
+@nb.njit(cache=True, nogil=True)
+def _disturbance(rows: np.ndarray, t: float, out: np.ndarray) -> None:
+    """τ_d of the four wheels of disturbance row ``rows[0]`` at time ``t`` [s] into ``out`` [N·m]."""
+    for w in range(4):
+        out[w] = dist_point(rows, 0, t, w)
 
 
 class MecanumTrackMuJoCoEnv(gym.Env):
@@ -85,6 +93,7 @@ class MecanumTrackMuJoCoEnv(gym.Env):
                              max_heading_error=max_heading_error)
         self.reward_weights = dict(self._b.reward_weights)
         self._tau = np.zeros((1, 4))
+        self._td = np.zeros(4)
         self._models: dict[tuple[Any, ...], Any] = {}
         self._model = None
         self._data = None
@@ -129,7 +138,8 @@ class MecanumTrackMuJoCoEnv(gym.Env):
         t0 = float(b.t[0])
         for j in range(self.substeps):
             if self._has_dist:
-                data.ctrl[:] = tau[0] + disturbance_at(b.dist[0], t0 + j * h)
+                _disturbance(b.dist, t0 + j * h, self._td)
+                data.ctrl[:] = tau[0] + self._td
             else:
                 data.ctrl[:] = tau[0]
             mujoco.mj_step(model, data)
@@ -137,7 +147,10 @@ class MecanumTrackMuJoCoEnv(gym.Env):
         b.t[0] = b.k[0] * self.dt
         self._read_state(b.state[0])
         b.qdd[0] = (b.state[0, 3:] - qd_start) / self.dt
-        b.tau_dist[0] = disturbance_at(b.dist[0], float(b.t[0])) if self._has_dist else 0.0
+        if self._has_dist:
+            _disturbance(b.dist, float(b.t[0]), b.tau_dist[0])
+        else:
+            b.tau_dist[0] = 0.0
         score_external(_IDX0, tau, b.state, b.t, b.k, b.ref, b.nstd, b.key, b.tau_prev, b.w, b.obs, b.terms,
                        b.err, b.diverged, b.reward)
         terms = b.terms[0]

@@ -27,6 +27,7 @@ rollers) is compiled once per value.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 
@@ -157,6 +158,7 @@ class RollerGeometry:
         return float(e.max() - e.min())
 
 
+@functools.lru_cache(maxsize=32)
 def roller_geometry(radius: float, n_rollers: int, roller_angle: float, shape: str = "ellipsoid") -> RollerGeometry:
     """Rollers of ``shape`` whose envelope is as round as the shape allows, with mean rolling radius ``radius`` [m]."""
     rr = _ROLLER_RADIUS_RATIO[shape] * radius
