@@ -139,8 +139,10 @@ def _job(args: tuple[int, str, ScenarioSpec, list[int], float, float, dict[str, 
 
 def _job_key(entry: PolicyEntry, physics: str, spec: ScenarioSpec, seeds: Sequence[int], duration: float,
              dt: float, mujoco: Mapping[str, Any] | None) -> str:
+    # the MuJoCo options do not change an eq. 13 episode: runs on other floors share those jobs
+    mj = dict(mujoco or {}) if physics == "mujoco" else {}
     ident = json.dumps([entry.label, entry.info.get("gains"), physics, spec.key, dict(spec.options), list(seeds),
-                        duration, dt, dict(mujoco or {})], sort_keys=True, default=str)
+                        duration, dt, mj], sort_keys=True, default=str)
     return hashlib.sha256(ident.encode()).hexdigest()[:16]
 
 
