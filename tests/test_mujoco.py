@@ -202,7 +202,8 @@ def test_slip_at_high_torque_and_stiction_below_breakaway():
     acc13 = slip.eq13[-1, 4] / 0.1
     acc_mj = slip.mujoco[-1, 4] / 0.1
     assert acc13 > 9.0  # 4 (τ − f R)/(R m') = 11.2 m/s² at rest: eq. 13 has no traction limit
-    assert acc_mj < 0.5 * 9.81 * 1.05  # μ g on μ = 0.5
+    # a Mecanum wheel pushes only along its roller's axis, at 45° to the motion: at most μ g / √2 on μ = 0.5
+    assert 1.0 < acc_mj < 0.5 * 9.81 / np.sqrt(2)
     st = open_loop(PROFILES["stiction"]["torque"], duration=1.0, mujoco=PROFILES["stiction"]["mujoco"])
     assert st.eq13[-1, 1] > 1e-3  # eq. 13's smooth Coulomb term creeps
     assert abs(st.mujoco[-1, 1]) < 2e-4  # MuJoCo's friction loss holds

@@ -196,6 +196,7 @@ def build_mjcf(params: RobotParams, options: MuJoCoOptions, *, timestep: float =
     geo = roller_geometry(params.wheel_radius, n, alpha, options.roller_shape)
     a, b, r = params.half_width, params.half_length, params.wheel_radius
     width = 2 * geo.half_length * math.cos(alpha) + 2 * geo.radius  # axial extent of a wheel
+    friction = f"{_f(options.ground_friction)} 0.005 0.0001"
     size = (f"{_f(geo.radius)} {_f(geo.half_length)}" if geo.shape == "capsule"
             else f"{_f(geo.radius)} {_f(geo.radius)} {_f(geo.half_length)}")
     lines = [
@@ -206,7 +207,7 @@ def build_mjcf(params: RobotParams, options: MuJoCoOptions, *, timestep: float =
         '  <default><geom contype="0" conaffinity="0" condim="3"/></default>',
         '  <worldbody>',
         f'    <geom name="floor" type="plane" size="0 0 0.1" contype="0" conaffinity="1" '
-        f'friction="{_f(options.ground_friction)} 0.005 0.0001" '
+        f'friction="{friction}" '
         f'solref="{_f(options.contact_timeconst)} {_f(options.contact_dampratio)}" rgba="0.9 0.9 0.9 1"/>',
         f'    <body name="chassis" pos="0 0 {_f(r)}">',
         '      <freejoint name="root"/>',
@@ -232,7 +233,9 @@ def build_mjcf(params: RobotParams, options: MuJoCoOptions, *, timestep: float =
                 f'zaxis="{" ".join(_f(v) for v in axis)}">',
                 f'          <joint type="hinge" axis="0 0 1" damping="{_f(options.roller_damping)}"/>',
                 '          <inertial pos="0 0 0" mass="1" diaginertia="1 1 1"/>',
-                f'          <geom type="{geo.shape}" size="{size}" contype="1" rgba="0.8 0.5 0.1 1"/>',
+                # MuJoCo takes the larger of two geoms' friction: the rollers carry the floor's
+                f'          <geom type="{geo.shape}" size="{size}" contype="1" friction="{friction}" '
+                'rgba="0.8 0.5 0.1 1"/>',
                 '        </body>',
             ]
         lines.append('      </body>')
