@@ -32,6 +32,8 @@ def register_envs() -> None:
     gym.register(id=ENV_ID, entry_point="mecanum_env.env:MecanumTrackEnv",
                  vector_entry_point="mecanum_env.vector_env:MecanumTrackVectorEnv",
                  max_episode_steps=episode_steps(ScenarioConfig().duration, DEFAULT_DT))
+    from .mujoco import register_env as register_mujoco  # MecanumTrackMuJoCo-v0, where mujoco is installed
+    register_mujoco()
 
 
 register_envs()
