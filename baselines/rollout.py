@@ -132,10 +132,10 @@ def rollout(policy: PredictPolicy, *, seeds: Sequence[int], env_kwargs: Mapping[
         bind = getattr(policy, "bind_env", None)
         if callable(bind):  # model-based references read the true plant of each episode
             bind(base)
-        steps = int(base._b.n_steps.max())
+        steps = int(base.episode_steps.max())
         dt = float(base.dt)
         initial_state = base.states
-        params = base._b.plant.copy()
+        params = base.plant_rows
         ref_names = base.reference_names
         data: dict[str, np.ndarray] = {}
         for key in record:

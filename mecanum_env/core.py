@@ -17,16 +17,21 @@ import math
 import numba as nb
 import numpy as np
 
-from .disturbances import dist_point
+from .disturbances import dist_block
 from .dynamics import N_COEFFS, Coeffs, accel_cs, coeffs
-from .integrator import TAYLOR_MAX, has_disturbance, rk4_point, rk4_substep, rotate_taylor, stage_torques
+from .integrator import TAYLOR_MAX, has_disturbance, rk4_point, rk4_substep, rotate_taylor
 from .observation import OBS_DIM
 from .params import P
 from .references import ref_eval
+from .vmath import BLOCK as _B
+from .vmath import log_pos, sin_cos
 
 __all__ = ["OBS_DIM", "N_WEIGHTS", "batch_step", "batch_observe", "gaussian"]
 
 _TMAX = P.TMAX
+# The stages of batch_step are compiled as functions of their own, each called once per block of
+# robots: inlining all of them into one function made numba's compilation of the step take ~45 s.
+_BLK = dict(cache=True, nogil=True, error_model="numpy")
 N_WEIGHTS = 7  # w_position, w_heading, w_effort, w_smoothness, torque_scale, max_pos_err, max_heading_err
 _U64 = np.uint64
 
@@ -38,13 +43,26 @@ def _mix(z):
     return z ^ (z >> _U64(31))
 
 
-@nb.njit(cache=True, nogil=True)
-def gaussian(key: np.uint64, k: np.int64, ch: np.int64) -> float:
-    """A standard-normal sample that is a pure function of (key, k, ch) (SplitMix64 + Box-Muller)."""
-    base = _mix(key ^ _mix(_U64(k) * _U64(0x9E3779B97F4A7C15) + _U64(ch) * _U64(0xD1B54A32D192ED03)))
+@nb.njit(inline="always", cache=True, nogil=True)
+def _gaussian_pair(key, k, pair):
+    """Two independent standard-normal samples, those of channels 2 pair and 2 pair + 1 (Box-Muller)."""
+    base = _mix(key ^ _mix(_U64(k) * _U64(0x9E3779B97F4A7C15) + _U64(pair) * _U64(0xD1B54A32D192ED03)))
     u1 = (float(base >> _U64(11)) + 0.5) * (1.0 / 9007199254740992.0)
     u2 = float(_mix(base + _U64(0x9E3779B97F4A7C15)) >> _U64(11)) * (1.0 / 9007199254740992.0)
-    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+    r = math.sqrt(-2.0 * log_pos(u1))
+    s, c = sin_cos(2.0 * math.pi * u2)
+    return r * c, r * s
+
+
+@nb.njit(cache=True, nogil=True)
+def gaussian(key: np.uint64, k: np.int64, ch: np.int64) -> float:
+    """A standard-normal sample that is a pure function of (key, k, ch) (SplitMix64 + Box-Muller).
+
+    Channels 2p and 2p + 1 are the cosine and sine halves of one Box-Muller draw (independent
+    samples). The same arithmetic as the noise of :func:`batch_step`.
+    """
+    z0, z1 = _gaussian_pair(key, k, ch >> 1)
+    return z1 if ch & 1 else z0
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
@@ -54,18 +72,41 @@ def _wrap(a):
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@nb.njit(**_BLK)
 def _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs):
-    """Write the observation of robots ``idx[:m]``, their references evaluated in ``refblk[:, :m]``."""
+    """Write the observation of robots ``idx[:m]``, their references evaluated in ``refblk`` (rows of BLOCK).
+
+    The noise of a channel is drawn in a loop over the robots that vectorises, and skipped where no
+    robot of the block has noise on it (a zero standard deviation adds a zero).
+    """
+    g0 = np.empty(m)
+    g1 = np.empty(m)
+    kk = np.empty(m, np.int64)
+    ky = np.empty(m, np.uint64)
+    for j in range(m):
+        kk[j] = k[idx[j]]
+        ky[j] = key[idx[j]]
+    for p in range(3):
+        noisy = False
+        for j in range(m):
+            i = idx[j]
+            noisy |= (nstd[i, 2 * p] != 0.0) | (nstd[i, 2 * p + 1] != 0.0)
+        if noisy:
+            for j in range(m):
+                g0[j], g1[j] = _gaussian_pair(ky[j], kk[j], p)
+            for j in range(m):
+                i = idx[j]
+                obs[i, 2 * p] = state[i, 2 * p] + nstd[i, 2 * p] * g0[j]
+                obs[i, 2 * p + 1] = state[i, 2 * p + 1] + nstd[i, 2 * p + 1] * g1[j]
+        else:
+            for j in range(m):
+                i = idx[j]
+                obs[i, 2 * p] = state[i, 2 * p]
+                obs[i, 2 * p + 1] = state[i, 2 * p + 1]
     for j in range(m):
         i = idx[j]
-        for c in range(6):
-            v = state[i, c]
-            if nstd[i, c] != 0.0:
-                v += nstd[i, c] * gaussian(key[i], k[i], c)
-            obs[i, c] = v
         for c in range(9):
-            obs[i, 6 + c] = refblk[c, j]
+            obs[i, 6 + c] = refblk[c * _B + j]
         for c in range(4):
             obs[i, 15 + c] = tau_prev[i, c]
 
@@ -73,21 +114,21 @@ def _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs):
 @nb.njit(cache=True, nogil=True)
 def batch_observe(idx, state, t, k, ref, nstd, key, tau_prev, obs):
     """Write the observation of robots ``idx`` (after a reset) into ``obs``."""
-    refblk = np.empty((9, _BLOCK))
-    for start in range(0, idx.shape[0], _BLOCK):
-        part = idx[start:start + _BLOCK]
+    refblk = np.empty(9 * _B)
+    for start in range(0, idx.shape[0], _B):
+        part = idx[start:start + _B]
         m = part.shape[0]
         ref_eval(ref, part, m, t, refblk)
         _observe_block(part, m, state, k, nstd, key, tau_prev, refblk, obs)
 
 
-# Rows of the structure-of-arrays block in which batch_step integrates _BLOCK robots at a time: one
-# column per robot, so that the RK4 loop over robots vectorises. The row stride is a compile-time
-# constant, which lets the compiler prove the rows independent without run-time alias checks.
-_BLOCK = 64
+# Rows of the structure-of-arrays block in which batch_step integrates _B robots at a time: a flat
+# array, row r at r * _B, one column per robot, so that the loops over robots vectorise. The row
+# offsets are compile-time constants, which lets the compiler prove the rows independent without
+# run-time alias checks (a 2-d argument's row stride is known only at run time).
 _X = 0  # 0-5: state
 _C, _S = 6, 7  # cos φ, sin φ
-_TA, _TB, _TC = 8, 12, 16  # total wheel torques at the RK4 stage times t, t + h/2, t + h
+_TA, _TB, _TC = 8, 12, 16  # total wheel torques τ + τ_d at the RK4 stage times t, t + h/2, t + h
 _TAU = 20  # 20-23: held (clipped) torque
 _TP = 24  # 24-27: torque of the previous period
 _K = 28  # 28-38: the robot's Coeffs
@@ -98,21 +139,18 @@ _ROWS = 44
 
 @nb.njit(inline="always", cache=True, nogil=True)
 def _coeffs_at(blk: np.ndarray, j: int) -> Coeffs:
-    return Coeffs(blk[_K, j], blk[_K + 1, j], blk[_K + 2, j], blk[_K + 3, j], blk[_K + 4, j], blk[_K + 5, j],
-                  blk[_K + 6, j], blk[_K + 7, j], blk[_K + 8, j], blk[_K + 9, j], blk[_K + 10, j])
+    return Coeffs(blk[_K * _B + j], blk[(_K + 1) * _B + j], blk[(_K + 2) * _B + j], blk[(_K + 3) * _B + j], blk[(_K + 4) * _B + j], blk[(_K + 5) * _B + j],
+                  blk[(_K + 6) * _B + j], blk[(_K + 7) * _B + j], blk[(_K + 8) * _B + j], blk[(_K + 9) * _B + j], blk[(_K + 10) * _B + j])
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
-def _torque_at(blk: np.ndarray, row: int, j: int) -> tuple[float, float, float, float]:
-    return blk[row, j], blk[row + 1, j], blk[row + 2, j], blk[row + 3, j]
-
-
-@nb.njit(inline="always", cache=True, nogil=True)
-def _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, hasd, big):
+@nb.njit(**_BLK)
+def _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk):
     """Load the robots ``idx[:m]`` into the block: state, cos/sin φ, clipped torque, coefficients.
 
     cos φ and sin φ come from ``trig`` (φ, cos φ, sin φ of the last step's end) when φ has not changed.
+    Returns whether a robot of the block has a disturbance.
     """
+    anydist = False
     for j in range(m):
         i = idx[j]
         # the actuator limit of this episode, never beyond the action space's bound
@@ -120,136 +158,173 @@ def _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, hasd, bi
         for c in range(4):
             a = action[i, c]
             tq = tmax if a > tmax else (-tmax if a < -tmax else a)
-            blk[_TAU + c, j] = tq
-            blk[_TP + c, j] = tau_prev[i, c]
+            blk[(_TAU + c) * _B + j] = tq
+            blk[(_TP + c) * _B + j] = tau_prev[i, c]
         for c in range(6):
-            blk[_X + c, j] = state[i, c]
+            blk[(_X + c) * _B + j] = state[i, c]
         phi = state[i, 2]
         if phi == trig[i, 0] and phi != 0.0:  # ±0 compare equal but have sines of different sign
-            blk[_C, j], blk[_S, j] = trig[i, 1], trig[i, 2]
+            blk[_C * _B + j], blk[_S * _B + j] = trig[i, 1], trig[i, 2]
         else:
-            c, s = math.cos(phi), math.sin(phi)
-            blk[_C, j], blk[_S, j] = c, s
-        k = coeffs(plant, i)
+            s, c = sin_cos(phi)
+            blk[_C * _B + j], blk[_S * _B + j] = c, s
+        kc = coeffs(plant, i)
         for c in range(N_COEFFS):
-            blk[_K + c, j] = k[c]
-        hasd[j] = has_disturbance(dist, i)
-        big[j] = False
+            blk[(_K + c) * _B + j] = kc[c]
+        anydist |= has_disturbance(dist, i)
+    return anydist
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
-def _rk4_block(m, h, last, blk, big, ra, rb, rc):
-    """One RK4 substep of the robots of the block, vectorised across robots.
-
-    The stage torques are in the rows from ``ra``, ``rb``, ``rc`` (compile-time constants at each call,
-    so that the compiler can tell them apart from the rows written here).
-    """
+@nb.njit(**_BLK)
+def _rk4_block(m, h, last, blk, big):
+    """One RK4 substep of the robots of the block under the stage torques in rows _TA, _TB, _TC,
+    vectorised across robots."""
     for j in range(m):
-        c0, s0 = blk[_C, j], blk[_S, j]
+        c0, s0 = blk[_C * _B + j], blk[_S * _B + j]
         x0, x1, x2, x3, x4, x5, dphi, bg = rk4_substep(
-            blk[_X, j], blk[_X + 1, j], blk[_X + 2, j], blk[_X + 3, j], blk[_X + 4, j], blk[_X + 5, j],
-            c0, s0, _torque_at(blk, ra, j), _torque_at(blk, rb, j), _torque_at(blk, rc, j),
+            blk[_X * _B + j], blk[(_X + 1) * _B + j], blk[(_X + 2) * _B + j], blk[(_X + 3) * _B + j], blk[(_X + 4) * _B + j], blk[(_X + 5) * _B + j],
+            c0, s0, (blk[_TA * _B + j], blk[(_TA + 1) * _B + j], blk[(_TA + 2) * _B + j], blk[(_TA + 3) * _B + j]),
+            (blk[_TB * _B + j], blk[(_TB + 1) * _B + j], blk[(_TB + 2) * _B + j], blk[(_TB + 3) * _B + j]),
+            (blk[_TC * _B + j], blk[(_TC + 1) * _B + j], blk[(_TC + 2) * _B + j], blk[(_TC + 3) * _B + j]),
             _coeffs_at(blk, j), h, True)
         if not last:
             c0, s0 = rotate_taylor(c0, s0, dphi)
             bg |= abs(dphi) > TAYLOR_MAX
-        blk[_X, j], blk[_X + 1, j], blk[_X + 2, j] = x0, x1, x2
-        blk[_X + 3, j], blk[_X + 4, j], blk[_X + 5, j] = x3, x4, x5
-        blk[_C, j], blk[_S, j] = c0, s0
+        blk[_X * _B + j], blk[(_X + 1) * _B + j], blk[(_X + 2) * _B + j] = x0, x1, x2
+        blk[(_X + 3) * _B + j], blk[(_X + 4) * _B + j], blk[(_X + 5) * _B + j] = x3, x4, x5
+        blk[_C * _B + j], blk[_S * _B + j] = c0, s0
         big[j] |= bg
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
-def _integrate(idx, m, state, t, plant, dist, dt, substeps, blk, hasd, big):
+@nb.njit(**_BLK)
+def _stage_torques(idx, m, dist, t, sub, h, blk, tt, td):
+    """τ + τ_d at the three stage times of substep ``sub`` into rows _TA, _TB, _TC (as stage_torques)."""
+    hh = 0.5 * h
+    for r in range(3):
+        for j in range(m):
+            ts = t[idx[j]] + sub * h  # the stage times of integrator.stage_torques, in its arithmetic
+            tt[j] = ts if r == 0 else (ts + hh if r == 1 else ts + h)
+        dist_block(dist, idx, m, tt, td)
+        row = _TA + 4 * r
+        for c in range(4):
+            for j in range(m):
+                blk[(row + c) * _B + j] = blk[(_TAU + c) * _B + j] + td[c * _B + j]
+
+
+@nb.njit(**_BLK)
+def _redo_exact(idx, m, state, t, plant, dist, dt, substeps, blk, big):
+    """Integrate the flagged robots of the block again with :func:`rk4_point` (exact stage headings)."""
+    for j in range(m):
+        if big[j]:
+            i = idx[j]
+            rk4_point(state, i, (blk[_TAU * _B + j], blk[(_TAU + 1) * _B + j], blk[(_TAU + 2) * _B + j], blk[(_TAU + 3) * _B + j]), plant, dist,
+                      t[i], dt, substeps, has_disturbance(dist, i))
+            for c in range(6):
+                blk[(_X + c) * _B + j] = state[i, c]
+
+
+@nb.njit(**_BLK)
+def _integrate(idx, m, state, t, plant, dist, dt, substeps, blk, anydist, tt, td):
     """RK4 over one control period for the robots of the block, vectorised across robots.
 
     The vectorised loop takes every stage heading from the Taylor series; a robot for which that is
     not exact (a stage angle step beyond TAYLOR_MAX, i.e. |φ̇| > 20 rad/s at h = 1 ms) is integrated
-    again by :func:`rk4_point`, so the result is always that of rk4_point. Returns whether a robot
-    of the block has a disturbance (then its stage torques are in the rows _TA, _TB, _TC).
+    again by :func:`rk4_point`, so the result is always that of rk4_point. A robot without a
+    disturbance has τ_d = 0 (its row evaluates to zeros, which add nothing).
     """
     h = dt / substeps
-    anydist = False
-    for j in range(m):
-        anydist |= hasd[j]
-    if anydist:
-        for j in range(m):
-            if not hasd[j]:
-                for c in range(4):
-                    blk[_TA + c, j] = blk[_TB + c, j] = blk[_TC + c, j] = blk[_TAU + c, j]
+    big = np.zeros(m, np.bool_)
+    if not anydist:
+        for r in range(3):
+            for c in range(4):
+                for j in range(m):
+                    blk[(_TA + 4 * r + c) * _B + j] = blk[(_TAU + c) * _B + j]
     for sub in range(substeps):
-        last = sub + 1 == substeps
         if anydist:
-            for j in range(m):
-                if hasd[j]:
-                    i = idx[j]
-                    ta, tb, tc = stage_torques(_torque_at(blk, _TAU, j), dist, i, t[i] + sub * h, h)
-                    for c in range(4):
-                        blk[_TA + c, j] = ta[c]
-                        blk[_TB + c, j] = tb[c]
-                        blk[_TC + c, j] = tc[c]
-            _rk4_block(m, h, last, blk, big, _TA, _TB, _TC)
-        else:
-            _rk4_block(m, h, last, blk, big, _TAU, _TAU, _TAU)
+            _stage_torques(idx, m, dist, t, sub, h, blk, tt, td)
+        _rk4_block(m, h, sub + 1 == substeps, blk, big)
     redo = False
     for j in range(m):
         redo |= big[j]
     if redo:
-        for j in range(m):
-            if big[j]:
-                i = idx[j]
-                rk4_point(state, i, _torque_at(blk, _TAU, j), plant, dist, t[i], dt, substeps, hasd[j])
-                for c in range(6):
-                    blk[_X + c, j] = state[i, c]
-    return anydist
+        _redo_exact(idx, m, state, t, plant, dist, dt, substeps, blk, big)
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
-def _finish(idx, m, state, t, k, dist, dt, w, trig, blk, hasd, anydist, tau_dist):
-    """Store the new state and time; q̈ at the end of the period and the effort terms into the block."""
+@nb.njit(**_BLK)
+def _finish(idx, m, state, t, k, dist, dt, w, trig, blk, anydist, tau_dist, tt, td):
+    """Store the new state and time; τ_d, q̈ at the end of the period and the effort terms."""
     for j in range(m):
         i = idx[j]
         k[i] += 1
         ti = k[i] * dt
         t[i] = ti
+        tt[j] = ti
         for c in range(6):
-            state[i, c] = blk[_X + c, j]
-        phi = blk[_X + 2, j]
-        c, s = math.cos(phi), math.sin(phi)
-        blk[_C, j], blk[_S, j] = c, s
-        trig[i, 0], trig[i, 1], trig[i, 2] = phi, c, s
-        for c in range(4):
-            if hasd[j]:
-                td = dist_point(dist, i, ti, c)
-                tau_dist[i, c] = td
-                blk[_TA + c, j] = blk[_TAU + c, j] + td
-            else:
-                tau_dist[i, c] = 0.0
-                if anydist:
-                    blk[_TA + c, j] = blk[_TAU + c, j]
-    if anydist:
-        _end_block(m, 1.0 / w[4], blk, _TA)
-    else:
-        _end_block(m, 1.0 / w[4], blk, _TAU)
-
-
-@nb.njit(inline="always", cache=True, nogil=True)
-def _end_block(m, inv_ts, blk, rq):
-    """q̈ under the total torque in the rows from ``rq``, and the effort sums; vectorised across robots."""
+            state[i, c] = blk[(_X + c) * _B + j]
     for j in range(m):
-        a0, a1, a2 = accel_cs(blk[_C, j], blk[_S, j], blk[_X + 3, j], blk[_X + 4, j], blk[_X + 5, j],
-                              blk[rq, j], blk[rq + 1, j], blk[rq + 2, j], blk[rq + 3, j], _coeffs_at(blk, j))
-        blk[_QDD, j], blk[_QDD + 1, j], blk[_QDD + 2, j] = a0, a1, a2
+        s, c = sin_cos(blk[(_X + 2) * _B + j])
+        blk[_C * _B + j], blk[_S * _B + j] = c, s
+    for j in range(m):
+        i = idx[j]
+        trig[i, 0], trig[i, 1], trig[i, 2] = blk[(_X + 2) * _B + j], blk[_C * _B + j], blk[_S * _B + j]
+    if anydist:
+        dist_block(dist, idx, m, tt, td)
+        for c in range(4):
+            for j in range(m):
+                tau_dist[idx[j], c] = td[c * _B + j]
+                blk[(_TA + c) * _B + j] = blk[(_TAU + c) * _B + j] + td[c * _B + j]
+    else:
+        for c in range(4):
+            for j in range(m):
+                tau_dist[idx[j], c] = 0.0
+                blk[(_TA + c) * _B + j] = blk[(_TAU + c) * _B + j]
+    _end_block(m, 1.0 / w[4], blk)
+
+
+@nb.njit(**_BLK)
+def _end_block(m, inv_ts, blk):
+    """q̈ under the total torque in rows _TA, and the effort sums; vectorised across robots."""
+    for j in range(m):
+        a0, a1, a2 = accel_cs(blk[_C * _B + j], blk[_S * _B + j], blk[(_X + 3) * _B + j], blk[(_X + 4) * _B + j], blk[(_X + 5) * _B + j],
+                              blk[_TA * _B + j], blk[(_TA + 1) * _B + j], blk[(_TA + 2) * _B + j], blk[(_TA + 3) * _B + j], _coeffs_at(blk, j))
+        blk[_QDD * _B + j], blk[(_QDD + 1) * _B + j], blk[(_QDD + 2) * _B + j] = a0, a1, a2
         # reward terms: effort and smoothness on the applied torque
         eff = 0.0
         smo = 0.0
         for c in range(4):
-            u = blk[_TAU + c, j] * inv_ts
-            du = (blk[_TAU + c, j] - blk[_TP + c, j]) * inv_ts
+            u = blk[(_TAU + c) * _B + j] * inv_ts
+            du = (blk[(_TAU + c) * _B + j] - blk[(_TP + c) * _B + j]) * inv_ts
             eff += u * u
             smo += du * du
-        blk[_EFF, j] = eff
-        blk[_SMO, j] = smo
+        blk[_EFF * _B + j] = eff
+        blk[_SMO * _B + j] = smo
+
+
+@nb.njit(**_BLK)
+def _reward_block(idx, m, w, blk, refblk, qdd, tau_prev, err, terms, reward, diverged):
+    """Per-robot outputs of the block: q̈, the applied torque, the errors, the reward terms, divergence."""
+    for j in range(m):
+        i = idx[j]
+        for c in range(3):
+            qdd[i, c] = blk[(_QDD + c) * _B + j]
+        for c in range(4):
+            tau_prev[i, c] = blk[(_TAU + c) * _B + j]
+        # reward terms: tracking on the true state, effort and smoothness on the applied torque
+        ex = refblk[0 * _B + j] - blk[_X * _B + j]
+        ey = refblk[1 * _B + j] - blk[(_X + 1) * _B + j]
+        ep = _wrap(refblk[2 * _B + j] - blk[(_X + 2) * _B + j])
+        err[i, 0], err[i, 1], err[i, 2] = ex, ey, ep
+        r_track = -(w[0] * (ex * ex + ey * ey) + w[1] * ep * ep)
+        r_eff = -w[2] * blk[_EFF * _B + j] / 4.0
+        r_smo = -w[3] * blk[_SMO * _B + j] / 4.0
+        terms[i, 0], terms[i, 1], terms[i, 2] = r_track, r_eff, r_smo
+        # summed from 0.0 and left to right, as numpy's terms.sum(axis=1) does
+        reward[i] = 0.0 + r_track + r_eff + r_smo
+        finite = True
+        for c in range(6):
+            if not math.isfinite(blk[(_X + c) * _B + j]):
+                finite = False
+        diverged[i] = (not finite) or (ex * ex + ey * ey > w[5] * w[5]) or (abs(ep) > w[6])
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -257,6 +332,7 @@ def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_pre
                obs, terms, err, qdd, tau_dist, diverged, reward, trig):
     """Advance the robots with ``active[i]`` by one control period.
 
+    ``action`` is float64 (N, 4): the kernel is compiled for that one type (the environments cast).
     ``trig`` (N, 3) caches φ, cos φ, sin φ of each robot's last step; it is only used where φ still
     equals the cached one, so it needs no invalidation (initialise φ to NaN).
     Returns -1, or the index of the first active robot whose action is not finite (then nothing
@@ -268,44 +344,25 @@ def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_pre
             for j in range(4):
                 if not math.isfinite(action[i, j]):
                     return i
-    blk = np.empty((_ROWS, _BLOCK))
-    refblk = np.empty((9, _BLOCK))
-    idx = np.empty(_BLOCK, np.int64)
-    hasd = np.empty(_BLOCK, np.bool_)
-    big = np.empty(_BLOCK, np.bool_)
+    blk = np.empty(_ROWS * _B)
+    refblk = np.empty(9 * _B)
+    td = np.empty(4 * _B)
+    tt = np.empty(_B)
+    idx = np.empty(_B, np.int64)
     i0 = 0
     while i0 < n:
         m = 0
-        while i0 < n and m < _BLOCK:
+        while i0 < n and m < _B:
             if active[i0]:
                 idx[m] = i0
                 m += 1
             i0 += 1
-        _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, hasd, big)
-        anydist = _integrate(idx, m, state, t, plant, dist, dt, substeps, blk, hasd, big)
-        _finish(idx, m, state, t, k, dist, dt, w, trig, blk, hasd, anydist, tau_dist)
+        if m == 0:
+            break
+        anydist = _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk)
+        _integrate(idx, m, state, t, plant, dist, dt, substeps, blk, anydist, tt, td)
+        _finish(idx, m, state, t, k, dist, dt, w, trig, blk, anydist, tau_dist, tt, td)
         ref_eval(ref, idx, m, t, refblk)
-        for j in range(m):
-            i = idx[j]
-            for c in range(3):
-                qdd[i, c] = blk[_QDD + c, j]
-            for c in range(4):
-                tau_prev[i, c] = blk[_TAU + c, j]
-            # reward terms: tracking on the true state, effort and smoothness on the applied torque
-            ex = refblk[0, j] - blk[_X, j]
-            ey = refblk[1, j] - blk[_X + 1, j]
-            ep = _wrap(refblk[2, j] - blk[_X + 2, j])
-            err[i, 0], err[i, 1], err[i, 2] = ex, ey, ep
-            r_track = -(w[0] * (ex * ex + ey * ey) + w[1] * ep * ep)
-            r_eff = -w[2] * blk[_EFF, j] / 4.0
-            r_smo = -w[3] * blk[_SMO, j] / 4.0
-            terms[i, 0], terms[i, 1], terms[i, 2] = r_track, r_eff, r_smo
-            # summed from 0.0 and left to right, as numpy's terms.sum(axis=1) does
-            reward[i] = 0.0 + r_track + r_eff + r_smo
-            finite = True
-            for c in range(6):
-                if not math.isfinite(blk[_X + c, j]):
-                    finite = False
-            diverged[i] = (not finite) or (ex * ex + ey * ey > w[5] * w[5]) or (abs(ep) > w[6])
+        _reward_block(idx, m, w, blk, refblk, qdd, tau_prev, err, terms, reward, diverged)
         _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs)
     return -1

@@ -13,36 +13,98 @@ import math
 import numba as nb
 import numpy as np
 
-__all__ = ["N_DIST", "dist_point", "evaluate", "none", "paper", "sinusoidal", "step_load", "impulse"]
+from .vmath import BLOCK, sin_cos
+
+__all__ = ["N_DIST", "dist_point", "dist_block", "evaluate", "none", "paper", "sinusoidal", "step_load", "impulse",
+           "AMPLITUDE", "OMEGA", "PHASE", "STEP_TIME", "STEP_MAGNITUDE", "IMPULSE_TIME", "IMPULSE_DURATION",
+           "IMPULSE_MAGNITUDE"]
 
 N_DIST = 35
-_AMP, _OM, _PH, _ST, _SM, _IT, _ID, _IM = 0, 8, 16, 24, 25, 29, 30, 31
+#: Layout of a packed row: the first slot of each field. Sinusoid n (0, 1) of wheel w (0-3) is at
+#: ``AMPLITUDE + 2 w + n`` (likewise OMEGA, PHASE); the magnitudes of wheel w at ``STEP_MAGNITUDE + w``
+#: and ``IMPULSE_MAGNITUDE + w``. A start time of +inf means "never".
+AMPLITUDE, OMEGA, PHASE, STEP_TIME, STEP_MAGNITUDE = 0, 8, 16, 24, 25
+IMPULSE_TIME, IMPULSE_DURATION, IMPULSE_MAGNITUDE = 29, 30, 31
+_AMP, _OM, _PH, _ST, _SM, _IT, _ID, _IM = (AMPLITUDE, OMEGA, PHASE, STEP_TIME, STEP_MAGNITUDE, IMPULSE_TIME,
+                                           IMPULSE_DURATION, IMPULSE_MAGNITUDE)
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
-def dist_point(rows: np.ndarray, i: int, t: float, wheel: int) -> float:
-    """τ_d of one wheel (0-3) of disturbance ``rows[i]`` at time ``t`` [s], [N·m].
-
-    Takes the rows and an index rather than a row view: a view made per robot in a compiled loop
-    costs two atomic reference-count updates.
-    """
+def _wheel(rows: np.ndarray, i: int, t: float, wheel: int) -> float:
+    # Branch-free, so that a loop over robots vectorises. A zero amplitude adds a zero, so it does not
+    # matter whether a sinusoid is evaluated or skipped (dist_block skips those unused in a block).
     v = 0.0
     for n in range(2):
-        a = rows[i, _AMP + 2 * wheel + n]
-        if a != 0.0:
-            v += a * math.sin(rows[i, _OM + 2 * wheel + n] * t + rows[i, _PH + 2 * wheel + n])
-    if t >= rows[i, _ST]:
-        v += rows[i, _SM + wheel]
-    if t >= rows[i, _IT] and t < rows[i, _IT] + rows[i, _ID]:
-        v += rows[i, _IM + wheel]
+        v += rows[i, _AMP + 2 * wheel + n] * sin_cos(rows[i, _OM + 2 * wheel + n] * t + rows[i, _PH + 2 * wheel + n])[0]
+    v += rows[i, _SM + wheel] if t >= rows[i, _ST] else 0.0
+    v += rows[i, _IM + wheel] if (t >= rows[i, _IT]) & (t < rows[i, _IT] + rows[i, _ID]) else 0.0
     return v
 
 
 @nb.njit(cache=True, nogil=True)
+def dist_point(rows: np.ndarray, i: int, t: float, wheel: int) -> float:
+    """τ_d of one wheel (0-3) of disturbance ``rows[i]`` at time ``t`` [s], [N·m].
+
+    Takes the rows and an index rather than a row view: a view made per robot in a compiled loop
+    costs two atomic reference-count updates. The same arithmetic as :func:`dist_block`.
+    """
+    return _wheel(rows, i, t, wheel)
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def dist_block(rows: np.ndarray, idx: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
+    """τ_d [N·m] of the four wheels of rows ``idx[:m]`` at times ``tt[:m]`` [s], wheel w into ``out[w * BLOCK + j]``.
+
+    ``m <= BLOCK``. Bit for bit :func:`dist_point` for each robot, vectorised across robots: the
+    parameters are first copied into flat scratch rows (loads through ``idx`` in the arithmetic loop
+    would keep it scalar), and a sinusoid slot whose amplitude is zero for every robot of the call
+    is skipped, which adds the same zero.
+    """
+    scr = np.empty(6 * BLOCK)  # rows: amplitude, ω, ψ of one slot; step time; impulse start and end
+    for j in range(m):
+        i = idx[j]
+        scr[3 * BLOCK + j] = rows[i, _ST]
+        scr[4 * BLOCK + j] = rows[i, _IT]
+        scr[5 * BLOCK + j] = rows[i, _IT] + rows[i, _ID]
+    for w in range(4):
+        for j in range(m):
+            out[w * BLOCK + j] = 0.0
+        for n in range(2):
+            col = _AMP + 2 * w + n
+            used = False
+            for j in range(m):
+                i = idx[j]
+                a = rows[i, col]
+                used |= a != 0.0
+                scr[j] = a
+                scr[BLOCK + j] = rows[i, _OM + 2 * w + n]
+                scr[2 * BLOCK + j] = rows[i, _PH + 2 * w + n]
+            if used:
+                for j in range(m):
+                    out[w * BLOCK + j] += scr[j] * sin_cos(scr[BLOCK + j] * tt[j] + scr[2 * BLOCK + j])[0]
+        for j in range(m):
+            i = idx[j]
+            scr[j] = rows[i, _SM + w]
+            scr[BLOCK + j] = rows[i, _IM + w]
+        for j in range(m):
+            t = tt[j]
+            v = out[w * BLOCK + j]
+            v += scr[j] if t >= scr[3 * BLOCK + j] else 0.0
+            v += scr[BLOCK + j] if (t >= scr[4 * BLOCK + j]) & (t < scr[5 * BLOCK + j]) else 0.0
+            out[w * BLOCK + j] = v
+
+
+@nb.njit(cache=True, nogil=True)
 def _eval_rows(rows: np.ndarray, t: np.ndarray, out: np.ndarray) -> None:
-    for i in range(t.shape[0]):
-        for w in range(4):
-            out[i, w] = dist_point(rows, i, t[i], w)
+    n = t.shape[0]
+    buf = np.empty(4 * BLOCK)
+    idx = np.arange(n)
+    for start in range(0, n, BLOCK):
+        m = min(BLOCK, n - start)
+        dist_block(rows, idx[start:start + m], m, t[start:start + m], buf)
+        for j in range(m):
+            for w in range(4):
+                out[start + j, w] = buf[w * BLOCK + j]
 
 
 def evaluate(row: np.ndarray, t: np.ndarray | float) -> np.ndarray:

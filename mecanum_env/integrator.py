@@ -12,7 +12,7 @@ import math
 import numba as nb
 import numpy as np
 
-from .disturbances import N_DIST, dist_point
+from .disturbances import IMPULSE_TIME, N_DIST, STEP_TIME, dist_point
 from .disturbances import none as _no_disturbance
 from .dynamics import Coeffs, accel_cs, coeffs, params_array
 from .params import RobotParams
@@ -26,8 +26,8 @@ def has_disturbance(d: np.ndarray, i: int) -> bool:
     """Whether the disturbance row ``d[i]`` is ever non-zero."""
     # branch-free, so that the reference-count updates of ``d`` around an inlined call cancel
     return ((d[i, 0] != 0.0) | (d[i, 1] != 0.0) | (d[i, 2] != 0.0) | (d[i, 3] != 0.0) | (d[i, 4] != 0.0)
-            | (d[i, 5] != 0.0) | (d[i, 6] != 0.0) | (d[i, 7] != 0.0) | math.isfinite(d[i, 24])
-            | math.isfinite(d[i, 29]))
+            | (d[i, 5] != 0.0) | (d[i, 6] != 0.0) | (d[i, 7] != 0.0) | math.isfinite(d[i, STEP_TIME])
+            | math.isfinite(d[i, IMPULSE_TIME]))
 
 
 #: Largest |δ| for which :func:`rotate_taylor` is exact to double precision (see :func:`rotate`).
@@ -43,7 +43,7 @@ def rotate_taylor(c0: float, s0: float, delta: float) -> tuple[float, float]:
     return c0 * cd - s0 * sd, s0 * cd + c0 * sd
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True)
 def rotate(c0: float, s0: float, delta: float) -> tuple[float, float]:
     """(cos, sin) of φ0 + δ from those of φ0.
 
@@ -118,7 +118,7 @@ def stage_torques(tau: tuple[float, float, float, float], d: np.ndarray, i: int,
     return ta, tb, tc
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True)
 def rk4_point(s: np.ndarray, i: int, tau: tuple[float, float, float, float], p: np.ndarray, d: np.ndarray,
               t0: float, dt: float, substeps: int, dist: bool) -> None:
     """Advance robot ``i``'s state ``s[i]`` = (x, y, φ, ẋ, ẏ, φ̇) in place over ``dt`` [s].

@@ -19,6 +19,8 @@ import math
 import numba as nb
 import numpy as np
 
+from .vmath import BLOCK, sin_cos
+
 __all__ = ["N_REF", "REFERENCES", "ref_eval", "evaluate", "step", "circle", "figure_eight", "lemniscate",
            "random_smooth", "make_reference"]
 
@@ -27,61 +29,67 @@ _C, _V, _KT, _KV, _AMP, _OM, _PH, _LA, _LW = 0, 3, 6, 8, 14, 26, 38, 50, 51
 _NS = 4  # sinusoids per axis
 
 
-_Memo = tuple[float, float, float, float, float, float]
-_NO_MEMO = (math.nan, 0.0, 1.0, math.nan, 0.0, 1.0)
-
-
-@nb.njit(inline="always", cache=True, nogil=True)
-def _sin_cos(arg: float, memo: _Memo) -> tuple[float, float, _Memo]:
-    """sin and cos of ``arg``, and the memo of the last two distinct arguments (arg, sin, cos) × 2."""
-    # ±0 compare equal but have sines of different sign
-    if arg != 0.0:
-        if arg == memo[0]:
-            return memo[1], memo[2], memo
-        if arg == memo[3]:
-            return memo[4], memo[5], memo
-    sa, ca = math.sin(arg), math.cos(arg)
-    return sa, ca, (arg, sa, ca, memo[0], memo[1], memo[2])
-
-
-@nb.njit(inline="always", cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def ref_eval(rows: np.ndarray, idx: np.ndarray, m: int, t: np.ndarray, out: np.ndarray) -> None:
-    """For j < m, write q_ref, q̇_ref, q̈_ref of reference ``rows[idx[j]]`` at time ``t[idx[j]]`` [s] into ``out[:, j]``.
+    """For j < m, write q_ref, q̇_ref, q̈_ref of reference ``rows[idx[j]]`` at time ``t[idx[j]]`` [s] into ``out``.
 
-    ``out`` has 9 rows. One call evaluates a whole batch: a compiled helper that takes arrays and is
-    called once per robot pays atomic reference-count updates on every call. A sine whose argument
-    equals one of the last two is not computed again: the circle's x and φ share theirs, and so do
-    robots that follow the same reference in step.
+    ``out`` is flat, 9 rows of BLOCK: component c of robot j at ``out[c * BLOCK + j]``; ``m <= BLOCK``.
+    One call evaluates a whole block (a compiled helper that takes arrays and is
+    called once per robot pays atomic reference-count updates on every call), each term in a loop
+    over the robots that vectorises.
     """
-    memo = _NO_MEMO
+    # Branch-free per term, and vectorised across robots: a kink not yet reached and a sinusoid of zero
+    # amplitude add zeros, so a term unused by every robot of the call can be skipped.
     for jj in range(m):
         i = idx[jj]
         t_i = t[i]
         for j in range(3):
             pos = rows[i, _C + j] + rows[i, _V + j] * t_i
             vel = rows[i, _V + j]
-            acc = 0.0
             for kk in range(2):
                 tk = rows[i, _KT + kk]
-                if t_i >= tk:
-                    dv = rows[i, _KV + 3 * kk + j]
-                    pos += dv * (t_i - tk)
-                    vel += dv
-            for n in range(_NS):
-                a = rows[i, _AMP + _NS * j + n]
-                if a != 0.0:
-                    w = rows[i, _OM + _NS * j + n]
-                    sa, ca, memo = _sin_cos(w * t_i + rows[i, _PH + _NS * j + n], memo)
-                    pos += a * sa
-                    vel += a * w * ca
-                    acc -= a * w * w * sa
-            out[j, jj] = pos
-            out[3 + j, jj] = vel
-            out[6 + j, jj] = acc
-        la = rows[i, _LA]
-        if la != 0.0:
-            w = rows[i, _LW]
-            s, c, memo = _sin_cos(w * t_i, memo)
+                dv = rows[i, _KV + 3 * kk + j]
+                on = t_i >= tk
+                pos += dv * (t_i - tk) if on else 0.0
+                vel += dv if on else 0.0
+            out[j * BLOCK + jj] = pos
+            out[(3 + j) * BLOCK + jj] = vel
+            out[(6 + j) * BLOCK + jj] = 0.0
+    # the arithmetic loops read flat scratch rows (loads through ``idx`` would keep them scalar)
+    scr = np.empty(4 * BLOCK)  # rows: t, then amplitude, ω, ψ of one term
+    for jj in range(m):
+        scr[jj] = t[idx[jj]]
+    for j in range(3):
+        for n in range(_NS):
+            col = _AMP + _NS * j + n
+            used = False
+            for jj in range(m):
+                i = idx[jj]
+                a = rows[i, col]
+                used |= a != 0.0
+                scr[BLOCK + jj] = a
+                scr[2 * BLOCK + jj] = rows[i, _OM + _NS * j + n]
+                scr[3 * BLOCK + jj] = rows[i, _PH + _NS * j + n]
+            if not used:
+                continue
+            for jj in range(m):
+                a = scr[BLOCK + jj]
+                w = scr[2 * BLOCK + jj]
+                sa, ca = sin_cos(w * scr[jj] + scr[3 * BLOCK + jj])
+                out[j * BLOCK + jj] += a * sa
+                out[(3 + j) * BLOCK + jj] += a * w * ca
+                out[(6 + j) * BLOCK + jj] -= a * w * w * sa
+    used = False
+    for jj in range(m):
+        i = idx[jj]
+        used |= rows[i, _LA] != 0.0
+        scr[BLOCK + jj] = rows[i, _LA]
+        scr[2 * BLOCK + jj] = rows[i, _LW]
+    if used:
+        for jj in range(m):
+            la = scr[BLOCK + jj]
+            w = scr[2 * BLOCK + jj]
+            s, c = sin_cos(w * scr[jj])
             d = 1.0 + s * s
             d1 = 2.0 * s * c
             d2 = 2.0 * (c * c - s * s)
@@ -94,19 +102,22 @@ def ref_eval(rows: np.ndarray, idx: np.ndarray, m: int, t: np.ndarray, out: np.n
                 f0 = n0 / d
                 f1 = (n1 * d - n0 * d1) / (d * d)
                 f2 = (n2 * d - n0 * d2) / (d * d) - 2.0 * d1 * (n1 * d - n0 * d1) / (d * d * d)
-                out[j, jj] += la * f0
-                out[3 + j, jj] += la * w * f1
-                out[6 + j, jj] += la * w * w * f2
+                out[j * BLOCK + jj] += la * f0
+                out[(3 + j) * BLOCK + jj] += la * w * f1
+                out[(6 + j) * BLOCK + jj] += la * w * w * f2
 
 
 @nb.njit(cache=True, nogil=True)
 def _eval_rows(rows: np.ndarray, t: np.ndarray, out: np.ndarray) -> None:
     n = t.shape[0]
-    buf = np.empty((9, n))
-    ref_eval(rows, np.arange(n), n, t, buf)
-    for i in range(n):
-        for c in range(9):
-            out[i, c] = buf[c, i]
+    buf = np.empty(9 * BLOCK)
+    idx = np.arange(n)
+    for start in range(0, n, BLOCK):
+        m = min(BLOCK, n - start)
+        ref_eval(rows, idx[start:start + m], m, t, buf)
+        for j in range(m):
+            for c in range(9):
+                out[start + j, c] = buf[c * BLOCK + j]
 
 
 def evaluate(row: np.ndarray, t: np.ndarray | float) -> np.ndarray:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -20,41 +19,6 @@ from .params import RobotParams
 from .scenarios import ScenarioConfig
 
 __all__ = ["MecanumTrackVectorEnv"]
-
-
-class _OutputArrays:
-    """The arrays ``step`` returns, each new to the caller, recycled from earlier steps where possible.
-
-    An array handed out ``_DEPTH`` or fewer steps ago is reused once nothing but this pool refers to
-    it (no caller variable, container or view): the caller cannot tell it from a new one. For large N
-    this saves the page faults of allocating and freeing megabytes per step.
-    """
-
-    _DEPTH = 3  # a loop that holds one step's results while it takes the next still frees the older ones
-
-    def __init__(self) -> None:
-        self._pool: dict[str, list[np.ndarray]] = {}
-
-    def take(self, key: str, like: np.ndarray) -> np.ndarray:
-        """An array shaped and typed like ``like``, with undefined contents, that nobody else holds."""
-        ring = self._pool.setdefault(key, [])
-        arr = None
-        for j in range(len(ring)):
-            if sys.getrefcount(ring[j]) == 2:  # the ring's reference and getrefcount's argument
-                arr = ring.pop(j)
-                break
-        if arr is None or arr.shape != like.shape or arr.dtype != like.dtype:
-            arr = np.empty(like.shape, like.dtype)
-            if len(ring) >= self._DEPTH:
-                ring.pop(0)
-        ring.append(arr)
-        return arr
-
-    def copy(self, key: str, src: np.ndarray) -> np.ndarray:
-        """A copy of ``src`` in an array that nobody else holds."""
-        arr = self.take(key, src)
-        np.copyto(arr, src)
-        return arr
 
 
 class MecanumTrackVectorEnv(VectorEnv):
@@ -108,7 +72,6 @@ class MecanumTrackVectorEnv(VectorEnv):
         self._rngs: list[np.random.Generator] | None = None
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         self._started = False
-        self._out = _OutputArrays()
 
     def _seed(self, seed: int | Sequence[int] | None) -> None:
         if seed is None:
@@ -137,6 +100,7 @@ class MecanumTrackVectorEnv(VectorEnv):
             if mask.shape != (self.num_envs,):
                 raise ValueError(f"reset_mask must be {self.num_envs} booleans, got shape {mask.shape}")
             idx = np.flatnonzero(mask)
+        self._b.renew_outputs(keep=True)  # the arrays the last step returned stay as they were
         if per_env is None:
             cfg, init = episode_config(self._preset, self._overrides, options)
             self.config = cfg
@@ -157,34 +121,50 @@ class MecanumTrackVectorEnv(VectorEnv):
         if not self._started:
             raise RuntimeError("call reset() before step()")
         a = np.asarray(actions)
-        if a.dtype != np.float32:  # the kernel takes float32 or float64 (float32 → float64 is exact)
-            a = np.asarray(a, dtype=np.float64)
         if a.shape != (self.num_envs, 4):
             raise ValueError(f"actions must have shape ({self.num_envs}, 4) (wheel torques [N·m]), got {a.shape}")
         b = self._b
+        # the kernel is compiled for one action type only, the single env's (float32 → float64 is exact)
+        np.copyto(b.action, a, casting="unsafe")
         resetting = self._autoreset
         np.logical_not(resetting, out=b.active)
-        b.step(a, b.active)
+        # Every row is written below (stepped by the kernel or reset), so the per-step outputs go into
+        # new arrays that are handed to the caller as they are: nothing returned is ever written again.
+        previous = b.renew_outputs(keep=False)
+        try:
+            b.step(b.action, b.active)
+        except ValueError:
+            b.restore_outputs(previous)
+            raise
         if resetting.any():
             # a reset row gets reward 0, is neither terminated nor truncated (k = 0 < n_steps)
             cfg, init = episode_config(self._preset, self._overrides, None)
             b.reset_rows(np.flatnonzero(resetting), cfg, self._rngs, init)
-        out = self._out
-        reward = out.copy("reward", b.reward)
-        terminated = out.copy("terminated", b.diverged)
-        truncated = np.greater_equal(b.k, b.n_steps, out=out.take("truncated", b.diverged))
+        terminated = b.diverged
+        truncated = b.k >= b.n_steps
         self._autoreset = terminated | truncated
         stepped = ~resetting
-        info = {"t": out.copy("t", b.t), "state": out.copy("state", b.state), "qdd": out.copy("qdd", b.qdd),
-                "tau_applied": out.copy("tau_applied", b.tau_prev),
-                "tau_disturbance": out.copy("tau_disturbance", b.tau_dist), "error": out.copy("error", b.err),
-                "r_tracking": out.copy("r_tracking", b.terms[:, 0]), "r_effort": out.copy("r_effort", b.terms[:, 1]),
-                "r_smoothness": out.copy("r_smoothness", b.terms[:, 2])}
+        everyone = np.ones(self.num_envs, dtype=bool)
+        terms = b.terms
+        info = {"t": b.t.copy(), "state": b.state.copy(), "qdd": b.qdd, "tau_applied": b.tau_prev.copy(),
+                "tau_disturbance": b.tau_dist, "error": b.err, "r_tracking": terms[:, 0], "r_effort": terms[:, 1],
+                "r_smoothness": terms[:, 2]}
         for key in ("qdd", "tau_disturbance", "error", "r_tracking", "r_effort", "r_smoothness"):
             info["_" + key] = stepped
         for key in ("t", "state", "tau_applied"):
-            info["_" + key] = np.ones(self.num_envs, dtype=bool)
-        return out.copy("obs", b.obs), reward, terminated, truncated, info
+            info["_" + key] = everyone
+        return b.obs, b.reward, terminated, truncated, info
+
+    # -- read-only views of the batch (copies) -----------------------------------------------------
+    @property
+    def episode_steps(self) -> np.ndarray:
+        """Length of each robot's current episode in control steps (N,), a copy."""
+        return self._b.n_steps.copy()
+
+    @property
+    def plant_rows(self) -> np.ndarray:
+        """Packed true parameters of each robot's current episode (N, N_PARAMS), a copy."""
+        return self._b.plant.copy()
 
     # -- conveniences ----------------------------------------------------------------------------
     @property
