@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .core import N_WEIGHTS, batch_observe, batch_step
+from .core import N_WEIGHTS, batch_observe, batch_step, batch_step_exact
 from .disturbances import N_DIST
 from .observation import OBS_DIM
 from .params import N_PARAMS, RobotParams
@@ -108,6 +108,7 @@ class RobotBatch:
         self.diverged = np.zeros(n, dtype=bool)
         self.trig = np.full((n, 3), np.nan)  # φ, cos φ, sin φ of the last step (a cache, see batch_step)
         self.active = np.ones(n, dtype=bool)
+        self.exact = np.zeros(n, dtype=bool)  # robots batch_step left to batch_step_exact
         self.action = np.zeros((n, 4))
         self.ref_names: list[str] = [""] * n
         assert self.plant.shape[1] == N_PARAMS
@@ -161,13 +162,16 @@ class RobotBatch:
         batch_observe(idx, self.state, self.t, self.k, self.ref, self.nstd, self.key, self.tau_prev, self.obs)
 
     def step(self, action: np.ndarray, active: np.ndarray) -> None:
-        """Advance the robots flagged in ``active`` under ``action`` (N, 4) [N·m], float32 or float64.
+        """Advance the robots flagged in ``active`` under ``action`` (N, 4) [N·m], float64 C-contiguous.
 
         Writes ``terms`` (r_tracking, r_effort, r_smoothness) and their sum ``reward``, equal bit for bit
         to ``terms.sum(axis=1)``.
         """
-        bad = batch_step(action, active, self.state, self.t, self.k, self.plant, self.ref, self.dist, self.nstd,
-                         self.key, self.tau_prev, self.dt, self.substeps, self.w, self.obs, self.terms, self.err,
-                         self.qdd, self.tau_dist, self.diverged, self.reward, self.trig)
+        args = (self.state, self.t, self.k, self.plant, self.ref, self.dist, self.nstd, self.key, self.tau_prev,
+                self.dt, self.substeps, self.w, self.obs, self.terms, self.err, self.qdd, self.tau_dist,
+                self.diverged, self.reward, self.trig)
+        bad, flagged = batch_step(action, active, *args, self.exact)
         if bad >= 0:
             raise ValueError(f"action must be finite wheel torques [N·m]; robot {bad} got {action[bad].tolist()}")
+        if flagged:
+            batch_step_exact(action, self.exact, *args)

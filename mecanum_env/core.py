@@ -24,9 +24,9 @@ from .observation import OBS_DIM
 from .params import P
 from .references import ref_eval
 from .vmath import BLOCK as _B
-from .vmath import log_pos, sin_cos
+from .vmath import log_pos, sin_cos, sin_cos_call
 
-__all__ = ["OBS_DIM", "N_WEIGHTS", "batch_step", "batch_observe", "gaussian"]
+__all__ = ["OBS_DIM", "N_WEIGHTS", "batch_step", "batch_step_exact", "batch_observe", "gaussian"]
 
 _TMAX = P.TMAX
 # The stages of batch_step are compiled as functions of their own, each called once per block of
@@ -166,7 +166,7 @@ def _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk):
         if phi == trig[i, 0] and phi != 0.0:  # ±0 compare equal but have sines of different sign
             blk[_C * _B + j], blk[_S * _B + j] = trig[i, 1], trig[i, 2]
         else:
-            s, c = sin_cos(phi)
+            s, c = sin_cos_call(phi)
             blk[_C * _B + j], blk[_S * _B + j] = c, s
         kc = coeffs(plant, i)
         for c in range(N_COEFFS):
@@ -212,28 +212,29 @@ def _stage_torques(idx, m, dist, t, sub, h, blk, tt, td):
 
 
 @nb.njit(**_BLK)
-def _redo_exact(idx, m, state, t, plant, dist, dt, substeps, blk, big):
-    """Integrate the flagged robots of the block again with :func:`rk4_point` (exact stage headings)."""
+def _integrate_exact(idx, m, state, t, plant, dist, dt, substeps, blk):
+    """The robots of the block integrated one by one with :func:`rk4_point` (exact stage headings)."""
     for j in range(m):
-        if big[j]:
-            i = idx[j]
-            rk4_point(state, i, (blk[_TAU * _B + j], blk[(_TAU + 1) * _B + j], blk[(_TAU + 2) * _B + j], blk[(_TAU + 3) * _B + j]), plant, dist,
-                      t[i], dt, substeps, has_disturbance(dist, i))
-            for c in range(6):
-                blk[(_X + c) * _B + j] = state[i, c]
+        i = idx[j]
+        rk4_point(state, i, (blk[_TAU * _B + j], blk[(_TAU + 1) * _B + j], blk[(_TAU + 2) * _B + j],
+                             blk[(_TAU + 3) * _B + j]), plant, dist, t[i], dt, substeps, has_disturbance(dist, i))
+        for c in range(6):
+            blk[(_X + c) * _B + j] = state[i, c]
 
 
 @nb.njit(**_BLK)
-def _integrate(idx, m, state, t, plant, dist, dt, substeps, blk, anydist, tt, td):
+def _integrate(idx, m, t, dist, dt, substeps, blk, anydist, tt, td, big):
     """RK4 over one control period for the robots of the block, vectorised across robots.
 
-    The vectorised loop takes every stage heading from the Taylor series; a robot for which that is
-    not exact (a stage angle step beyond TAYLOR_MAX, i.e. |φ̇| > 20 rad/s at h = 1 ms) is integrated
-    again by :func:`rk4_point`, so the result is always that of rk4_point. A robot without a
-    disturbance has τ_d = 0 (its row evaluates to zeros, which add nothing).
+    The vectorised loop takes every stage heading from the Taylor series. ``big[j]`` flags a robot
+    for which that is not exact (a stage angle step beyond TAYLOR_MAX, i.e. |φ̇| > 20 rad/s at
+    h = 1 ms): :func:`batch_step` leaves it to :func:`batch_step_exact`, so the result is always
+    that of rk4_point. A robot without a disturbance has τ_d = 0 (its row evaluates to zeros, which
+    add nothing). Returns whether a robot is flagged.
     """
     h = dt / substeps
-    big = np.zeros(m, np.bool_)
+    for j in range(m):
+        big[j] = False
     if not anydist:
         for r in range(3):
             for c in range(4):
@@ -243,16 +244,33 @@ def _integrate(idx, m, state, t, plant, dist, dt, substeps, blk, anydist, tt, td
         if anydist:
             _stage_torques(idx, m, dist, t, sub, h, blk, tt, td)
         _rk4_block(m, h, sub + 1 == substeps, blk, big)
-    redo = False
+    flagged = False
     for j in range(m):
-        redo |= big[j]
-    if redo:
-        _redo_exact(idx, m, state, t, plant, dist, dt, substeps, blk, big)
+        flagged |= big[j]
+    return flagged
 
 
 @nb.njit(**_BLK)
-def _finish(idx, m, state, t, k, dist, dt, w, trig, blk, anydist, tau_dist, tt, td):
-    """Store the new state and time; τ_d, q̈ at the end of the period and the effort terms."""
+def _set_aside(idx, m, blk, big, exact):
+    """Drop the flagged robots from the block (columns moved up), marking them in ``exact``; returns the new m."""
+    w = 0
+    for j in range(m):
+        if big[j]:
+            exact[idx[j]] = True
+        else:
+            if w != j:
+                idx[w] = idx[j]
+                for r in range(_ROWS):
+                    blk[r * _B + w] = blk[r * _B + j]
+            w += 1
+    return w
+
+
+@nb.njit(**_BLK)
+def _finish(idx, m, state, t, k, ref, dist, dt, w, trig, blk, anydist, tt, td, refblk, qdd, tau_prev, err, terms,
+            reward, diverged, tau_dist):
+    """Store the new state and time; τ_d, q̈ at the end of the period, the reference (into ``refblk``)
+    and the per-robot outputs: errors, reward terms, divergence."""
     for j in range(m):
         i = idx[j]
         k[i] += 1
@@ -279,6 +297,8 @@ def _finish(idx, m, state, t, k, dist, dt, w, trig, blk, anydist, tau_dist, tt, 
                 tau_dist[idx[j], c] = 0.0
                 blk[(_TA + c) * _B + j] = blk[(_TAU + c) * _B + j]
     _end_block(m, 1.0 / w[4], blk)
+    ref_eval(ref, idx, m, t, refblk)
+    _reward(idx, m, w, blk, refblk, qdd, tau_prev, err, terms, reward, diverged)
 
 
 @nb.njit(**_BLK)
@@ -300,8 +320,8 @@ def _end_block(m, inv_ts, blk):
         blk[_SMO * _B + j] = smo
 
 
-@nb.njit(**_BLK)
-def _reward_block(idx, m, w, blk, refblk, qdd, tau_prev, err, terms, reward, diverged):
+@nb.njit(inline="always", cache=True, nogil=True)
+def _reward(idx, m, w, blk, refblk, qdd, tau_prev, err, terms, reward, diverged):
     """Per-robot outputs of the block: q̈, the applied torque, the errors, the reward terms, divergence."""
     for j in range(m):
         i = idx[j]
@@ -329,21 +349,59 @@ def _reward_block(idx, m, w, blk, refblk, qdd, tau_prev, err, terms, reward, div
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_prev, dt, substeps, w,
-               obs, terms, err, qdd, tau_dist, diverged, reward, trig):
+               obs, terms, err, qdd, tau_dist, diverged, reward, trig, exact):
     """Advance the robots with ``active[i]`` by one control period.
 
     ``action`` is float64 (N, 4): the kernel is compiled for that one type (the environments cast).
     ``trig`` (N, 3) caches φ, cos φ, sin φ of each robot's last step; it is only used where φ still
     equals the cached one, so it needs no invalidation (initialise φ to NaN).
-    Returns -1, or the index of the first active robot whose action is not finite (then nothing
-    has been changed).
+
+    A robot whose yaw rate is too high for the vectorised integration (see :func:`_integrate`) is
+    not stepped here but flagged in ``exact`` (N,); step those with :func:`batch_step_exact`, which
+    is compiled only when first needed. Returns (-1 or the index of the first active robot whose
+    action is not finite, in which case nothing has been changed; the number of flagged robots).
     """
     n = state.shape[0]
     for i in range(n):
+        exact[i] = False
         if active[i]:
             for j in range(4):
                 if not math.isfinite(action[i, j]):
-                    return i
+                    return i, 0
+    blk = np.empty(_ROWS * _B)
+    refblk = np.empty(9 * _B)
+    td = np.empty(4 * _B)
+    tt = np.empty(_B)
+    idx = np.empty(_B, np.int64)
+    big = np.empty(_B, np.bool_)
+    flagged = 0
+    i0 = 0
+    while i0 < n:
+        m = 0
+        while i0 < n and m < _B:
+            if active[i0]:
+                idx[m] = i0
+                m += 1
+            i0 += 1
+        if m == 0:
+            break
+        anydist = _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk)
+        if _integrate(idx, m, t, dist, dt, substeps, blk, anydist, tt, td, big):
+            m2 = _set_aside(idx, m, blk, big, exact)
+            flagged += m - m2
+            m = m2
+        _finish(idx, m, state, t, k, ref, dist, dt, w, trig, blk, anydist, tt, td, refblk, qdd, tau_prev, err, terms,
+                reward, diverged, tau_dist)
+        _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs)
+    return -1, flagged
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def batch_step_exact(action, active, state, t, k, plant, ref, dist, nstd, key, tau_prev, dt, substeps, w,
+                     obs, terms, err, qdd, tau_dist, diverged, reward, trig):
+    """:func:`batch_step` for the robots it flagged: each integrated by :func:`rk4_point` (exact
+    stage headings), then the same outputs. Their actions have been checked by batch_step."""
+    n = state.shape[0]
     blk = np.empty(_ROWS * _B)
     refblk = np.empty(9 * _B)
     td = np.empty(4 * _B)
@@ -360,9 +418,7 @@ def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_pre
         if m == 0:
             break
         anydist = _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk)
-        _integrate(idx, m, state, t, plant, dist, dt, substeps, blk, anydist, tt, td)
-        _finish(idx, m, state, t, k, dist, dt, w, trig, blk, anydist, tau_dist, tt, td)
-        ref_eval(ref, idx, m, t, refblk)
-        _reward_block(idx, m, w, blk, refblk, qdd, tau_prev, err, terms, reward, diverged)
+        _integrate_exact(idx, m, state, t, plant, dist, dt, substeps, blk)
+        _finish(idx, m, state, t, k, ref, dist, dt, w, trig, blk, anydist, tt, td, refblk, qdd, tau_prev, err, terms,
+                reward, diverged, tau_dist)
         _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs)
-    return -1

@@ -13,7 +13,7 @@ import math
 import numba as nb
 import numpy as np
 
-from .vmath import BLOCK, sin_cos
+from .vmath import BLOCK, sin_cos, sin_cos_call
 
 __all__ = ["N_DIST", "dist_point", "dist_block", "evaluate", "none", "paper", "sinusoidal", "step_load", "impulse",
            "AMPLITUDE", "OMEGA", "PHASE", "STEP_TIME", "STEP_MAGNITUDE", "IMPULSE_TIME", "IMPULSE_DURATION",
@@ -35,20 +35,20 @@ def _wheel(rows: np.ndarray, i: int, t: float, wheel: int) -> float:
     # matter whether a sinusoid is evaluated or skipped (dist_block skips those unused in a block).
     v = 0.0
     for n in range(2):
-        v += rows[i, _AMP + 2 * wheel + n] * sin_cos(rows[i, _OM + 2 * wheel + n] * t + rows[i, _PH + 2 * wheel + n])[0]
+        v += rows[i, _AMP + 2 * wheel + n] * sin_cos_call(rows[i, _OM + 2 * wheel + n] * t + rows[i, _PH + 2 * wheel + n])[0]
     v += rows[i, _SM + wheel] if t >= rows[i, _ST] else 0.0
     v += rows[i, _IM + wheel] if (t >= rows[i, _IT]) & (t < rows[i, _IT] + rows[i, _ID]) else 0.0
     return v
 
 
 @nb.njit(cache=True, nogil=True)
-def dist_point(rows: np.ndarray, i: int, t: float, wheel: int) -> float:
-    """τ_d of one wheel (0-3) of disturbance ``rows[i]`` at time ``t`` [s], [N·m].
+def dist_point(rows: np.ndarray, i: int, t: float) -> tuple[float, float, float, float]:
+    """τ_d of the four wheels of disturbance ``rows[i]`` at time ``t`` [s], [N·m].
 
     Takes the rows and an index rather than a row view: a view made per robot in a compiled loop
     costs two atomic reference-count updates. The same arithmetic as :func:`dist_block`.
     """
-    return _wheel(rows, i, t, wheel)
+    return _wheel(rows, i, t, 0), _wheel(rows, i, t, 1), _wheel(rows, i, t, 2), _wheel(rows, i, t, 3)
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -115,9 +115,10 @@ def evaluate(row: np.ndarray, t: np.ndarray | float) -> np.ndarray:
         raise ValueError(f"disturbance row must have shape (..., {N_DIST}), got {row.shape}")
     lead = np.broadcast_shapes(t.shape, row.shape[:-1])
     n = int(np.prod(lead)) if lead else 1
-    rows = np.ascontiguousarray(np.broadcast_to(row, lead + (N_DIST,))).reshape(n, N_DIST)
+    # writable contiguous copies: the compiled function is compiled for one array type
+    rows = np.broadcast_to(row, lead + (N_DIST,)).reshape(n, N_DIST).copy()
     out = np.empty((n, 4))
-    _eval_rows(rows, np.ascontiguousarray(np.broadcast_to(t, lead)).reshape(n), out)
+    _eval_rows(rows, np.broadcast_to(t, lead).reshape(n).copy(), out)
     return out.reshape(lead + (4,))
 
 

@@ -109,12 +109,10 @@ def stage_torques(tau: tuple[float, float, float, float], d: np.ndarray, i: int,
                              tuple[float, float, float, float]]:
     """τ + τ_d (disturbance row ``d[i]``) at the stage times t, t + h/2, t + h of one RK4 step."""
     hh = 0.5 * h
-    ta = (tau[0] + dist_point(d, i, t, 0), tau[1] + dist_point(d, i, t, 1),
-          tau[2] + dist_point(d, i, t, 2), tau[3] + dist_point(d, i, t, 3))
-    tb = (tau[0] + dist_point(d, i, t + hh, 0), tau[1] + dist_point(d, i, t + hh, 1),
-          tau[2] + dist_point(d, i, t + hh, 2), tau[3] + dist_point(d, i, t + hh, 3))
-    tc = (tau[0] + dist_point(d, i, t + h, 0), tau[1] + dist_point(d, i, t + h, 1),
-          tau[2] + dist_point(d, i, t + h, 2), tau[3] + dist_point(d, i, t + h, 3))
+    da, db, dc = dist_point(d, i, t), dist_point(d, i, t + hh), dist_point(d, i, t + h)
+    ta = (tau[0] + da[0], tau[1] + da[1], tau[2] + da[2], tau[3] + da[3])
+    tb = (tau[0] + db[0], tau[1] + db[1], tau[2] + db[2], tau[3] + db[3])
+    tc = (tau[0] + dc[0], tau[1] + dc[1], tau[2] + dc[2], tau[3] + dc[3])
     return ta, tb, tc
 
 

@@ -136,9 +136,10 @@ def evaluate(row: np.ndarray, t: np.ndarray | float) -> np.ndarray:
         raise ValueError(f"reference row must have shape (..., {N_REF}), got {row.shape}")
     lead = np.broadcast_shapes(t.shape, row.shape[:-1])
     n = int(np.prod(lead)) if lead else 1
-    rows = np.ascontiguousarray(np.broadcast_to(row, lead + (N_REF,))).reshape(n, N_REF)
+    # writable contiguous copies: ref_eval is compiled once, for the batch's array types
+    rows = np.broadcast_to(row, lead + (N_REF,)).reshape(n, N_REF).copy()
     out = np.empty((n, 9))
-    _eval_rows(rows, np.ascontiguousarray(np.broadcast_to(t, lead)).reshape(n), out)
+    _eval_rows(rows, np.broadcast_to(t, lead).reshape(n).copy(), out)
     return out.reshape(lead + (3, 3))
 
 

@@ -23,7 +23,7 @@ from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
-__all__ = ["sin_cos", "log_pos", "SIN_COS_MAX", "BLOCK"]
+__all__ = ["sin_cos", "sin_cos_call", "log_pos", "SIN_COS_MAX", "BLOCK"]
 
 #: Robots per block of the compiled step: its scratch arrays are flat, row r of a block at r * BLOCK.
 BLOCK = 64
@@ -58,6 +58,15 @@ def sin_cos(x: float) -> tuple[float, float]:
     s_neg = (q >= 4.0) != (x < 0.0)
     c_neg = (q == 2.0) | (q == 4.0)
     return (-s if s_neg else s), (-c if c_neg else c)
+
+
+@nb.njit(cache=True, nogil=True)
+def sin_cos_call(x: float) -> tuple[float, float]:
+    """:func:`sin_cos` compiled once as a function of its own, for scalar code (the same bits).
+
+    Inlining costs compilation time at every call site; only the loops that vectorise need it.
+    """
+    return sin_cos(x)
 
 
 @intrinsic

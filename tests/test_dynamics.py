@@ -241,3 +241,42 @@ def test_inverse_dynamics_inverts_accel():
     qdd = RNG.uniform(-2, 2, (100, 3))
     tau = dyn.inverse_dynamics(q, qd, qdd, P0)
     np.testing.assert_allclose(dyn.accel(q, qd, tau, P0), qdd, atol=1e-10)
+
+
+def test_compiled_elementary_functions_are_accurate():
+    """The kernels' vectorisable sin/cos and log (mecanum_env.vmath) agree with the C library to 2 ulp."""
+    import numba as nb
+
+    from mecanum_env.vmath import SIN_COS_MAX, log_pos, sin_cos
+
+    @nb.njit
+    def run(x, s, c, y, lg):
+        for i in range(x.shape[0]):
+            s[i], c[i] = sin_cos(x[i])
+        for i in range(y.shape[0]):
+            lg[i] = log_pos(y[i])
+
+    rng = np.random.default_rng(0)
+    x = np.concatenate([rng.uniform(-10, 10, 20000), rng.uniform(-SIN_COS_MAX, SIN_COS_MAX, 20000),
+                        np.arange(-16, 17) * np.pi / 4, [0.0, -0.0]])
+    y = np.concatenate([rng.uniform(0, 1, 20000), 2.0 ** -rng.uniform(0, 60, 20000), 1 - rng.uniform(0, 1e-9, 100),
+                        [1.0, 0.5, 2.0**-53]])
+    s, c, lg = np.empty_like(x), np.empty_like(x), np.empty_like(y)
+    run(x, s, c, y, lg)
+    for got, ref in ((s, np.sin(x)), (c, np.cos(x)), (lg, np.log(y))):
+        ulp = np.spacing(np.maximum(np.abs(ref), 1e-300))
+        assert np.all(np.abs(got - ref) <= 2 * np.maximum(ulp, 1e-16))
+
+
+def test_disturbance_block_equals_point_evaluation():
+    """dist_block (vectorised, what the step uses) gives dist_point's bits for every robot and wheel."""
+    from mecanum_env import disturbances as dist
+
+    rng = np.random.default_rng(1)
+    rows = np.stack([dist.paper(), dist.none(),
+                     dist.impulse([1, -2, 3, -4], start=0.5, base=dist.step_load(0.3, start=0.2, base=dist.sinusoidal(
+                         rng.uniform(0, 1, 4), rng.uniform(0.5, 5, 4), rng.uniform(0, 6, 4))))] * 30)
+    t = rng.uniform(0, 2, rows.shape[0])
+    block = dist.evaluate(rows, t)
+    point = np.array([dist.dist_point(rows, i, t[i]) for i in range(rows.shape[0])])
+    np.testing.assert_array_equal(block, point)

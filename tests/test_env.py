@@ -231,3 +231,54 @@ def test_action_bound_also_clips():
     env.reset(seed=0)
     _, _, _, _, info = env.step(np.array([15.0, -12.0, 3.0, 0.0]))
     np.testing.assert_allclose(info["tau_applied"], [10.0, -10.0, 3.0, 0.0])
+
+
+@pytest.mark.parametrize("preset", ["ideal", "realistic"])
+def test_fast_spin_takes_the_exact_path_bit_identically(preset):
+    """Robots spinning beyond the vectorised integration's range (|φ̇| > 20 rad/s) are stepped by the
+    exact kernel: the same bits in a mixed batch, alone, and as the integrator's rk4_step."""
+    from mecanum_env.integrator import rk4_step
+
+    n, steps = 70, 5  # two blocks of robots
+    spin = {3, 40, 69}
+    per = [{"initial_state": [0.0, 0.6, 0.0, 0.0, 0.0, 30.0]} if i in spin else {} for i in range(n)]
+    kw = dict(preset=preset, duration=1.0)
+    venv = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **kw)
+    acts = _actions(steps, batch=n)
+    vobs, _ = venv.reset(seed=5, options={"env_options": per})
+    states = [venv.unwrapped.states]
+    vo = [vobs]
+    for k in range(steps):
+        vobs, *_ = venv.step(acts[k])
+        vo.append(vobs)
+        states.append(venv.unwrapped.states)
+    for i in sorted(spin) + [0, 41]:
+        env = gym.make(ENV_ID, **kw)
+        o, _ = env.reset(seed=5 + i, options=per[i])
+        np.testing.assert_array_equal(o, vo[0][i])
+        base = env.unwrapped
+        for k in range(steps):
+            s0, t0, row = base.state, k * 1e-3, base._b.dist[0].copy()
+            tau = np.clip(acts[k, i].astype(np.float64), -base.true_params.max_torque, base.true_params.max_torque)
+            o, *_ = env.step(acts[k, i])
+            np.testing.assert_array_equal(o, vo[k + 1][i])
+            np.testing.assert_array_equal(base.state, states[k + 1][i])
+            if i in spin:  # the exact path is the integrator's own step
+                ref = rk4_step(s0, tau, base.true_params, 1e-3, t=t0, disturbance=row)
+                np.testing.assert_array_equal(base.state, ref)
+
+
+def test_vector_step_outputs_are_never_written_again():
+    """The arrays step() returns belong to the caller: later steps and resets leave them as they were."""
+    venv = gym.make_vec(ENV_ID, num_envs=4, vectorization_mode="vector_entry_point", preset="realistic",
+                        duration=0.003)
+    venv.reset(seed=0)
+    out = venv.step(_actions(1, batch=4)[0])
+    kept = [np.copy(x) for x in out[:4]] + [{k: np.copy(v) for k, v in out[4].items()}]
+    for a in _actions(4, seed=1, batch=4):  # crosses an autoreset
+        venv.step(a)
+    venv.reset(options={"reset_mask": np.array([True, False, True, False])})
+    for x, y in zip(out[:4], kept[:4]):
+        np.testing.assert_array_equal(x, y)
+    for key, v in kept[4].items():
+        np.testing.assert_array_equal(out[4][key], v)
