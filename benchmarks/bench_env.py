@@ -1,11 +1,22 @@
-"""Steps per second of MecanumTrack-v0 beside Gymnasium's CartPole-v1, in one process.
+"""Steps per second of MecanumTrack-v0 on every preset and in closed loop, beside Gymnasium's CartPole.
 
-Single env: ``gym.make`` of both (default wrappers), pre-sampled actions, reset on episode end.
-Vector env: MecanumTrack-v0's native vector env against CartPole-v1's native vector env
-(``vectorization_mode="vector_entry_point"``) at the same N, pre-sampled actions, autoreset on.
-Everything runs on one thread (numpy and numba); the machine's other core is left idle.
+Everything runs in one process on one thread (numpy and numba), after a warm-up that compiles:
 
-    python benchmarks/bench_env.py [--seconds 1.5] [--sizes 1 64 1024 8192] [--out results/bench_env.md]
+* single env: ``gym.make`` of MecanumTrack-v0 (ideal) and CartPole-v1, pre-sampled actions;
+* vector env: MecanumTrack-v0's native vector env on each preset against Gymnasium's
+  ``CartPoleVectorEnv`` at the same N, pre-sampled uniform ±2 N·m torques (the size tracking needs),
+  autoreset on;
+* closed loop: ``policy.predict(obs)`` + vector step for iPD, iPDSMC and the classical SMC
+  (:func:`baselines.make_policy`, paper gains) on the realistic preset, beside that preset's
+  env-only figure at the same N;
+* cold start (``--coldstart``): :mod:`benchmarks.bench_coldstart` in fresh processes.
+
+Rates are robot-steps per CPU-second of this process (``time.process_time``): on a shared machine
+the wall clock also counts the time other jobs hold the core, the CPU time does not. Each
+measurement is repeated ``--repeats`` times, interleaved with its reference, and the best is kept.
+The load average is printed with the table.
+
+    python benchmarks/bench_env.py [--seconds 1.0] [--sizes 64 1024 8192] [--coldstart] [--out results/bench_env.md]
 """
 
 from __future__ import annotations
@@ -13,80 +24,161 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import sys
 import time
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
+from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv  # noqa: E402
 
 import mecanum_env  # noqa: E402,F401
+from baselines import make_policy  # noqa: E402
+from baselines.io import atomic_write_text  # noqa: E402
+
+PRESETS = ("ideal", "disturbed", "randomized", "realistic")
+CONTROLLERS = ("ipd", "ipdsmc", "smc")
+_clock = time.process_time
 
 
-def _time_single(env_id: str, seconds: float, **kwargs) -> float:
+def _rate(step, n_robots: int, seconds: float) -> float:
+    """Robot-steps per CPU-second of ``step()`` (one call = one step of ``n_robots``)."""
+    n, t0 = 0, _clock()
+    while _clock() - t0 < seconds:
+        for _ in range(32):
+            step()
+        n += 32
+    return n * n_robots / (_clock() - t0)
+
+
+def _single(env_id: str, **kwargs):
     env = gym.make(env_id, **kwargs)
     env.action_space.seed(0)
     acts = [env.action_space.sample() for _ in range(4096)]
     env.reset(seed=0)
-    for a in acts[:512]:  # warm-up (compilation, caches)
-        _, _, te, tr, _ = env.step(a)
+    it = iter(range(1 << 62))
+
+    def step():
+        _, _, te, tr, _ = env.step(acts[next(it) % 4096])
         if te or tr:
             env.reset()
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        for a in acts:
-            _, _, te, tr, _ = env.step(a)
-            if te or tr:
-                env.reset()
-        n += len(acts)
-    return n / (time.perf_counter() - t0)
+    for _ in range(512):
+        step()
+    return step
 
 
-def _time_vector(env_id: str, num_envs: int, seconds: float, **kwargs) -> float:
-    env = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs)
+def _cartpole_vector(n: int):
+    env = CartPoleVectorEnv(num_envs=n)
     env.action_space.seed(0)
     acts = [env.action_space.sample() for _ in range(64)]
     env.reset(seed=0)
-    for a in acts[:8]:
-        env.step(a)
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        for a in acts:
-            env.step(a)
-        n += len(acts)
-    return n * num_envs / (time.perf_counter() - t0)
+    it = iter(range(1 << 62))
+
+    def step():
+        env.step(acts[next(it) % 64])
+    for _ in range(8):
+        step()
+    return step
 
 
-def main(argv: list[str] | None = None) -> None:
+def _mecanum_vector(n: int, preset: str):
+    env = gym.make_vec("MecanumTrack-v0", num_envs=n, vectorization_mode="vector_entry_point", preset=preset,
+                       duration=3600.0)
+    rng = np.random.default_rng(0)
+    acts = [rng.uniform(-2.0, 2.0, (n, 4)).astype(np.float32) for _ in range(64)]
+    env.reset(seed=0)
+    it = iter(range(1 << 62))
+
+    def step():
+        env.step(acts[next(it) % 64])
+    for _ in range(8):
+        step()
+    return step
+
+
+def _closed_loop(n: int, preset: str, controller: str):
+    env = gym.make_vec("MecanumTrack-v0", num_envs=n, vectorization_mode="vector_entry_point", preset=preset,
+                       duration=3600.0)
+    policy = make_policy(controller, max_torque=env.unwrapped.max_torque)
+    obs = [env.reset(seed=0)[0]]
+
+    def step():
+        action, _ = policy.predict(obs[0])
+        obs[0] = env.step(action)[0]
+    for _ in range(8):
+        step()
+    return step
+
+
+def _best(pairs: list[tuple], seconds: float, repeats: int) -> list[float]:
+    """Best rate of each (step, n) over ``repeats`` interleaved rounds."""
+    best = [0.0] * len(pairs)
+    for _ in range(repeats):
+        for j, (step, n) in enumerate(pairs):
+            best[j] = max(best[j], _rate(step, n, seconds))
+    return best
+
+
+def main(argv: list[str] | None = None) -> str:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seconds", type=float, default=1.5, help="time per measurement [s]")
-    ap.add_argument("--sizes", type=int, nargs="+", default=[1, 64, 1024, 8192], help="vector env sizes N")
-    ap.add_argument("--out", default=None, help="also write the table to this Markdown file")
+    ap.add_argument("--seconds", type=float, default=1.0, help="CPU time per measurement [s]")
+    ap.add_argument("--repeats", type=int, default=2, help="interleaved rounds; the best is kept")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[64, 1024, 8192], help="vector env sizes N")
+    ap.add_argument("--loop-sizes", type=int, nargs="+", default=[256, 1024], help="closed-loop sizes N")
+    ap.add_argument("--coldstart", action="store_true", help="also measure the cold start (fresh processes)")
+    ap.add_argument("--out", default=None, help="also write the tables to this Markdown file")
     args = ap.parse_args(argv)
-    mt_kwargs = dict(preset="ideal", duration=3600.0)
-    rows = []
-    cp = _time_single("CartPole-v1", args.seconds)
-    mt = _time_single("MecanumTrack-v0", args.seconds, **mt_kwargs)
-    rows.append(("single env (gym.make)", "1", cp, mt))
+    load0 = os.getloadavg()[0]
+    sec, rep = args.seconds, args.repeats
+    lines = []
+
+    cp, mt = _best([(_single("CartPole-v1"), 1), (_single("MecanumTrack-v0", preset="ideal", duration=3600.0), 1)],
+                   sec, rep)
+    lines += ["**Single env** (`gym.make`, default wrappers):", "",
+              "| env | CartPole-v1 steps/s | MecanumTrack-v0 (ideal) steps/s | ratio |", "|---|---:|---:|---:|",
+              f"| single env | {cp:,.0f} | {mt:,.0f} | {mt / cp:.2f}x |", ""]
+
+    lines += ["**Native vector env**, ±2 N·m torques (robot-steps/s; ratios to CartPoleVectorEnv and to ideal):", "",
+              "| N | CartPoleVectorEnv | " + " | ".join(PRESETS) + " | slowest / ideal |",
+              "|---:|---:|" + "---:|" * len(PRESETS) + "---:|"]
+    env_rate: dict[tuple[int, str], float] = {}
     for n in args.sizes:
-        cp = _time_vector("CartPole-v1", n, args.seconds)
-        mt = _time_vector("MecanumTrack-v0", n, args.seconds, **mt_kwargs)
-        rows.append(("native vector env", str(n), cp, mt))
-    lines = [f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, 1 thread; "
-             f"numpy {np.__version__}, gymnasium {gym.__version__}.", "",
-             "| env | N | CartPole-v1 steps/s | MecanumTrack-v0 steps/s | ratio |",
-             "|---|---:|---:|---:|---:|"]
-    for kind, n, cp, mt in rows:
-        lines.append(f"| {kind} | {n} | {cp:,.0f} | {mt:,.0f} | {mt / cp:.2f}x |")
-    text = "\n".join(lines)
+        pairs = [(_cartpole_vector(n), n)] + [(_mecanum_vector(n, p), n) for p in PRESETS]
+        rates = _best(pairs, sec, rep)
+        for p, r in zip(PRESETS, rates[1:]):
+            env_rate[(n, p)] = r
+        cells = [f"{r / 1e6:.2f}M ({r / rates[0]:.2f}x)" for r in rates[1:]]
+        lines.append(f"| {n} | {rates[0] / 1e6:.2f}M | " + " | ".join(cells)
+                     + f" | {rates[1] / min(rates[1:]):.2f}x |")
+    lines.append("")
+
+    lines += ["**Closed loop** on the realistic preset: `policy.predict(obs)` + vector step (robot-steps/s; "
+              "ratio to the env alone):", "",
+              "| N | env only | " + " | ".join(CONTROLLERS) + " |", "|---:|---:|" + "---:|" * len(CONTROLLERS)]
+    for n in args.loop_sizes:
+        pairs = [(_mecanum_vector(n, "realistic"), n)] + [(_closed_loop(n, "realistic", c), n) for c in CONTROLLERS]
+        rates = _best(pairs, sec, rep)
+        cells = [f"{r / 1e6:.2f}M ({r / rates[0]:.2f}x)" for r in rates[1:]]
+        lines.append(f"| {n} | {rates[0] / 1e6:.2f}M | " + " | ".join(cells) + " |")
+    lines.append("")
+
+    if args.coldstart:
+        from benchmarks.bench_coldstart import main as coldstart
+
+        lines += ["**Cold start** (fresh processes, empty private numba cache, then warm):", "", coldstart([]), ""]
+
+    load1 = os.getloadavg()[0]
+    head = [f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, 1 thread; numpy "
+            f"{np.__version__}, gymnasium {gym.__version__}; load average {load0:.1f} at the start, {load1:.1f} "
+            "at the end; rates per CPU-second of the process.", ""]
+    text = "\n".join(head + lines).rstrip() + "\n"
     print(text)
     if args.out:
-        os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
-        tmp = args.out + ".tmp"
-        with open(tmp, "w") as fh:
-            fh.write(text + "\n")
-        os.replace(tmp, args.out)
+        atomic_write_text(args.out, text)
+    return text
 
 
 if __name__ == "__main__":

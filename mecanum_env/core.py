@@ -17,7 +17,7 @@ import math
 import numba as nb
 import numpy as np
 
-from .disturbances import dist_block
+from .disturbances import N_DIST, dist_eval, dist_load
 from .dynamics import N_COEFFS, Coeffs, accel_cs, coeffs
 from .integrator import TAYLOR_MAX, has_disturbance, rk4_point, rk4_substep, rotate_taylor
 from .observation import OBS_DIM
@@ -144,11 +144,12 @@ def _coeffs_at(blk: np.ndarray, j: int) -> Coeffs:
 
 
 @nb.njit(**_BLK)
-def _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk):
+def _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, dpar):
     """Load the robots ``idx[:m]`` into the block: state, cos/sin φ, clipped torque, coefficients.
 
     cos φ and sin φ come from ``trig`` (φ, cos φ, sin φ of the last step's end) when φ has not changed.
-    Returns whether a robot of the block has a disturbance.
+    Returns whether a robot of the block has a disturbance; then their disturbance rows are loaded
+    into ``dpar`` (:func:`~mecanum_env.disturbances.dist_load`).
     """
     anydist = False
     for j in range(m):
@@ -172,6 +173,8 @@ def _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk):
         for c in range(N_COEFFS):
             blk[(_K + c) * _B + j] = kc[c]
         anydist |= has_disturbance(dist, i)
+    if anydist:
+        dist_load(dist, idx, m, dpar)
     return anydist
 
 
@@ -197,18 +200,24 @@ def _rk4_block(m, h, last, blk, big):
 
 
 @nb.njit(**_BLK)
-def _stage_torques(idx, m, dist, t, sub, h, blk, tt, td):
-    """τ + τ_d at the three stage times of substep ``sub`` into rows _TA, _TB, _TC (as stage_torques)."""
+def _stage_torques(idx, m, dpar, t, sub, h, blk, tt, td, ttc, tdc):
+    """τ + τ_d at the three stage times of substep ``sub`` into rows _TA, _TB, _TC (as stage_torques).
+
+    The times and τ_d of the last stage are kept in ``ttc``, ``tdc``: where the period ends at that
+    very time, :func:`_finish` reuses them.
+    """
     hh = 0.5 * h
     for r in range(3):
+        times = ttc if r == 2 else tt
+        vals = tdc if r == 2 else td
         for j in range(m):
             ts = t[idx[j]] + sub * h  # the stage times of integrator.stage_torques, in its arithmetic
-            tt[j] = ts if r == 0 else (ts + hh if r == 1 else ts + h)
-        dist_block(dist, idx, m, tt, td)
+            times[j] = ts if r == 0 else (ts + hh if r == 1 else ts + h)
+        dist_eval(dpar, m, times, vals)
         row = _TA + 4 * r
         for c in range(4):
             for j in range(m):
-                blk[(row + c) * _B + j] = blk[(_TAU + c) * _B + j] + td[c * _B + j]
+                blk[(row + c) * _B + j] = blk[(_TAU + c) * _B + j] + vals[c * _B + j]
 
 
 @nb.njit(**_BLK)
@@ -223,7 +232,7 @@ def _integrate_exact(idx, m, state, t, plant, dist, dt, substeps, blk):
 
 
 @nb.njit(**_BLK)
-def _integrate(idx, m, t, dist, dt, substeps, blk, anydist, tt, td, big):
+def _integrate(idx, m, t, dpar, dt, substeps, blk, anydist, tt, td, ttc, tdc, big):
     """RK4 over one control period for the robots of the block, vectorised across robots.
 
     The vectorised loop takes every stage heading from the Taylor series. ``big[j]`` flags a robot
@@ -242,7 +251,7 @@ def _integrate(idx, m, t, dist, dt, substeps, blk, anydist, tt, td, big):
                     blk[(_TA + 4 * r + c) * _B + j] = blk[(_TAU + c) * _B + j]
     for sub in range(substeps):
         if anydist:
-            _stage_torques(idx, m, dist, t, sub, h, blk, tt, td)
+            _stage_torques(idx, m, dpar, t, sub, h, blk, tt, td, ttc, tdc)
         _rk4_block(m, h, sub + 1 == substeps, blk, big)
     flagged = False
     for j in range(m):
@@ -251,8 +260,9 @@ def _integrate(idx, m, t, dist, dt, substeps, blk, anydist, tt, td, big):
 
 
 @nb.njit(**_BLK)
-def _set_aside(idx, m, blk, big, exact):
-    """Drop the flagged robots from the block (columns moved up), marking them in ``exact``; returns the new m."""
+def _set_aside(idx, m, blk, dpar, big, exact):
+    """Drop the flagged robots from the block (columns of ``blk`` and ``dpar`` moved up), marking them in
+    ``exact``; returns the new m."""
     w = 0
     for j in range(m):
         if big[j]:
@@ -262,12 +272,14 @@ def _set_aside(idx, m, blk, big, exact):
                 idx[w] = idx[j]
                 for r in range(_ROWS):
                     blk[r * _B + w] = blk[r * _B + j]
+                for r in range(N_DIST):
+                    dpar[r * _B + w] = dpar[r * _B + j]
             w += 1
     return w
 
 
 @nb.njit(**_BLK)
-def _finish(idx, m, state, t, k, ref, dist, dt, w, trig, blk, anydist, tt, td, refblk, qdd, tau_prev, err, terms,
+def _finish(idx, m, state, t, k, ref, dpar, dt, w, trig, blk, anydist, tt, td, ttc, tdc, refblk, qdd, tau_prev, err, terms,
             reward, diverged, tau_dist):
     """Store the new state and time; τ_d, q̈ at the end of the period, the reference (into ``refblk``)
     and the per-robot outputs: errors, reward terms, divergence."""
@@ -286,7 +298,14 @@ def _finish(idx, m, state, t, k, ref, dist, dt, w, trig, blk, anydist, tt, td, r
         i = idx[j]
         trig[i, 0], trig[i, 1], trig[i, 2] = blk[(_X + 2) * _B + j], blk[_C * _B + j], blk[_S * _B + j]
     if anydist:
-        dist_block(dist, idx, m, tt, td)
+        same = True  # the period ends at the last stage time of its last substep (bit for bit)
+        for j in range(m):
+            same &= tt[j] == ttc[j]
+        if same:
+            for j in range(4 * _B):
+                td[j] = tdc[j]
+        else:
+            dist_eval(dpar, m, tt, td)
         for c in range(4):
             for j in range(m):
                 tau_dist[idx[j], c] = td[c * _B + j]
@@ -371,6 +390,9 @@ def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_pre
     blk = np.empty(_ROWS * _B)
     refblk = np.empty(9 * _B)
     td = np.empty(4 * _B)
+    dpar = np.empty(N_DIST * _B)
+    ttc = np.full(_B, np.nan)  # see _stage_torques
+    tdc = np.empty(4 * _B)
     tt = np.empty(_B)
     idx = np.empty(_B, np.int64)
     big = np.empty(_B, np.bool_)
@@ -385,12 +407,13 @@ def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_pre
             i0 += 1
         if m == 0:
             break
-        anydist = _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk)
-        if _integrate(idx, m, t, dist, dt, substeps, blk, anydist, tt, td, big):
-            m2 = _set_aside(idx, m, blk, big, exact)
+        anydist = _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, dpar)
+        if _integrate(idx, m, t, dpar, dt, substeps, blk, anydist, tt, td, ttc, tdc, big):
+            m2 = _set_aside(idx, m, blk, dpar, big, exact)
             flagged += m - m2
             m = m2
-        _finish(idx, m, state, t, k, ref, dist, dt, w, trig, blk, anydist, tt, td, refblk, qdd, tau_prev, err, terms,
+            ttc[:] = np.nan  # its columns no longer match: _finish evaluates τ_d afresh
+        _finish(idx, m, state, t, k, ref, dpar, dt, w, trig, blk, anydist, tt, td, ttc, tdc, refblk, qdd, tau_prev, err, terms,
                 reward, diverged, tau_dist)
         _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs)
     return -1, flagged
@@ -405,6 +428,9 @@ def batch_step_exact(action, active, state, t, k, plant, ref, dist, nstd, key, t
     blk = np.empty(_ROWS * _B)
     refblk = np.empty(9 * _B)
     td = np.empty(4 * _B)
+    dpar = np.empty(N_DIST * _B)
+    ttc = np.full(_B, np.nan)  # see _stage_torques
+    tdc = np.empty(4 * _B)
     tt = np.empty(_B)
     idx = np.empty(_B, np.int64)
     i0 = 0
@@ -417,8 +443,8 @@ def batch_step_exact(action, active, state, t, k, plant, ref, dist, nstd, key, t
             i0 += 1
         if m == 0:
             break
-        anydist = _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk)
+        anydist = _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, dpar)
         _integrate_exact(idx, m, state, t, plant, dist, dt, substeps, blk)
-        _finish(idx, m, state, t, k, ref, dist, dt, w, trig, blk, anydist, tt, td, refblk, qdd, tau_prev, err, terms,
+        _finish(idx, m, state, t, k, ref, dpar, dt, w, trig, blk, anydist, tt, td, ttc, tdc, refblk, qdd, tau_prev, err, terms,
                 reward, diverged, tau_dist)
         _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs)

@@ -15,7 +15,7 @@ import numpy as np
 
 from .vmath import BLOCK, sin_cos, sin_cos_call
 
-__all__ = ["N_DIST", "dist_point", "dist_block", "evaluate", "none", "paper", "sinusoidal", "step_load", "impulse",
+__all__ = ["N_DIST", "dist_point", "dist_load", "dist_eval", "evaluate", "none", "paper", "sinusoidal", "step_load", "impulse",
            "AMPLITUDE", "OMEGA", "PHASE", "STEP_TIME", "STEP_MAGNITUDE", "IMPULSE_TIME", "IMPULSE_DURATION",
            "IMPULSE_MAGNITUDE"]
 
@@ -31,8 +31,8 @@ _AMP, _OM, _PH, _ST, _SM, _IT, _ID, _IM = (AMPLITUDE, OMEGA, PHASE, STEP_TIME, S
 
 @nb.njit(inline="always", cache=True, nogil=True)
 def _wheel(rows: np.ndarray, i: int, t: float, wheel: int) -> float:
-    # Branch-free, so that a loop over robots vectorises. A zero amplitude adds a zero, so it does not
-    # matter whether a sinusoid is evaluated or skipped (dist_block skips those unused in a block).
+    # The arithmetic of dist_eval, branch-free. A zero amplitude adds a zero, so it does not matter
+    # whether a sinusoid is evaluated or skipped (dist_eval skips those unused in a block).
     v = 0.0
     for n in range(2):
         v += rows[i, _AMP + 2 * wheel + n] * sin_cos_call(rows[i, _OM + 2 * wheel + n] * t + rows[i, _PH + 2 * wheel + n])[0]
@@ -46,51 +46,61 @@ def dist_point(rows: np.ndarray, i: int, t: float) -> tuple[float, float, float,
     """τ_d of the four wheels of disturbance ``rows[i]`` at time ``t`` [s], [N·m].
 
     Takes the rows and an index rather than a row view: a view made per robot in a compiled loop
-    costs two atomic reference-count updates. The same arithmetic as :func:`dist_block`.
+    costs two atomic reference-count updates. The same arithmetic as :func:`dist_eval`.
     """
     return _wheel(rows, i, t, 0), _wheel(rows, i, t, 1), _wheel(rows, i, t, 2), _wheel(rows, i, t, 3)
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def dist_block(rows: np.ndarray, idx: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
-    """τ_d [N·m] of the four wheels of rows ``idx[:m]`` at times ``tt[:m]`` [s], wheel w into ``out[w * BLOCK + j]``.
+def dist_load(rows: np.ndarray, idx: np.ndarray, m: int, par: np.ndarray) -> None:
+    """Copy the disturbance rows ``idx[:m]`` into the flat structure-of-arrays ``par`` (N_DIST rows of BLOCK).
 
-    ``m <= BLOCK``. Bit for bit :func:`dist_point` for each robot, vectorised across robots: the
-    parameters are first copied into flat scratch rows (loads through ``idx`` in the arithmetic loop
-    would keep it scalar), and a sinusoid slot whose amplitude is zero for every robot of the call
-    is skipped, which adds the same zero.
+    Column c of robot j goes to ``par[c * BLOCK + j]``; ω and ψ of a sinusoid slot whose amplitude
+    is zero for every robot are not copied (:func:`dist_eval` skips that slot).
     """
-    scr = np.empty(6 * BLOCK)  # rows: amplitude, ω, ψ of one slot; step time; impulse start and end
-    for j in range(m):
-        i = idx[j]
-        scr[3 * BLOCK + j] = rows[i, _ST]
-        scr[4 * BLOCK + j] = rows[i, _IT]
-        scr[5 * BLOCK + j] = rows[i, _IT] + rows[i, _ID]
+    for c in range(_OM):
+        for j in range(m):
+            par[c * BLOCK + j] = rows[idx[j], c]
+    for c in range(_OM):
+        used = False
+        for j in range(m):
+            used |= par[c * BLOCK + j] != 0.0
+        if used:
+            for j in range(m):
+                i = idx[j]
+                par[(_OM + c) * BLOCK + j] = rows[i, _OM + c]
+                par[(_PH + c) * BLOCK + j] = rows[i, _PH + c]
+    for c in range(_ST, N_DIST):
+        for j in range(m):
+            par[c * BLOCK + j] = rows[idx[j], c]
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def dist_eval(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
+    """τ_d [N·m] of the four wheels of the robots loaded by :func:`dist_load`, at times ``tt[:m]`` [s].
+
+    Wheel w of robot j goes to ``out[w * BLOCK + j]``; ``m <= BLOCK``. Bit for bit :func:`dist_point`
+    for each robot, in loops over the robots that vectorise (a sinusoid slot whose amplitude is zero
+    for every robot is skipped, which adds the same zero as evaluating it).
+    """
     for w in range(4):
         for j in range(m):
             out[w * BLOCK + j] = 0.0
         for n in range(2):
-            col = _AMP + 2 * w + n
+            c = 2 * w + n
             used = False
             for j in range(m):
-                i = idx[j]
-                a = rows[i, col]
-                used |= a != 0.0
-                scr[j] = a
-                scr[BLOCK + j] = rows[i, _OM + 2 * w + n]
-                scr[2 * BLOCK + j] = rows[i, _PH + 2 * w + n]
+                used |= par[(_AMP + c) * BLOCK + j] != 0.0
             if used:
                 for j in range(m):
-                    out[w * BLOCK + j] += scr[j] * sin_cos(scr[BLOCK + j] * tt[j] + scr[2 * BLOCK + j])[0]
-        for j in range(m):
-            i = idx[j]
-            scr[j] = rows[i, _SM + w]
-            scr[BLOCK + j] = rows[i, _IM + w]
+                    arg = par[(_OM + c) * BLOCK + j] * tt[j] + par[(_PH + c) * BLOCK + j]
+                    out[w * BLOCK + j] += par[(_AMP + c) * BLOCK + j] * sin_cos(arg)[0]
         for j in range(m):
             t = tt[j]
             v = out[w * BLOCK + j]
-            v += scr[j] if t >= scr[3 * BLOCK + j] else 0.0
-            v += scr[BLOCK + j] if (t >= scr[4 * BLOCK + j]) & (t < scr[5 * BLOCK + j]) else 0.0
+            v += par[(_SM + w) * BLOCK + j] if t >= par[_ST * BLOCK + j] else 0.0
+            it = par[_IT * BLOCK + j]
+            v += par[(_IM + w) * BLOCK + j] if (t >= it) & (t < it + par[_ID * BLOCK + j]) else 0.0
             out[w * BLOCK + j] = v
 
 
@@ -98,10 +108,12 @@ def dist_block(rows: np.ndarray, idx: np.ndarray, m: int, tt: np.ndarray, out: n
 def _eval_rows(rows: np.ndarray, t: np.ndarray, out: np.ndarray) -> None:
     n = t.shape[0]
     buf = np.empty(4 * BLOCK)
+    par = np.empty(N_DIST * BLOCK)
     idx = np.arange(n)
     for start in range(0, n, BLOCK):
         m = min(BLOCK, n - start)
-        dist_block(rows, idx[start:start + m], m, t[start:start + m], buf)
+        dist_load(rows, idx[start:start + m], m, par)
+        dist_eval(par, m, t[start:start + m], buf)
         for j in range(m):
             for w in range(4):
                 out[start + j, w] = buf[w * BLOCK + j]
