@@ -199,7 +199,7 @@ def _rk4_block(m, h, last, blk, big):
         big[j] |= bg
 
 
-@nb.njit(**_BLK)
+@nb.njit(inline="always", cache=True, nogil=True)
 def _stage_torques(idx, m, dpar, t, sub, h, blk, tt, td, ttc, tdc):
     """τ + τ_d at the three stage times of substep ``sub`` into rows _TA, _TB, _TC (as stage_torques).
 
@@ -259,7 +259,7 @@ def _integrate(idx, m, t, dpar, dt, substeps, blk, anydist, tt, td, ttc, tdc, bi
     return flagged
 
 
-@nb.njit(**_BLK)
+@nb.njit(inline="always", cache=True, nogil=True)
 def _set_aside(idx, m, blk, dpar, big, exact):
     """Drop the flagged robots from the block (columns of ``blk`` and ``dpar`` moved up), marking them in
     ``exact``; returns the new m."""
@@ -320,7 +320,7 @@ def _finish(idx, m, state, t, k, ref, dpar, dt, w, trig, blk, anydist, tt, td, t
     _reward(idx, m, w, blk, refblk, qdd, tau_prev, err, terms, reward, diverged)
 
 
-@nb.njit(**_BLK)
+@nb.njit(inline="always", cache=True, nogil=True)
 def _end_block(m, inv_ts, blk):
     """q̈ under the total torque in rows _TA, and the effort sums; vectorised across robots."""
     for j in range(m):
