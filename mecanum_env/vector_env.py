@@ -34,7 +34,8 @@ class MecanumTrackVectorEnv(VectorEnv):
     own: Gymnasium's ``reset_mask`` (N bools) resets only some, and ``env_options`` (a list of N
     option dicts, merged over the common ones) gives each sub-environment its own episode (preset,
     reference, parameters, ...). Like a single env's options, they last one episode: autoresets use
-    the constructor's settings. ``info`` holds batched arrays with ``_key`` masks.
+    the constructor's settings. ``info`` holds batched arrays with ``_key`` masks. Every array that
+    ``step`` and ``reset`` return is the caller's: the environment never writes into it again.
 
     Args:
         num_envs: Number of robots, >= 1.

@@ -280,3 +280,16 @@ def test_disturbance_block_equals_point_evaluation():
     block = dist.evaluate(rows, t)
     point = np.array([dist.dist_point(rows, i, t[i]) for i in range(rows.shape[0])])
     np.testing.assert_array_equal(block, point)
+
+
+def test_sensor_noise_is_standard_normal_and_pairs_are_independent():
+    """core.gaussian: N(0, 1) samples; the two halves of one Box-Muller draw are uncorrelated."""
+    from scipy import stats
+
+    from mecanum_env.core import gaussian
+
+    x = np.array([[gaussian(np.uint64(777), k, c) for c in range(6)] for k in range(3000)])
+    assert abs(x.mean()) < 0.03 and abs(x.std() - 1.0) < 0.03
+    assert stats.kstest(x.ravel(), "norm").pvalue > 1e-3
+    for p in range(3):
+        assert abs(np.corrcoef(x[:, 2 * p], x[:, 2 * p + 1])[0, 1]) < 0.08
