@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .core import N_WEIGHTS, batch_observe, batch_step, batch_step_exact
+from .core import N_WEIGHTS, batch_observe, batch_step, batch_step_exact, workspace
 from .disturbances import N_DIST
 from .observation import OBS_DIM
 from .params import N_PARAMS, RobotParams
@@ -109,6 +109,7 @@ class RobotBatch:
         self.trig = np.full((n, 3), np.nan)  # φ, cos φ, sin φ of the last step (a cache, see batch_step)
         self.active = np.ones(n, dtype=bool)
         self.exact = np.zeros(n, dtype=bool)  # robots batch_step left to batch_step_exact
+        self._work = workspace()  # the step's scratch, so that it allocates nothing
         self.action = np.zeros((n, 4))
         self.ref_names: list[str] = [""] * n
         assert self.plant.shape[1] == N_PARAMS
@@ -170,8 +171,8 @@ class RobotBatch:
         args = (self.state, self.t, self.k, self.plant, self.ref, self.dist, self.nstd, self.key, self.tau_prev,
                 self.dt, self.substeps, self.w, self.obs, self.terms, self.err, self.qdd, self.tau_dist,
                 self.diverged, self.reward, self.trig)
-        bad, flagged = batch_step(action, active, *args, self.exact)
+        bad, flagged = batch_step(action, active, *args, self.exact, *self._work)
         if bad >= 0:
             raise ValueError(f"action must be finite wheel torques [N·m]; robot {bad} got {action[bad].tolist()}")
         if flagged:
-            batch_step_exact(action, self.exact, *args)
+            batch_step_exact(action, self.exact, *args, *self._work)

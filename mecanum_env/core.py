@@ -26,7 +26,7 @@ from .references import ref_eval
 from .vmath import BLOCK as _B
 from .vmath import log_pos, sin_cos, sin_cos_call
 
-__all__ = ["OBS_DIM", "N_WEIGHTS", "batch_step", "batch_step_exact", "batch_observe", "gaussian"]
+__all__ = ["OBS_DIM", "N_WEIGHTS", "batch_step", "batch_step_exact", "batch_observe", "gaussian", "workspace"]
 
 _TMAX = P.TMAX
 # The stages of batch_step are compiled as functions of their own, each called once per block of
@@ -73,16 +73,13 @@ def _wrap(a):
 
 
 @nb.njit(**_BLK)
-def _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs):
+def _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs, g0, g1, kk, ky):
     """Write the observation of robots ``idx[:m]``, their references evaluated in ``refblk`` (rows of BLOCK).
 
     The noise of a channel is drawn in a loop over the robots that vectorises, and skipped where no
-    robot of the block has noise on it (a zero standard deviation adds a zero).
+    robot of the block has noise on it (a zero standard deviation adds a zero). ``g0``, ``g1``,
+    ``kk``, ``ky`` are scratch (BLOCK each).
     """
-    g0 = np.empty(m)
-    g1 = np.empty(m)
-    kk = np.empty(m, np.int64)
-    ky = np.empty(m, np.uint64)
     for j in range(m):
         kk[j] = k[idx[j]]
         ky[j] = key[idx[j]]
@@ -114,12 +111,14 @@ def _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs):
 @nb.njit(cache=True, nogil=True)
 def batch_observe(idx, state, t, k, ref, nstd, key, tau_prev, obs):
     """Write the observation of robots ``idx`` (after a reset) into ``obs``."""
-    refblk = np.empty(9 * _B)
+    fw, iw, uw, _ = workspace()
+    refblk = fw[_W_REF * _B:(_W_REF + 9) * _B]
     for start in range(0, idx.shape[0], _B):
         part = idx[start:start + _B]
         m = part.shape[0]
-        ref_eval(ref, part, m, t, refblk)
-        _observe_block(part, m, state, k, nstd, key, tau_prev, refblk, obs)
+        ref_eval(ref, part, m, t, refblk, fw[_W_SCR * _B:(_W_SCR + 4) * _B])
+        _observe_block(part, m, state, k, nstd, key, tau_prev, refblk, obs, fw[_W_G0 * _B:(_W_G0 + 1) * _B],
+                       fw[_W_G1 * _B:(_W_G1 + 1) * _B], iw[_B:2 * _B], uw)
 
 
 # Rows of the structure-of-arrays block in which batch_step integrates _B robots at a time: a flat
@@ -135,6 +134,24 @@ _K = 28  # 28-38: the robot's Coeffs
 _EFF, _SMO = 39, 40  # sums of squared scaled torques and torque changes
 _QDD = 41  # 41-43: q̈ at the end of the period
 _ROWS = 44
+# The flat float64 workspace of batch_step, in rows of _B (allocated once per batch, see workspace()).
+_W_BLK = 0
+_W_REF = _W_BLK + _ROWS  # 9 rows: the references of the block
+_W_TD = _W_REF + 9  # 4: τ_d at one time
+_W_DPAR = _W_TD + 4  # N_DIST: the block's disturbance rows
+_W_TTC, _W_TDC = _W_DPAR + N_DIST, _W_DPAR + N_DIST + 1  # 1 + 4: the last stage's times and τ_d
+_W_TT = _W_TDC + 4  # 1: times
+_W_G0, _W_G1 = _W_TT + 1, _W_TT + 2  # noise scratch
+_W_SCR = _W_TT + 3  # 4: ref_eval's scratch
+_W_ROWS = _W_SCR + 4
+
+
+@nb.njit(cache=True, nogil=True)
+def workspace() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Scratch arrays of :func:`batch_step` (float64, int64, uint64, bool), allocated once per batch
+    so that a step allocates nothing."""
+    return (np.empty(_W_ROWS * _B), np.empty(2 * _B, np.int64), np.empty(_B, np.uint64),
+            np.empty(_B, np.bool_))
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
@@ -279,7 +296,7 @@ def _set_aside(idx, m, blk, dpar, big, exact):
 
 
 @nb.njit(**_BLK)
-def _finish(idx, m, state, t, k, ref, dpar, dt, w, trig, blk, anydist, tt, td, ttc, tdc, refblk, qdd, tau_prev, err, terms,
+def _finish(idx, m, state, t, k, ref, dpar, dt, w, trig, blk, anydist, tt, td, ttc, tdc, refblk, scr, qdd, tau_prev, err, terms,
             reward, diverged, tau_dist):
     """Store the new state and time; τ_d, q̈ at the end of the period, the reference (into ``refblk``)
     and the per-robot outputs: errors, reward terms, divergence."""
@@ -316,7 +333,7 @@ def _finish(idx, m, state, t, k, ref, dpar, dt, w, trig, blk, anydist, tt, td, t
                 tau_dist[idx[j], c] = 0.0
                 blk[(_TA + c) * _B + j] = blk[(_TAU + c) * _B + j]
     _end_block(m, 1.0 / w[4], blk)
-    ref_eval(ref, idx, m, t, refblk)
+    ref_eval(ref, idx, m, t, refblk, scr)
     _reward(idx, m, w, blk, refblk, qdd, tau_prev, err, terms, reward, diverged)
 
 
@@ -368,7 +385,7 @@ def _reward(idx, m, w, blk, refblk, qdd, tau_prev, err, terms, reward, diverged)
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_prev, dt, substeps, w,
-               obs, terms, err, qdd, tau_dist, diverged, reward, trig, exact):
+               obs, terms, err, qdd, tau_dist, diverged, reward, trig, exact, fw, iw, uw, bw):
     """Advance the robots with ``active[i]`` by one control period.
 
     ``action`` is float64 (N, 4): the kernel is compiled for that one type (the environments cast).
@@ -387,16 +404,21 @@ def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_pre
             for j in range(4):
                 if not math.isfinite(action[i, j]):
                     return i, 0
-    blk = np.empty(_ROWS * _B)
-    refblk = np.empty(9 * _B)
-    td = np.empty(4 * _B)
-    dpar = np.empty(N_DIST * _B)
-    ttc = np.full(_B, np.nan)  # see _stage_torques
-    tdc = np.empty(4 * _B)
-    tt = np.empty(_B)
-    idx = np.empty(_B, np.int64)
-    big = np.empty(_B, np.bool_)
     flagged = 0
+    blk = fw[_W_BLK * _B:(_W_BLK + _ROWS) * _B]
+    refblk = fw[_W_REF * _B:(_W_REF + 9) * _B]
+    td = fw[_W_TD * _B:(_W_TD + 4) * _B]
+    dpar = fw[_W_DPAR * _B:(_W_DPAR + N_DIST) * _B]
+    ttc = fw[_W_TTC * _B:(_W_TTC + 1) * _B]
+    tdc = fw[_W_TDC * _B:(_W_TDC + 4) * _B]
+    tt = fw[_W_TT * _B:(_W_TT + 1) * _B]
+    g0 = fw[_W_G0 * _B:(_W_G0 + 1) * _B]
+    g1 = fw[_W_G1 * _B:(_W_G1 + 1) * _B]
+    scr = fw[_W_SCR * _B:(_W_SCR + 4) * _B]
+    idx = iw[:_B]
+    kk = iw[_B:2 * _B]
+    big = bw
+    ttc[:] = np.nan  # see _stage_torques
     i0 = 0
     while i0 < n:
         m = 0
@@ -413,26 +435,31 @@ def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_pre
             flagged += m - m2
             m = m2
             ttc[:] = np.nan  # its columns no longer match: _finish evaluates τ_d afresh
-        _finish(idx, m, state, t, k, ref, dpar, dt, w, trig, blk, anydist, tt, td, ttc, tdc, refblk, qdd, tau_prev, err, terms,
+        _finish(idx, m, state, t, k, ref, dpar, dt, w, trig, blk, anydist, tt, td, ttc, tdc, refblk, scr, qdd, tau_prev, err, terms,
                 reward, diverged, tau_dist)
-        _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs)
+        _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs, g0, g1, kk, uw)
     return -1, flagged
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def batch_step_exact(action, active, state, t, k, plant, ref, dist, nstd, key, tau_prev, dt, substeps, w,
-                     obs, terms, err, qdd, tau_dist, diverged, reward, trig):
+                     obs, terms, err, qdd, tau_dist, diverged, reward, trig, fw, iw, uw, bw):
     """:func:`batch_step` for the robots it flagged: each integrated by :func:`rk4_point` (exact
     stage headings), then the same outputs. Their actions have been checked by batch_step."""
     n = state.shape[0]
-    blk = np.empty(_ROWS * _B)
-    refblk = np.empty(9 * _B)
-    td = np.empty(4 * _B)
-    dpar = np.empty(N_DIST * _B)
-    ttc = np.full(_B, np.nan)  # see _stage_torques
-    tdc = np.empty(4 * _B)
-    tt = np.empty(_B)
-    idx = np.empty(_B, np.int64)
+    blk = fw[_W_BLK * _B:(_W_BLK + _ROWS) * _B]
+    refblk = fw[_W_REF * _B:(_W_REF + 9) * _B]
+    td = fw[_W_TD * _B:(_W_TD + 4) * _B]
+    dpar = fw[_W_DPAR * _B:(_W_DPAR + N_DIST) * _B]
+    ttc = fw[_W_TTC * _B:(_W_TTC + 1) * _B]
+    tdc = fw[_W_TDC * _B:(_W_TDC + 4) * _B]
+    tt = fw[_W_TT * _B:(_W_TT + 1) * _B]
+    g0 = fw[_W_G0 * _B:(_W_G0 + 1) * _B]
+    g1 = fw[_W_G1 * _B:(_W_G1 + 1) * _B]
+    scr = fw[_W_SCR * _B:(_W_SCR + 4) * _B]
+    idx = iw[:_B]
+    kk = iw[_B:2 * _B]
+    ttc[:] = np.nan  # see _stage_torques
     i0 = 0
     while i0 < n:
         m = 0
@@ -445,6 +472,6 @@ def batch_step_exact(action, active, state, t, k, plant, ref, dist, nstd, key, t
             break
         anydist = _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, dpar)
         _integrate_exact(idx, m, state, t, plant, dist, dt, substeps, blk)
-        _finish(idx, m, state, t, k, ref, dpar, dt, w, trig, blk, anydist, tt, td, ttc, tdc, refblk, qdd, tau_prev, err, terms,
+        _finish(idx, m, state, t, k, ref, dpar, dt, w, trig, blk, anydist, tt, td, ttc, tdc, refblk, scr, qdd, tau_prev, err, terms,
                 reward, diverged, tau_dist)
-        _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs)
+        _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs, g0, g1, kk, uw)

@@ -30,10 +30,11 @@ _NS = 4  # sinusoids per axis
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def ref_eval(rows: np.ndarray, idx: np.ndarray, m: int, t: np.ndarray, out: np.ndarray) -> None:
+def ref_eval(rows: np.ndarray, idx: np.ndarray, m: int, t: np.ndarray, out: np.ndarray, scr: np.ndarray) -> None:
     """For j < m, write q_ref, q̇_ref, q̈_ref of reference ``rows[idx[j]]`` at time ``t[idx[j]]`` [s] into ``out``.
 
-    ``out`` is flat, 9 rows of BLOCK: component c of robot j at ``out[c * BLOCK + j]``; ``m <= BLOCK``.
+    ``out`` is flat, 9 rows of BLOCK: component c of robot j at ``out[c * BLOCK + j]``; ``m <= BLOCK``;
+    ``scr`` is scratch (4 BLOCK).
     One call evaluates a whole block (a compiled helper that takes arrays and is
     called once per robot pays atomic reference-count updates on every call), each term in a loop
     over the robots that vectorises.
@@ -56,7 +57,7 @@ def ref_eval(rows: np.ndarray, idx: np.ndarray, m: int, t: np.ndarray, out: np.n
             out[(3 + j) * BLOCK + jj] = vel
             out[(6 + j) * BLOCK + jj] = 0.0
     # the arithmetic loops read flat scratch rows (loads through ``idx`` would keep them scalar)
-    scr = np.empty(4 * BLOCK)  # rows: t, then amplitude, ω, ψ of one term
+    # scr rows: t, then amplitude, ω, ψ of one term
     for jj in range(m):
         scr[jj] = t[idx[jj]]
     for j in range(3):
@@ -111,10 +112,11 @@ def ref_eval(rows: np.ndarray, idx: np.ndarray, m: int, t: np.ndarray, out: np.n
 def _eval_rows(rows: np.ndarray, t: np.ndarray, out: np.ndarray) -> None:
     n = t.shape[0]
     buf = np.empty(9 * BLOCK)
+    scr = np.empty(4 * BLOCK)
     idx = np.arange(n)
     for start in range(0, n, BLOCK):
         m = min(BLOCK, n - start)
-        ref_eval(rows, idx[start:start + m], m, t, buf)
+        ref_eval(rows, idx[start:start + m], m, t, buf, scr)
         for j in range(m):
             for c in range(9):
                 out[start + j, c] = buf[c * BLOCK + j]
