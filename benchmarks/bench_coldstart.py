@@ -26,7 +26,7 @@ import sys
 import tempfile
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from baselines.io import atomic_write_text  # noqa: E402
+from baselines.io import atomic_write_text
 
 _CHILD = r"""
 import json, time
@@ -68,8 +68,8 @@ def main(argv: list[str] | None = None) -> str:
         load1 = os.getloadavg()[0]
     finally:
         shutil.rmtree(cache, ignore_errors=True)
-    lines = [f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, 1 thread; "
-             f"load average {load0:.1f} before, {load1:.1f} after.", "",
+    lines = [(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, 1 thread; "
+              f"load average {load0:.1f} before, {load1:.1f} after."), "",
              "| stage | cold cache: wall s | cold: CPU s | warm cache: wall s | warm: CPU s |",
              "|---|---:|---:|---:|---:|"]
     names = {"import": "import mecanum_env", "single": "first gym.make + reset + step",

@@ -31,13 +31,13 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-import gymnasium as gym  # noqa: E402
-import numpy as np  # noqa: E402
-from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv  # noqa: E402
+import gymnasium as gym
+import numpy as np
+from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
 
-import mecanum_env  # noqa: E402,F401
-from baselines import make_policy  # noqa: E402
-from baselines.io import atomic_write_text  # noqa: E402
+import mecanum_env  # noqa: F401
+from baselines import make_policy
+from baselines.io import atomic_write_text
 
 PRESETS = ("ideal", "disturbed", "randomized", "realistic")
 CONTROLLERS = ("ipd", "ipdsmc", "smc")
@@ -155,8 +155,8 @@ def main(argv: list[str] | None = None) -> str:
                      + f" | {rates[1] / min(rates[1:]):.2f}x |")
     lines.append("")
 
-    lines += ["**Closed loop** on the realistic preset: `policy.predict(obs)` + vector step (robot-steps/s; "
-              "ratio to the env alone):", "",
+    lines += [("**Closed loop** on the realistic preset: `policy.predict(obs)` + vector step (robot-steps/s; "
+               "ratio to the env alone):"), "",
               "| N | env only | " + " | ".join(CONTROLLERS) + " |", "|---:|---:|" + "---:|" * len(CONTROLLERS)]
     for n in args.loop_sizes:
         pairs = [(_mecanum_vector(n, "realistic"), n)] + [(_closed_loop(n, "realistic", c), n) for c in CONTROLLERS]
@@ -171,9 +171,9 @@ def main(argv: list[str] | None = None) -> str:
         lines += ["**Cold start** (fresh processes, empty private numba cache, then warm):", "", coldstart([]), ""]
 
     load1 = os.getloadavg()[0]
-    head = [f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, 1 thread; numpy "
-            f"{np.__version__}, gymnasium {gym.__version__}; load average {load0:.1f} at the start, {load1:.1f} "
-            "at the end; rates per CPU-second of the process.", ""]
+    head = [(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, 1 thread; numpy "
+             f"{np.__version__}, gymnasium {gym.__version__}; load average {load0:.1f} at the start, {load1:.1f} "
+             "at the end; rates per CPU-second of the process."), ""]
     text = "\n".join(head + lines).rstrip() + "\n"
     print(text)
     if args.out:

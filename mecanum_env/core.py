@@ -31,7 +31,7 @@ __all__ = ["OBS_DIM", "N_WEIGHTS", "batch_step", "batch_step_exact", "batch_obse
 _TMAX = P.TMAX
 # The stages of batch_step are compiled as functions of their own, each called once per block of
 # robots: inlining all of them into one function made numba's compilation of the step take ~45 s.
-_BLK = dict(cache=True, nogil=True, error_model="numpy")
+_BLK = {"cache": True, "nogil": True, "error_model": "numpy"}
 N_WEIGHTS = 7  # w_position, w_heading, w_effort, w_smoothness, torque_scale, max_pos_err, max_heading_err
 _U64 = np.uint64
 

@@ -15,15 +15,13 @@ take logarithms of numbers in (0, 1]).
 
 from __future__ import annotations
 
-import math
-
 import numba as nb
 import numpy as np
 from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
-__all__ = ["sin_cos", "sin_cos_call", "log_pos", "SIN_COS_MAX", "BLOCK"]
+__all__ = ["BLOCK", "SIN_COS_MAX", "log_pos", "sin_cos", "sin_cos_call"]
 
 #: Robots per block of the compiled step: its scratch arrays are flat, row r of a block at r * BLOCK.
 BLOCK = 64

@@ -242,7 +242,7 @@ def test_fast_spin_takes_the_exact_path_bit_identically(preset):
     n, steps = 70, 5  # two blocks of robots
     spin = {3, 40, 69}
     per = [{"initial_state": [0.0, 0.6, 0.0, 0.0, 0.0, 30.0]} if i in spin else {} for i in range(n)]
-    kw = dict(preset=preset, duration=1.0)
+    kw = {"preset": preset, "duration": 1.0}
     venv = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **kw)
     acts = _actions(steps, batch=n)
     vobs, _ = venv.reset(seed=5, options={"env_options": per})
