@@ -282,3 +282,23 @@ def test_vector_step_outputs_are_never_written_again():
         np.testing.assert_array_equal(x, y)
     for key, v in kept[4].items():
         np.testing.assert_array_equal(out[4][key], v)
+
+
+def test_single_and_vector_env_share_one_compiled_step():
+    """One signature of the compiled step serves both envs, whatever the action dtype (a second one
+    would cost a second compilation on a cold cache)."""
+    from mecanum_env.core import batch_step
+
+    before = set(batch_step.signatures)
+    env = gym.make(ENV_ID)
+    env.reset(seed=0)
+    env.step(np.zeros(4, np.float32))
+    env.step(np.zeros(4, np.float64))
+    venv = gym.make_vec(ENV_ID, num_envs=3, vectorization_mode="vector_entry_point")
+    venv.reset(seed=0)
+    venv.step(np.zeros((3, 4), np.float32))
+    venv.step(np.zeros((3, 4), np.float64))
+    venv.step(np.zeros((3, 8), np.float32)[:, ::2])  # a strided view
+    new = set(batch_step.signatures) - before
+    assert len(new) <= 1 and len(batch_step.signatures) - len(before) == len(new)
+    assert len(set(batch_step.signatures)) <= len(before) + 1
