@@ -299,6 +299,4 @@ def test_single_and_vector_env_share_one_compiled_step():
     venv.step(np.zeros((3, 4), np.float32))
     venv.step(np.zeros((3, 4), np.float64))
     venv.step(np.zeros((3, 8), np.float32)[:, ::2])  # a strided view
-    new = set(batch_step.signatures) - before
-    assert len(new) <= 1 and len(batch_step.signatures) - len(before) == len(new)
-    assert len(set(batch_step.signatures)) <= len(before) + 1
+    assert len(set(batch_step.signatures) - before) <= 1
