@@ -327,3 +327,21 @@ def test_sb3_evaluate_policy_drives_a_scripted_policy():
     # measured −28.8 (the start-up transient, ~20 mm); torque-free the robot would score about −480
     assert math.isfinite(mean) and -60.0 < mean < 0.0
     assert isinstance(pol, ControllerPolicy)
+
+
+@pytest.mark.parametrize("name", ["ipdsmc", "smc"])
+def test_rollout_is_bit_identical_to_single_envs_stepped_by_predict(name):
+    """A rollout (one vector-env batch) records exactly what N single envs give under the same policy."""
+    seeds, kw = [11, 12, 13], {"preset": "realistic", "duration": 0.06}
+    ro = rollout(make_policy(name), seeds=seeds, env_kwargs=kw, record=("state", "tau"), dtype=np.float64,
+                 record_components=False)
+    for j, seed in enumerate(seeds):
+        env, policy = gym.make("MecanumTrack-v0", **kw), make_policy(name)
+        obs, _ = env.reset(seed=seed)
+        for k in range(ro.length[j]):
+            action, _ = policy.predict(obs)
+            obs, _, term, trunc, info = env.step(action)
+            np.testing.assert_array_equal(info["state"], ro["state"][k, j])
+            np.testing.assert_array_equal(info["tau_applied"], ro["tau"][k, j])
+            if term or trunc:
+                break
