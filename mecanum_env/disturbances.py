@@ -13,36 +13,110 @@ import math
 import numba as nb
 import numpy as np
 
-__all__ = ["N_DIST", "dist_point", "evaluate", "none", "paper", "sinusoidal", "step_load", "impulse"]
+from .vmath import BLOCK, sin_cos, sin_cos_call
+
+__all__ = ["N_DIST", "dist_point", "dist_load", "dist_eval", "evaluate", "none", "paper", "sinusoidal", "step_load", "impulse",
+           "AMPLITUDE", "OMEGA", "PHASE", "STEP_TIME", "STEP_MAGNITUDE", "IMPULSE_TIME", "IMPULSE_DURATION",
+           "IMPULSE_MAGNITUDE"]
 
 N_DIST = 35
-_AMP, _OM, _PH, _ST, _SM, _IT, _ID, _IM = 0, 8, 16, 24, 25, 29, 30, 31
+#: Layout of a packed row: the first slot of each field. Sinusoid n (0, 1) of wheel w (0-3) is at
+#: ``AMPLITUDE + 2 w + n`` (likewise OMEGA, PHASE); the magnitudes of wheel w at ``STEP_MAGNITUDE + w``
+#: and ``IMPULSE_MAGNITUDE + w``. A start time of +inf means "never".
+AMPLITUDE, OMEGA, PHASE, STEP_TIME, STEP_MAGNITUDE = 0, 8, 16, 24, 25
+IMPULSE_TIME, IMPULSE_DURATION, IMPULSE_MAGNITUDE = 29, 30, 31
+_AMP, _OM, _PH, _ST, _SM, _IT, _ID, _IM = (AMPLITUDE, OMEGA, PHASE, STEP_TIME, STEP_MAGNITUDE, IMPULSE_TIME,
+                                           IMPULSE_DURATION, IMPULSE_MAGNITUDE)
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
-def dist_point(rows: np.ndarray, i: int, t: float, wheel: int) -> float:
-    """τ_d of one wheel (0-3) of disturbance ``rows[i]`` at time ``t`` [s], [N·m].
-
-    Takes the rows and an index rather than a row view: a view made per robot in a compiled loop
-    costs two atomic reference-count updates.
-    """
+def _wheel(rows: np.ndarray, i: int, t: float, wheel: int) -> float:
+    # The arithmetic of dist_eval, branch-free. A zero amplitude adds a zero, so it does not matter
+    # whether a sinusoid is evaluated or skipped (dist_eval skips those unused in a block).
     v = 0.0
     for n in range(2):
-        a = rows[i, _AMP + 2 * wheel + n]
-        if a != 0.0:
-            v += a * math.sin(rows[i, _OM + 2 * wheel + n] * t + rows[i, _PH + 2 * wheel + n])
-    if t >= rows[i, _ST]:
-        v += rows[i, _SM + wheel]
-    if t >= rows[i, _IT] and t < rows[i, _IT] + rows[i, _ID]:
-        v += rows[i, _IM + wheel]
+        v += rows[i, _AMP + 2 * wheel + n] * sin_cos_call(rows[i, _OM + 2 * wheel + n] * t + rows[i, _PH + 2 * wheel + n])[0]
+    v += rows[i, _SM + wheel] if t >= rows[i, _ST] else 0.0
+    v += rows[i, _IM + wheel] if (t >= rows[i, _IT]) & (t < rows[i, _IT] + rows[i, _ID]) else 0.0
     return v
 
 
 @nb.njit(cache=True, nogil=True)
+def dist_point(rows: np.ndarray, i: int, t: float) -> tuple[float, float, float, float]:
+    """τ_d of the four wheels of disturbance ``rows[i]`` at time ``t`` [s], [N·m].
+
+    Takes the rows and an index rather than a row view: a view made per robot in a compiled loop
+    costs two atomic reference-count updates. The same arithmetic as :func:`dist_eval`.
+    """
+    return _wheel(rows, i, t, 0), _wheel(rows, i, t, 1), _wheel(rows, i, t, 2), _wheel(rows, i, t, 3)
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def dist_load(rows: np.ndarray, idx: np.ndarray, m: int, par: np.ndarray) -> None:
+    """Copy the disturbance rows ``idx[:m]`` into the flat structure-of-arrays ``par`` (N_DIST rows of BLOCK).
+
+    Column c of robot j goes to ``par[c * BLOCK + j]``; ω and ψ of a sinusoid slot whose amplitude
+    is zero for every robot are not copied (:func:`dist_eval` skips that slot).
+    """
+    for c in range(_OM):
+        for j in range(m):
+            par[c * BLOCK + j] = rows[idx[j], c]
+    for c in range(_OM):
+        used = False
+        for j in range(m):
+            used |= par[c * BLOCK + j] != 0.0
+        if used:
+            for j in range(m):
+                i = idx[j]
+                par[(_OM + c) * BLOCK + j] = rows[i, _OM + c]
+                par[(_PH + c) * BLOCK + j] = rows[i, _PH + c]
+    for c in range(_ST, N_DIST):
+        for j in range(m):
+            par[c * BLOCK + j] = rows[idx[j], c]
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def dist_eval(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
+    """τ_d [N·m] of the four wheels of the robots loaded by :func:`dist_load`, at times ``tt[:m]`` [s].
+
+    Wheel w of robot j goes to ``out[w * BLOCK + j]``; ``m <= BLOCK``. Bit for bit :func:`dist_point`
+    for each robot, in loops over the robots that vectorise (a sinusoid slot whose amplitude is zero
+    for every robot is skipped, which adds the same zero as evaluating it).
+    """
+    for w in range(4):
+        for j in range(m):
+            out[w * BLOCK + j] = 0.0
+        for n in range(2):
+            c = 2 * w + n
+            used = False
+            for j in range(m):
+                used |= par[(_AMP + c) * BLOCK + j] != 0.0
+            if used:
+                for j in range(m):
+                    arg = par[(_OM + c) * BLOCK + j] * tt[j] + par[(_PH + c) * BLOCK + j]
+                    out[w * BLOCK + j] += par[(_AMP + c) * BLOCK + j] * sin_cos(arg)[0]
+        for j in range(m):
+            t = tt[j]
+            v = out[w * BLOCK + j]
+            v += par[(_SM + w) * BLOCK + j] if t >= par[_ST * BLOCK + j] else 0.0
+            it = par[_IT * BLOCK + j]
+            v += par[(_IM + w) * BLOCK + j] if (t >= it) & (t < it + par[_ID * BLOCK + j]) else 0.0
+            out[w * BLOCK + j] = v
+
+
+@nb.njit(cache=True, nogil=True)
 def _eval_rows(rows: np.ndarray, t: np.ndarray, out: np.ndarray) -> None:
-    for i in range(t.shape[0]):
-        for w in range(4):
-            out[i, w] = dist_point(rows, i, t[i], w)
+    n = t.shape[0]
+    buf = np.empty(4 * BLOCK)
+    par = np.empty(N_DIST * BLOCK)
+    idx = np.arange(n)
+    for start in range(0, n, BLOCK):
+        m = min(BLOCK, n - start)
+        dist_load(rows, idx[start:start + m], m, par)
+        dist_eval(par, m, t[start:start + m], buf)
+        for j in range(m):
+            for w in range(4):
+                out[start + j, w] = buf[w * BLOCK + j]
 
 
 def evaluate(row: np.ndarray, t: np.ndarray | float) -> np.ndarray:
@@ -53,9 +127,10 @@ def evaluate(row: np.ndarray, t: np.ndarray | float) -> np.ndarray:
         raise ValueError(f"disturbance row must have shape (..., {N_DIST}), got {row.shape}")
     lead = np.broadcast_shapes(t.shape, row.shape[:-1])
     n = int(np.prod(lead)) if lead else 1
-    rows = np.ascontiguousarray(np.broadcast_to(row, lead + (N_DIST,))).reshape(n, N_DIST)
+    # writable contiguous copies: the compiled function is compiled for one array type
+    rows = np.broadcast_to(row, lead + (N_DIST,)).reshape(n, N_DIST).copy()
     out = np.empty((n, 4))
-    _eval_rows(rows, np.ascontiguousarray(np.broadcast_to(t, lead)).reshape(n), out)
+    _eval_rows(rows, np.broadcast_to(t, lead).reshape(n).copy(), out)
     return out.reshape(lead + (4,))
 
 
