@@ -28,7 +28,7 @@ simulated time and returns the trials to stop.
 
 ## Cost of a trial
 The robust mean over its E episodes: ``(1 − ρ)·mean(J) + ρ·CVaR_α(J)`` with ρ = 0.5 and
-CVaR_α the mean of the worst ⌈α·E⌉ episodes (α = 0.25: the worst 4 of 16). The multi-objective
+CVaR_α the mean of the worst α·E episodes (:func:`baselines.metrics.cvar`; α = 0.25: the worst 4 of 16). The multi-objective
 study uses the same aggregate of its two parts: tracking (J without the chattering term) and
 chattering (the chattering term alone), each with the failure penalty.
 
@@ -46,6 +46,7 @@ import gymnasium as gym
 import numpy as np
 
 import mecanum_env  # noqa: F401  (registers MecanumTrack-v0)
+from baselines import metrics as M
 from mecanum_env import ENV_ID
 
 __all__ = [
@@ -69,7 +70,7 @@ class CostSpec:
     chatter_scale: float = 1000.0  #: N·m/s of chattering index worth one cost unit (times the weight)
     chatter_weight: float = 1.0  #: w_chat
     fail_penalty: float = 1000.0  #: J of a failed episode is fail_penalty·(2 − t_f/T)
-    cvar_alpha: float = 0.25  #: CVaR over the worst ⌈α·E⌉ episodes
+    cvar_alpha: float = 0.25  #: CVaR over the worst α·E episodes (baselines.metrics.cvar)
     cvar_weight: float = 0.5  #: ρ
 
     def __post_init__(self) -> None:
@@ -206,10 +207,8 @@ class TrialResult:
 def robust_mean(x: np.ndarray, cost: CostSpec) -> np.ndarray:
     """(1 − ρ)·mean + ρ·CVaR_α over the last axis (episodes)."""
     x = np.asarray(x, dtype=np.float64)
-    n = x.shape[-1]
-    k = max(1, math.ceil(cost.cvar_alpha * n - 1e-9))
-    worst = -np.sort(-x, axis=-1)[..., :k]
-    return (1.0 - cost.cvar_weight) * x.mean(axis=-1) + cost.cvar_weight * worst.mean(axis=-1)
+    tail = M.cvar(x, alpha=cost.cvar_alpha, axis=-1)  # the one CVaR (baselines.metrics)
+    return (1.0 - cost.cvar_weight) * x.mean(axis=-1) + cost.cvar_weight * tail
 
 
 def episode_costs(rmse_pos: np.ndarray, rmse_phi: np.ndarray, chattering: np.ndarray, failed: np.ndarray,
