@@ -39,8 +39,6 @@ __all__ = ["PolicyEntry", "default_policies", "run_benchmark", "main", "TUNED_GA
 
 #: The tuned gains the benchmark reads by default (package data; see :mod:`baselines.gains`).
 TUNED_GAINS_FILE = SHIPPED_TUNED_GAINS
-#: Where ``mecanum-train`` puts the models the benchmark picks up by default.
-MODELS_DIR = Path(__file__).resolve().parent.parent / "train" / "models"
 REFERENCE_POLICY = "iPDSMC (paper)"
 #: The computed-torque reference: critically damped error dynamics at 10 rad/s on the true plant (its
 #: error is then bounded by the unmodelled disturbance and the sensor noise, not by the model).
@@ -97,9 +95,19 @@ def _controller_entry(label: str, name: str, gains: Mapping[str, Any], **info: A
     return PolicyEntry(label, make, dict(info, controller=name, gains=dict(gains)))
 
 
-def default_policies(*, tuned_file: Path | None = TUNED_GAINS_FILE, models: Sequence[Path] = ()) -> list[PolicyEntry]:
-    """Paper-gain controllers, the computed-torque reference, tuned gains and SB3 models if present."""
+def default_policies(*, tuned_file: Path | None = TUNED_GAINS_FILE, models: Sequence[Path] = (),
+                     discover: bool = False) -> list[PolicyEntry]:
+    """Paper-gain controllers, the computed-torque reference, tuned gains, and trained policies.
+
+    Args:
+        tuned_file: Tuned-gains file (skipped if None or absent).
+        models: Model files the user named: each goes through the installed model loaders
+            (:func:`baselines.registry.entry_for_file`).
+        discover: Add the policies that installed packages register
+            (:func:`baselines.registry.discovered_policies`, e.g. ``train``'s shipped models).
+    """
     from . import PAPER_GAINS
+    from .registry import discovered_policies, entry_for_file
 
     entries = [
         _controller_entry("iPD (paper)", "ipd", PAPER_GAINS["ipd"]),
@@ -113,25 +121,11 @@ def default_policies(*, tuned_file: Path | None = TUNED_GAINS_FILE, models: Sequ
             if name in tuned.get("controllers", {}):
                 entries.append(_controller_entry(label, name, tuned["controllers"][name]["gains"],
                                                  source=str(tuned_file)))
+    if discover:
+        entries.extend(discovered_policies())
     for path in models:
-        entries.append(sb3_entry(Path(path)))
+        entries.append(entry_for_file(Path(path)))
     return entries
-
-
-def sb3_entry(path: Path) -> PolicyEntry:
-    """A benchmark row for a model saved by ``mecanum-train`` (residual or plain RL)."""
-    try:
-        from train.policy import load_policy
-    except ImportError as exc:  # the rl extra is not installed
-        raise ValueError(f"loading {path} needs the 'rl' extra (stable-baselines3, torch): {exc}") from exc
-    if not Path(path).exists():
-        raise ValueError(f"model file {path} does not exist")
-
-    def make(dt: float, overrides: Mapping[str, float]) -> Any:
-        return load_policy(path, dt=dt)
-
-    label = load_policy(path, dt=1e-3).label
-    return PolicyEntry(label, make, {"model": str(path)})
 
 
 def lumped_truth(policy: Any, data: Rollout) -> np.ndarray | None:
@@ -557,7 +551,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("results"), help="output folder")
     ap.add_argument("--tuned", type=Path, default=TUNED_GAINS_FILE, help="tuned-gains file (skipped if absent)")
     ap.add_argument("--model", type=Path, nargs="*", default=None,
-                    help="SB3 models saved by mecanum-train (default: all in train/models/)")
+                    help="models saved by mecanum-train (default: the shipped models that installed packages register)")
     ap.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     ap.add_argument("--sweep", action="store_true", help="also run the one-factor-at-a-time robustness sweeps")
     ap.add_argument("--sweep-seeds", type=int, default=8, help="episodes per sweep point")
@@ -571,9 +565,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         ap.error(f"--jobs must be >= 1, got {args.jobs}")
     if not 0 < args.duration <= 600:
         ap.error(f"--duration must be in (0, 600] s, got {args.duration}")
-    models = args.model if args.model is not None else sorted(MODELS_DIR.glob("*.zip")) if MODELS_DIR.is_dir() else []
     try:
-        entries = default_policies(tuned_file=args.tuned, models=models)
+        entries = default_policies(tuned_file=args.tuned, models=args.model or (),
+                                   discover=args.model is None)
     except ValueError as exc:
         ap.error(str(exc))
     if args.policies:

@@ -159,7 +159,7 @@ def test_base_gains_sources(tmp_path):
     f.write_text(json.dumps({"controllers": {"ipdsmc": {"gains": {**PAPER_GAINS["ipdsmc"], "lam": 5.0}}}}))
     gains, source = base_gains(str(f))
     assert gains["lam"] == 5.0 and source.startswith("tuned")
-    with pytest.raises(ValueError, match="no iPDSMC gains"):
+    with pytest.raises(ValueError, match="missing.json"):
         base_gains(str(tmp_path / "missing.json"))
 
 
@@ -297,17 +297,20 @@ def test_direct_mode_and_cli(tmp_path):
 # -- the shipped models -----------------------------------------------------------------------------
 
 def test_shipped_models_load_and_run_in_the_benchmark():
-    from baselines.benchmark import evaluate_policy_on, sb3_entry
+    from baselines.benchmark import evaluate_policy_on
     from baselines.suites import SUITES
+    from train.policy import shipped_models, shipped_policies
 
-    paths = sorted(MODELS.glob("*.zip"))
+    paths = shipped_models()
     assert paths, "train/models/ must ship a trained model"
+    entries = shipped_policies()
+    assert [e.info["model"] for e in entries] == [str(p) for p in paths]
     labels = set()
-    for p in paths:
-        pol = load_policy(p)
+    for entry in entries:
+        pol = entry.make(1e-3, {})
+        assert pol.label == entry.label
         labels.add(pol.label)
         assert pol.meta["training"]["command"].startswith("mecanum-train")
-        entry = sb3_entry(p)
         rows, _ = evaluate_policy_on(entry, SUITES["randomized"], n_seeds=2, duration=0.3, keep_traces=False)
         assert len(rows) == 2 and all(np.isfinite(r["rmse_pos"]) for r in rows)
     assert "iPDSMC + residual SAC" in labels

@@ -17,6 +17,12 @@ Residual mode starts *at* iPDSMC, not below it:
   torques (the trap noted in docs/rl.md).
 
 Direct (from-scratch) mode uses SB3's defaults: standard initialisation and uniform warm-up.
+
+The *vanishing* residual (``vanishing=True``, SAC): the actor's mean is μ(o) − μ(o₀), o₀ the same
+observation with the tracking-error features (:data:`train.residual.ERROR_FEATURES`) zeroed, so the
+deterministic residual tanh(μ(o) − μ(o₀)) is exactly 0 whenever the tracking error is: zero error is an
+equilibrium of base + residual, and the residual cannot hold the steady-state offset that an
+unobserved bias leaves under the base's weak reaching term near the sliding surface (docs/rl.md).
 """
 
 from __future__ import annotations
@@ -30,8 +36,10 @@ import torch as th
 from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, Actor, SACPolicy
 
-__all__ = ["DEFAULT_HYPERPARAMS", "PolicyWarmupSAC", "PolicyWarmupTD3", "make_model", "zero_init"]
+__all__ = ["DEFAULT_HYPERPARAMS", "PolicyWarmupSAC", "PolicyWarmupTD3", "VanishingActor", "VanishingSACPolicy",
+           "make_model", "zero_init"]
 
 #: Per-algorithm defaults (``mecanum-train --help`` shows the flags that override them).
 DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
@@ -42,6 +50,49 @@ DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
     "ppo": dict(learning_rate=3e-4, n_steps=256, batch_size=256, n_epochs=10, gamma=0.98, gae_lambda=0.95,
                 clip_range=0.2, ent_coef=0.0),
 }
+
+
+class VanishingActor(Actor):
+    """SAC's actor with the mean μ(o) − μ(o₀), o₀ = o with the features ``zero_features`` zeroed.
+
+    The deterministic action tanh(μ(o) − μ(o₀)) is exactly 0 wherever those features are 0; the
+    log-std head still reads o. Costs a second pass of the actor's layers.
+    """
+
+    def __init__(self, *args: Any, zero_features: Sequence[int] = (), **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        dim = int(np.prod(self.observation_space.shape))
+        idx = [int(i) for i in zero_features]
+        if not idx or any(not 0 <= i < dim for i in idx):
+            raise ValueError(f"zero_features must be a non-empty list of indices in [0, {dim}), got {list(zero_features)}")
+        keep = th.ones(dim)
+        keep[idx] = 0.0
+        self.zero_features = tuple(idx)
+        self.register_buffer("keep", keep, persistent=False)
+
+    def get_action_dist_params(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor, dict[str, th.Tensor]]:
+        latent = self.latent_pi(self.extract_features(obs, self.features_extractor))
+        latent0 = self.latent_pi(self.extract_features(obs * self.keep, self.features_extractor))
+        mean = self.mu(latent) - self.mu(latent0)
+        if self.use_sde:
+            return mean, self.log_std, dict(latent_sde=latent)
+        log_std = th.clamp(self.log_std(latent), LOG_STD_MIN, LOG_STD_MAX)  # type: ignore[operator]
+        return mean, log_std, {}
+
+
+class VanishingSACPolicy(SACPolicy):
+    """SAC's policy with a :class:`VanishingActor` (``zero_features`` is saved with the model)."""
+
+    def __init__(self, *args: Any, zero_features: Sequence[int] = (), **kwargs: Any) -> None:
+        object.__setattr__(self, "_zero_features", tuple(int(i) for i in zero_features))
+        super().__init__(*args, **kwargs)
+
+    def make_actor(self, features_extractor: Any = None) -> Actor:
+        actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
+        return VanishingActor(**actor_kwargs, zero_features=self._zero_features).to(self.device)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        return {**super()._get_constructor_parameters(), "zero_features": list(self._zero_features)}
 
 
 class _PolicyWarmup:
@@ -98,7 +149,7 @@ def zero_init(model: Any, init_std: float) -> None:
 
 def make_model(algo: str, env: VecEnv, *, seed: int, residual: bool, net_arch: Sequence[int] = (128, 128),
                init_std: float = 0.1, warmup: str | None = None, actor_delay: int | None = None,
-               tensorboard_log: str | None = None,
+               vanishing: bool = False, tensorboard_log: str | None = None,
                device: str = "cpu", verbose: int = 0, overrides: Mapping[str, Any] | None = None) -> Any:
     """An SB3 model for the agent env.
 
@@ -111,6 +162,7 @@ def make_model(algo: str, env: VecEnv, *, seed: int, residual: bool, net_arch: S
         init_std: Initial exploration std (in the [-1, 1] action units) in residual mode.
         warmup: ``"policy"`` or ``"uniform"`` warm-up actions (SAC/TD3); default policy iff residual.
         actor_delay: Gradient steps before the actor learns (SAC/TD3); default 3000 if residual, else 0.
+        vanishing: SAC residual only: the :class:`VanishingSACPolicy` (zero residual at zero error).
         tensorboard_log: TensorBoard folder, or None.
         overrides: Hyperparameters over :data:`DEFAULT_HYPERPARAMS`.
     """
@@ -126,8 +178,16 @@ def make_model(algo: str, env: VecEnv, *, seed: int, residual: bool, net_arch: S
     arch = list(int(x) for x in net_arch)
     common = dict(seed=seed, device=device, verbose=verbose, tensorboard_log=tensorboard_log)
     k = env.action_space.shape[0]
+    if vanishing and not (algo == "sac" and residual):
+        raise ValueError(f"vanishing needs algo 'sac' in residual mode, got algo {algo!r}, residual={residual}")
     if algo == "sac":
-        model = PolicyWarmupSAC("MlpPolicy", env, policy_kwargs=dict(net_arch=arch), **common, **hp)
+        if vanishing:
+            from .residual import ERROR_FEATURES
+
+            model = PolicyWarmupSAC(VanishingSACPolicy, env, **common, **hp,
+                                    policy_kwargs=dict(net_arch=arch, zero_features=list(ERROR_FEATURES)))
+        else:
+            model = PolicyWarmupSAC("MlpPolicy", env, policy_kwargs=dict(net_arch=arch), **common, **hp)
     elif algo == "td3":
         noise = NormalActionNoise(np.zeros(k), np.full(k, init_std if residual else 0.1))
         model = PolicyWarmupTD3("MlpPolicy", env, policy_kwargs=dict(net_arch=arch), action_noise=noise,

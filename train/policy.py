@@ -6,11 +6,21 @@ batch (N, 19) → wheel torques (N, 4). Inside, it runs exactly what the trainin
 (:class:`train.residual.AgentCore`): iPDSMC on every call (1 kHz) and the agent every ``period``
 calls, on the agent observation of :func:`train.residual.agent_observation`, the action held in
 between.
+
+Trust model: an SB3 ``.zip`` holds pickles, and unpickling runs code. A model is loaded only when
+its benchmark row is built (:meth:`PolicyEntry.make <baselines.registry.PolicyEntry>`), and only
+after the SHA-256 of the ``.zip`` matches the one its JSON sidecar records (``mecanum-train`` writes
+it); a mismatch, a missing hash or a truncated file is refused with a one-line ``ValueError``. The
+check ties the zip to its sidecar, it does not make a file from someone else safe: load models you
+or this repository made, as SB3's own documentation warns.
+
+The benchmark finds these policies without importing ``train``: :func:`shipped_policies` and
+:func:`model_entry` are registered in ``pyproject.toml`` under the entry-point groups of
+:mod:`baselines.registry`.
 """
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -21,7 +31,11 @@ from mecanum_env.observation import OBS_DIM
 
 from .residual import AgentConfig, AgentCore
 
-__all__ = ["ALGOS", "AgentPolicy", "algo_class", "config_path", "default_label", "load_policy"]
+__all__ = ["ALGOS", "FORMAT", "AgentPolicy", "algo_class", "config_path", "default_label", "load_policy",
+           "model_entry", "read_model_config", "shipped_models", "shipped_policies"]
+
+#: The format tag of the JSON sidecar ``mecanum-train`` writes.
+FORMAT = "mecanum-train/1"
 
 ALGOS: tuple[str, ...] = ("sac", "td3", "ppo")
 
@@ -59,18 +73,21 @@ class AgentPolicy:
         config: Its :class:`~train.residual.AgentConfig`.
         label: Benchmark label.
         meta: The saved config (for reports).
+        base_overrides: Gains of the base controller that replace the config's, e.g. a scenario's
+            ω0 = 50 rad/s as per-robot rows (N, 3) (:class:`~train.residual.AgentCore`).
 
     Attributes:
         controller: iPDSMC (its ``components`` hold F̂ for the benchmark's observer metrics).
         residual_rms: RMS of the agent actions taken so far (a ∈ [-1, 1]; a diagnostic).
     """
 
-    def __init__(self, model: Any, config: AgentConfig, *, label: str, meta: Mapping[str, Any] | None = None) -> None:
+    def __init__(self, model: Any, config: AgentConfig, *, label: str, meta: Mapping[str, Any] | None = None,
+                 base_overrides: Mapping[str, Any] | None = None) -> None:
         self.model = model
         self.config = config
         self.label = label
         self.meta = dict(meta or {})
-        self.core = AgentCore(config)
+        self.core = AgentCore(config, base_overrides=base_overrides)
         self.controller = self.core.controller
         self._n: int | None = None
         self._phase = np.zeros(0, dtype=np.int64)
@@ -138,30 +155,117 @@ class AgentPolicy:
         return f"AgentPolicy({self.label!r}, mode={self.config.mode!r}, agent_hz={self.config.agent_hz})"
 
 
-def load_policy(path: str | Path, dt: float = 1e-3, *, device: str = "cpu") -> AgentPolicy:
+def read_model_config(path: str | Path) -> dict[str, Any]:
+    """The JSON sidecar of model ``path`` (``<name>.json``), checked for its format; reads no zip.
+
+    Raises:
+        ValueError: One line if the sidecar is missing, not JSON or not a ``mecanum-train`` config.
+    """
+    from baselines.io import read_json
+
+    cfg_file = config_path(path)
+    if not cfg_file.is_file():
+        raise ValueError(f"model config {cfg_file} does not exist (mecanum-train writes it next to the .zip)")
+    meta = read_json(cfg_file, what="model config")
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        fmt = meta.get("format") if isinstance(meta, dict) else None
+        raise ValueError(f"{cfg_file} is not a mecanum-train config (format {fmt!r}, expected {FORMAT!r})")
+    return meta
+
+
+def _verify(path: Path, meta: Mapping[str, Any]) -> None:
+    from baselines.io import file_sha256
+
+    want = meta.get("sha256")
+    if not isinstance(want, str):
+        raise ValueError(f"model config {config_path(path)} records no sha256 of {path.name}; refusing to unpickle it")
+    got = file_sha256(path)
+    if got != want:
+        raise ValueError(f"model file {path} does not match the sha256 recorded in {config_path(path).name} "
+                         f"({got[:12]}… != {want[:12]}…); refusing to unpickle it")
+
+
+def load_policy(path: str | Path, dt: float = 1e-3, *, device: str = "cpu",
+                base_overrides: Mapping[str, Any] | None = None) -> AgentPolicy:
     """Load a model saved by ``mecanum-train`` as a benchmark policy.
+
+    The zip is unpickled only after its SHA-256 matches the one recorded in its JSON sidecar
+    (module docstring: trust model).
 
     Args:
         path: ``<name>.zip``; its config ``<name>.json`` must sit next to it.
         dt: The env's control period [s]; the agent keeps its decision rate (``agent_hz``), so
             ``1/(agent_hz·dt)`` must be an integer.
         device: Torch device of the model.
+        base_overrides: Gains of the base controller to replace (residual mode), e.g. the
+            benchmark's per-robot ω0 rows of the paper's ω0 = 50 rad/s scenarios.
 
     Raises:
-        ValueError: Missing files, or a config this version cannot read.
+        ValueError: Missing files, a hash mismatch, a config this version cannot read, or a zip
+            SB3 cannot read (e.g. truncated).
     """
     path = Path(path)
-    cfg_file = config_path(path)
     if not path.is_file():
         raise ValueError(f"model file {path} does not exist")
-    if not cfg_file.is_file():
-        raise ValueError(f"model config {cfg_file} does not exist (mecanum-train writes it next to the .zip)")
-    meta = json.loads(cfg_file.read_text())
-    if meta.get("format") != "mecanum-train/1":
-        raise ValueError(f"{cfg_file} is not a mecanum-train config (format {meta.get('format')!r})")
+    meta = read_model_config(path)
+    _verify(path, meta)
     config = AgentConfig.from_dict(meta["agent"])
     if abs(dt - config.dt) > 1e-15:
         config = config.replace(dt=float(dt))
-    model = algo_class(meta["algo"]).load(str(path), device=device)
+    try:
+        model = algo_class(meta["algo"]).load(str(path), device=device)
+    except Exception as exc:  # a damaged zip is one line, not a traceback
+        raise ValueError(f"cannot load model {path}: {type(exc).__name__}: {exc}") from exc
     label = meta.get("label") or default_label(config, meta["algo"], meta.get("base_gains_source", "paper"))
-    return AgentPolicy(model, config, label=label, meta=meta)
+    return AgentPolicy(model, config, label=label, meta=meta, base_overrides=base_overrides)
+
+
+def model_entry(path: str | Path) -> Any:
+    """The benchmark row (:class:`baselines.registry.PolicyEntry`) of a ``mecanum-train`` model, or None.
+
+    The ``mecanum_track.model_loaders`` entry point. Reads only the JSON sidecar; the zip is
+    verified and unpickled when the row's ``make(dt, overrides)`` is called, with the scenario's
+    gain overrides (ω0 = 50 rad/s) passed to the model's base controller.
+
+    Returns:
+        None for a file that is not a ``.zip`` with a ``mecanum-train`` sidecar.
+    """
+    from baselines.registry import PolicyEntry
+
+    path = Path(path)
+    if path.suffix != ".zip" or not config_path(path).is_file():
+        return None
+    try:
+        meta = read_model_config(path)
+    except ValueError:
+        return None
+    config = AgentConfig.from_dict(meta["agent"])
+    label = meta.get("label") or default_label(config, meta["algo"], meta.get("base_gains_source", "paper"))
+    gains = dict(config.base_gains) if config.mode == "residual" else {}
+
+    def make(dt: float, overrides: Mapping[str, Any]) -> AgentPolicy:
+        known = {k: v for k, v in dict(overrides).items() if k in gains}
+        return load_policy(path, dt=dt, base_overrides=known or None)
+
+    return PolicyEntry(label, make, {"model": str(path), "gains": gains, "sha256": meta.get("sha256")})
+
+
+def shipped_models() -> list[Path]:
+    """The shipped models (package data ``train/models/*.zip`` that have a JSON sidecar), sorted."""
+    from importlib import resources
+
+    root = Path(str(resources.files("train") / "models"))
+    return sorted(p for p in root.glob("*.zip") if config_path(p).is_file()) if root.is_dir() else []
+
+
+def shipped_policies() -> list[Any]:
+    """The benchmark rows of the shipped models (the ``mecanum_track.policies`` entry point).
+
+    Cheap: reads the JSON sidecars only; nothing is unpickled until a row's ``make`` is called.
+    """
+    entries = []
+    for p in shipped_models():
+        entry = model_entry(p)
+        if entry is not None:
+            entries.append(entry)
+    return entries

@@ -58,15 +58,19 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from mecanum_env.dynamics import wheel_jacobian, wrap_angle
 from mecanum_env.observation import OBS_DIM, unpack
 
 __all__ = [
+    "ERROR_FEATURES",
+    "LOG_SCALES",
     "MODES",
     "OBS_CLIP",
     "OBS_SCALES",
@@ -78,15 +82,24 @@ __all__ = [
     "ResidualEnv",
     "agent_observation",
     "base_gains",
+    "log_tracking",
     "observation_names",
 ]
 
 MODES = ("residual", "direct")
 
 #: Wheel torques of a body-frame three-axis correction (lateral, forward, lever·yaw) [N·m each]:
-#: τ = ζ(φ) u with u = R(φ) (b_x, b_y) and u_φ = b_φ/(a+b) is J b, independent of φ (wheel order
-#: 1 front-right, 2 front-left, 3 rear-left, 4 rear-right; :func:`baselines.allocation.allocate`).
-WHEEL_MAP = np.array([[1.0, 1.0, 1.0], [-1.0, 1.0, -1.0], [1.0, 1.0, -1.0], [-1.0, 1.0, 1.0]])
+#: τ = ζ(φ) u with u = R(φ) (b_x, b_y) and u_φ = b_φ/(a+b) is J b, independent of φ. The yaw column
+#: already carries the lever, so this is :func:`mecanum_env.dynamics.wheel_jacobian` at a unit lever
+#: (wheel order of eq. 1: 1 rear-right, 2 rear-left, 3 front-left, 4 front-right).
+WHEEL_MAP = wheel_jacobian(1.0)
+#: The error features of the agent observation (position, heading and velocity errors): with the
+#: vanishing residual (:mod:`train.algos`) the residual is the actor's output minus its output with
+#: these zeroed, so it is exactly zero at zero tracking error.
+ERROR_FEATURES: tuple[int, ...] = (0, 1, 2, 3, 4, 5)
+#: Error scales of the logarithmic tracking term of the reward (:attr:`AgentConfig.log_weight`):
+#: position [m], heading [rad].
+LOG_SCALES: tuple[float, float] = (1e-3, 1e-3)
 
 #: Divisors of the agent observation's features (see the module docstring).
 OBS_SCALES: dict[str, float] = {"e_pos": 0.02, "e_phi": 0.02, "ed_pos": 0.05, "ed_phi": 0.05, "F_hat": 2.0,
@@ -101,29 +114,28 @@ def base_gains(source: str | None = "auto") -> tuple[dict[str, float], str]:
     """iPDSMC's gains for the base controller, and where they came from.
 
     Args:
-        source: ``"paper"`` (:data:`baselines.PAPER_GAINS`), ``"tuned"`` (the shipped :data:`baselines.gains.SHIPPED_TUNED_GAINS`,
-            error if absent), ``"auto"`` (tuned if that file has iPDSMC gains, else paper) or a path
-            to a tuned-gains JSON file.
-    """
-    import json
-    from pathlib import Path
+        source: ``"paper"`` (:data:`baselines.PAPER_GAINS`), ``"tuned"`` (the shipped
+            :data:`baselines.gains.SHIPPED_TUNED_GAINS`, error if it has no iPDSMC gains), ``"auto"``
+            (tuned if the shipped file has iPDSMC gains, else paper) or a path to a tuned-gains JSON file.
 
-    from baselines import PAPER_GAINS
-    from baselines.gains import SHIPPED_TUNED_GAINS as TUNED_GAINS_FILE
+    Raises:
+        ValueError: One line if the file named is missing or invalid, or holds no iPDSMC gains.
+    """
+    from baselines.gains import PAPER_GAINS, SHIPPED_TUNED_GAINS, load_tuned_gains
 
     paper = dict(PAPER_GAINS["ipdsmc"])
     if source in (None, "paper"):
         return paper, "paper"
-    path = TUNED_GAINS_FILE if source in ("auto", "tuned") else Path(source)
-    gains = None
-    if path.is_file():
-        tuned = json.loads(path.read_text())
-        gains = tuned.get("controllers", {}).get("ipdsmc", {}).get("gains")
+    path = SHIPPED_TUNED_GAINS if source in ("auto", "tuned") else Path(source)
+    if source == "auto" and not path.is_file():
+        return paper, "paper"
+    gains = load_tuned_gains(path).get("ipdsmc")
     if gains is None:
         if source == "auto":
             return paper, "paper"
-        raise ValueError(f"no iPDSMC gains in {path} (expected tuned['controllers']['ipdsmc']['gains'])")
-    return {**paper, **{k: v for k, v in gains.items() if k in paper}}, f"tuned ({path})"
+        raise ValueError(f"no iPDSMC gains in {path} (expected controllers.ipdsmc.gains)")
+    label = "tuned" if path == SHIPPED_TUNED_GAINS else f"tuned ({path})"
+    return {**paper, **gains}, label
 
 
 @dataclass(frozen=True)
@@ -143,6 +155,9 @@ class AgentConfig:
         reward_floor: Lower bound of the scaled reward.
         termination_penalty: Added when the episode ends by divergence.
         residual_penalty: Weight of mean(a²) in the reward.
+        log_weight: Weight of the logarithmic tracking term −mean_k[log(1 + |e_xy|/1 mm) +
+            log(1 + |e_φ|/1 mrad)] over the held control steps (true error): it resolves sub-millimetre
+            differences that the quadratic env reward (≈ 0.01 per step at 1 mm) loses in the critic's noise.
         gate: Residual mode: if > 0, each body axis' residual is scaled by min(1, |s_i|/gate), s the
             base's sliding variable ė + λe rotated into the body frame [m/s, m/s, rad/s]: the residual
             fades out on the sliding surface, so it cannot hold a steady-state offset (0: no gate).
@@ -160,6 +175,7 @@ class AgentConfig:
     reward_floor: float = -100.0
     termination_penalty: float = -5000.0
     residual_penalty: float = 0.0
+    log_weight: float = 0.0
     gate: float = 0.0
 
     def __post_init__(self) -> None:
@@ -174,6 +190,8 @@ class AgentConfig:
         for name in ("reward_floor", "termination_penalty", "residual_penalty"):
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"{name} must be finite, got {getattr(self, name)!r}")
+        if not (math.isfinite(self.log_weight) and self.log_weight >= 0):
+            raise ValueError(f"log_weight must be a finite number >= 0, got {self.log_weight!r}")
         ratio = 1.0 / (self.agent_hz * self.dt)
         if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
             raise ValueError(f"1/(agent_hz·dt) must be an integer >= 1 (control steps per decision); got "
@@ -240,7 +258,7 @@ def agent_observation(obs: np.ndarray, f_hat: np.ndarray, tau_base: np.ndarray |
     phi = o.q[:, 2]
     c, s = np.cos(phi), np.sin(phi)
     e = o.q_ref - o.q
-    e_phi = (e[:, 2] + np.pi) % (2.0 * np.pi) - np.pi
+    e_phi = wrap_angle(e[:, 2])
     ed = o.qd_ref - o.qd
     ex, ey = _body(c, s, e[:, 0], e[:, 1])
     edx, edy = _body(c, s, ed[:, 0], ed[:, 1])
@@ -267,15 +285,22 @@ class AgentCore:
     """The batched part shared by the wrappers and the benchmark adapter.
 
     Holds iPDSMC (``.policy``, ``.controller``) and the agent's previous action; a batch of N robots.
+    ``base_overrides`` replace some of the base's gains (scalars, or per-robot rows (N, 3) as the
+    benchmark passes a scenario's ω0 = 50 rad/s); the agent's observation and action are unchanged.
     Sequence per control step: ``tau_base = core.base(obs)`` (one controller call per observation,
     exactly as :class:`baselines.ControllerPolicy` makes it), then ``core.command(tau_base, a)``.
     """
 
-    def __init__(self, config: AgentConfig) -> None:
+    def __init__(self, config: AgentConfig, *, base_overrides: Mapping[str, Any] | None = None) -> None:
         from baselines import make_policy
 
         self.config = config
-        self.policy = make_policy("ipdsmc", dt=config.dt, max_torque=config.max_torque, **config.base_gains)
+        gains = {**config.base_gains, **dict(base_overrides or {})}
+        unknown = set(gains) - set(config.base_gains)
+        if unknown:
+            raise ValueError(f"base_overrides must be gains of the base controller {sorted(config.base_gains)}, "
+                             f"got {sorted(unknown)}")
+        self.policy = make_policy("ipdsmc", dt=config.dt, max_torque=config.max_torque, **gains)
         self.controller = self.policy.controller
         self.last_action = np.zeros((0, config.action_dim))
         self.s = np.zeros((0, 3))
@@ -345,13 +370,33 @@ class AgentCore:
             f_hat = self.controller.components["F_hat"]
         return agent_observation(obs, f_hat, tau_base if self.residual_mode else None, self.last_action)
 
-    def reward(self, mean_env_reward: np.ndarray, action: np.ndarray, terminated: np.ndarray) -> np.ndarray:
-        """The agent's reward (N,) of one agent step (module docstring)."""
+    def reward(self, mean_env_reward: np.ndarray, action: np.ndarray, terminated: np.ndarray,
+               mean_log_error: np.ndarray | float = 0.0) -> np.ndarray:
+        """The agent's reward (N,) of one agent step (module docstring).
+
+        Args:
+            mean_env_reward: The env's reward averaged over the held control steps, (N,).
+            action: The agent's actions, (N, k).
+            terminated: Divergence flags, (N,).
+            mean_log_error: :func:`log_tracking` averaged over the held control steps, (N,).
+        """
         cfg = self.config
         r = np.maximum(cfg.reward_scale * np.asarray(mean_env_reward, dtype=np.float64), cfg.reward_floor)
+        if cfg.log_weight:
+            r = r - cfg.log_weight * np.asarray(mean_log_error, dtype=np.float64)
         if cfg.residual_penalty:
             r = r - cfg.residual_penalty * np.mean(np.square(action), axis=-1)
         return r + np.where(terminated, cfg.termination_penalty, 0.0)
+
+
+def log_tracking(error: np.ndarray) -> np.ndarray:
+    """log(1 + |e_xy|/1 mm) + log(1 + |e_φ|/1 mrad) (N,) of true errors (N, 3) [m, m, rad] (:data:`LOG_SCALES`).
+
+    Non-finite errors (a diverged row) count as 0: the termination penalty prices those."""
+    e = np.asarray(error, dtype=np.float64).reshape(-1, 3)
+    with np.errstate(invalid="ignore"):
+        v = np.log1p(np.hypot(e[:, 0], e[:, 1]) / LOG_SCALES[0]) + np.log1p(np.abs(e[:, 2]) / LOG_SCALES[1])
+    return np.where(np.isfinite(v), v, 0.0)
 
 
 def _finite_rows(obs: np.ndarray) -> np.ndarray:
@@ -411,7 +456,7 @@ class AgentEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action must be finite, got {a.tolist()}")
         a = np.clip(a, -1.0, 1.0)[None]
-        total, n = 0.0, 0
+        total, logsum, n = 0.0, 0.0, 0
         terminated = truncated = False
         info: dict[str, Any] = {}
         for _ in range(cfg.period):
@@ -421,13 +466,15 @@ class AgentEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
             res_torque = core.last_residual_torque[0].copy()
             obs, r, terminated, truncated, info = self.env.step(cmd[0])
             total += float(r)
+            if cfg.log_weight:
+                logsum += float(log_tracking(info["error"])[0])
             n += 1
             self._obs = obs[None]
             self._tau_base = core.base(_finite_rows(self._obs))
             if terminated or truncated:
                 break
         core.last_action = a.copy()
-        rew = float(core.reward(np.array([total / n]), a, np.array([terminated]))[0])
+        rew = float(core.reward(np.array([total / n]), a, np.array([terminated]), np.array([logsum / n]))[0])
         info = dict(info)
         info.update(tau_base=tau_base[0].copy() if core.residual_mode else np.zeros(4),
                     residual=a[0].copy(), tau_residual=res_torque, gate=gate,

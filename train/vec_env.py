@@ -26,7 +26,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 from mecanum_env.batch import RobotBatch, episode_config
 from mecanum_env.env import default_substeps
 
-from .residual import OBS_CLIP, AgentConfig, AgentCore, _finite_rows
+from .residual import OBS_CLIP, AgentConfig, AgentCore, _finite_rows, log_tracking
 
 __all__ = ["AgentVecEnv", "row_seeds"]
 
@@ -82,6 +82,9 @@ class AgentVecEnv(VecEnv):
         act_space = spaces.Box(-1.0, 1.0, shape=(config.action_dim,), dtype=np.float32)
         super().__init__(num_envs, obs_space, act_space)
         self._rngs: list[np.random.Generator] | None = None
+        # SB3 calls seed(None) when the model has no seed: draw one from a generator of this env, not
+        # from the global np.random
+        self._seed_rng = np.random.default_rng(int(seed))
         self.seed(seed)
         self._actions: np.ndarray | None = None
         self._tau_base = np.zeros((num_envs, 4))
@@ -89,10 +92,15 @@ class AgentVecEnv(VecEnv):
         self.env_time = 0.0
         self.agent_steps = 0
 
+    @property
+    def reward_weights(self) -> dict[str, float]:
+        """The env reward's weights in use (the defaults updated with ``reward_weights``)."""
+        return dict(self._b.reward_weights)
+
     # -- SB3 VecEnv API ---------------------------------------------------------------------------
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
         if seed is None:
-            seed = int(np.random.randint(0, 100))
+            seed = int(self._seed_rng.integers(0, 100))
         self._seeds = row_seeds(seed, self.num_envs)
         return list(self._seeds)
 
@@ -132,6 +140,7 @@ class AgentVecEnv(VecEnv):
         terminated = np.zeros(n, dtype=bool)
         truncated = np.zeros(n, dtype=bool)
         total = np.zeros(n)
+        logsum = np.zeros(n)
         count = np.zeros(n)
         tau_base = self._tau_base
         for j in range(cfg.period):
@@ -141,6 +150,8 @@ class AgentVecEnv(VecEnv):
             b.step(cmd, alive)
             r = b.terms.sum(axis=1)
             total[alive] += r[alive]
+            if cfg.log_weight:
+                logsum[alive] += log_tracking(b.err[alive])
             count[alive] += 1
             div = b.diverged & alive
             end = (b.k >= b.n_steps) & alive
@@ -151,7 +162,8 @@ class AgentVecEnv(VecEnv):
                 break
         ended = terminated | truncated
         core.last_action = a.copy()
-        rewards = core.reward(total / np.maximum(count, 1), a, terminated).astype(np.float32)
+        rewards = core.reward(total / np.maximum(count, 1), a, terminated,
+                              logsum / np.maximum(count, 1)).astype(np.float32)
         infos: list[dict[str, Any]] = [{} for _ in range(n)]
         if ended.any():
             obs_end = b.obs.copy()

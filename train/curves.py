@@ -1,0 +1,83 @@
+"""Learning curves: held-out position RMSE against training steps, from the models' JSON sidecars.
+
+    python -m train.curves train/models/*.zip --out results/rl/learning_curves.png
+
+Every ``mecanum-train`` run evaluates the deterministic agent on held-out episodes of the training
+distribution (``train_eval`` seeds) every ``--eval-freq`` steps and keeps the curve in its sidecar
+(``eval.history``), with the RMSE of its base on the same episodes; this draws one line per model
+and a dashed line per distinct base. Nothing is unpickled.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+__all__ = ["main", "plot_learning_curves"]
+
+
+def plot_learning_curves(sidecars: Sequence[dict[str, Any]], path: str | Path, *, title: str | None = None) -> Path:
+    """Draw the evaluation curves of model sidecars (``read_model_config``) into a PNG at ``path``.
+
+    Args:
+        sidecars: The models' JSON configs, each with ``label`` and ``eval.history``.
+        path: The PNG to write (atomically).
+        title: Figure title.
+
+    Raises:
+        ValueError: A sidecar without an evaluation history.
+    """
+    import io
+
+    from matplotlib.figure import Figure
+
+    from baselines.io import atomic_write_bytes
+
+    fig = Figure(figsize=(7.5, 4.5), dpi=120)
+    ax = fig.subplots()
+    bases: dict[str, float] = {}
+    for meta in sidecars:
+        hist = meta.get("eval", {}).get("history") or []
+        if not hist:
+            raise ValueError(f"model {meta.get('label')!r} has no evaluation history")
+        steps = [h["timesteps"] / 1e3 for h in hist]
+        ax.plot(steps, [h["rmse_pos_mm"] for h in hist], marker="o", ms=3,
+                        label=f"{meta['label']} ({meta['training']['steps'] // 1000}k steps)")
+        base = "iPDSMC (paper)" if meta.get("base_gains_source", "paper") == "paper" else "iPDSMC (tuned)"
+        if meta["agent"]["mode"] == "residual":
+            bases.setdefault(base, hist[0]["ipdsmc_rmse_pos_mm"])
+    for i, (label, value) in enumerate(sorted(bases.items())):
+        ax.axhline(value, ls="--", lw=1, color=f"C{len(sidecars) + i}", label=f"{label} (base, same episodes)")
+    ax.set_xlabel("training steps [thousands of agent transitions]")
+    ax.set_ylabel("held-out position RMSE [mm]")
+    ax.set_yscale("log")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title or "Held-out evaluation during training (train_eval seeds, realistic preset)", fontsize=9)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m train.curves MODEL.zip ... --out PNG``."""
+    from .policy import read_model_config
+
+    ap = argparse.ArgumentParser(prog="python -m train.curves", description=__doc__.split("\n\n")[0])
+    ap.add_argument("models", nargs="+", type=Path, help="model .zip files (their .json sidecars are read)")
+    ap.add_argument("--out", type=Path, default=Path("runs") / "train" / "learning_curves.png", help="PNG to write")
+    args = ap.parse_args(argv)
+    try:
+        metas = [read_model_config(p) for p in args.models]
+        path = plot_learning_curves(metas, args.out)
+    except ValueError as exc:
+        ap.error(str(exc))
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
