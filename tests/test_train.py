@@ -314,6 +314,13 @@ def test_shipped_models_load_and_run_in_the_benchmark():
         rows, _ = evaluate_policy_on(entry, SUITES["randomized"], n_seeds=2, duration=0.3, keep_traces=False)
         assert len(rows) == 2 and all(np.isfinite(r["rmse_pos"]) for r in rows)
     assert "iPDSMC + residual SAC" in labels
+    # the omega50 scenario runs the residual's base at ω0 = 50 rad/s, like the scripted iPDSMC row
+    omega50 = [s for s in SUITES["paper"] if s.policy_overrides]
+    residual = next(e for e in entries if e.info["gains"])
+    plain = [s for s in SUITES["paper"] if s.name == "ideal-circle"]
+    with_override, _ = evaluate_policy_on(residual, omega50[:1], n_seeds=1, duration=0.3, keep_traces=False)
+    without, _ = evaluate_policy_on(residual, plain, n_seeds=1, duration=0.3, keep_traces=False)
+    assert with_override[0]["rmse_pos"] != without[0]["rmse_pos"]
 
 
 def test_core_probe_does_not_advance_the_controller():

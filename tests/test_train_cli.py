@@ -204,3 +204,29 @@ def test_vec_env_seed_none_leaves_the_global_rng_alone():
     seeds = venv.seed(None)
     assert all(isinstance(s, int) for s in seeds)
     np.testing.assert_array_equal(np.random.get_state()[1], state)
+
+
+def test_compare_pairs_episodes_and_checks_the_ratios():
+    from train.compare import compare
+
+    rows = []
+    for seed in range(8):
+        base = {"suite": "noisy", "scenario": "noisy", "seed": str(seed), "rmse_pos": 0.004 + 1e-4 * seed,
+                "late_rmse_pos": 0.001, "chattering": 2.0, "effort": 4.0, "failed": 0.0}
+        rows.append({**base, "policy": "base"})
+        rows.append({**base, "policy": "cand", "rmse_pos": base["rmse_pos"] - 1e-3, "late_rmse_pos": 0.002,
+                     "chattering": 1.0})
+    (s,) = compare(rows, "cand", "base")
+    assert s["n"] == 8 and s["diff"] == pytest.approx(-1.0) and s["high"] < 0 and s["win"] == 1.0
+    assert s["late_ratio"] == pytest.approx(2.0) and s["chatter_ratio"] == pytest.approx(0.5)
+    assert s["effort_ratio"] == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="no rows of policy 'other'"):
+        compare(rows, "other", "base")
+
+
+def test_learning_curves_from_the_shipped_sidecars(tmp_path):
+    from train.curves import plot_learning_curves
+    from train.policy import read_model_config, shipped_models
+
+    path = plot_learning_curves([read_model_config(p) for p in shipped_models()], tmp_path / "c.png")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
