@@ -4,9 +4,13 @@
   Gymnasium wrappers :func:`~train.residual.ResidualEnv` / :func:`~train.residual.PlainRLEnv`
   and the one agent-observation function;
 - :mod:`train.vec_env`: the batched training env (SB3 ``VecEnv``);
-- :mod:`train.algos`: SAC / TD3 / PPO with a zero-initialised residual and policy warm-up;
-- :mod:`train.policy`: :func:`~train.policy.load_policy`, the benchmark adapter;
-- :mod:`train.cli`: ``mecanum-train``.
+- :mod:`train.algos`: SAC / TD3 / PPO with a zero-initialised residual and policy warm-up, and the
+  vanishing residual (zero at zero tracking error);
+- :mod:`train.run`: one training run, saved with its hash and provenance;
+- :mod:`train.policy`: :func:`~train.policy.load_policy` (hash-checked), the benchmark adapter and
+  the entry points through which the benchmark finds the models;
+- :mod:`train.cli`: ``mecanum-train``;
+- :mod:`train.compare`, :mod:`train.curves`: paired tables against the base, learning curves.
 
 See docs/rl.md. Needs the ``rl`` extra (stable-baselines3, torch).
 """

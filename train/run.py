@@ -177,16 +177,17 @@ def train(s: TrainSettings, *, command: str | None = None) -> tuple[Any, dict[st
     if run_dir is not None and s.checkpoint_freq > 0:
         callbacks.append(CheckpointCallback(max(1, s.checkpoint_freq // s.n_envs), str(run_dir / "checkpoints"),
                                             name_prefix=name))
-    t0 = time.perf_counter()
+    prov = provenance()  # of the code as it starts, not as it is when the run ends
+    if command is not None:
+        prov["command"] = command
+    t0, c0 = time.perf_counter(), time.process_time()
     model.learn(total_timesteps=int(s.steps), callback=CallbackList(callbacks), progress_bar=s.progress_bar,
                 tb_log_name=name)
     wall = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     eval_time = eval_cb.eval_time if eval_cb else 0.0
     steps_done = int(model.num_timesteps)
     hp = {**DEFAULT_HYPERPARAMS[s.algo], **s.hyperparams}
-    prov = provenance()
-    if command is not None:
-        prov["command"] = command
     meta: dict[str, Any] = {
         "format": "mecanum-train/1",
         "label": label,
@@ -203,7 +204,7 @@ def train(s: TrainSettings, *, command: str | None = None) -> tuple[Any, dict[st
                      "vanishing": s.vanishing,
                      "warmup": s.warmup or ("policy" if s.mode == "residual" else "uniform"),
                      "hyperparams": hp, "command": prov["command"]},
-        "cost": {"wall_s": round(wall, 2), "steps_per_s": round(steps_done / wall, 1),
+        "cost": {"wall_s": round(wall, 2), "cpu_s": round(cpu, 2), "steps_per_s": round(steps_done / wall, 1),
                  "updates": int(getattr(model, "_n_updates", 0)),
                  "env_s": round(venv.env_time, 2), "env_share": round(venv.env_time / wall, 3),
                  "eval_s": round(eval_time, 2), "learner_s": round(wall - venv.env_time - eval_time, 2),
