@@ -176,10 +176,10 @@ def test_log_tracking_term():
     np.testing.assert_allclose(log_tracking(e), [np.log(2.0), np.log(2.0), 0.0, 0.0])
 
 
-def test_vec_env_rows_are_single_wrappers_with_the_log_term():
+def test_vec_env_rows_are_single_wrappers_with_the_log_term_and_the_gate():
     from baselines.suites import SEED_BASE
 
-    cfg = AgentConfig(log_weight=0.5)
+    cfg = AgentConfig(log_weight=0.5, gate=0.05)
     opts = dict(TRAIN_OPTIONS, duration=0.2)
     venv = AgentVecEnv(2, cfg, opts, seed=4)
     venv.reset()
@@ -189,12 +189,14 @@ def test_vec_env_rows_are_single_wrappers_with_the_log_term():
     rng = np.random.default_rng(0)
     for _ in range(12):
         a = rng.uniform(-1, 1, (2, 3)).astype(np.float32)
-        _, vr, _, _ = venv.step(a)
+        vo, vr, _, _ = venv.step(a)
         for i, s in enumerate(singles):
-            _, r, term, trunc, _ = s.step(a[i])
+            o, r, term, trunc, info = s.step(a[i])
             assert vr[i] == pytest.approx(r, rel=1e-6)
+            assert np.all((info["gate"] >= 0) & (info["gate"] <= 1))
             if term or trunc:
-                s.reset()
+                o, _ = s.reset()
+            np.testing.assert_array_equal(vo[i], o)
 
 
 def test_vec_env_seed_none_leaves_the_global_rng_alone():
