@@ -96,9 +96,10 @@ def _table(stats: list[dict[str, Any]], candidate: str, base: str) -> list[str]:
     worse = sum(s["low"] > 0 for s in stats)
     within = all(s["chatter_ratio"] <= RATIO_LIMIT and s["effort_ratio"] <= RATIO_LIMIT for s in stats)
     late_ok = all(s["late_ratio"] <= RATIO_LIMIT for s in stats)
-    lines += ["", f"Better on {better} of {len(stats)} suites, worse on {worse}; late-window RMSE within 1.5× on "
-              f"every suite: {'yes' if late_ok else 'no'}; chattering and effort within 1.5× everywhere: "
-              f"{'yes' if within else 'no'}.", ""]
+    summary = (f"Better on {better} of {len(stats)} suites, worse on {worse}; late-window RMSE within 1.5× on "
+               f"every suite: {'yes' if late_ok else 'no'}; chattering and effort within 1.5× everywhere: "
+               f"{'yes' if within else 'no'}.")
+    lines += ["", summary, ""]
     return lines
 
 
