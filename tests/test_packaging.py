@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import os
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -31,10 +32,16 @@ def _bench(cwd: Path, out: Path, env: dict[str, str]) -> list[dict[str, str]]:
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
     dist = tmp_path_factory.mktemp("dist")
-    build = tmp_path_factory.mktemp("build")
+    src = tmp_path_factory.mktemp("src")
+    # built from a copy of the tracked files: an in-tree build would leave build/ and an egg-info
+    # (whose metadata would shadow the editable install's) in the checkout
+    tracked = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, check=True, capture_output=True).stdout
+    for rel in filter(None, tracked.decode().split("\0")):
+        if (ROOT / rel).is_file():
+            (src / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / rel, src / rel)
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(dist),
-                    str(ROOT)], check=True, capture_output=True, text=True, timeout=300,
-                   env={**os.environ, "TMPDIR": str(build)})
+                    str(src)], check=True, capture_output=True, text=True, timeout=300)
     (whl,) = dist.glob("mecanum_track-*.whl")
     return whl
 
