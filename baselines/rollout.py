@@ -84,6 +84,52 @@ def _controller_components(policy: Any) -> Mapping[str, np.ndarray] | None:
     return comps if isinstance(comps, Mapping) else None
 
 
+class _Recorder:
+    """The per-step arrays of one rollout: what :func:`rollout` keeps of each step, NaN past an episode's end."""
+
+    def __init__(self, record: Sequence[str], record_components: bool | Sequence[str], steps: int, n: int,
+                 dtype: type) -> None:
+        self._steps, self._dtype, self._which = steps, dtype, record_components
+        self.data: dict[str, np.ndarray] = {}
+        for key in record:
+            width = RECORDABLE[key]
+            self.data[key] = np.full((steps, n) if width == 0 else (steps, n, width), np.nan, dtype=dtype)
+        self.components: dict[str, np.ndarray] = {}
+
+    def store(self, k: int, rows: slice | np.ndarray, obs: np.ndarray, reward: np.ndarray,
+              info: Mapping[str, Any], policy: Any) -> None:
+        """Keep step ``k`` of the robots ``rows`` (the env's outputs after it, and the controller's components)."""
+        for key, arr in self.data.items():
+            if key == "reward":
+                src = reward
+            elif key == "obs":
+                src = obs
+            elif key == "tau":
+                src = info["tau_applied"]
+            elif key == "q_ref":
+                src = obs[:, 6:9]
+            else:
+                src = info[key]
+            arr[k, rows] = src[rows]
+        if not self._which:
+            return
+        cs = _controller_components(policy)
+        if cs is None:
+            return
+        for name in (cs.keys() if self._which is True else self._which):
+            if name not in cs:
+                continue
+            v = np.asarray(cs[name])
+            if name not in self.components:
+                self.components[name] = np.full((self._steps,) + v.shape, np.nan, dtype=self._dtype)
+            self.components[name][k, rows] = v[rows]
+
+    def trimmed(self, steps: int) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        """The recordings of the first ``steps`` steps: (data, components)."""
+        return ({key: arr[:steps] for key, arr in self.data.items()},
+                {key: arr[:steps] for key, arr in self.components.items()})
+
+
 def rollout(policy: PredictPolicy, *, seeds: Sequence[int], env_kwargs: Mapping[str, Any] | None = None,
             options: Mapping[str, Any] | None = None, env_options: Sequence[Mapping[str, Any]] | None = None,
             duration: float | None = None,
@@ -137,12 +183,7 @@ def rollout(policy: PredictPolicy, *, seeds: Sequence[int], env_kwargs: Mapping[
         initial_state = base.states
         params = base.plant_rows
         ref_names = base.reference_names
-        data: dict[str, np.ndarray] = {}
-        for key in record:
-            width = RECORDABLE[key]
-            shape = (steps, n) if width == 0 else (steps, n, width)
-            data[key] = np.full(shape, np.nan, dtype=dtype)
-        comps: dict[str, np.ndarray] = {}
+        rec = _Recorder(record, record_components, steps, n, dtype)
         length = np.full(n, steps, dtype=np.int64)
         diverged = np.zeros(n, dtype=bool)
         alive = np.ones(n, dtype=bool)
@@ -153,30 +194,7 @@ def rollout(policy: PredictPolicy, *, seeds: Sequence[int], env_kwargs: Mapping[
                                            deterministic=deterministic)
             episode_start[:] = False
             obs, reward, term, trunc, info = env.step(action)
-            rows = slice(None) if alive.all() else alive  # a plain copy while no episode has ended
-            for key, arr in data.items():
-                if key == "reward":
-                    src = reward
-                elif key == "obs":
-                    src = obs
-                elif key == "tau":
-                    src = info["tau_applied"]
-                elif key == "q_ref":
-                    src = obs[:, 6:9]
-                else:
-                    src = info[key]
-                arr[k, rows] = src[rows]
-            if record_components:
-                cs = _controller_components(policy)
-                if cs is not None:
-                    names = cs.keys() if record_components is True else record_components
-                    for name in names:
-                        if name not in cs:
-                            continue
-                        v = np.asarray(cs[name])
-                        if name not in comps:
-                            comps[name] = np.full((steps,) + v.shape, np.nan, dtype=dtype)
-                        comps[name][k, rows] = v[rows]
+            rec.store(k, slice(None) if alive.all() else alive, obs, reward, info, policy)  # plain copies while all run
             ended = alive & (term | trunc)
             if ended.any():
                 length[ended] = k + 1
@@ -188,8 +206,7 @@ def rollout(policy: PredictPolicy, *, seeds: Sequence[int], env_kwargs: Mapping[
                 steps = k + 1
                 break
         t = (np.arange(steps) + 1) * dt
-        data = {key: arr[:steps] for key, arr in data.items()}
-        comps = {key: arr[:steps] for key, arr in comps.items()}
+        data, comps = rec.trimmed(steps)
     finally:
         env.close()
     return Rollout(dt=dt, seeds=seeds, t=t, length=length, diverged=diverged, data=data, components=comps,

@@ -37,8 +37,7 @@ _MODEL_CACHE_SIZE = 4
 @nb.njit(cache=True, nogil=True)
 def _disturbance(rows: np.ndarray, t: float, out: np.ndarray) -> None:
     """τ_d of the four wheels of disturbance row ``rows[0]`` at time ``t`` [s] into ``out`` [N·m]."""
-    for w in range(4):
-        out[w] = dist_point(rows, 0, t, w)
+    out[0], out[1], out[2], out[3] = dist_point(rows, 0, t)
 
 
 class MecanumTrackMuJoCoEnv(gym.Env):
