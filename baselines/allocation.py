@@ -21,9 +21,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
-__all__ = ["Geometry", "allocate", "implied_alpha", "unallocate"]
+from mecanum_env.kinematics import wheel_jacobian
+
+__all__ = ["Geometry", "allocate", "allocate_rows", "implied_alpha", "unallocate", "unallocate_rows"]
 
 
 @dataclass(frozen=True)
@@ -57,11 +60,52 @@ class Geometry:
         """ζ(φ) = J R(φ)ᵀ, shape (..., 4, 3)."""
         phi = np.asarray(phi, dtype=np.float64)
         c, s = np.cos(phi), np.sin(phi)
-        lev = np.full_like(c, self.lever)
-        # rows: wheel i; columns: inertial x, y, φ (J R(φ)ᵀ written out)
-        rows = [np.stack([c - s, s + c, lev], -1), np.stack([-c - s, -s + c, -lev], -1),
-                np.stack([c - s, s + c, -lev], -1), np.stack([-c - s, -s + c, lev], -1)]
-        return np.stack(rows, -2)
+        zero, one = np.zeros_like(c), np.ones_like(c)
+        rot_t = np.stack([np.stack([c, s, zero], -1), np.stack([-s, c, zero], -1),
+                          np.stack([zero, zero, one], -1)], -2)  # R(φ)ᵀ
+        return wheel_jacobian(self.lever) @ rot_t
+
+
+# The compiled kernels below are the one implementation of τ = ζ(φ) u and u = ζ⁺(φ) τ: the
+# controllers call them every sample, and allocate/unallocate wrap them for any leading shape.
+# They write J R(φ)ᵀ of mecanum_env.kinematics.wheel_jacobian out (a test checks they equal it).
+
+@nb.njit(cache=True)
+def allocate_rows(u: np.ndarray, phi: np.ndarray, lever: float, out: np.ndarray) -> None:
+    """τ = ζ(φ) u row by row: u (N, 3), φ (N,) [rad], lever a + b [m] → out (N, 4) [N·m]."""
+    for i in range(u.shape[0]):
+        c, s = math.cos(phi[i]), math.sin(phi[i])
+        bx = c * u[i, 0] + s * u[i, 1]  # R(φ)ᵀ u: the body-frame components
+        by = -s * u[i, 0] + c * u[i, 1]
+        lw = lever * u[i, 2]
+        out[i, 0] = bx + by + lw
+        out[i, 1] = -bx + by - lw
+        out[i, 2] = bx + by - lw
+        out[i, 3] = -bx + by + lw
+
+
+@nb.njit(cache=True)
+def unallocate_rows(tau: np.ndarray, phi: np.ndarray, lever: float, out: np.ndarray) -> None:
+    """u = ζ⁺(φ) τ row by row: τ (N, 4) [N·m], φ (N,) [rad], lever [m] → out (N, 3)."""
+    for i in range(tau.shape[0]):
+        t1, t2, t3, t4 = tau[i, 0], tau[i, 1], tau[i, 2], tau[i, 3]
+        bx = 0.25 * (t1 - t2 + t3 - t4)
+        by = 0.25 * (t1 + t2 + t3 + t4)
+        up = 0.25 * (t1 - t2 - t3 + t4) / lever
+        c, s = math.cos(phi[i]), math.sin(phi[i])
+        out[i, 0] = c * bx - s * by
+        out[i, 1] = s * bx + c * by
+        out[i, 2] = up
+
+
+def _rows(a: np.ndarray, phi: np.ndarray, width: int) -> tuple[tuple[int, ...], np.ndarray, np.ndarray]:
+    a = np.asarray(a, dtype=np.float64)
+    phi = np.asarray(phi, dtype=np.float64)
+    lead = np.broadcast_shapes(a.shape[:-1], phi.shape)
+    n = int(np.prod(lead)) if lead else 1
+    a2 = np.ascontiguousarray(np.broadcast_to(a, lead + (width,))).reshape(n, width)
+    p1 = np.ascontiguousarray(np.broadcast_to(phi, lead)).reshape(n)
+    return lead, a2, p1
 
 
 def allocate(u: np.ndarray, phi: np.ndarray, geometry: Geometry) -> np.ndarray:
@@ -76,12 +120,10 @@ def allocate(u: np.ndarray, phi: np.ndarray, geometry: Geometry) -> np.ndarray:
     Returns:
         Wheel torques [N·m], shape (..., 4). Not clipped.
     """
-    c, s = np.cos(phi), np.sin(phi)
-    ux, uy, up = u[..., 0], u[..., 1], u[..., 2]
-    bx = c * ux + s * uy  # R(φ)ᵀ u: the body-frame components
-    by = -s * ux + c * uy
-    lw = geometry.lever * up
-    return np.stack([bx + by + lw, -bx + by - lw, bx + by - lw, -bx + by + lw], axis=-1)
+    lead, u2, p1 = _rows(u, phi, 3)
+    out = np.empty((u2.shape[0], 4))
+    allocate_rows(u2, p1, geometry.lever, out)
+    return out.reshape(lead + (4,))
 
 
 def unallocate(tau: np.ndarray, phi: np.ndarray, geometry: Geometry) -> np.ndarray:
@@ -96,12 +138,10 @@ def unallocate(tau: np.ndarray, phi: np.ndarray, geometry: Geometry) -> np.ndarr
         u, shape (..., 3). ``unallocate(allocate(u, φ), φ) == u`` for every u; for torques that are
         not in the range of ζ(φ) (e.g. after per-wheel clipping) it is the least-squares u.
     """
-    t1, t2, t3, t4 = tau[..., 0], tau[..., 1], tau[..., 2], tau[..., 3]
-    bx = 0.25 * (t1 - t2 + t3 - t4)
-    by = 0.25 * (t1 + t2 + t3 + t4)
-    up = 0.25 * (t1 - t2 - t3 + t4) / geometry.lever
-    c, s = np.cos(phi), np.sin(phi)
-    return np.stack([c * bx - s * by, s * bx + c * by, up], axis=-1)
+    lead, t2, p1 = _rows(tau, phi, 4)
+    out = np.empty((t2.shape[0], 3))
+    unallocate_rows(t2, p1, geometry.lever, out)
+    return out.reshape(lead + (3,))
 
 
 def implied_alpha(geometry: Geometry, *, mass: float, yaw_inertia: float, wheel_inertia: float) -> np.ndarray:

@@ -18,14 +18,21 @@ from __future__ import annotations
 
 import math
 
+import numba as nb
 import numpy as np
 
-from mecanum_env.observation import OBS_DIM, unpack
+from mecanum_env.kinematics import wrap_angle
+from mecanum_env.observation import OBS_DIM, OBS_SLICES, unpack
 
-from .allocation import Geometry, allocate, unallocate
-from .observer import LESO
+from .allocation import Geometry, allocate_rows, unallocate_rows
+from .observer import LESO, gain_rows
 
-__all__ = ["IPD", "IPDSMC", "Controller", "UltraLocalController", "check_gain", "check_timing", "double_power"]
+__all__ = ["IPD", "IPDSMC", "Controller", "UltraLocalController", "check_gain", "check_timing", "double_power",
+           "ipd_law", "ipdsmc_law", "wrap_heading"]
+
+# observation columns, frozen into the kernels
+_Q, _QD, _QR = OBS_SLICES["q"].start, OBS_SLICES["qd"].start, OBS_SLICES["q_ref"].start
+_QDR, _QDDR = OBS_SLICES["qd_ref"].start, OBS_SLICES["qdd_ref"].start
 
 
 def check_gain(name: str, value: object, *, low: float = 0.0, high: float = math.inf, low_open: bool = True,
@@ -65,15 +72,89 @@ def check_timing(dt: object, max_torque: object) -> tuple[float, float]:
     return float(dt), float(max_torque)
 
 
+@nb.njit(cache=True)
+def wrap_heading(a: float) -> float:
+    """The compiled twin of :func:`mecanum_env.kinematics.wrap_angle` for one angle [rad] (a test checks they agree)."""
+    w = (a + math.pi) % (2.0 * math.pi) - math.pi
+    return w - 2.0 * math.pi if w >= math.pi else w
+
+
+@nb.njit(cache=True)
+def _reach(s: float, k1: float, k2: float, gamma: float, beta: float) -> float:
+    a = abs(s)
+    sign = 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
+    return sign * (k1 * a**gamma + k2 * a**beta)
+
+
+@nb.njit(cache=True)
+def _double_power_flat(s: np.ndarray, k1: np.ndarray, k2: np.ndarray, gamma: np.ndarray, beta: np.ndarray,
+                       out: np.ndarray) -> None:
+    for i in range(s.shape[0]):
+        out[i] = _reach(s[i], k1[i], k2[i], gamma[i], beta[i])
+
+
 def double_power(s: np.ndarray, k1: np.ndarray | float, k2: np.ndarray | float, gamma: np.ndarray | float,
                  beta: np.ndarray | float) -> np.ndarray:
-    """Double-power reaching term k1 |s|^γ sign(s) + k2 |s|^β sign(s) (eq. 44 times α), element-wise."""
-    a = np.abs(s)
-    return np.sign(s) * (k1 * a**gamma + k2 * a**beta)
+    """Double-power reaching term k1 |s|^γ sign(s) + k2 |s|^β sign(s) (eq. 44 times α), element-wise.
+
+    The same compiled term as :func:`ipdsmc_law`, broadcast over any shapes.
+    """
+    args = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in (s, k1, k2, gamma, beta)))
+    flat = [np.ascontiguousarray(a).reshape(-1) for a in args]
+    out = np.empty(flat[0].shape[0])
+    _double_power_flat(*flat, out)
+    return out.reshape(args[0].shape)
 
 
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
+@nb.njit(cache=True)
+def _errors(obs: np.ndarray, i: int, j: int) -> tuple[float, float]:
+    e = obs[i, _QR + j] - obs[i, _Q + j]
+    if j == 2:
+        e = wrap_heading(e)
+    return e, obs[i, _QDR + j] - obs[i, _QD + j]
+
+
+@nb.njit(cache=True)
+def ipd_law(obs: np.ndarray, f_hat: np.ndarray, kp: np.ndarray, kd: np.ndarray, alpha: np.ndarray,
+            u: np.ndarray) -> None:
+    """The iPD law (eq. 21) for every row: u = (Kp e + Kd ė + q̈_ref − F̂) / α.
+
+    Args:
+        obs: Observations (N, 19) float64 (only measurements and references are read).
+        f_hat: The LESO's F̂ (N, 3).
+        kp, kd, alpha: Gains, (1, 3) for every robot or (N, 3) per robot.
+        u: Output (N, 3).
+    """
+    for i in range(obs.shape[0]):
+        gp, gd, ga = (i if kp.shape[0] > 1 else 0), (i if kd.shape[0] > 1 else 0), (i if alpha.shape[0] > 1 else 0)
+        for j in range(3):
+            e, ed = _errors(obs, i, j)
+            u[i, j] = (kp[gp, j] * e + kd[gd, j] * ed + obs[i, _QDDR + j] - f_hat[i, j]) / alpha[ga, j]
+
+
+@nb.njit(cache=True)
+def ipdsmc_law(obs: np.ndarray, f_hat: np.ndarray, lam: np.ndarray, k1: np.ndarray, k2: np.ndarray,
+               gamma: np.ndarray, beta: np.ndarray, alpha: np.ndarray, u: np.ndarray, u_ipd: np.ndarray,
+               u_sw: np.ndarray, s: np.ndarray) -> None:
+    """The iPDSMC law (eq. 47) for every row.
+
+    s = ė + λ e, u_ipd = (q̈_ref + λ ė − F̂)/α, u_sw = (k1 |s|^γ + k2 |s|^β) sign(s)/α, u = u_ipd + u_sw.
+
+    Args:
+        obs: Observations (N, 19) float64. f_hat: F̂ (N, 3).
+        lam, k1, k2, gamma, beta, alpha: Gains, (1, 3) or (N, 3).
+        u, u_ipd, u_sw, s: Outputs (N, 3).
+    """
+    for i in range(obs.shape[0]):
+        gl, g1, g2 = (i if lam.shape[0] > 1 else 0), (i if k1.shape[0] > 1 else 0), (i if k2.shape[0] > 1 else 0)
+        gg, gb, ga = (i if gamma.shape[0] > 1 else 0), (i if beta.shape[0] > 1 else 0), (i if alpha.shape[0] > 1 else 0)
+        for j in range(3):
+            e, ed = _errors(obs, i, j)
+            sv = ed + lam[gl, j] * e
+            a = alpha[ga, j]
+            ui = (obs[i, _QDDR + j] + lam[gl, j] * ed - f_hat[i, j]) / a
+            us = _reach(sv, k1[g1, j], k2[g2, j], gamma[gg, j], beta[gb, j]) / a
+            s[i, j], u_ipd[i, j], u_sw[i, j], u[i, j] = sv, ui, us, ui + us
 
 
 class Controller:
@@ -178,7 +259,7 @@ class Controller:
         """Tracking errors e = q_ref − q (heading wrapped) and ė = q̇_ref − q̇, each (N, 3)."""
         o = unpack(obs)
         e = o.q_ref - o.q
-        e[:, 2] = _wrap(e[:, 2])
+        e[:, 2] = wrap_angle(e[:, 2])
         return e, o.qd_ref - o.qd
 
     def __repr__(self) -> str:
@@ -236,18 +317,21 @@ class UltraLocalController(Controller):
         self.observer.reset(rows=mask)
 
     def _control(self, obs: np.ndarray) -> np.ndarray:
-        o = unpack(obs)
-        phi = o.q[:, 2]
-        u_prev = unallocate(o.tau_prev, self._phi_prev, self.geometry)
-        f_hat = self.observer.update(o.qd, u_prev)
-        e, ed = self.errors(obs)
-        u, parts = self._law(o.qdd_ref, e, ed, f_hat)
-        self._phi_prev = phi.copy()
-        self.components = {"F_hat": f_hat.copy(), **parts, "u": u}
-        return allocate(u, phi, self.geometry)
+        o = np.ascontiguousarray(obs, dtype=np.float64)
+        n, lever = o.shape[0], self.geometry.lever
+        phi = o[:, _Q + 2].copy()
+        u_prev = np.empty((n, 3))
+        unallocate_rows(np.ascontiguousarray(o[:, OBS_SLICES["tau_prev"]]), self._phi_prev, lever, u_prev)
+        f_hat = self.observer.update(np.ascontiguousarray(o[:, OBS_SLICES["qd"]]), u_prev).copy()
+        u, parts = self._law(o, f_hat)
+        self._phi_prev = phi
+        self.components = {"F_hat": f_hat, **parts, "u": u}
+        tau = np.empty((n, 4))
+        allocate_rows(u, phi, lever, tau)
+        return tau
 
-    def _law(self, qdd_ref: np.ndarray, e: np.ndarray, ed: np.ndarray, f_hat: np.ndarray
-             ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    def _law(self, obs: np.ndarray, f_hat: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """u (N, 3) and the law's components from the observations (N, 19) float64 and F̂ (N, 3)."""
         raise NotImplementedError
 
 
@@ -275,6 +359,7 @@ class IPD(UltraLocalController):
         self.kd = check_gain("kd", kd)
         super().__init__(omega0=omega0, alpha=alpha, dt=dt, max_torque=max_torque, geometry=geometry,
                          observer=observer)
+        self._kgains = tuple(gain_rows(g, 3) for g in (self.kp, self.kd, self.alpha))
 
     def _gain_arrays(self) -> list[tuple[str, np.ndarray]]:
         return [("kp", self.kp), ("kd", self.kd), *super()._gain_arrays()]
@@ -283,9 +368,13 @@ class IPD(UltraLocalController):
     def gains(self) -> dict[str, object]:
         return dict(self._gain_arrays())
 
-    def _law(self, qdd_ref: np.ndarray, e: np.ndarray, ed: np.ndarray, f_hat: np.ndarray
-             ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        u = (self.kp * e + self.kd * ed + qdd_ref - f_hat) / self.alpha
+    def kernel_gains(self) -> tuple[np.ndarray, ...]:
+        """(kp, kd, alpha) as :func:`ipd_law` takes them: float64 (1, 3) or (N, 3)."""
+        return self._kgains
+
+    def _law(self, obs: np.ndarray, f_hat: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        u = np.empty_like(f_hat)
+        ipd_law(obs, f_hat, *self._kgains, u)
         return u, {"u_ipd": u.copy(), "u_switch": np.zeros_like(u)}
 
 
@@ -321,6 +410,7 @@ class IPDSMC(UltraLocalController):
         self.beta = check_gain("beta", beta, low=0.0, high=1.0)
         super().__init__(omega0=omega0, alpha=alpha, dt=dt, max_torque=max_torque, geometry=geometry,
                          observer=observer)
+        self._kgains = tuple(gain_rows(g, 3) for g in (self.lam, self.k1, self.k2, self.gamma, self.beta, self.alpha))
 
     def _gain_arrays(self) -> list[tuple[str, np.ndarray]]:
         return [("lam", self.lam), ("k1", self.k1), ("k2", self.k2), ("gamma", self.gamma), ("beta", self.beta),
@@ -330,9 +420,11 @@ class IPDSMC(UltraLocalController):
     def gains(self) -> dict[str, object]:
         return dict(self._gain_arrays())
 
-    def _law(self, qdd_ref: np.ndarray, e: np.ndarray, ed: np.ndarray, f_hat: np.ndarray
-             ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        s = ed + self.lam * e
-        u_ipd = (qdd_ref + self.lam * ed - f_hat) / self.alpha
-        u_sw = double_power(s, self.k1, self.k2, self.gamma, self.beta) / self.alpha
-        return u_ipd + u_sw, {"u_ipd": u_ipd, "u_switch": u_sw, "s": s}
+    def kernel_gains(self) -> tuple[np.ndarray, ...]:
+        """(lam, k1, k2, gamma, beta, alpha) as :func:`ipdsmc_law` takes them: float64 (1, 3) or (N, 3)."""
+        return self._kgains
+
+    def _law(self, obs: np.ndarray, f_hat: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        u, u_ipd, u_sw, s = (np.empty_like(f_hat) for _ in range(4))
+        ipdsmc_law(obs, f_hat, *self._kgains, u, u_ipd, u_sw, s)
+        return u, {"u_ipd": u_ipd, "u_switch": u_sw, "s": s}

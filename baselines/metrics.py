@@ -73,7 +73,7 @@ from typing import Literal, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from mecanum_env.dynamics import wrap_angle
+from mecanum_env.kinematics import wrap_angle
 
 __all__ = ["EPISODE_KEYS", "ERROR_COLUMNS", "N_WHEELS", "ConfidenceInterval", "PairedDifference",
            "bootstrap_ci", "chattering_index", "control_effort", "cvar", "episode_metrics", "iae", "itae",

@@ -34,9 +34,10 @@ from __future__ import annotations
 
 import math
 
+import numba as nb
 import numpy as np
 
-__all__ = ["LESO", "METHODS", "estimation_error_bound", "leso_gains"]
+__all__ = ["LESO", "METHODS", "estimation_error_bound", "gain_rows", "leso_gains", "leso_step"]
 
 METHODS = ("exact", "euler")
 
@@ -73,6 +74,48 @@ def estimation_error_bound(omega0: float, eps1: float, eps2: float) -> tuple[flo
         (ε1/ω0², (2 ω0 ε1 + ε2)/ω0²): bounds on |q̇ − q̇̂| and |F − F̂|.
     """
     return eps1 / omega0**2, (2.0 * omega0 * eps1 + eps2) / omega0**2
+
+
+def gain_rows(g: np.ndarray | float, width: int) -> np.ndarray:
+    """A gain as the kernels take it: float64 (1, width) shared by every row, or (N, width) per row."""
+    a = np.asarray(g, dtype=np.float64)
+    if a.ndim == 2:
+        return np.ascontiguousarray(a)
+    return np.ascontiguousarray(np.broadcast_to(a, (width,))).reshape(1, width)
+
+
+@nb.njit(cache=True)
+def leso_step(y: np.ndarray, u_prev: np.ndarray, x1: np.ndarray, f: np.ndarray, y_prev: np.ndarray,
+              fresh: np.ndarray, l1: np.ndarray, l2: np.ndarray, alpha: np.ndarray, dt: float,
+              exact: bool) -> None:
+    """One sample of the discrete LESO for every row, in place (the one implementation of the update).
+
+    Args:
+        y: Measured x1 = q̇ at this sample, (N, W). u_prev: Control applied over the last period, (N, W).
+        x1, f: The estimates x̂1 and F̂, (N, W), updated in place.
+        y_prev: The previous measurement (N, W) (used by ``exact=False``), set to ``y``.
+        fresh: (N,) rows that only initialise (x̂1 = y, F̂ = 0); cleared.
+        l1, l2, alpha: Gains, (1, W) for all rows or (N, W) per row.
+        dt: Sample time h [s]. exact: the current estimator (True) or forward Euler (False).
+    """
+    for i in range(y.shape[0]):
+        g = i if l1.shape[0] > 1 else 0
+        ga = i if alpha.shape[0] > 1 else 0
+        for j in range(y.shape[1]):
+            if fresh[i]:
+                x1[i, j] = y[i, j]
+                f[i, j] = 0.0
+            elif exact:
+                x1_bar = x1[i, j] + dt * (f[i, j] + alpha[ga, j] * u_prev[i, j])
+                innov = y[i, j] - x1_bar
+                x1[i, j] = x1_bar + l1[g, j] * innov
+                f[i, j] = f[i, j] + l2[g, j] * innov
+            else:
+                innov = y_prev[i, j] - x1[i, j]
+                x1[i, j] = x1[i, j] + dt * (f[i, j] + alpha[ga, j] * u_prev[i, j]) + l1[g, j] * innov
+                f[i, j] = f[i, j] + l2[g, j] * innov
+            y_prev[i, j] = y[i, j]
+        fresh[i] = False
 
 
 class LESO:
@@ -112,6 +155,7 @@ class LESO:
         self.omega0 = w
         self.alpha = a
         self.l1, self.l2 = leso_gains(w, self.dt, method)
+        self._k_l1, self._k_l2, self._k_alpha = (gain_rows(g, self.width) for g in (self.l1, self.l2, a))
         self._n: int | None = None
         self._x1 = self._f = self._y_prev = np.zeros((0, self.width))
         self._fresh = np.zeros(0, dtype=bool)
@@ -178,21 +222,7 @@ class LESO:
         if y.shape != (self._n, self.width) or u_prev.shape != y.shape:
             raise ValueError(f"y and u_prev must have shape ({self._n}, {self.width}), got {y.shape} and "
                              f"{u_prev.shape}")
-        h, x1, f = self.dt, self._x1, self._f
-        if self.method == "exact":
-            x1_bar = x1 + h * (f + self.alpha * u_prev)
-            innov = y - x1_bar
-            x1_new = x1_bar + self.l1 * innov
-            f_new = f + self.l2 * innov
-        else:
-            innov = self._y_prev - x1
-            x1_new = x1 + h * (f + self.alpha * u_prev) + self.l1 * innov
-            f_new = f + self.l2 * innov
-        fresh = self._fresh
-        if fresh.any():
-            x1_new[fresh] = y[fresh]
-            f_new[fresh] = 0.0
-            fresh[:] = False
-        self._x1, self._f = x1_new, f_new
-        self._y_prev = y.copy()
-        return f_new
+        leso_step(np.ascontiguousarray(y, dtype=np.float64), np.ascontiguousarray(u_prev, dtype=np.float64),
+                  self._x1, self._f, self._y_prev, self._fresh, self._k_l1, self._k_l2, self._k_alpha, self.dt,
+                  self.method == "exact")
+        return self._f

@@ -23,6 +23,7 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
+from .kinematics import wheel_jacobian, wrap_angle
 from .params import N_PARAMS, P, RobotParams
 
 __all__ = [
@@ -168,16 +169,6 @@ def accel(q: np.ndarray, qd: np.ndarray, tau: np.ndarray, params: RobotParams | 
 
 # -- kinematics and the paper's matrices (numpy, for analysis, tests and documentation) ---------------
 
-def wheel_jacobian(lever: float) -> np.ndarray:
-    """J of eq. (2) for the lever a + b [m], shape (4, 3): θ̇ = J v_b / R, v_b the body-frame velocity.
-
-    The one home of the wheel matrix: rows are wheels 1-4 (rear-right, rear-left, front-left,
-    front-right; eq. 1), columns the body axes (sideways x, forward y, yaw). Model-free code that
-    knows only the geometry calls this; model-based code calls :func:`jacobian`.
-    """
-    return np.array([[1.0, 1.0, lever], [-1.0, 1.0, -lever], [1.0, 1.0, -lever], [-1.0, 1.0, lever]])
-
-
 def jacobian(params: RobotParams) -> np.ndarray:
     """J of eq. (2), shape (4, 3): θ̇ = J v_b / R with v_b the body-frame velocity."""
     return wheel_jacobian(params.lever)
@@ -188,22 +179,6 @@ def jacobian_pinv(params: RobotParams) -> np.ndarray:
     lev = params.lever
     return 0.25 * np.array([[1.0, -1.0, 1.0, -1.0], [1.0, 1.0, 1.0, 1.0],
                             [1 / lev, -1 / lev, -1 / lev, 1 / lev]])
-
-
-def wrap_angle(a: np.ndarray | float) -> np.ndarray:
-    """Wrap angles to [-π, π) (the one home of angle wrapping outside compiled kernels).
-
-    Args:
-        a: Angles [rad], any shape. NaN and ±inf give NaN.
-
-    Returns:
-        The wrapped angles [rad], same shape (a 0-d array for a scalar).
-    """
-    arr = np.asarray(a, dtype=np.float64)
-    with np.errstate(invalid="ignore"):
-        w = np.mod(arr + np.pi, 2.0 * np.pi) - np.pi
-    # Rounding in the mod can land exactly on +π for inputs just below -π.
-    return np.where(w >= np.pi, w - 2.0 * np.pi, w)
 
 
 def _rot(phi: np.ndarray) -> np.ndarray:
