@@ -28,7 +28,7 @@ from .allocation import Geometry, allocate_rows, unallocate_rows
 from .observer import LESO, gain_rows
 
 __all__ = ["IPD", "IPDSMC", "Controller", "UltraLocalController", "check_gain", "check_timing", "double_power",
-           "ipd_law", "ipdsmc_law", "wrap_heading"]
+           "ipd_law", "ipdsmc_law", "tracking_error", "wrap_heading"]
 
 # observation columns, frozen into the kernels
 _Q, _QD, _QR = OBS_SLICES["q"].start, OBS_SLICES["qd"].start, OBS_SLICES["q_ref"].start
@@ -107,7 +107,8 @@ def double_power(s: np.ndarray, k1: np.ndarray | float, k2: np.ndarray | float, 
 
 
 @nb.njit(cache=True)
-def _errors(obs: np.ndarray, i: int, j: int) -> tuple[float, float]:
+def tracking_error(obs: np.ndarray, i: int, j: int) -> tuple[float, float]:
+    """(e, ė) of row i, axis j of observations (N, 19): q_ref − q (heading wrapped) and q̇_ref − q̇."""
     e = obs[i, _QR + j] - obs[i, _Q + j]
     if j == 2:
         e = wrap_heading(e)
@@ -128,7 +129,7 @@ def ipd_law(obs: np.ndarray, f_hat: np.ndarray, kp: np.ndarray, kd: np.ndarray, 
     for i in range(obs.shape[0]):
         gp, gd, ga = (i if kp.shape[0] > 1 else 0), (i if kd.shape[0] > 1 else 0), (i if alpha.shape[0] > 1 else 0)
         for j in range(3):
-            e, ed = _errors(obs, i, j)
+            e, ed = tracking_error(obs, i, j)
             u[i, j] = (kp[gp, j] * e + kd[gd, j] * ed + obs[i, _QDDR + j] - f_hat[i, j]) / alpha[ga, j]
 
 
@@ -149,7 +150,7 @@ def ipdsmc_law(obs: np.ndarray, f_hat: np.ndarray, lam: np.ndarray, k1: np.ndarr
         gl, g1, g2 = (i if lam.shape[0] > 1 else 0), (i if k1.shape[0] > 1 else 0), (i if k2.shape[0] > 1 else 0)
         gg, gb, ga = (i if gamma.shape[0] > 1 else 0), (i if beta.shape[0] > 1 else 0), (i if alpha.shape[0] > 1 else 0)
         for j in range(3):
-            e, ed = _errors(obs, i, j)
+            e, ed = tracking_error(obs, i, j)
             sv = ed + lam[gl, j] * e
             a = alpha[ga, j]
             ui = (obs[i, _QDDR + j] + lam[gl, j] * ed - f_hat[i, j]) / a

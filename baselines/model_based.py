@@ -20,15 +20,44 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numba as nb
 import numpy as np
 
 from mecanum_env.dynamics import inverse_dynamics
-from mecanum_env.observation import unpack
+from mecanum_env.observation import OBS_SLICES, unpack
 from mecanum_env.params import N_PARAMS, RobotParams
 
-from .controllers import Controller, check_gain
+from .controllers import Controller, check_gain, tracking_error
+from .observer import gain_rows
 
-__all__ = ["ClassicalSMC", "ComputedTorque", "ModelInverse"]
+__all__ = ["ClassicalSMC", "ComputedTorque", "ModelInverse", "smc_law"]
+
+_QDDR = OBS_SLICES["qdd_ref"].start
+
+
+@nb.njit(cache=True)
+def smc_law(obs: np.ndarray, lam: np.ndarray, k: np.ndarray, boundary_layer: np.ndarray, u_eq: np.ndarray,
+            u_sw: np.ndarray, u: np.ndarray, s: np.ndarray) -> None:
+    """The classical SMC's commanded acceleration for every row: u = q̈_ref + λ ė + k·sat(s/Φ).
+
+    Args:
+        obs: Observations (N, 19) float64.
+        lam, k, boundary_layer: Gains, (1, 3) or (N, 3); Φ = 0 gives sign(s).
+        u_eq, u_sw, u, s: Outputs (N, 3): q̈_ref + λ ė, k·sat(s/Φ), their sum, s = ė + λ e.
+    """
+    for i in range(obs.shape[0]):
+        gl, gk, gb = (i if lam.shape[0] > 1 else 0), (i if k.shape[0] > 1 else 0), (i if boundary_layer.shape[0] > 1 else 0)
+        for j in range(3):
+            e, ed = tracking_error(obs, i, j)
+            sv = ed + lam[gl, j] * e
+            pb = boundary_layer[gb, j]
+            if pb > 0.0:
+                sat = min(max(sv / pb, -1.0), 1.0)
+            else:
+                sat = 1.0 if sv > 0.0 else (-1.0 if sv < 0.0 else 0.0)
+            ue = obs[i, _QDDR + j] + lam[gl, j] * ed
+            us = k[gk, j] * sat
+            s[i, j], u_eq[i, j], u_sw[i, j], u[i, j] = sv, ue, us, ue + us
 
 
 class ModelInverse:
@@ -119,22 +148,22 @@ class ClassicalSMC(_ModelBased):
         self.k = check_gain("k", k)
         self.boundary_layer = check_gain("boundary_layer", boundary_layer, low_open=False)
         super().__init__(model=RobotParams() if model is None else model, dt=dt, max_torque=max_torque)
+        self._kgains = tuple(gain_rows(g, 3) for g in (self.lam, self.k, self.boundary_layer))
 
     @property
     def gains(self) -> dict[str, object]:
         return {"lam": self.lam, "k": self.k, "boundary_layer": self.boundary_layer}
 
+    def kernel_gains(self) -> tuple[np.ndarray, ...]:
+        """(lam, k, boundary_layer) as :func:`smc_law` takes them: float64 (1, 3) or (N, 3)."""
+        return self._kgains
+
     def _control(self, obs: np.ndarray) -> np.ndarray:
-        o = unpack(obs)
-        e, ed = self.errors(obs)
-        s = ed + self.lam * e
-        phi_b = self.boundary_layer
-        sat = np.where(phi_b > 0, np.clip(s / np.where(phi_b > 0, phi_b, 1.0), -1.0, 1.0), np.sign(s))
-        u_eq = o.qdd_ref + self.lam * ed
-        u_sw = self.k * sat
-        u = u_eq + u_sw
+        o = np.ascontiguousarray(obs, dtype=np.float64)
+        u_eq, u_sw, u, s = (np.empty((o.shape[0], 3)) for _ in range(4))
+        smc_law(o, *self._kgains, u_eq, u_sw, u, s)
         self.components = {"u_eq": u_eq, "u_switch": u_sw, "u": u, "s": s}
-        return self.inverse(o.q, o.qd, u)
+        return self.inverse(o[:, OBS_SLICES["q"]], o[:, OBS_SLICES["qd"]], u)
 
 
 class ComputedTorque(_ModelBased):
