@@ -345,3 +345,148 @@ def test_rollout_is_bit_identical_to_single_envs_stepped_by_predict(name):
             np.testing.assert_array_equal(info["tau_applied"], ro["tau"][k, j])
             if term or trunc:
                 break
+
+
+# -- the compiled kernels: one implementation, equal to the numpy laws they replaced ------------------
+def _numpy_reference(name, gains, *, h=H, lever=0.6, max_torque=20.0, model=None):
+    """The control laws as numpy code (as they were before they became kernels): a step function obs -> τ."""
+    from mecanum_env.kinematics import wrap_angle
+
+    g = {k: np.asarray(v, dtype=np.float64) for k, v in gains.items()}
+    st = {}
+
+    def step(obs):
+        o = np.asarray(obs, dtype=np.float64)
+        q, qd, qr, qdr, qddr, tp = o[:, :3], o[:, 3:6], o[:, 6:9], o[:, 9:12], o[:, 12:15], o[:, 15:19]
+        e = qr - q
+        e[:, 2] = wrap_angle(e[:, 2])
+        ed = qdr - qd
+        if name == "smc":
+            s = ed + g["lam"] * e
+            pb = g["boundary_layer"]
+            sat = np.where(pb > 0, np.clip(s / np.where(pb > 0, pb, 1.0), -1.0, 1.0), np.sign(s))
+            tau = dyn.inverse_dynamics(q, qd, qddr + g["lam"] * ed + g["k"] * sat, model)
+            return np.clip(tau, -max_torque, max_torque)
+        alpha = g["alpha"]
+        z = np.exp(-g["omega0"] * h)
+        l1, l2 = 1.0 - z * z, (1.0 - z) ** 2 / h
+        if not st:
+            st.update(x1=qd.copy(), f=np.zeros_like(qd))
+        else:
+            t1, t2, t3, t4 = tp.T
+            bx, by = 0.25 * (t1 - t2 + t3 - t4), 0.25 * (t1 + t2 + t3 + t4)
+            c, s_ = np.cos(st["phi"]), np.sin(st["phi"])
+            u_prev = np.stack([c * bx - s_ * by, s_ * bx + c * by, 0.25 * (t1 - t2 - t3 + t4) / lever], -1)
+            x1_bar = st["x1"] + h * (st["f"] + alpha * u_prev)
+            innov = qd - x1_bar
+            st.update(x1=x1_bar + l1 * innov, f=st["f"] + l2 * innov)
+        f = st["f"]
+        if name == "ipd":
+            u = (g["kp"] * e + g["kd"] * ed + qddr - f) / alpha
+        else:
+            s = ed + g["lam"] * e
+            a = np.abs(s)
+            u = (qddr + g["lam"] * ed - f) / alpha + np.sign(s) * (g["k1"] * a ** g["gamma"] + g["k2"] * a ** g["beta"]) / alpha
+        st["phi"] = q[:, 2].copy()
+        c, s_ = np.cos(q[:, 2]), np.sin(q[:, 2])
+        bx, by, lw = c * u[:, 0] + s_ * u[:, 1], -s_ * u[:, 0] + c * u[:, 1], lever * u[:, 2]
+        tau = np.stack([bx + by + lw, -bx + by - lw, bx + by - lw, -bx + by + lw], -1)
+        return np.clip(tau, -max_torque, max_torque)
+    return step
+
+
+def _fused(name, ctrl):
+    """The closed loop's controller written as a direct loop over the library's kernels."""
+    from baselines.allocation import allocate_rows, unallocate_rows
+    from baselines.controllers import ipd_law, ipdsmc_law
+    from baselines.model_based import smc_law
+    from baselines.observer import gain_rows, leso_step
+
+    kg = ctrl.kernel_gains()
+    if name == "smc":
+        def step(obs):
+            o = np.ascontiguousarray(obs, dtype=np.float64)
+            u_eq, u_sw, u, s = (np.empty((o.shape[0], 3)) for _ in range(4))
+            smc_law(o, *kg, u_eq, u_sw, u, s)
+            return np.clip(ctrl.inverse(o[:, :3], o[:, 3:6], u), -ctrl.max_torque, ctrl.max_torque)
+        return step
+    l1, l2 = leso_gains(ctrl.omega0, ctrl.dt)
+    l1, l2, alpha = gain_rows(l1, 3), gain_rows(l2, 3), gain_rows(ctrl.alpha, 3)
+    st = {}
+
+    def step(obs):
+        o = np.ascontiguousarray(obs, dtype=np.float64)
+        n = o.shape[0]
+        if not st:
+            st.update(x1=np.zeros((n, 3)), f=np.zeros((n, 3)), y=np.zeros((n, 3)), fresh=np.ones(n, bool),
+                      phi=np.zeros(n))
+        u_prev, u = np.empty((n, 3)), np.empty((n, 3))
+        unallocate_rows(np.ascontiguousarray(o[:, 15:19]), st["phi"], 0.6, u_prev)
+        leso_step(np.ascontiguousarray(o[:, 3:6]), u_prev, st["x1"], st["f"], st["y"], st["fresh"], l1, l2, alpha,
+                  ctrl.dt, True)
+        if name == "ipd":
+            ipd_law(o, st["f"], *kg, u)
+        else:
+            ipdsmc_law(o, st["f"], *kg, u, np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)))
+        st["phi"] = o[:, 2].copy()
+        tau = np.empty((n, 4))
+        allocate_rows(u, st["phi"], 0.6, tau)
+        return np.clip(tau, -ctrl.max_torque, ctrl.max_torque)
+    return step
+
+
+_PER_ROBOT = {"ipd": {"kp": [[9.0] * 3, [16.0, 9.0, 4.0], [9.0] * 3, [25.0] * 3]},
+              "ipdsmc": {"k2": [[0.8] * 3, [2.0, 0.8, 0.5], [0.8] * 3, [1.5] * 3], "gamma": [1.5, 2.0, 2.5]},
+              "smc": {"boundary_layer": [0.0, 0.05, 0.0]}}
+
+
+@pytest.mark.parametrize("name", ["ipd", "ipdsmc", "smc"])
+def test_predict_equals_a_fused_kernel_loop_and_the_numpy_laws(name):
+    """On a realistic closed loop (4 robots, per-robot gains): ``predict`` step by step gives exactly the
+    torques of a loop calling the kernels directly, and agrees with the numpy laws to 1e-12."""
+    env = gym.make_vec("MecanumTrack-v0", num_envs=4, vectorization_mode="vector_entry_point", preset="realistic",
+                       duration=5.0)
+    pol = make_policy(name, max_torque=env.unwrapped.max_torque, **_PER_ROBOT[name])
+    gains = {**PAPER_GAINS[name], **_PER_ROBOT[name]}
+    fused = _fused(name, pol.controller)
+    ref = _numpy_reference(name, gains, max_torque=env.unwrapped.max_torque, model=RobotParams())
+    obs, _ = env.reset(seed=3)
+    worst = 0.0
+    for _ in range(300):
+        act, _ = pol.predict(obs)
+        tau = pol.controller.components["tau"]
+        want = fused(obs)
+        assert np.array_equal(tau, want) and np.array_equal(act, want.astype(np.float32))
+        r = ref(obs)
+        worst = max(worst, float(np.max(np.abs(tau - r) / np.maximum(np.abs(r), 1.0))))
+        obs = env.step(act)[0]
+    assert worst <= 1e-12
+    env.close()
+
+
+def test_kinematics_equal_their_old_definitions_and_the_compiled_twins():
+    from baselines.controllers import wrap_heading
+    from mecanum_env import kinematics
+
+    assert dyn.wheel_jacobian is kinematics.wheel_jacobian and dyn.wrap_angle is kinematics.wrap_angle
+    lev = 0.55
+    assert np.array_equal(kinematics.wheel_jacobian(lev),
+                          np.array([[1.0, 1.0, lev], [-1.0, 1.0, -lev], [1.0, 1.0, -lev], [-1.0, 1.0, lev]]))
+    a = np.concatenate([RNG.uniform(-50.0, 50.0, 2000), [math.pi, -math.pi, 0.0, np.nextafter(-math.pi, -4.0),
+                                                          3 * math.pi, -3 * math.pi, 1e-300]])
+    old = np.mod(a + np.pi, 2.0 * np.pi) - np.pi
+    old = np.where(old >= np.pi, old - 2.0 * np.pi, old)
+    w = kinematics.wrap_angle(a)
+    assert np.array_equal(w, old) and np.all((w >= -math.pi) & (w < math.pi))
+    assert np.array_equal(np.array([wrap_heading(x) for x in a]), w)
+    # the compiled allocation is ζ(φ) = J R(φ)ᵀ of the kinematics' J, and unallocate its left inverse
+    phi, u = RNG.uniform(-4, 4, 50), RNG.normal(size=(50, 3))
+    geo = Geometry(half_width=0.25, half_length=0.3)
+    c, s = np.cos(phi), np.sin(phi)
+    body = np.stack([c * u[:, 0] + s * u[:, 1], -s * u[:, 0] + c * u[:, 1], u[:, 2]], -1)
+    np.testing.assert_allclose(allocate(u, phi, geo), body @ kinematics.wheel_jacobian(geo.lever).T, rtol=1e-14,
+                               atol=1e-14)
+    np.testing.assert_allclose(unallocate(allocate(u, phi, geo), phi, geo), u, rtol=1e-13, atol=1e-14)
+    x = RNG.normal(size=200)
+    np.testing.assert_allclose(double_power(x, 0.8, 0.5, 2.0, 0.6),
+                               np.sign(x) * (0.8 * np.abs(x) ** 2.0 + 0.5 * np.abs(x) ** 0.6), rtol=1e-15, atol=0)
