@@ -83,7 +83,9 @@ def wrap_heading(a: float) -> float:
 def _reach(s: float, k1: float, k2: float, gamma: float, beta: float) -> float:
     a = abs(s)
     sign = 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
-    return sign * (k1 * a**gamma + k2 * a**beta)
+    # γ = 2 (the paper gains) is a product: half the cost of the law is in pow
+    high = a * a if gamma == 2.0 else a**gamma
+    return sign * (k1 * high + k2 * a**beta)
 
 
 @nb.njit(cache=True)
