@@ -103,8 +103,9 @@ def _rows(a: np.ndarray, phi: np.ndarray, width: int) -> tuple[tuple[int, ...], 
     phi = np.asarray(phi, dtype=np.float64)
     lead = np.broadcast_shapes(a.shape[:-1], phi.shape)
     n = int(np.prod(lead)) if lead else 1
-    a2 = np.ascontiguousarray(np.broadcast_to(a, lead + (width,))).reshape(n, width)
-    p1 = np.ascontiguousarray(np.broadcast_to(phi, lead)).reshape(n)
+    # C-contiguous, writeable float64 copies: every call has the kernels' one signature
+    a2 = np.array(np.broadcast_to(a, lead + (width,)), dtype=np.float64, order="C").reshape(n, width)
+    p1 = np.array(np.broadcast_to(phi, lead), dtype=np.float64, order="C").reshape(n)
     return lead, a2, p1
 
 

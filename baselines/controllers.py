@@ -25,7 +25,7 @@ from mecanum_env.kinematics import wrap_angle
 from mecanum_env.observation import OBS_DIM, OBS_SLICES, unpack
 
 from .allocation import Geometry, allocate_rows, unallocate_rows
-from .observer import LESO, gain_rows
+from .observer import LESO, gain_rows, kernel_array
 
 __all__ = ["IPD", "IPDSMC", "Controller", "UltraLocalController", "check_gain", "check_timing", "double_power",
            "ipd_law", "ipdsmc_law", "tracking_error", "wrap_heading"]
@@ -102,7 +102,7 @@ def double_power(s: np.ndarray, k1: np.ndarray | float, k2: np.ndarray | float, 
     The same compiled term as :func:`ipdsmc_law`, broadcast over any shapes.
     """
     args = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in (s, k1, k2, gamma, beta)))
-    flat = [np.ascontiguousarray(a).reshape(-1) for a in args]
+    flat = [np.array(a, order="C").reshape(-1) for a in args]
     out = np.empty(flat[0].shape[0])
     _double_power_flat(*flat, out)
     return out.reshape(args[0].shape)
@@ -320,12 +320,12 @@ class UltraLocalController(Controller):
         self.observer.reset(rows=mask)
 
     def _control(self, obs: np.ndarray) -> np.ndarray:
-        o = np.ascontiguousarray(obs, dtype=np.float64)
+        o = kernel_array(obs)
         n, lever = o.shape[0], self.geometry.lever
         phi = o[:, _Q + 2].copy()
         u_prev = np.empty((n, 3))
-        unallocate_rows(np.ascontiguousarray(o[:, OBS_SLICES["tau_prev"]]), self._phi_prev, lever, u_prev)
-        f_hat = self.observer.update(np.ascontiguousarray(o[:, OBS_SLICES["qd"]]), u_prev).copy()
+        unallocate_rows(o[:, OBS_SLICES["tau_prev"]].copy(), self._phi_prev, lever, u_prev)
+        f_hat = self.observer.update(o[:, OBS_SLICES["qd"]].copy(), u_prev).copy()
         u, parts = self._law(o, f_hat)
         self._phi_prev = phi
         self.components = {"F_hat": f_hat, **parts, "u": u}

@@ -28,7 +28,7 @@ from mecanum_env.observation import OBS_SLICES, unpack
 from mecanum_env.params import N_PARAMS, RobotParams
 
 from .controllers import Controller, check_gain, tracking_error
-from .observer import gain_rows
+from .observer import gain_rows, kernel_array
 
 __all__ = ["ClassicalSMC", "ComputedTorque", "ModelInverse", "smc_law"]
 
@@ -159,7 +159,7 @@ class ClassicalSMC(_ModelBased):
         return self._kgains
 
     def _control(self, obs: np.ndarray) -> np.ndarray:
-        o = np.ascontiguousarray(obs, dtype=np.float64)
+        o = kernel_array(obs)
         u_eq, u_sw, u, s = (np.empty((o.shape[0], 3)) for _ in range(4))
         smc_law(o, *self._kgains, u_eq, u_sw, u, s)
         self.components = {"u_eq": u_eq, "u_switch": u_sw, "u": u, "s": s}

@@ -37,7 +37,7 @@ import math
 import numba as nb
 import numpy as np
 
-__all__ = ["LESO", "METHODS", "estimation_error_bound", "gain_rows", "leso_gains", "leso_step"]
+__all__ = ["LESO", "METHODS", "estimation_error_bound", "gain_rows", "kernel_array", "leso_gains", "leso_step"]
 
 METHODS = ("exact", "euler")
 
@@ -76,12 +76,17 @@ def estimation_error_bound(omega0: float, eps1: float, eps2: float) -> tuple[flo
     return eps1 / omega0**2, (2.0 * omega0 * eps1 + eps2) / omega0**2
 
 
+def kernel_array(a: np.ndarray) -> np.ndarray:
+    """``a`` as the kernels take every array: float64, C-contiguous and writeable (one compiled signature)."""
+    return np.require(a, dtype=np.float64, requirements=("C", "W"))
+
+
 def gain_rows(g: np.ndarray | float, width: int) -> np.ndarray:
     """A gain as the kernels take it: float64 (1, width) shared by every row, or (N, width) per row."""
     a = np.asarray(g, dtype=np.float64)
     if a.ndim == 2:
-        return np.ascontiguousarray(a)
-    return np.ascontiguousarray(np.broadcast_to(a, (width,))).reshape(1, width)
+        return kernel_array(a)
+    return kernel_array(np.broadcast_to(a, (width,))).reshape(1, width)
 
 
 @nb.njit(cache=True)
@@ -222,7 +227,7 @@ class LESO:
         if y.shape != (self._n, self.width) or u_prev.shape != y.shape:
             raise ValueError(f"y and u_prev must have shape ({self._n}, {self.width}), got {y.shape} and "
                              f"{u_prev.shape}")
-        leso_step(np.ascontiguousarray(y, dtype=np.float64), np.ascontiguousarray(u_prev, dtype=np.float64),
+        leso_step(kernel_array(y), kernel_array(u_prev),
                   self._x1, self._f, self._y_prev, self._fresh, self._k_l1, self._k_l2, self._k_alpha, self.dt,
                   self.method == "exact")
         return self._f

@@ -490,3 +490,29 @@ def test_kinematics_equal_their_old_definitions_and_the_compiled_twins():
     x = RNG.normal(size=200)
     np.testing.assert_allclose(double_power(x, 0.8, 0.5, 2.0, 0.6),
                                np.sign(x) * (0.8 * np.abs(x) ** 2.0 + 0.5 * np.abs(x) ** 0.6), rtol=1e-15, atol=0)
+
+
+def test_each_kernel_is_compiled_for_one_signature():
+    """Single and batched, float32 and read-only observations, shared and per-robot gains: one compiled signature
+    per kernel (each extra one would cost a compilation on a cold cache)."""
+    from baselines import allocation, controllers, model_based, observer
+
+    per_robot = {"ipd": {"kp": np.full((2, 3), 9.0)}, "ipdsmc": {"lam": np.full((2, 3), 3.0)},
+                 "smc": {"k": np.full((2, 3), 1.0)}}
+    read_only = np.zeros(19)
+    read_only.flags.writeable = False
+    for name in ("ipd", "ipdsmc", "smc"):
+        for obs in (np.zeros(19, np.float32), read_only):
+            make_policy(name).predict(obs)
+        make_policy(name, **per_robot[name]).predict(np.zeros((2, 19), np.float32))
+    allocate(np.ones(3), 0.3, Geometry())
+    unallocate(np.ones((2, 5, 4), np.float32), np.zeros((2, 5)), Geometry())
+    leso = LESO(omega0=50.0, alpha=1.0, dt=1e-3, width=1, method="euler")
+    leso.update(np.ones((3, 1), np.float32), np.zeros((3, 1)))
+    y = np.ones((3, 1))
+    y.flags.writeable = False
+    leso.update(y, y)
+    double_power(0.3, np.ones(3), 2, 2, 0.5)
+    kernels = (allocation.allocate_rows, allocation.unallocate_rows, observer.leso_step, controllers.ipd_law,
+               controllers.ipdsmc_law, model_based.smc_law)
+    assert {k.__name__: len(k.signatures) for k in kernels} == {k.__name__: 1 for k in kernels}
