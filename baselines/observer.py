@@ -78,7 +78,9 @@ def estimation_error_bound(omega0: float, eps1: float, eps2: float) -> tuple[flo
 
 def kernel_array(a: np.ndarray) -> np.ndarray:
     """``a`` as the kernels take every array: float64, C-contiguous and writeable (one compiled signature)."""
-    return np.require(a, dtype=np.float64, requirements=("C", "W"))
+    if type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous and a.flags.writeable:
+        return a
+    return np.array(a, dtype=np.float64, order="C")
 
 
 def gain_rows(g: np.ndarray | float, width: int) -> np.ndarray:
