@@ -6,8 +6,10 @@ saturation), and turn their three-axis control u into wheel torques with the kin
 τ = ζ(φ) u of :mod:`baselines.allocation`, configured by a :class:`~baselines.allocation.Geometry`.
 
 Model-free means that nothing here knows the plant's dynamics or parameters: this module imports
-only numpy, :mod:`mecanum_env.observation` (the observation layout) and the two model-free modules
-above (``tests/test_import_boundary.py`` enforces it). The model-based controllers live in
+only numpy, numba (a compiler), :mod:`mecanum_env.observation` (the observation layout),
+:mod:`mecanum_env.kinematics` (angle wrapping) and the two model-free modules above
+(``tests/test_import_boundary.py`` enforces it). The laws are compiled batch kernels
+(:func:`ipd_law`, :func:`ipdsmc_law`), the one implementation the classes call every sample. The model-based controllers live in
 :mod:`baselines.model_based`.
 
 Conventions: e = q_ref − q (heading wrapped to [−π, π)), ė = q̇_ref − q̇, both from the measured
