@@ -121,50 +121,26 @@ def save_model(model: Any, meta: dict[str, Any], out: Path, name: str) -> Path:
     return path
 
 
-def train(s: TrainSettings, *, command: str | None = None) -> tuple[Any, dict[str, Any], Path]:
-    """Train, evaluate and save one model; returns (model, saved config, model path).
+def _tensorboard_dir(s: TrainSettings, run_dir: Path | None) -> str | None:
+    """Where SB3 writes TensorBoard logs (None: no run folder, or tensorboard not installed)."""
+    if not s.tensorboard or run_dir is None:
+        return None
+    from mecanum_env._imports import try_import
 
-    Raises:
-        ValueError: One line for a setting out of range (before any training).
-    """
-    import numpy as np
-    import stable_baselines3
-    import torch as th
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
-    from stable_baselines3.common.vec_env import VecMonitor
+    with try_import("tensorboard", extra="rl") as tb_import:
+        import tensorboard  # noqa: F401
+    return str(run_dir / "tb") if tb_import.is_successful() else None
 
-    from baselines.io import check_writable_dir, provenance
+
+def _callbacks(s: TrainSettings, config: Any, label: str, run_dir: Path | None, name: str) -> tuple[list[Any], Any]:
+    """The held-out evaluation (or None) and checkpoint callbacks of a run: (callbacks, evaluation callback)."""
+    from stable_baselines3.common.callbacks import CheckpointCallback
+
     from baselines.suites import SEED_BASE, TRAIN_OPTIONS
 
-    from .algos import DEFAULT_HYPERPARAMS, make_model
     from .callbacks import TrackingEvalCallback
-    from .policy import default_label
-    from .residual import observation_names
-    from .vec_env import AgentVecEnv, row_seeds
 
-    if s.steps < 1:
-        raise ValueError(f"steps must be >= 1, got {s.steps}")
-    if not (math.isfinite(s.duration) and s.duration > 0):
-        raise ValueError(f"duration must be a finite number > 0 [s], got {s.duration}")
-    config, source = agent_config(s)
-    name = s.name or s.default_name()
-    check_writable_dir(s.out, name="out")
-    env_options = {**TRAIN_OPTIONS, "duration": float(s.duration)}
-    venv = AgentVecEnv(s.n_envs, config, env_options, seed=s.seed, reward_weights=s.reward_weights)
-    env = VecMonitor(venv)
-    run_dir = Path(s.log_dir) / name if s.log_dir is not None else None
-    tb = None
-    if s.tensorboard and run_dir is not None:
-        from mecanum_env._imports import try_import
-
-        with try_import("tensorboard", extra="rl") as tb_import:
-            import tensorboard  # noqa: F401
-        tb = str(run_dir / "tb") if tb_import.is_successful() else None
-    model = make_model(s.algo, env, seed=s.seed, residual=s.mode == "residual", net_arch=s.net_arch,
-                       init_std=s.init_std, warmup=s.warmup, actor_delay=s.actor_delay, vanishing=s.vanishing,
-                       tensorboard_log=tb, device=s.device, verbose=s.verbose, overrides=s.hyperparams)
-    label = default_label(config, s.algo, source)
-    callbacks = []
+    callbacks: list[Any] = []
     eval_cb = None
     if s.eval_episodes > 0:
         seeds = [SEED_BASE["train_eval"] + i for i in range(s.eval_episodes)]
@@ -177,18 +153,27 @@ def train(s: TrainSettings, *, command: str | None = None) -> tuple[Any, dict[st
     if run_dir is not None and s.checkpoint_freq > 0:
         callbacks.append(CheckpointCallback(max(1, s.checkpoint_freq // s.n_envs), str(run_dir / "checkpoints"),
                                             name_prefix=name))
-    prov = provenance()  # of the code as it starts, not as it is when the run ends
-    if command is not None:
-        prov["command"] = command
-    t0, c0 = time.perf_counter(), time.process_time()
-    model.learn(total_timesteps=int(s.steps), callback=CallbackList(callbacks), progress_bar=s.progress_bar,
-                tb_log_name=name)
-    wall = time.perf_counter() - t0
-    cpu = time.process_time() - c0
+    return callbacks, eval_cb
+
+
+def _run_metadata(s: TrainSettings, *, model: Any, venv: Any, config: Any, source: str, label: str,
+                  env_options: dict[str, Any], eval_cb: Any, prov: dict[str, Any], wall: float,
+                  cpu: float) -> dict[str, Any]:
+    """The model's JSON sidecar: agent, env, training settings, cost, evaluation history, provenance."""
+    import numpy as np
+    import stable_baselines3
+    import torch as th
+
+    from baselines.suites import SEED_BASE
+
+    from .algos import DEFAULT_HYPERPARAMS
+    from .residual import observation_names
+    from .vec_env import row_seeds
+
     eval_time = eval_cb.eval_time if eval_cb else 0.0
     steps_done = int(model.num_timesteps)
     hp = {**DEFAULT_HYPERPARAMS[s.algo], **s.hyperparams}
-    meta: dict[str, Any] = {
+    return {
         "format": "mecanum-train/1",
         "label": label,
         "algo": s.algo,
@@ -216,12 +201,52 @@ def train(s: TrainSettings, *, command: str | None = None) -> tuple[Any, dict[st
         "versions": {"stable_baselines3": stable_baselines3.__version__, "torch": th.__version__,
                      "numpy": np.__version__, "python": platform.python_version()},
     }
+
+
+def train(s: TrainSettings, *, command: str | None = None) -> tuple[Any, dict[str, Any], Path]:
+    """Train, evaluate and save one model; returns (model, saved config, model path).
+
+    Raises:
+        ValueError: One line for a setting out of range (before any training).
+    """
+    from stable_baselines3.common.callbacks import CallbackList
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from baselines.io import check_writable_dir, provenance
+    from baselines.suites import TRAIN_OPTIONS
+
+    from .algos import make_model
+    from .policy import default_label, read_model_config
+    from .vec_env import AgentVecEnv
+
+    if s.steps < 1:
+        raise ValueError(f"steps must be >= 1, got {s.steps}")
+    if not (math.isfinite(s.duration) and s.duration > 0):
+        raise ValueError(f"duration must be a finite number > 0 [s], got {s.duration}")
+    config, source = agent_config(s)
+    name = s.name or s.default_name()
+    check_writable_dir(s.out, name="out")
+    env_options = {**TRAIN_OPTIONS, "duration": float(s.duration)}
+    venv = AgentVecEnv(s.n_envs, config, env_options, seed=s.seed, reward_weights=s.reward_weights)
+    env = VecMonitor(venv)
+    run_dir = Path(s.log_dir) / name if s.log_dir is not None else None
+    model = make_model(s.algo, env, seed=s.seed, residual=s.mode == "residual", net_arch=s.net_arch,
+                       init_std=s.init_std, warmup=s.warmup, actor_delay=s.actor_delay, vanishing=s.vanishing,
+                       tensorboard_log=_tensorboard_dir(s, run_dir), device=s.device, verbose=s.verbose,
+                       overrides=s.hyperparams)
+    label = default_label(config, s.algo, source)
+    callbacks, eval_cb = _callbacks(s, config, label, run_dir, name)
+    prov = provenance()  # of the code as it starts, not as it is when the run ends
+    if command is not None:
+        prov["command"] = command
+    t0, c0 = time.perf_counter(), time.process_time()
+    model.learn(total_timesteps=int(s.steps), callback=CallbackList(callbacks), progress_bar=s.progress_bar,
+                tb_log_name=name)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    meta = _run_metadata(s, model=model, venv=venv, config=config, source=source, label=label,
+                         env_options=env_options, eval_cb=eval_cb, prov=prov, wall=wall, cpu=cpu)
     path = save_model(model, meta, Path(s.out), name)
-    from .policy import read_model_config
-
     return model, read_model_config(path), path
-
-
 def _printer(progress_bar: bool):
     """print() that does not break SB3's progress bar."""
     if progress_bar:
