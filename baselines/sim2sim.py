@@ -55,9 +55,6 @@ LATE_WINDOW = 5.0
 _CSV_FIRST = ["policy", "physics", "suite", "scenario", "seed", "reference"]
 
 # the entries of a run, inherited by the worker processes (fork): factories need not pickle
-_ENTRIES: list[PolicyEntry] = []
-
-
 def scripted_entries(*, tuned_file: str | Path | None = SHIPPED_TUNED_GAINS) -> list[PolicyEntry]:
     """The model-free controllers and the classical SMC with the paper's gains, and with the tuned gains.
 
@@ -132,9 +129,26 @@ def _episodes(entry: PolicyEntry, physics: str, spec: ScenarioSpec, seeds: Seque
     return rows
 
 
-def _job(args: tuple[int, str, ScenarioSpec, list[int], float, float, dict[str, Any] | None]) -> list[dict[str, Any]]:
+_JobArgs = tuple[int, str, ScenarioSpec, list[int], float, float, "dict[str, Any] | None"]
+
+
+def _job(entries: Sequence[PolicyEntry], args: _JobArgs) -> list[dict[str, Any]]:
     index, physics, spec, seeds, duration, dt, mujoco = args
-    return _episodes(_ENTRIES[index], physics, spec, seeds, duration, dt, mujoco)
+    return _episodes(entries[index], physics, spec, seeds, duration, dt, mujoco)
+
+
+class _WorkerJob:
+    """The job function of a forked worker: the entries (closures, not picklable) come with the fork."""
+
+    entries: Sequence[PolicyEntry] = ()
+
+    @classmethod
+    def set_entries(cls, entries: Sequence[PolicyEntry]) -> None:
+        cls.entries = list(entries)
+
+    @classmethod
+    def run(cls, args: _JobArgs) -> list[dict[str, Any]]:
+        return _job(cls.entries, args)
 
 
 def _job_key(entry: PolicyEntry, physics: str, spec: ScenarioSpec, seeds: Sequence[int], duration: float,
@@ -216,15 +230,15 @@ def run_sim2sim(entries: Sequence[PolicyEntry], *, n_seeds: int = 8, duration: f
             print(f"[sim2sim] {len(done)}/{len(jobs)} {r['policy']} on {r['physics']} {r['suite']} "
                   f"({time.monotonic() - t0:.0f} s)", file=sys.stderr, flush=True)
 
-    global _ENTRIES
-    _ENTRIES = list(entries)
     if workers == 1 or len(todo) <= 1:
         for key, args in todo:
-            finished(key, _job(args))
+            finished(key, _job(entries, args))
     else:
         ctx = multiprocessing.get_context("fork")
-        with ProcessPoolExecutor(max_workers=int(workers), mp_context=ctx) as pool:
-            futures = {pool.submit(_job, args): key for key, args in todo}
+        # the initializer's arguments reach the forked workers without pickling (the factories are closures)
+        with ProcessPoolExecutor(max_workers=int(workers), mp_context=ctx, initializer=_WorkerJob.set_entries,
+                                 initargs=(list(entries),)) as pool:
+            futures = {pool.submit(_WorkerJob.run, args): key for key, args in todo}
             for fut in as_completed(futures):
                 finished(futures[fut], fut.result())
     rows = [row for key, _ in jobs for row in done[key]]
