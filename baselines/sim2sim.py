@@ -160,6 +160,32 @@ def _job_key(entry: PolicyEntry, physics: str, spec: ScenarioSpec, seeds: Sequen
     return hashlib.sha256(ident.encode()).hexdigest()[:16]
 
 
+def _plan(entries: Sequence[PolicyEntry], specs: Sequence[ScenarioSpec], n_seeds: int, duration: float,
+          dt: float, mujoco: Mapping[str, Any] | None) -> list[tuple[str, _JobArgs]]:
+    """One job per entry × physics × suite, with its resume key, in report order."""
+    jobs = []
+    for index, entry in enumerate(entries):
+        for physics in PHYSICS:
+            for spec in specs:
+                seeds = spec.seeds("benchmark", n_seeds)
+                key = _job_key(entry, physics, spec, seeds, duration, dt, mujoco)
+                mj = dict(mujoco) if mujoco else None
+                jobs.append((key, (index, physics, spec, seeds, duration, dt, mj)))
+    return jobs
+
+
+def _cached(jobs: Sequence[tuple[str, _JobArgs]], cache: Path | None) -> dict[str, list[dict[str, Any]]]:
+    """The rows of the jobs already finished in ``cache`` (NaN is stored as null: JSON has no NaN)."""
+    done: dict[str, list[dict[str, Any]]] = {}
+    if cache is not None:
+        for key, _ in jobs:
+            path = cache / f"{key}.json"
+            if path.is_file():
+                done[key] = [{k: (float("nan") if v is None else v) for k, v in r.items()}
+                             for r in read_json(path, what="sim2sim job file")]
+    return done
+
+
 def run_sim2sim(entries: Sequence[PolicyEntry], *, n_seeds: int = 8, duration: float = 20.0, workers: int = 2,
                 out: str | Path | None = None, cache: str | Path | None = None,
                 specs: Sequence[ScenarioSpec] | None = None, dt: float = 1e-3,
@@ -202,21 +228,8 @@ def run_sim2sim(entries: Sequence[PolicyEntry], *, n_seeds: int = 8, duration: f
         check_writable_dir(out, name="out")
     if cache is not None:
         cache = check_writable_dir(cache, name="cache")
-    jobs = []
-    for index, entry in enumerate(entries):
-        for physics in PHYSICS:
-            for spec in specs:
-                seeds = spec.seeds("benchmark", int(n_seeds))
-                key = _job_key(entry, physics, spec, seeds, float(duration), float(dt), mujoco)
-                jobs.append((key, (index, physics, spec, seeds, float(duration), float(dt),
-                                   dict(mujoco) if mujoco else None)))
-    done: dict[str, list[dict[str, Any]]] = {}
-    if cache is not None:
-        for key, _ in jobs:
-            path = cache / f"{key}.json"
-            if path.is_file():  # NaN is stored as null (JSON has no NaN)
-                done[key] = [{k: (float("nan") if v is None else v) for k, v in r.items()}
-                             for r in read_json(path, what="sim2sim job file")]
+    jobs = _plan(entries, specs, int(n_seeds), float(duration), float(dt), mujoco)
+    done = _cached(jobs, cache)
     todo = [(key, args) for key, args in jobs if key not in done]
     t0 = time.monotonic()
 
