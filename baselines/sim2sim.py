@@ -301,6 +301,7 @@ def summary(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
 def write_report(rows: Sequence[Mapping[str, Any]], out: Path, *, n_seeds: int, duration: float,
                  mujoco: Mapping[str, Any] | None = None) -> None:
     """``out/sim2sim.csv`` (every row) and ``out/sim2sim.md`` (the summary), atomically."""
+    prov = provenance()  # before the CSV below changes the tree
     keys = _CSV_FIRST + [k for k in M.EPISODE_KEYS]
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=keys, extrasaction="ignore", lineterminator="\n")
@@ -308,7 +309,6 @@ def write_report(rows: Sequence[Mapping[str, Any]], out: Path, *, n_seeds: int, 
     for r in rows:
         w.writerow(r)
     atomic_write_text(out / "sim2sim.csv", buf.getvalue())
-    prov = provenance()
     lines = [
         "# Sim-to-sim: eq. 13 → MuJoCo, gains unchanged",
         "",
