@@ -1,0 +1,44 @@
+"""The kernels' cache folder follows the sources: a changed file anywhere in the kernel packages starts a new one."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numba
+
+import mecanum_env  # noqa: F401  (configures the cache)
+from mecanum_env import _numba_cache as C
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_digest_changes_with_any_kernel_source(tmp_path: Path) -> None:
+    for pkg in C.KERNEL_PACKAGES:
+        shutil.copytree(ROOT / pkg, tmp_path / pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    before = C.source_digest(tmp_path)
+    assert C.source_digest(tmp_path) == before  # deterministic
+    # a change in another file than the caller's is what numba's own cache index does not see
+    target = tmp_path / "mecanum_env" / "disturbances.py"
+    target.write_text(target.read_text() + "\n# changed\n")
+    changed = C.source_digest(tmp_path)
+    assert changed != before
+    (tmp_path / "baselines" / "new_kernels.py").write_text("x = 1\n")
+    assert C.source_digest(tmp_path) not in (before, changed)
+
+
+def test_numba_caches_into_the_folder_of_the_current_sources() -> None:
+    assert Path(numba.config.CACHE_DIR).name == f"src-{C.source_digest()}"
+    base = os.environ.get("NUMBA_CACHE_DIR")
+    if base:
+        assert Path(numba.config.CACHE_DIR).parent == Path(base)
+
+
+def test_a_fresh_process_uses_the_user_base_folder(tmp_path: Path) -> None:
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "base")}
+    out = subprocess.run([sys.executable, "-c", "import mecanum_env, numba; print(numba.config.CACHE_DIR)"],
+                         env=env, check=True, capture_output=True, text=True).stdout.strip()
+    assert Path(out) == tmp_path / "base" / f"src-{C.source_digest()}"
