@@ -202,3 +202,18 @@ class RobotBatch:
             raise ValueError(f"action must be finite wheel torques [N·m]; robot {bad} got {action[bad].tolist()}")
         if flagged:
             batch_step_exact(action, self.exact, *args, *self._work)
+
+    def single_outcome(self) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Robot 0's last step as a single Gymnasium env returns it: (obs, reward, terminated, truncated, info).
+
+        The one definition of a single env's ``step`` result and ``info`` keys (the eq. 13 and the
+        MuJoCo env both return it); every array is a copy.
+        """
+        terms = self.terms[0]
+        terminated = bool(self.diverged[0])
+        truncated = bool(self.k[0] >= self.n_steps[0])
+        info = {"t": float(self.t[0]), "state": self.state[0].copy(), "qdd": self.qdd[0].copy(),
+                "tau_applied": self.tau_prev[0].copy(), "tau_disturbance": self.tau_dist[0].copy(),
+                "error": self.err[0].copy(), "r_tracking": float(terms[0]), "r_effort": float(terms[1]),
+                "r_smoothness": float(terms[2])}
+        return self.obs[0].copy(), float(terms[0] + terms[1] + terms[2]), terminated, truncated, info

@@ -152,17 +152,11 @@ class MecanumTrackMuJoCoEnv(gym.Env):
             b.tau_dist[0] = 0.0
         score_external(_IDX0, tau, b.state, b.t, b.k, b.ref, b.nstd, b.key, b.tau_prev, b.w, b.obs, b.terms,
                        b.err, b.diverged, b.reward)
-        terms = b.terms[0]
-        terminated = bool(b.diverged[0])
-        truncated = bool(b.k[0] >= b.n_steps[0])
+        obs, reward, terminated, truncated, info = b.single_outcome()
         self._needs_reset = terminated or truncated
         if self.render_mode is not None:
             self._trail.append((float(b.state[0, 0]), float(b.state[0, 1])))
-        info = {"t": float(b.t[0]), "state": b.state[0].copy(), "qdd": b.qdd[0].copy(),
-                "tau_applied": b.tau_prev[0].copy(), "tau_disturbance": b.tau_dist[0].copy(),
-                "error": b.err[0].copy(), "r_tracking": float(terms[0]), "r_effort": float(terms[1]),
-                "r_smoothness": float(terms[2])}
-        return b.obs[0].copy(), float(terms[0] + terms[1] + terms[2]), terminated, truncated, info
+        return obs, reward, terminated, truncated, info
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
