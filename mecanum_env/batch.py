@@ -204,7 +204,7 @@ class RobotBatch:
             batch_step_exact(action, self.exact, *args, *self._work)
 
     def single_outcome(self) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        """Robot 0's last step as a single Gymnasium env returns it: (obs, reward, terminated, truncated, info).
+        """Robot 0's last step as a single env returns it: (obs, reward, terminated, truncated, info).
 
         The one definition of a single env's ``step`` result and ``info`` keys (the eq. 13 and the
         MuJoCo env both return it); every array is a copy.
