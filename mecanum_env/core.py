@@ -115,13 +115,12 @@ def _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs, g0, g1, k
 def batch_observe(idx, state, t, k, ref, nstd, key, tau_prev, obs):
     """Write the observation of robots ``idx`` (after a reset) into ``obs``."""
     fw, iw, uw, _ = workspace()
-    refblk = fw[_W_REF * _B:(_W_REF + 9) * _B]
+    _, refblk, _, _, _, _, _, g0, g1, scr, _, kk = _scratch(fw, iw)
     for start in range(0, idx.shape[0], _B):
         part = idx[start:start + _B]
         m = part.shape[0]
-        ref_eval(ref, part, m, t, refblk, fw[_W_SCR * _B:(_W_SCR + 4) * _B])
-        _observe_block(part, m, state, k, nstd, key, tau_prev, refblk, obs, fw[_W_G0 * _B:(_W_G0 + 1) * _B],
-                       fw[_W_G1 * _B:(_W_G1 + 1) * _B], iw[_B:2 * _B], uw)
+        ref_eval(ref, part, m, t, refblk, scr)
+        _observe_block(part, m, state, k, nstd, key, tau_prev, refblk, obs, g0, g1, kk, uw)
 
 
 # Rows of the structure-of-arrays block in which batch_step integrates _B robots at a time: a flat
@@ -155,6 +154,18 @@ def workspace() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     so that a step allocates nothing."""
     return (np.empty(_W_ROWS * _B), np.empty(2 * _B, np.int64), np.empty(_B, np.uint64),
             np.empty(_B, np.bool_))
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def _scratch(fw, iw):
+    """The named views of the workspace (:func:`workspace`): the block, its references, τ_d, the
+    disturbance rows, the last stage's times and τ_d, times, noise and reference scratch, the robot
+    indices and their step counts."""
+    return (fw[_W_BLK * _B:(_W_BLK + _ROWS) * _B], fw[_W_REF * _B:(_W_REF + 9) * _B],
+            fw[_W_TD * _B:(_W_TD + 4) * _B], fw[_W_DPAR * _B:(_W_DPAR + N_DIST) * _B],
+            fw[_W_TTC * _B:(_W_TTC + 1) * _B], fw[_W_TDC * _B:(_W_TDC + 4) * _B], fw[_W_TT * _B:(_W_TT + 1) * _B],
+            fw[_W_G0 * _B:(_W_G0 + 1) * _B], fw[_W_G1 * _B:(_W_G1 + 1) * _B], fw[_W_SCR * _B:(_W_SCR + 4) * _B],
+            iw[:_B], iw[_B:2 * _B])
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
@@ -422,18 +433,7 @@ def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_pre
                 if not math.isfinite(action[i, j]):
                     return i, 0
     flagged = 0
-    blk = fw[_W_BLK * _B:(_W_BLK + _ROWS) * _B]
-    refblk = fw[_W_REF * _B:(_W_REF + 9) * _B]
-    td = fw[_W_TD * _B:(_W_TD + 4) * _B]
-    dpar = fw[_W_DPAR * _B:(_W_DPAR + N_DIST) * _B]
-    ttc = fw[_W_TTC * _B:(_W_TTC + 1) * _B]
-    tdc = fw[_W_TDC * _B:(_W_TDC + 4) * _B]
-    tt = fw[_W_TT * _B:(_W_TT + 1) * _B]
-    g0 = fw[_W_G0 * _B:(_W_G0 + 1) * _B]
-    g1 = fw[_W_G1 * _B:(_W_G1 + 1) * _B]
-    scr = fw[_W_SCR * _B:(_W_SCR + 4) * _B]
-    idx = iw[:_B]
-    kk = iw[_B:2 * _B]
+    blk, refblk, td, dpar, ttc, tdc, tt, g0, g1, scr, idx, kk = _scratch(fw, iw)
     big = bw
     ttc[:] = np.nan  # see _stage_torques
     i0 = 0
@@ -464,18 +464,7 @@ def batch_step_exact(action, active, state, t, k, plant, ref, dist, nstd, key, t
     """:func:`batch_step` for the robots it flagged: each integrated by :func:`rk4_point` (exact
     stage headings), then the same outputs. Their actions have been checked by batch_step."""
     n = state.shape[0]
-    blk = fw[_W_BLK * _B:(_W_BLK + _ROWS) * _B]
-    refblk = fw[_W_REF * _B:(_W_REF + 9) * _B]
-    td = fw[_W_TD * _B:(_W_TD + 4) * _B]
-    dpar = fw[_W_DPAR * _B:(_W_DPAR + N_DIST) * _B]
-    ttc = fw[_W_TTC * _B:(_W_TTC + 1) * _B]
-    tdc = fw[_W_TDC * _B:(_W_TDC + 4) * _B]
-    tt = fw[_W_TT * _B:(_W_TT + 1) * _B]
-    g0 = fw[_W_G0 * _B:(_W_G0 + 1) * _B]
-    g1 = fw[_W_G1 * _B:(_W_G1 + 1) * _B]
-    scr = fw[_W_SCR * _B:(_W_SCR + 4) * _B]
-    idx = iw[:_B]
-    kk = iw[_B:2 * _B]
+    blk, refblk, td, dpar, ttc, tdc, tt, g0, g1, scr, idx, kk = _scratch(fw, iw)
     ttc[:] = np.nan  # see _stage_torques
     i0 = 0
     while i0 < n:
@@ -504,12 +493,7 @@ def score_external(idx, tau, state, t, k, ref, nstd, key, tau_prev, w, obs, term
     set ``tau_prev`` to ``tau`` and write the observation, with :func:`batch_step`'s own functions.
     """
     fw, iw, uw, _ = workspace()
-    blk = fw[_W_BLK * _B:(_W_BLK + _ROWS) * _B]
-    refblk = fw[_W_REF * _B:(_W_REF + 9) * _B]
-    scr = fw[_W_SCR * _B:(_W_SCR + 4) * _B]
-    g0 = fw[_W_G0 * _B:(_W_G0 + 1) * _B]
-    g1 = fw[_W_G1 * _B:(_W_G1 + 1) * _B]
-    kk = iw[_B:2 * _B]
+    blk, refblk, _, _, _, _, _, g0, g1, scr, _, kk = _scratch(fw, iw)
     for start in range(0, idx.shape[0], _B):
         part = idx[start:start + _B]
         m = part.shape[0]
