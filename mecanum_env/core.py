@@ -169,6 +169,19 @@ def _scratch(fw, iw):
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
+def _next_block(active, i0, idx):
+    """The next up to _B active robots from index ``i0`` into ``idx``: (index to continue from, count)."""
+    n = active.shape[0]
+    m = 0
+    while i0 < n and m < _B:
+        if active[i0]:
+            idx[m] = i0
+            m += 1
+        i0 += 1
+    return i0, m
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
 def _coeffs_at(blk: np.ndarray, j: int) -> Coeffs:
     return Coeffs(blk[_K * _B + j], blk[(_K + 1) * _B + j], blk[(_K + 2) * _B + j], blk[(_K + 3) * _B + j], blk[(_K + 4) * _B + j], blk[(_K + 5) * _B + j],
                   blk[(_K + 6) * _B + j], blk[(_K + 7) * _B + j], blk[(_K + 8) * _B + j], blk[(_K + 9) * _B + j], blk[(_K + 10) * _B + j])
@@ -438,12 +451,7 @@ def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_pre
     ttc[:] = np.nan  # see _stage_torques
     i0 = 0
     while i0 < n:
-        m = 0
-        while i0 < n and m < _B:
-            if active[i0]:
-                idx[m] = i0
-                m += 1
-            i0 += 1
+        i0, m = _next_block(active, i0, idx)
         if m == 0:
             break
         anydist = _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, dpar)
@@ -468,12 +476,7 @@ def batch_step_exact(action, active, state, t, k, plant, ref, dist, nstd, key, t
     ttc[:] = np.nan  # see _stage_torques
     i0 = 0
     while i0 < n:
-        m = 0
-        while i0 < n and m < _B:
-            if active[i0]:
-                idx[m] = i0
-                m += 1
-            i0 += 1
+        i0, m = _next_block(active, i0, idx)
         if m == 0:
             break
         anydist = _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, dpar)
