@@ -1,7 +1,8 @@
 """Model-based comparison controllers: the classical SMC and computed torque.
 
 Both invert a dynamic model given to them explicitly (a :class:`~mecanum_env.RobotParams`) with
-:func:`mecanum_env.dynamics.inverse_dynamics`: the least-norm wheel torques that make the *model*
+:func:`mecanum_env.dynamics.inverse_rows` (compiled; :func:`~mecanum_env.dynamics.inverse_dynamics` is its array
+form): the least-norm wheel torques that make the *model*
 accelerate as commanded, each wheel cancelling the model's own viscous and Coulomb friction.
 
 * :class:`ClassicalSMC` is what the paper's comparison calls "classical SMC" in the usual sense of
@@ -23,7 +24,7 @@ from collections.abc import Sequence
 import numba as nb
 import numpy as np
 
-from mecanum_env.dynamics import inverse_dynamics
+from mecanum_env.dynamics import inverse_rows
 from mecanum_env.observation import OBS_SLICES, unpack
 from mecanum_env.params import N_PARAMS, RobotParams
 
@@ -73,7 +74,8 @@ class ModelInverse:
         if isinstance(model, RobotParams):
             self.models: list[RobotParams] = [model]
             self.rows: int | None = None
-            self._groups: list[np.ndarray] = []
+            self._packed = model.to_array()[None]
+            self._group = np.zeros(0, np.int64)
             return
         if isinstance(model, np.ndarray):
             arr = np.asarray(model, dtype=np.float64)
@@ -88,20 +90,23 @@ class ModelInverse:
             if not models or not all(isinstance(m, RobotParams) for m in models):
                 raise ValueError("model must be a RobotParams, a non-empty sequence of RobotParams or an "
                                  f"(N, {N_PARAMS}) array")
-        # robots that share a model are inverted in one call
         keys = [m.to_array().tobytes() for m in models]
         uniq = list(dict.fromkeys(keys))
         self.models = [models[keys.index(k)] for k in uniq]
-        self._groups = [np.array([i for i, k in enumerate(keys) if k == u]) for u in uniq]
+        self._packed = np.stack([m.to_array() for m in self.models])
+        self._group = np.array([uniq.index(k) for k in keys], np.int64)
         self.rows = len(models)
 
     def __call__(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """Wheel torques (N, 4) [N·m] that make the model(s) accelerate at ``qdd`` (N, 3)."""
-        if self.rows is None:
-            return inverse_dynamics(q, qd, qdd, self.models[0])
-        tau = np.empty(q.shape[:-1] + (4,))
-        for model, idx in zip(self.models, self._groups):
-            tau[idx] = inverse_dynamics(q[idx], qd[idx], qdd[idx], model)
+        # C-contiguous, writable float64: the kernel's one compiled signature
+        q, qd, qdd = (np.require(a, np.float64, "CW") for a in (q, qd, qdd))
+        n = q.shape[0]
+        if self.rows is not None and n != self.rows:
+            raise ValueError(f"the model is given for {self.rows} robots, got {n} states")
+        group = self._group if self.rows is not None else np.zeros(n, np.int64)
+        tau = np.empty((n, 4))
+        inverse_rows(q, qd, qdd, self._packed, group, tau)
         return tau
 
 

@@ -31,11 +31,12 @@ __all__ = [
     "body_velocity_from_wheels", "kinetic_energy",
     "jacobian", "jacobian_pinv", "wheel_jacobian", "wrap_angle",
     "zeta", "zeta_pinv", "zeta_dot", "wheel_mass_matrix", "params_array",
-    "inverse_dynamics",
+    "inverse_dynamics", "inverse_rows",
 ]
 
 _JIT = dict(cache=True, nogil=True, fastmath=False)
 _D, _TMAX = P.D, P.TMAX
+_MASS, _IZ, _R = P.MASS, P.IZ, P.R
 _EPS, _INV_R, _KW, _INV_ME, _INV_IZE, _LEV, _FR1 = P.EPS, P.INV_R, P.KW, P.INV_ME, P.INV_IZE, P.LEV, P.FR1
 
 
@@ -241,17 +242,58 @@ def kinetic_energy(q: np.ndarray, qd: np.ndarray, params: RobotParams) -> np.nda
                   + params.wheel_inertia * np.sum(th**2, axis=-1))
 
 
-def inverse_dynamics(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, params: RobotParams) -> np.ndarray:
+@nb.njit(**_JIT)
+def inverse_rows(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, p: np.ndarray, group: np.ndarray,
+                 out: np.ndarray) -> None:
+    """:func:`inverse_dynamics` of every row, compiled: the one implementation of the inverse.
+
+    Args:
+        q, qd, qdd: Pose, velocity and desired acceleration, (N, 3) float64.
+        p: Packed parameter rows of the models (G, N_PARAMS).
+        group: Row of ``p`` that models robot i, (N,) int64.
+        out: Wheel torques [N·m], (N, 4), written.
+    """
+    for i in range(q.shape[0]):
+        g = group[i]
+        c, s = math.cos(q[i, 2]), math.sin(q[i, 2])
+        xd, yd, phid = qd[i, 0], qd[i, 1], qd[i, 2]
+        r, lev, kw = p[g, _R], p[g, _LEV], p[g, _KW]
+        # generalised force M_q q̈ + (I_w/R²) ζᵀ ζ̇ q̇, then ζ (ζᵀζ)⁻¹ of it in the body frame
+        me = p[g, _MASS] + kw
+        ize = p[g, _IZ] + kw * lev * lev
+        gx = 0.25 * (me * qdd[i, 0] + kw * phid * yd)
+        gy = 0.25 * (me * qdd[i, 1] - kw * phid * xd)
+        gz = 0.25 * ize * qdd[i, 2] / (lev * lev)
+        bx = c * gx + s * gy
+        by = -s * gx + c * gy
+        lz = lev * gz
+        # body-frame velocity and wheel speeds, as in accel_cs
+        vx = c * xd + s * yd
+        vy = -s * xd + c * yd
+        lw = lev * phid
+        inv_r = p[g, _INV_R]
+        eps2 = p[g, _EPS] * p[g, _EPS]
+        dv = p[g, _D]
+        for w in range(4):
+            sx = 1.0 if w % 2 == 0 else -1.0
+            sl = 1.0 if (w == 0 or w == 3) else -1.0
+            th = (sx * vx + vy + sl * lw) * inv_r
+            fric = (dv + p[g, _FR1 + w] / math.sqrt(th * th + eps2)) * th
+            out[i, w] = r * (sx * bx + by + sl * lz) + fric
+
+
+def inverse_dynamics(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, params: RobotParams | np.ndarray) -> np.ndarray:
     """The least-norm wheel torques that produce ``qdd`` (the inverse of :func:`accel` with τ_d = 0).
 
     τ = R ζ (ζᵀζ)⁻¹ (M_q q̈ + (I_w/R²) ζᵀ ζ̇ q̇) + D_θ θ̇ + F₀(θ̇): each wheel cancels its own friction
     and the rest is the minimum-norm solution of (1/R) ζᵀ τ = generalised force. For model-based
-    controllers (they take the model explicitly); model-free controllers never call it.
+    controllers (they take the model explicitly); model-free controllers never call it. Computed by
+    :func:`inverse_rows`.
 
     Args:
         q, qd: Pose and velocity, shape (..., 3).
         qdd: Desired acceleration, shape (..., 3).
-        params: The model to invert.
+        params: The model to invert: a :class:`RobotParams` or packed parameters, shape (..., N_PARAMS).
 
     Returns:
         Wheel torques [N·m], shape (..., 4).
@@ -259,13 +301,17 @@ def inverse_dynamics(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, params: Rob
     q = _as_batch("q", q, 3)
     qd = _as_batch("qd", qd, 3)
     qdd = _as_batch("qdd", qdd, 3)
-    z = zeta(q[..., 2], params)
-    r, kw = params.wheel_radius, 4.0 * params.wheel_inertia / params.wheel_radius**2
-    mq = np.array([params.effective_mass, params.effective_mass, params.effective_yaw_inertia])
-    gyro = kw * np.stack([qd[..., 2] * qd[..., 1], -qd[..., 2] * qd[..., 0], np.zeros_like(qd[..., 0])], -1)
-    gen = mq * qdd + gyro
-    ztz_inv = np.array([0.25, 0.25, 0.25 / params.lever**2])
-    th = np.einsum("...ij,...j->...i", z, qd) / r
-    eps = params.coulomb_speed
-    fric = params.viscous_friction * th + np.asarray(params.coulomb_friction) * r * th / np.sqrt(th**2 + eps**2)
-    return r * np.einsum("...ij,...j->...i", z, ztz_inv * gen) + fric
+    p = params_array(params)
+    lead = np.broadcast_shapes(q.shape[:-1], qd.shape[:-1], qdd.shape[:-1], p.shape[:-1])
+    n = int(np.prod(lead)) if lead else 1
+
+    def flat(a: np.ndarray, w: int) -> np.ndarray:  # a writable copy: one compiled signature
+        return np.array(np.broadcast_to(a, lead + (w,)), dtype=np.float64, order="C").reshape(n, w)
+
+    if p.ndim == 1:
+        rows, group = p[None], np.zeros(n, np.int64)
+    else:
+        rows, group = flat(p, N_PARAMS), np.arange(n, dtype=np.int64)
+    out = np.empty((n, 4))
+    inverse_rows(flat(q, 3), flat(qd, 3), flat(qdd, 3), rows, group, out)
+    return out.reshape(lead + (4,))

@@ -16,6 +16,7 @@ from baselines.observer import LESO, estimation_error_bound, leso_gains
 from baselines.rollout import rollout
 from mecanum_env import RobotParams
 from mecanum_env import dynamics as dyn
+from mecanum_env.dynamics import inverse_rows
 
 H = 1e-3
 RNG = np.random.default_rng(7)
@@ -492,6 +493,24 @@ def test_kinematics_equal_their_old_definitions_and_the_compiled_twins():
                                np.sign(x) * (0.8 * np.abs(x) ** 2.0 + 0.5 * np.abs(x) ** 0.6), rtol=1e-15, atol=0)
 
 
+def test_model_inverse_of_one_model_per_robot_equals_each_model_alone():
+    """ModelInverse over robots with their own models (two sharing one) gives, row by row, each model's own
+    inverse dynamics, and those torques make that model accelerate as commanded."""
+    from baselines.model_based import ModelInverse
+    from mecanum_env.dynamics import accel, inverse_dynamics
+
+    models = [RobotParams(), RobotParams(mass=12.0, coulomb_friction=(0.1, 0.2, 0.3, 0.4)), RobotParams()]
+    q, qd, qdd = RNG.uniform(-2, 2, (3, 3)), RNG.uniform(-1, 1, (3, 3)), RNG.uniform(-3, 3, (3, 3))
+    tau = ModelInverse(models)(q, qd, qdd)
+    packed = ModelInverse(np.stack([m.to_array() for m in models]))(q, qd, qdd)
+    np.testing.assert_array_equal(tau, packed)
+    for i, m in enumerate(models):
+        np.testing.assert_array_equal(tau[i], inverse_dynamics(q[i], qd[i], qdd[i], m))
+        np.testing.assert_allclose(accel(q[i], qd[i], tau[i], m), qdd[i], atol=1e-12)
+    with pytest.raises(ValueError, match="3 robots"):
+        ModelInverse(models)(q[:2], qd[:2], qdd[:2])
+
+
 def test_each_kernel_is_compiled_for_one_signature():
     """Single and batched, float32 and read-only observations, shared and per-robot gains: one compiled signature
     per kernel (each extra one would cost a compilation on a cold cache)."""
@@ -513,6 +532,8 @@ def test_each_kernel_is_compiled_for_one_signature():
     y.flags.writeable = False
     leso.update(y, y)
     double_power(0.3, np.ones(3), 2, 2, 0.5)
+    make_policy("smc", model=[RobotParams(), RobotParams(mass=12.0)]).predict(np.zeros((2, 19), np.float32))
+    make_policy("computed_torque").predict(read_only)
     kernels = (allocation.allocate_rows, allocation.unallocate_rows, observer.leso_step, controllers.ipd_law,
-               controllers.ipdsmc_law, model_based.smc_law)
+               controllers.ipdsmc_law, model_based.smc_law, inverse_rows)
     assert {k.__name__: len(k.signatures) for k in kernels} == {k.__name__: 1 for k in kernels}
