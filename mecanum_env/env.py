@@ -6,14 +6,12 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
-from .batch import DEFAULT_REWARD_WEIGHTS, RobotBatch, episode_config
-from .observation import OBS_DIM
+from .batch import DEFAULT_REWARD_WEIGHTS
 from .scenarios import ScenarioConfig
-from .validation import check_int, check_mapping, check_number, check_seed, show
+from .single import RENDER_MODES, SingleRobotEnv
+from .validation import check_int, check_mapping, check_number
 
 __all__ = ["MecanumTrackEnv", "default_substeps", "episode_steps", "DEFAULT_DT"]
 
@@ -72,7 +70,7 @@ def check_env_arguments(*, dt: Any, substeps: Any, max_torque: Any, reward_weigh
     return substeps
 
 
-class MecanumTrackEnv(gym.Env):
+class MecanumTrackEnv(SingleRobotEnv):
     """Trajectory tracking with a four-Mecanum-wheel mobile robot.
 
     ## Description
@@ -178,7 +176,7 @@ class MecanumTrackEnv(gym.Env):
     - v0: initial version.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 1.0 / DEFAULT_DT}
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 1.0 / DEFAULT_DT}
 
     def __init__(self, *, preset: str | ScenarioConfig = "ideal", dt: float = 1e-3, substeps: int | None = None,
                  max_torque: float = 20.0, reward_weights: Mapping[str, float] | None = None,
@@ -186,77 +184,23 @@ class MecanumTrackEnv(gym.Env):
                  render_mode: str | None = None, **overrides: Any) -> None:
         substeps = check_env_arguments(dt=dt, substeps=substeps, max_torque=max_torque, reward_weights=reward_weights,
                                        max_position_error=max_position_error, max_heading_error=max_heading_error)
-        modes = self.metadata["render_modes"]
-        if render_mode is not None and not (isinstance(render_mode, str) and render_mode in modes):
-            raise ValueError(f"render_mode must be None or one of {modes}, "
-                             f"got {show(render_mode)}")
-        self._preset = preset
-        self._overrides = dict(overrides)
-        self.config, _ = episode_config(preset, self._overrides, None)  # validates the overrides now
-        self._base_config = self.config  # the episode without reset options (checked once, here)
-        self.dt = float(dt)
-        self.substeps = substeps
-        self.max_torque = float(max_torque)
-        self.render_mode = render_mode
+        self._setup(preset=preset, overrides=overrides, dt=dt, substeps=substeps, max_torque=max_torque,
+                    reward_weights=reward_weights, max_position_error=max_position_error,
+                    max_heading_error=max_heading_error, render_mode=render_mode)
         self._max_steps = episode_steps(self.config.duration, self.dt)
-        # one frame per control period: RecordVideo's clips play in real time at any dt
-        self.metadata = {**type(self).metadata, "render_fps": 1.0 / self.dt}
-        self.action_space = spaces.Box(-self.max_torque, self.max_torque, shape=(4,), dtype=np.float32)
-        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_DIM,), dtype=np.float32)
-        self._b = RobotBatch(1, dt=self.dt, substeps=substeps, action_bound=self.max_torque,
-                             reward_weights=reward_weights, max_position_error=max_position_error,
-                             max_heading_error=max_heading_error)
-        self.reward_weights = dict(self._b.reward_weights)
         self._act = self._b.action
         self._active = self._b.active
-        self._needs_reset = True
-        self._trail: list[tuple[float, float]] = []
-        self._renderer = None
 
     # -- Gymnasium API ----------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
         # everything is checked before the generator is re-seeded or anything changes
-        seed = check_seed("seed", seed)  # a Python int: Gymnasium refuses numpy integers
-        if options is None or (isinstance(options, Mapping) and not options):
-            cfg, init = self._base_config, None
-        else:
-            cfg, init = episode_config(self._preset, self._overrides, options)
-        super().reset(seed=seed)
-        self._b.reset_rows(np.zeros(1, dtype=np.int64), cfg, [self.np_random], init)
-        self.config = cfg
-        self._needs_reset = False
-        self._trail = [(float(self._b.state[0, 0]), float(self._b.state[0, 1]))]
-        b = self._b
-        info = {"t": 0.0, "state": b.state[0].copy(), "reference": b.ref_names[0],
-                "params": self.true_params}
-        return b.obs[0].copy(), info
+        return self._begin(*self._episode(seed, options))
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        if self._needs_reset:
-            raise gym.error.ResetNeeded("call reset() before step()")
-        a = np.asarray(action)
-        if a.dtype.kind not in "fiu":  # complex, bool, str, object: no silent conversion
-            raise ValueError(f"action must be 4 real wheel torques [N·m], got dtype {a.dtype}")
-        a = np.asarray(a, dtype=np.float64)
-        if a.shape != (4,):
-            raise ValueError(f"action must have shape (4,) (wheel torques [N·m]), got {a.shape}")
-        b = self._b
-        self._act[0] = a
-        b.step(self._act, self._active)
-        obs, reward, terminated, truncated, info = b.single_outcome()
-        self._needs_reset = terminated or truncated
-        if self.render_mode is not None:
-            self._trail.append((float(b.state[0, 0]), float(b.state[0, 1])))
-        return obs, reward, terminated, truncated, info
-
-    def render(self) -> np.ndarray | None:
-        if self.render_mode != "rgb_array":
-            return None
-        from .render import render_frame
-
-        b = self._b
-        return render_frame(b.state[0], b.ref[0], float(b.t[0]), self._trail, self.true_params)
+        self._act[0] = self._action(action)
+        self._b.step(self._act, self._active)
+        return self._outcome()
 
     # -- conveniences ----------------------------------------------------------------------------
     @property
@@ -266,22 +210,3 @@ class MecanumTrackEnv(gym.Env):
         A ``reset(options={"duration": ...})`` changes the length of that episode only.
         """
         return self._max_steps
-
-    @property
-    def true_params(self):
-        """The true physical parameters of the current episode (a :class:`~mecanum_env.RobotParams`)."""
-        from .params import RobotParams
-
-        return RobotParams.from_array(self._b.plant[0])
-
-    @property
-    def state(self) -> np.ndarray:
-        """The true state (x, y, φ, ẋ, ẏ, φ̇), a copy."""
-        return self._b.state[0].copy()
-
-    @property
-    def reference_row(self) -> np.ndarray:
-        """The packed reference of the current episode (see :mod:`mecanum_env.references`)."""
-        return self._b.ref[0].copy()
-
-

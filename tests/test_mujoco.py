@@ -225,6 +225,36 @@ def test_bad_mujoco_options_raise():
 
 
 @needs_mujoco
+@pytest.mark.parametrize("kwargs, param", [
+    ({"seed": 5, "options": {"mujoco": {"ground_friction": -1.0}}}, "ground_friction"),
+    ({"options": {"mujoco": 3}}, "mujoco"),
+    ({"options": {"mass_range": (2.0, 1.0)}}, "mass_range"),
+    ({"seed": -1}, "seed"),
+    ({"seed": 1.5}, "seed"),
+])
+def test_rejected_reset_changes_nothing(kwargs, param):
+    """A rejected reset (bad MuJoCo option, scenario option or seed) raises before the generator is re-seeded or
+    the episode changes: the env goes on exactly like an untouched twin (the eq. 13 env's contract)."""
+    from mecanum_env.mujoco.env import MecanumTrackMuJoCoEnv
+
+    a, b = (MecanumTrackMuJoCoEnv(preset="realistic", duration=1.0) for _ in range(2))
+    act = np.array([0.5, -0.2, 0.3, 0.1])
+    for e in (a, b):
+        e.reset(seed=3)
+        e.step(act)
+    rng = a.np_random.bit_generator.state
+    with pytest.raises(ValueError, match=param):
+        a.reset(**kwargs)
+    assert a.np_random.bit_generator.state == rng
+    for _ in range(3):
+        ra, rb = a.step(act), b.step(act)
+        assert np.array_equal(ra[0], rb[0]) and ra[1:4] == rb[1:4]
+    oa, ia = a.reset()
+    ob, ib = b.reset()
+    assert np.array_equal(oa, ob) and ia["params"] == ib["params"]
+
+
+@needs_mujoco
 def test_render_rgb_array():
     env = gym.make(ENV_ID, render_mode="rgb_array")
     env.reset(seed=0)

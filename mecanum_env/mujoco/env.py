@@ -6,21 +6,18 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-import gymnasium as gym
 import numba as nb
 import numpy as np
-from gymnasium import spaces
 
 from .._imports import try_import
-from ..batch import RobotBatch, episode_config
 from ..core import score_external
 from ..disturbances import dist_point
 from ..dynamics import wheel_speeds
-from ..env import _check_timing as check_timing
+from ..env import check_env_arguments
 from ..integrator import has_disturbance
-from ..observation import OBS_DIM
 from ..params import P, RobotParams
 from ..scenarios import ScenarioConfig
+from ..single import RENDER_MODES, SingleRobotEnv
 from .model import MUJOCO_FIELDS, MuJoCoOptions, compile_model, set_params
 
 with try_import("mujoco", extra="mujoco") as _mujoco:
@@ -40,7 +37,7 @@ def _disturbance(rows: np.ndarray, t: float, out: np.ndarray) -> None:
     out[0], out[1], out[2], out[3] = dist_point(rows, 0, t)
 
 
-class MecanumTrackMuJoCoEnv(gym.Env):
+class MecanumTrackMuJoCoEnv(SingleRobotEnv):
     """MecanumTrack-v0 with MuJoCo as the plant: 4 wheels with passive rollers in contact with a floor.
 
     Observation, action, reward, ``info``, presets, episode end and every argument are those of
@@ -64,7 +61,7 @@ class MecanumTrackMuJoCoEnv(gym.Env):
     overrides them for one episode.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 1000.0}
 
     def __init__(self, *, preset: str | ScenarioConfig = "ideal", dt: float = 1e-3, substeps: int | None = None,
                  max_torque: float = 20.0, reward_weights: Mapping[str, float] | None = None,
@@ -72,25 +69,13 @@ class MecanumTrackMuJoCoEnv(gym.Env):
                  render_mode: str | None = None, mujoco: MuJoCoOptions | Mapping[str, Any] | None = None,
                  **overrides: Any) -> None:
         _mujoco.check()
-        substeps = check_timing(dt, substeps)
-        if not (math.isfinite(max_torque) and max_torque > 0):
-            raise ValueError(f"max_torque must be a finite number > 0 N·m, got {max_torque!r}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
-        self._preset = preset
-        self._overrides = dict(overrides)
-        self.config, _ = episode_config(preset, self._overrides, None)  # validates the overrides now
-        self.mujoco_options = _options(MuJoCoOptions(), mujoco)
-        self.dt = float(dt)
-        self.substeps = substeps
-        self.max_torque = float(max_torque)
-        self.render_mode = render_mode
-        self.action_space = spaces.Box(-self.max_torque, self.max_torque, shape=(4,), dtype=np.float32)
-        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_DIM,), dtype=np.float32)
-        self._b = RobotBatch(1, dt=self.dt, substeps=substeps, action_bound=self.max_torque,
-                             reward_weights=reward_weights, max_position_error=max_position_error,
-                             max_heading_error=max_heading_error)
-        self.reward_weights = dict(self._b.reward_weights)
+        substeps = check_env_arguments(dt=dt, substeps=substeps, max_torque=max_torque, reward_weights=reward_weights,
+                                       max_position_error=max_position_error, max_heading_error=max_heading_error)
+        mujoco_options = _options(MuJoCoOptions(), mujoco)
+        self._setup(preset=preset, overrides=overrides, dt=dt, substeps=substeps, max_torque=max_torque,
+                    reward_weights=reward_weights, max_position_error=max_position_error,
+                    max_heading_error=max_heading_error, render_mode=render_mode)
+        self.mujoco_options = mujoco_options
         self._tau = np.zeros((1, 4))
         self._td = np.zeros(4)
         self._models: dict[tuple[Any, ...], Any] = {}
@@ -99,33 +84,26 @@ class MecanumTrackMuJoCoEnv(gym.Env):
         self._episode_options = self.mujoco_options
         self._wheel_dofs = np.zeros(4, dtype=np.int64)
         self._has_dist = False
-        self._needs_reset = True
-        self._trail: list[tuple[float, float]] = []
 
     # -- Gymnasium API ----------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
-        super().reset(seed=seed)
-        opts = dict(options or {})
-        mj_opts = _options(self.mujoco_options, opts.pop("mujoco", None))
-        cfg, init = episode_config(self._preset, self._overrides, opts)
-        self.config = cfg
-        b = self._b
-        b.reset_rows(_IDX0, cfg, [self.np_random], init)
+        # everything is checked before the generator is re-seeded or anything changes
+        mj_opts = self.mujoco_options
+        if isinstance(options, Mapping) and "mujoco" in options:
+            mj_opts = _options(self.mujoco_options, options["mujoco"])
+            options = {k: v for k, v in options.items() if k != "mujoco"}
+        episode = self._episode(seed, options)
         self._episode_options = mj_opts
-        self._load_plant(RobotParams.from_array(b.plant[0]), mj_opts, b.state[0])
+        return self._begin(*episode)
+
+    def _on_reset(self) -> None:
+        b = self._b
+        self._load_plant(RobotParams.from_array(b.plant[0]), self._episode_options, b.state[0])
         self._has_dist = bool(has_disturbance(b.dist, 0))
-        self._needs_reset = False
-        self._trail = [(float(b.state[0, 0]), float(b.state[0, 1]))]
-        info = {"t": 0.0, "state": b.state[0].copy(), "reference": b.ref_names[0], "params": self.true_params}
-        return b.obs[0].copy(), info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        if self._needs_reset:
-            raise gym.error.ResetNeeded("call reset() before step()")
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (4,):
-            raise ValueError(f"action must have shape (4,) (wheel torques [N·m]), got {a.shape}")
+        a = self._action(action)
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action must be finite wheel torques [N·m]; robot 0 got {a.tolist()}")
         b, model, data = self._b, self._model, self._data
@@ -152,36 +130,9 @@ class MecanumTrackMuJoCoEnv(gym.Env):
             b.tau_dist[0] = 0.0
         score_external(_IDX0, tau, b.state, b.t, b.k, b.ref, b.nstd, b.key, b.tau_prev, b.w, b.obs, b.terms,
                        b.err, b.diverged, b.reward)
-        obs, reward, terminated, truncated, info = b.single_outcome()
-        self._needs_reset = terminated or truncated
-        if self.render_mode is not None:
-            self._trail.append((float(b.state[0, 0]), float(b.state[0, 1])))
-        return obs, reward, terminated, truncated, info
-
-    def render(self) -> np.ndarray | None:
-        if self.render_mode != "rgb_array":
-            return None
-        from ..render import render_frame
-
-        b = self._b
-        return render_frame(b.state[0], b.ref[0], float(b.t[0]), self._trail, self.true_params)
+        return self._outcome()
 
     # -- conveniences ----------------------------------------------------------------------------
-    @property
-    def true_params(self) -> RobotParams:
-        """The true physical parameters of the current episode."""
-        return RobotParams.from_array(self._b.plant[0])
-
-    @property
-    def state(self) -> np.ndarray:
-        """The true planar state (x, y, φ, ẋ, ẏ, φ̇), a copy."""
-        return self._b.state[0].copy()
-
-    @property
-    def reference_row(self) -> np.ndarray:
-        """The packed reference of the current episode (see :mod:`mecanum_env.references`)."""
-        return self._b.ref[0].copy()
-
     @property
     def model(self) -> Any:
         """The current episode's ``mujoco.MjModel`` (None before the first reset)."""
