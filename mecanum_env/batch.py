@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .core import N_WEIGHTS, batch_observe, batch_step, batch_step_exact, workspace
+from .core import N_TRIG, N_WEIGHTS, batch_observe, batch_step, batch_step_exact, workspace
 from .disturbances import N_DIST
 from .observation import OBS_DIM
 from .params import N_PARAMS, RobotParams
@@ -132,7 +132,7 @@ class RobotBatch:
         self.qdd = np.zeros((n, 3))
         self.tau_dist = np.zeros((n, 4))
         self.diverged = np.zeros(n, dtype=bool)
-        self.trig = np.full((n, 3), np.nan)  # φ, cos φ, sin φ of the last step (a cache, see batch_step)
+        self.trig = np.full((n, N_TRIG), np.nan)  # φ, cos φ, sin φ, t, τ_d of the last step (a cache, see batch_step)
         self.active = np.ones(n, dtype=bool)
         self.exact = np.zeros(n, dtype=bool)  # robots batch_step left to batch_step_exact
         self._work = workspace()  # the step's scratch, so that it allocates nothing
@@ -169,6 +169,7 @@ class RobotBatch:
         self.plant[i] = sc.plant
         self.ref[i] = sc.reference
         self.dist[i] = sc.disturbance
+        self.trig[i] = np.nan  # its cached τ_d is that of another disturbance
         self.nstd[i] = sc.noise_std
         self.key[i] = sc.noise_key
         self.tau_prev[i] = 0.0

@@ -26,7 +26,7 @@ from .references import ref_eval
 from .vmath import BLOCK as _B
 from .vmath import log_pos, sin_cos, sin_cos_call
 
-__all__ = ["OBS_DIM", "N_WEIGHTS", "batch_step", "batch_step_exact", "batch_observe", "score_external", "gaussian",
+__all__ = ["OBS_DIM", "N_WEIGHTS", "N_TRIG", "batch_step", "batch_step_exact", "batch_observe", "score_external", "gaussian",
            "workspace"]
 
 _TMAX = P.TMAX
@@ -37,6 +37,10 @@ _OBS_LIMIT = 3.0e38
 _BLK = {"cache": True, "nogil": True, "error_model": "numpy"}
 N_WEIGHTS = 7  # w_position, w_heading, w_effort, w_smoothness, torque_scale, max_pos_err, max_heading_err
 _U64 = np.uint64
+#: Columns of the per-robot cache ``trig`` of batch_step (the end of the robot's last step): φ, cos φ,
+#: sin φ, the time and τ_d (4 columns) at that time. It is only used where φ (the time) still equals
+#: the cached one; RobotBatch sets the time to NaN where a robot's disturbance changes.
+N_TRIG, _TG_T, _TG_D = 8, 3, 4
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
@@ -244,20 +248,29 @@ def _rk4_block(m, h, last, blk, big):
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
-def _stage_torques(idx, m, dpar, t, sub, h, blk, tt, td, ttc, tdc):
+def _stage_torques(idx, m, dpar, t, sub, h, blk, tt, td, ttc, tdc, trig):
     """τ + τ_d at the three stage times of substep ``sub`` into rows _TA, _TB, _TC (as stage_torques).
 
     The times and τ_d of the last stage are kept in ``ttc``, ``tdc``: where the period ends at that
-    very time, :func:`_finish` reuses them.
+    very time, :func:`_finish` reuses them. The first stage of a period is at the time the last
+    period ended, whose τ_d ``trig`` keeps (columns _TG_T, _TG_D): where every robot of the block
+    has it, it is not evaluated again (the same function of the same time: the same bits).
     """
     hh = 0.5 * h
     for r in range(3):
         times = ttc if r == 2 else tt
         vals = tdc if r == 2 else td
+        hit = r == 0
         for j in range(m):
             ts = t[idx[j]] + sub * h  # the stage times of integrator.stage_torques, in its arithmetic
             times[j] = ts if r == 0 else (ts + hh if r == 1 else ts + h)
-        dist_eval(dpar, m, times, vals)
+            hit &= trig[idx[j], _TG_T] == times[j]
+        if hit:
+            for c in range(4):
+                for j in range(m):
+                    vals[c * _B + j] = trig[idx[j], _TG_D + c]
+        else:
+            dist_eval(dpar, m, times, vals)
         row = _TA + 4 * r
         for c in range(4):
             for j in range(m):
@@ -276,7 +289,7 @@ def _integrate_exact(idx, m, state, t, plant, dist, dt, substeps, blk):
 
 
 @nb.njit(**_BLK)
-def _integrate(idx, m, t, dpar, dt, substeps, blk, anydist, tt, td, ttc, tdc, big):
+def _integrate(idx, m, t, dpar, dt, substeps, blk, anydist, tt, td, ttc, tdc, big, trig):
     """RK4 over one control period for the robots of the block, vectorised across robots.
 
     The vectorised loop takes every stage heading from the Taylor series. ``big[j]`` flags a robot
@@ -295,7 +308,7 @@ def _integrate(idx, m, t, dpar, dt, substeps, blk, anydist, tt, td, ttc, tdc, bi
                     blk[(_TA + 4 * r + c) * _B + j] = blk[(_TAU + c) * _B + j]
     for sub in range(substeps):
         if anydist:
-            _stage_torques(idx, m, dpar, t, sub, h, blk, tt, td, ttc, tdc)
+            _stage_torques(idx, m, dpar, t, sub, h, blk, tt, td, ttc, tdc, trig)
         _rk4_block(m, h, sub + 1 == substeps, blk, big)
     flagged = False
     for j in range(m):
@@ -353,7 +366,10 @@ def _finish(idx, m, state, t, k, ref, dpar, dt, w, trig, blk, anydist, tt, td, t
         for c in range(4):
             for j in range(m):
                 tau_dist[idx[j], c] = td[c * _B + j]
+                trig[idx[j], _TG_D + c] = td[c * _B + j]
                 blk[(_TA + c) * _B + j] = blk[(_TAU + c) * _B + j] + td[c * _B + j]
+        for j in range(m):
+            trig[idx[j], _TG_T] = tt[j]
     else:
         for c in range(4):
             for j in range(m):
@@ -430,8 +446,9 @@ def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_pre
     """Advance the robots with ``active[i]`` by one control period.
 
     ``action`` is float64 (N, 4): the kernel is compiled for that one type (the environments cast).
-    ``trig`` (N, 3) caches φ, cos φ, sin φ of each robot's last step; it is only used where φ still
-    equals the cached one, so it needs no invalidation (initialise φ to NaN).
+    ``trig`` (N, N_TRIG) caches φ, cos φ, sin φ, t and τ_d(t) of each robot's last step; it is only
+    used where φ (t) still equals the cached one; initialise it to NaN, and set the cached t to NaN
+    where a robot's disturbance row changes.
 
     A robot whose yaw rate is too high for the vectorised integration (see :func:`_integrate`) is
     not stepped here but flagged in ``exact`` (N,); step those with :func:`batch_step_exact`, which
@@ -455,7 +472,7 @@ def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_pre
         if m == 0:
             break
         anydist = _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, dpar)
-        if _integrate(idx, m, t, dpar, dt, substeps, blk, anydist, tt, td, ttc, tdc, big):
+        if _integrate(idx, m, t, dpar, dt, substeps, blk, anydist, tt, td, ttc, tdc, big, trig):
             m2 = _set_aside(idx, m, blk, dpar, big, exact)
             flagged += m - m2
             m = m2
