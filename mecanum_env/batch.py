@@ -14,10 +14,10 @@ from typing import Any
 import numpy as np
 
 from .core import N_TRIG, N_WEIGHTS, batch_observe, batch_step, batch_step_exact, workspace
-from .disturbances import N_DIST
+from .disturbances import IMPULSE_TIME, N_DIST, STEP_TIME
 from .observation import OBS_DIM
 from .params import N_PARAMS, RobotParams
-from .references import N_REF
+from .references import N_REF, REFERENCES
 from .scenarios import FIELDS, Scenario, ScenarioConfig, make_config, sample_scenario
 from .validation import check_mapping, show
 
@@ -134,6 +134,10 @@ class RobotBatch:
         self.diverged = np.zeros(n, dtype=bool)
         self.trig = np.full((n, N_TRIG), np.nan)  # φ, cos φ, sin φ, t, τ_d of the last step (a cache, see batch_step)
         self.active = np.ones(n, dtype=bool)
+        # the robots in the order batch_step takes them, sorted by kind (see _kind) so that its blocks
+        # of robots share the terms they use
+        self.order = np.arange(n, dtype=np.int64)
+        self.kind = np.zeros(n, dtype=np.int64)
         self.exact = np.zeros(n, dtype=bool)  # robots batch_step left to batch_step_exact
         self._work = workspace()  # the step's scratch, so that it allocates nothing
         self.action = np.zeros((n, 4))
@@ -177,15 +181,28 @@ class RobotBatch:
         self.reward[i] = 0.0
         self.diverged[i] = False
         self.ref_names[i] = sc.reference_name
+        self.kind[i] = self._kind(sc)
         self.err[i] = 0.0
         self.qdd[i] = 0.0
         self.tau_dist[i] = 0.0
 
+    @staticmethod
+    def _kind(sc: Scenario) -> int:
+        """Which terms the step evaluates for this scenario: its reference, sinusoidal disturbance,
+        disturbance events, noise (robots of one kind share them in a block of the step)."""
+        d = sc.disturbance
+        events = math.isfinite(d[STEP_TIME]) or math.isfinite(d[IMPULSE_TIME])
+        return (REFERENCES.index(sc.reference_name) + len(REFERENCES) * (bool(np.any(d[:8] != 0.0))
+                + 2 * events + 4 * bool(np.any(sc.noise_std != 0.0))))
+
     def reset_rows(self, idx: np.ndarray, cfg: ScenarioConfig, rngs: list[np.random.Generator],
                    state0: np.ndarray | None = None) -> None:
         """Draw and load a new scenario for each robot in ``idx``, each from its own generator."""
+        kinds = self.kind.copy()
         for i in idx:
             self.load(int(i), sample_scenario(cfg, rngs[int(i)]), state0)
+        if not np.array_equal(kinds, self.kind):
+            self.order = np.argsort(self.kind, kind="stable")
         idx = np.asarray(idx, dtype=np.int64)
         batch_observe(idx, self.state, self.t, self.k, self.ref, self.nstd, self.key, self.tau_prev, self.obs)
 
@@ -198,11 +215,11 @@ class RobotBatch:
         args = (self.state, self.t, self.k, self.plant, self.ref, self.dist, self.nstd, self.key, self.tau_prev,
                 self.dt, self.substeps, self.w, self.obs, self.terms, self.err, self.qdd, self.tau_dist,
                 self.diverged, self.reward, self.trig)
-        bad, flagged = batch_step(action, active, *args, self.exact, *self._work)
+        bad, flagged = batch_step(action, active, self.order, *args, self.exact, *self._work)
         if bad >= 0:
             raise ValueError(f"action must be finite wheel torques [N·m]; robot {bad} got {action[bad].tolist()}")
         if flagged:
-            batch_step_exact(action, self.exact, *args, *self._work)
+            batch_step_exact(action, self.exact, self.order, *args, *self._work)
 
     def single_outcome(self) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Robot 0's last step as a single env returns it: (obs, reward, terminated, truncated, info).

@@ -173,13 +173,15 @@ def _scratch(fw, iw):
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
-def _next_block(active, i0, idx):
-    """The next up to _B active robots from index ``i0`` into ``idx``: (index to continue from, count)."""
-    n = active.shape[0]
+def _next_block(active, order, i0, idx):
+    """The next up to _B active robots from position ``i0`` of ``order`` into ``idx``: (position to
+    continue from, count)."""
+    n = order.shape[0]
     m = 0
     while i0 < n and m < _B:
-        if active[i0]:
-            idx[m] = i0
+        i = order[i0]
+        if active[i]:
+            idx[m] = i
             m += 1
         i0 += 1
     return i0, m
@@ -441,11 +443,15 @@ def _score_block(idx, m, w, blk, refblk, err, terms, reward, diverged):
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_prev, dt, substeps, w,
+def batch_step(action, active, order, state, t, k, plant, ref, dist, nstd, key, tau_prev, dt, substeps, w,
                obs, terms, err, qdd, tau_dist, diverged, reward, trig, exact, fw, iw, uw, bw):
     """Advance the robots with ``active[i]`` by one control period.
 
     ``action`` is float64 (N, 4): the kernel is compiled for that one type (the environments cast).
+    ``order`` (N,) is a permutation of the robots: they are stepped in blocks of BLOCK in that order.
+    Each robot's arithmetic is the same in any block; the order only decides which terms a block
+    can skip (a term no robot of the block uses), so robots of one kind (reference, disturbance,
+    noise) are best kept together (:meth:`~mecanum_env.batch.RobotBatch.reset_rows` sorts them).
     ``trig`` (N, N_TRIG) caches φ, cos φ, sin φ, t and τ_d(t) of each robot's last step; it is only
     used where φ (t) still equals the cached one; initialise it to NaN, and set the cached t to NaN
     where a robot's disturbance row changes.
@@ -468,7 +474,7 @@ def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_pre
     ttc[:] = np.nan  # see _stage_torques
     i0 = 0
     while i0 < n:
-        i0, m = _next_block(active, i0, idx)
+        i0, m = _next_block(active, order, i0, idx)
         if m == 0:
             break
         anydist = _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, dpar)
@@ -484,7 +490,7 @@ def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_pre
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def batch_step_exact(action, active, state, t, k, plant, ref, dist, nstd, key, tau_prev, dt, substeps, w,
+def batch_step_exact(action, active, order, state, t, k, plant, ref, dist, nstd, key, tau_prev, dt, substeps, w,
                      obs, terms, err, qdd, tau_dist, diverged, reward, trig, fw, iw, uw, bw):
     """:func:`batch_step` for the robots it flagged: each integrated by :func:`rk4_point` (exact
     stage headings), then the same outputs. Their actions have been checked by batch_step."""
@@ -493,7 +499,7 @@ def batch_step_exact(action, active, state, t, k, plant, ref, dist, nstd, key, t
     ttc[:] = np.nan  # see _stage_torques
     i0 = 0
     while i0 < n:
-        i0, m = _next_block(active, i0, idx)
+        i0, m = _next_block(active, order, i0, idx)
         if m == 0:
             break
         anydist = _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, dpar)
