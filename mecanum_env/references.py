@@ -43,38 +43,49 @@ def ref_eval(rows: np.ndarray, idx: np.ndarray, m: int, t: np.ndarray, out: np.n
     """
     # Branch-free per term, and vectorised across robots: a kink not yet reached and a sinusoid of zero
     # amplitude add zeros, so a term unused by every robot of the call can be skipped.
+    # the arithmetic loops read flat scratch rows (loads through ``idx`` would keep them scalar)
+    # scr rows: t, then amplitude, ω, ψ of one term
+    kinks = False
     for jj in range(m):
         i = idx[jj]
         t_i = t[i]
+        scr[jj] = t_i
+        kinks |= (t_i >= rows[i, _KT]) | (t_i >= rows[i, _KT + 1])
         for j in range(3):
-            pos = rows[i, _C + j] + rows[i, _V + j] * t_i
-            vel = rows[i, _V + j]
-            for kk in range(2):
-                tk = rows[i, _KT + kk]
-                dv = rows[i, _KV + 3 * kk + j]
-                on = t_i >= tk
-                pos += dv * (t_i - tk) if on else 0.0
-                vel += dv if on else 0.0
-            out[j * BLOCK + jj] = pos
-            out[(3 + j) * BLOCK + jj] = vel
+            v = rows[i, _V + j]
+            # + 0.0 is what the two kinks not yet reached add (x + 0.0 is x, but for -0.0)
+            out[j * BLOCK + jj] = (rows[i, _C + j] + v * t_i) + 0.0
+            out[(3 + j) * BLOCK + jj] = v + 0.0
             out[(6 + j) * BLOCK + jj] = 0.0
-    # the arithmetic loops read flat scratch rows (loads through ``idx`` would keep them scalar)
-    # scr rows: t, then amplitude, ω, ψ of one term
-    for jj in range(m):
-        scr[jj] = t[idx[jj]]
+    if kinks:
+        for jj in range(m):
+            i = idx[jj]
+            t_i = scr[jj]
+            for j in range(3):
+                pos = rows[i, _C + j] + rows[i, _V + j] * t_i
+                vel = rows[i, _V + j]
+                for kk in range(2):
+                    tk = rows[i, _KT + kk]
+                    dv = rows[i, _KV + 3 * kk + j]
+                    on = t_i >= tk
+                    pos += dv * (t_i - tk) if on else 0.0
+                    vel += dv if on else 0.0
+                out[j * BLOCK + jj] = pos
+                out[(3 + j) * BLOCK + jj] = vel
     for j in range(3):
         for n in range(_NS):
             col = _AMP + _NS * j + n
             used = False
             for jj in range(m):
-                i = idx[jj]
-                a = rows[i, col]
+                a = rows[idx[jj], col]
                 used |= a != 0.0
                 scr[BLOCK + jj] = a
-                scr[2 * BLOCK + jj] = rows[i, _OM + _NS * j + n]
-                scr[3 * BLOCK + jj] = rows[i, _PH + _NS * j + n]
             if not used:
                 continue
+            for jj in range(m):
+                i = idx[jj]
+                scr[2 * BLOCK + jj] = rows[i, _OM + _NS * j + n]
+                scr[3 * BLOCK + jj] = rows[i, _PH + _NS * j + n]
             for jj in range(m):
                 a = scr[BLOCK + jj]
                 w = scr[2 * BLOCK + jj]
@@ -84,11 +95,12 @@ def ref_eval(rows: np.ndarray, idx: np.ndarray, m: int, t: np.ndarray, out: np.n
                 out[(6 + j) * BLOCK + jj] -= a * w * w * sa
     used = False
     for jj in range(m):
-        i = idx[jj]
-        used |= rows[i, _LA] != 0.0
-        scr[BLOCK + jj] = rows[i, _LA]
-        scr[2 * BLOCK + jj] = rows[i, _LW]
+        a = rows[idx[jj], _LA]
+        used |= a != 0.0
+        scr[BLOCK + jj] = a
     if used:
+        for jj in range(m):
+            scr[2 * BLOCK + jj] = rows[idx[jj], _LW]
         for jj in range(m):
             la = scr[BLOCK + jj]
             w = scr[2 * BLOCK + jj]
