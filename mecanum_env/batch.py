@@ -204,7 +204,8 @@ class RobotBatch:
         if not np.array_equal(kinds, self.kind):
             self.order = np.argsort(self.kind, kind="stable")
         idx = np.asarray(idx, dtype=np.int64)
-        batch_observe(idx, self.state, self.t, self.k, self.ref, self.nstd, self.key, self.tau_prev, self.obs)
+        batch_observe(idx, self.state, self.t, self.k, self.ref, self.nstd, self.key, self.tau_prev, self.obs,
+                      *self._work[:3])
 
     def step(self, action: np.ndarray, active: np.ndarray) -> None:
         """Advance the robots flagged in ``active`` under ``action`` (N, 4) [N·m], float64 C-contiguous.

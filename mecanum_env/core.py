@@ -17,6 +17,7 @@ import math
 import numba as nb
 import numpy as np
 
+from ._jit import STAGE
 from .disturbances import N_DIST, dist_eval, dist_load
 from .dynamics import N_COEFFS, Coeffs, accel_cs, coeffs
 from .integrator import TAYLOR_MAX, has_disturbance, rk4_point, rk4_substep, rotate_taylor
@@ -34,7 +35,7 @@ _TMAX = P.TMAX
 _OBS_LIMIT = 3.0e38
 # The stages of batch_step are compiled as functions of their own, each called once per block of
 # robots: inlining all of them into one function made numba's compilation of the step take ~45 s.
-_BLK = {"cache": True, "nogil": True, "error_model": "numpy"}
+_BLK = STAGE  # the stages, compiled apart (see above) and only called by the kernels
 N_WEIGHTS = 7  # w_position, w_heading, w_effort, w_smoothness, torque_scale, max_pos_err, max_heading_err
 _U64 = np.uint64
 #: Columns of the per-robot cache ``trig`` of batch_step (the end of the robot's last step): φ, cos φ,
@@ -116,9 +117,9 @@ def _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs, g0, g1, k
 
 
 @nb.njit(cache=True, nogil=True)
-def batch_observe(idx, state, t, k, ref, nstd, key, tau_prev, obs):
-    """Write the observation of robots ``idx`` (after a reset) into ``obs``."""
-    fw, iw, uw, _ = workspace()
+def batch_observe(idx, state, t, k, ref, nstd, key, tau_prev, obs, fw, iw, uw):
+    """Write the observation of robots ``idx`` (after a reset) into ``obs``; ``fw``, ``iw``, ``uw``
+    are the batch's :func:`workspace`."""
     _, refblk, _, _, _, _, _, g0, g1, scr, _, kk = _scratch(fw, iw)
     for start in range(0, idx.shape[0], _B):
         part = idx[start:start + _B]
@@ -152,10 +153,9 @@ _W_SCR = _W_TT + 3  # 4: ref_eval's scratch
 _W_ROWS = _W_SCR + 4
 
 
-@nb.njit(cache=True, nogil=True)
 def workspace() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Scratch arrays of :func:`batch_step` (float64, int64, uint64, bool), allocated once per batch
-    so that a step allocates nothing."""
+    so that a step allocates nothing (by numpy: an allocation in a kernel costs compile time)."""
     return (np.empty(_W_ROWS * _B), np.empty(2 * _B, np.int64), np.empty(_B, np.uint64),
             np.empty(_B, np.bool_))
 
@@ -170,6 +170,12 @@ def _scratch(fw, iw):
             fw[_W_TTC * _B:(_W_TTC + 1) * _B], fw[_W_TDC * _B:(_W_TDC + 4) * _B], fw[_W_TT * _B:(_W_TT + 1) * _B],
             fw[_W_G0 * _B:(_W_G0 + 1) * _B], fw[_W_G1 * _B:(_W_G1 + 1) * _B], fw[_W_SCR * _B:(_W_SCR + 4) * _B],
             iw[:_B], iw[_B:2 * _B])
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def _no_times(tt):
+    for j in range(tt.shape[0]):
+        tt[j] = np.nan
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
@@ -205,7 +211,7 @@ def _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, dpar):
     for j in range(m):
         i = idx[j]
         # the actuator limit of this episode, never beyond the action space's bound
-        tmax = min(plant[i, _TMAX], w[4])
+        tmax = w[4] if w[4] < plant[i, _TMAX] else plant[i, _TMAX]  # min(), without its overload
         for c in range(4):
             a = action[i, c]
             tq = tmax if a > tmax else (-tmax if a < -tmax else a)
@@ -471,7 +477,7 @@ def batch_step(action, active, order, state, t, k, plant, ref, dist, nstd, key, 
     flagged = 0
     blk, refblk, td, dpar, ttc, tdc, tt, g0, g1, scr, idx, kk = _scratch(fw, iw)
     big = bw
-    ttc[:] = np.nan  # see _stage_torques
+    _no_times(ttc)  # see _stage_torques
     i0 = 0
     while i0 < n:
         i0, m = _next_block(active, order, i0, idx)
@@ -482,7 +488,7 @@ def batch_step(action, active, order, state, t, k, plant, ref, dist, nstd, key, 
             m2 = _set_aside(idx, m, blk, dpar, big, exact)
             flagged += m - m2
             m = m2
-            ttc[:] = np.nan  # its columns no longer match: _finish evaluates τ_d afresh
+            _no_times(ttc)  # its columns no longer match: _finish evaluates τ_d afresh
         _finish(idx, m, state, t, k, ref, dpar, dt, w, trig, blk, anydist, tt, td, ttc, tdc, refblk, scr, qdd, tau_prev, err, terms,
                 reward, diverged, tau_dist)
         _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs, g0, g1, kk, uw)
@@ -496,7 +502,7 @@ def batch_step_exact(action, active, order, state, t, k, plant, ref, dist, nstd,
     stage headings), then the same outputs. Their actions have been checked by batch_step."""
     n = state.shape[0]
     blk, refblk, td, dpar, ttc, tdc, tt, g0, g1, scr, idx, kk = _scratch(fw, iw)
-    ttc[:] = np.nan  # see _stage_torques
+    _no_times(ttc)  # see _stage_torques
     i0 = 0
     while i0 < n:
         i0, m = _next_block(active, order, i0, idx)
@@ -518,7 +524,7 @@ def score_external(idx, tau, state, t, k, ref, nstd, key, tau_prev, w, obs, term
     evaluate the reference, write the reward ``terms``, their sum ``reward``, ``err``, ``diverged``,
     set ``tau_prev`` to ``tau`` and write the observation, with :func:`batch_step`'s own functions.
     """
-    fw, iw, uw, _ = workspace()
+    fw, iw, uw = np.empty(_W_ROWS * _B), np.empty(2 * _B, np.int64), np.empty(_B, np.uint64)
     blk, refblk, _, _, _, _, _, g0, g1, scr, _, kk = _scratch(fw, iw)
     for start in range(0, idx.shape[0], _B):
         part = idx[start:start + _B]

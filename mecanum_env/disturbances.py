@@ -13,6 +13,7 @@ import math
 import numba as nb
 import numpy as np
 
+from ._jit import STAGE
 from .vmath import BLOCK, sin_cos, sin_cos_call
 
 __all__ = ["N_DIST", "dist_point", "dist_load", "dist_eval", "evaluate", "none", "paper", "sinusoidal", "step_load", "impulse",
@@ -51,7 +52,7 @@ def dist_point(rows: np.ndarray, i: int, t: float) -> tuple[float, float, float,
     return _wheel(rows, i, t, 0), _wheel(rows, i, t, 1), _wheel(rows, i, t, 2), _wheel(rows, i, t, 3)
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(**STAGE)
 def dist_load(rows: np.ndarray, idx: np.ndarray, m: int, par: np.ndarray) -> None:
     """Copy the disturbance rows ``idx[:m]`` into the flat structure-of-arrays ``par`` (N_DIST rows of BLOCK).
 
@@ -75,7 +76,7 @@ def dist_load(rows: np.ndarray, idx: np.ndarray, m: int, par: np.ndarray) -> Non
             par[c * BLOCK + j] = rows[idx[j], c]
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(**STAGE)
 def dist_eval(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
     """τ_d [N·m] of the four wheels of the robots loaded by :func:`dist_load`, at times ``tt[:m]`` [s].
 
@@ -105,13 +106,12 @@ def dist_eval(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
 
 
 @nb.njit(cache=True, nogil=True)
-def _eval_rows(rows: np.ndarray, t: np.ndarray, out: np.ndarray) -> None:
+def _eval_rows(rows: np.ndarray, t: np.ndarray, out: np.ndarray, idx: np.ndarray, buf: np.ndarray,
+               par: np.ndarray) -> None:
+    # idx = arange(n) and the scratch come from numpy: an allocation here costs compile time
     n = t.shape[0]
-    buf = np.empty(4 * BLOCK)
-    par = np.empty(N_DIST * BLOCK)
-    idx = np.arange(n)
     for start in range(0, n, BLOCK):
-        m = min(BLOCK, n - start)
+        m = n - start if n - start < BLOCK else BLOCK
         dist_load(rows, idx[start:start + m], m, par)
         dist_eval(par, m, t[start:start + m], buf)
         for j in range(m):
@@ -130,7 +130,8 @@ def evaluate(row: np.ndarray, t: np.ndarray | float) -> np.ndarray:
     # writable contiguous copies: the compiled function is compiled for one array type
     rows = np.broadcast_to(row, lead + (N_DIST,)).reshape(n, N_DIST).copy()
     out = np.empty((n, 4))
-    _eval_rows(rows, np.broadcast_to(t, lead).reshape(n).copy(), out)
+    _eval_rows(rows, np.broadcast_to(t, lead).reshape(n).copy(), out, np.arange(n, dtype=np.int64),
+               np.empty(4 * BLOCK), np.empty(N_DIST * BLOCK))
     return out.reshape(lead + (4,))
 
 

@@ -21,6 +21,7 @@ import numba as nb
 import numpy as np
 
 from .validation import check_int, check_mapping, check_number, show
+from ._jit import STAGE
 from .vmath import BLOCK, sin_cos
 
 __all__ = ["N_REF", "REFERENCES", "REFERENCE_PARAMS", "ref_eval", "evaluate", "step", "circle", "figure_eight",
@@ -31,7 +32,7 @@ _C, _V, _KT, _KV, _AMP, _OM, _PH, _LA, _LW = 0, 3, 6, 8, 14, 26, 38, 50, 51
 _NS = 4  # sinusoids per axis
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(**STAGE)
 def ref_eval(rows: np.ndarray, idx: np.ndarray, m: int, t: np.ndarray, out: np.ndarray, scr: np.ndarray) -> None:
     """For j < m, write q_ref, q̇_ref, q̈_ref of reference ``rows[idx[j]]`` at time ``t[idx[j]]`` [s] into ``out``.
 
@@ -123,13 +124,12 @@ def ref_eval(rows: np.ndarray, idx: np.ndarray, m: int, t: np.ndarray, out: np.n
 
 
 @nb.njit(cache=True, nogil=True)
-def _eval_rows(rows: np.ndarray, t: np.ndarray, out: np.ndarray) -> None:
+def _eval_rows(rows: np.ndarray, t: np.ndarray, out: np.ndarray, idx: np.ndarray, buf: np.ndarray,
+               scr: np.ndarray) -> None:
+    # idx = arange(n) and the scratch come from numpy: an allocation here costs compile time
     n = t.shape[0]
-    buf = np.empty(9 * BLOCK)
-    scr = np.empty(4 * BLOCK)
-    idx = np.arange(n)
     for start in range(0, n, BLOCK):
-        m = min(BLOCK, n - start)
+        m = n - start if n - start < BLOCK else BLOCK
         ref_eval(rows, idx[start:start + m], m, t, buf, scr)
         for j in range(m):
             for c in range(9):
@@ -155,7 +155,8 @@ def evaluate(row: np.ndarray, t: np.ndarray | float) -> np.ndarray:
     # writable contiguous copies: ref_eval is compiled once, for the batch's array types
     rows = np.broadcast_to(row, lead + (N_REF,)).reshape(n, N_REF).copy()
     out = np.empty((n, 9))
-    _eval_rows(rows, np.broadcast_to(t, lead).reshape(n).copy(), out)
+    _eval_rows(rows, np.broadcast_to(t, lead).reshape(n).copy(), out, np.arange(n, dtype=np.int64),
+               np.empty(9 * BLOCK), np.empty(4 * BLOCK))
     return out.reshape(lead + (3, 3))
 
 

@@ -39,13 +39,26 @@ _C0, _C1, _C2 = -1.13585365213876817300e-11, 2.08757008419747316778e-9, -2.75573
 _C3, _C4, _C5 = 2.48015872888517045348e-5, -1.38888888888730564116e-3, 4.16666666666665929218e-2
 
 
+@intrinsic
+def _floor(typingctx, x):
+    """floor of a float64, as ``np.floor`` compiles it (llvm.floor), without typing a ufunc at every use."""
+    if x != types.float64:
+        return None
+
+    def codegen(context, builder, sig, args):
+        fn = builder.module.declare_intrinsic("llvm.floor", [ir.DoubleType()])
+        return builder.call(fn, args)
+
+    return types.float64(types.float64), codegen
+
+
 @nb.njit(inline="always", cache=True, nogil=True)
 def sin_cos(x: float) -> tuple[float, float]:
     """(sin x, cos x) [-], x in rad (Cephes sin.c / cos.c, with the octant selection as selects)."""
     ax = abs(x)
-    y = np.floor(ax * _FOPI)
-    y += y - 2.0 * np.floor(0.5 * y)  # to the even octant above an odd one
-    q = y - 8.0 * np.floor(0.125 * y)  # octant 0, 2, 4 or 6
+    y = _floor(ax * _FOPI)
+    y += y - 2.0 * _floor(0.5 * y)  # to the even octant above an odd one
+    q = y - 8.0 * _floor(0.125 * y)  # octant 0, 2, 4 or 6
     z = ((ax - y * _DP1) - y * _DP2) - y * _DP3
     zz = z * z
     ps = z + z * zz * (((((_S0 * zz + _S1) * zz + _S2) * zz + _S3) * zz + _S4) * zz + _S5)
