@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .core import N_TRIG, N_WEIGHTS, batch_observe, batch_step, batch_step_exact, workspace
+from .core import N_TRIG, N_WEIGHTS, batch_step, batch_step_exact, workspace
 from .disturbances import IMPULSE_TIME, N_DIST, STEP_TIME
 from .observation import OBS_DIM
 from .params import N_PARAMS, RobotParams
@@ -139,6 +139,7 @@ class RobotBatch:
         self.order = np.arange(n, dtype=np.int64)
         self.kind = np.zeros(n, dtype=np.int64)
         self.exact = np.zeros(n, dtype=bool)  # robots batch_step left to batch_step_exact
+        self._reset = np.zeros(n, dtype=bool)  # the robots reset_rows observes
         self._work = workspace()  # the step's scratch, so that it allocates nothing
         self.action = np.zeros((n, 4))
         self.ref_names: list[str] = [""] * n
@@ -203,9 +204,17 @@ class RobotBatch:
             self.load(int(i), sample_scenario(cfg, rngs[int(i)]), state0)
         if not np.array_equal(kinds, self.kind):
             self.order = np.argsort(self.kind, kind="stable")
-        idx = np.asarray(idx, dtype=np.int64)
-        batch_observe(idx, self.state, self.t, self.k, self.ref, self.nstd, self.key, self.tau_prev, self.obs,
-                      *self._work[:3])
+        self._reset[idx] = True
+        try:
+            batch_step(self.action, self._reset, self.order, *self._args(), self.exact, *self._work, True)
+        finally:
+            self._reset[idx] = False
+
+    def _args(self) -> tuple:
+        """The arrays and settings of :func:`~mecanum_env.core.batch_step` between ``order`` and ``exact``."""
+        return (self.state, self.t, self.k, self.plant, self.ref, self.dist, self.nstd, self.key, self.tau_prev,
+                self.dt, self.substeps, self.w, self.obs, self.terms, self.err, self.qdd, self.tau_dist,
+                self.diverged, self.reward, self.trig)
 
     def step(self, action: np.ndarray, active: np.ndarray) -> None:
         """Advance the robots flagged in ``active`` under ``action`` (N, 4) [N·m], float64 C-contiguous.
@@ -213,10 +222,8 @@ class RobotBatch:
         Writes ``terms`` (r_tracking, r_effort, r_smoothness) and their sum ``reward``, equal bit for bit
         to ``terms.sum(axis=1)``.
         """
-        args = (self.state, self.t, self.k, self.plant, self.ref, self.dist, self.nstd, self.key, self.tau_prev,
-                self.dt, self.substeps, self.w, self.obs, self.terms, self.err, self.qdd, self.tau_dist,
-                self.diverged, self.reward, self.trig)
-        bad, flagged = batch_step(action, active, self.order, *args, self.exact, *self._work)
+        args = self._args()
+        bad, flagged = batch_step(action, active, self.order, *args, self.exact, *self._work, False)
         if bad >= 0:
             raise ValueError(f"action must be finite wheel torques [N·m]; robot {bad} got {action[bad].tolist()}")
         if flagged:

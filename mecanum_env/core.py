@@ -27,7 +27,7 @@ from .references import ref_eval
 from .vmath import BLOCK as _B
 from .vmath import log_pos, sin_cos, sin_cos_call
 
-__all__ = ["OBS_DIM", "N_WEIGHTS", "N_TRIG", "batch_step", "batch_step_exact", "batch_observe", "score_external", "gaussian",
+__all__ = ["OBS_DIM", "N_WEIGHTS", "N_TRIG", "batch_step", "batch_step_exact", "score_external", "gaussian",
            "workspace"]
 
 _TMAX = P.TMAX
@@ -114,18 +114,6 @@ def _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs, g0, g1, k
             obs[i, 6 + c] = refblk[c * _B + j]
         for c in range(4):
             obs[i, 15 + c] = tau_prev[i, c]
-
-
-@nb.njit(cache=True, nogil=True)
-def batch_observe(idx, state, t, k, ref, nstd, key, tau_prev, obs, fw, iw, uw):
-    """Write the observation of robots ``idx`` (after a reset) into ``obs``; ``fw``, ``iw``, ``uw``
-    are the batch's :func:`workspace`."""
-    _, refblk, _, _, _, _, _, g0, g1, scr, _, kk = _scratch(fw, iw)
-    for start in range(0, idx.shape[0], _B):
-        part = idx[start:start + _B]
-        m = part.shape[0]
-        ref_eval(ref, part, m, t, refblk, scr)
-        _observe_block(part, m, state, k, nstd, key, tau_prev, refblk, obs, g0, g1, kk, uw)
 
 
 # Rows of the structure-of-arrays block in which batch_step integrates _B robots at a time: a flat
@@ -450,8 +438,12 @@ def _score_block(idx, m, w, blk, refblk, err, terms, reward, diverged):
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def batch_step(action, active, order, state, t, k, plant, ref, dist, nstd, key, tau_prev, dt, substeps, w,
-               obs, terms, err, qdd, tau_dist, diverged, reward, trig, exact, fw, iw, uw, bw):
+               obs, terms, err, qdd, tau_dist, diverged, reward, trig, exact, fw, iw, uw, bw, observe_only):
     """Advance the robots with ``active[i]`` by one control period.
+
+    With ``observe_only`` (after a reset), only write their observation at their time: nothing is
+    stepped, ``action`` is not read, and the outputs other than ``obs`` are left as they are (one
+    compiled function for both, so that a reset and the first step compile once).
 
     ``action`` is float64 (N, 4): the kernel is compiled for that one type (the environments cast).
     ``order`` (N,) is a permutation of the robots: they are stepped in blocks of BLOCK in that order.
@@ -468,6 +460,16 @@ def batch_step(action, active, order, state, t, k, plant, ref, dist, nstd, key, 
     action is not finite, in which case nothing has been changed; the number of flagged robots).
     """
     n = state.shape[0]
+    blk, refblk, td, dpar, ttc, tdc, tt, g0, g1, scr, idx, kk = _scratch(fw, iw)
+    if observe_only:
+        i0 = 0
+        while i0 < n:
+            i0, m = _next_block(active, order, i0, idx)
+            if m == 0:
+                break
+            ref_eval(ref, idx, m, t, refblk, scr)
+            _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs, g0, g1, kk, uw)
+        return -1, 0
     for i in range(n):
         exact[i] = False
         if active[i]:
@@ -475,7 +477,6 @@ def batch_step(action, active, order, state, t, k, plant, ref, dist, nstd, key, 
                 if not math.isfinite(action[i, j]):
                     return i, 0
     flagged = 0
-    blk, refblk, td, dpar, ttc, tdc, tt, g0, g1, scr, idx, kk = _scratch(fw, iw)
     big = bw
     _no_times(ttc)  # see _stage_torques
     i0 = 0
