@@ -222,7 +222,7 @@ def _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, dpar):
     return anydist
 
 
-@nb.njit(**_BLK)
+@nb.njit(inline="always", cache=True, nogil=True)
 def _rk4_block(m, h, last, blk, big):
     """One RK4 substep of the robots of the block under the stage torques in rows _TA, _TB, _TC,
     vectorised across robots."""

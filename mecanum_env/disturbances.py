@@ -56,24 +56,14 @@ def dist_point(rows: np.ndarray, i: int, t: float) -> tuple[float, float, float,
 def dist_load(rows: np.ndarray, idx: np.ndarray, m: int, par: np.ndarray) -> None:
     """Copy the disturbance rows ``idx[:m]`` into the flat structure-of-arrays ``par`` (N_DIST rows of BLOCK).
 
-    Column c of robot j goes to ``par[c * BLOCK + j]``; ω and ψ of a sinusoid slot whose amplitude
-    is zero for every robot are not copied (:func:`dist_eval` skips that slot).
+    Column c of robot j goes to ``par[c * BLOCK + j]``.
     """
-    for c in range(_OM):
-        for j in range(m):
-            par[c * BLOCK + j] = rows[idx[j], c]
-    for c in range(_OM):
-        used = False
-        for j in range(m):
-            used |= par[c * BLOCK + j] != 0.0
-        if used:
-            for j in range(m):
-                i = idx[j]
-                par[(_OM + c) * BLOCK + j] = rows[i, _OM + c]
-                par[(_PH + c) * BLOCK + j] = rows[i, _PH + c]
-    for c in range(_ST, N_DIST):
-        for j in range(m):
-            par[c * BLOCK + j] = rows[idx[j], c]
+    # robot by robot, a row's 35 columns at a time: small code (column by column, the compiler
+    # emits a gathering loop per column, which compiles slower and runs no faster)
+    for j in range(m):
+        i = idx[j]
+        for c in range(N_DIST):
+            par[c * BLOCK + j] = rows[i, c]
 
 
 @nb.njit(**STAGE)
