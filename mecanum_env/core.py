@@ -25,7 +25,7 @@ from .observation import OBS_DIM
 from .params import P
 from .references import ref_eval
 from .vmath import BLOCK as _B
-from .vmath import log_pos, sin_cos, sin_cos_call
+from .vmath import log_pos, sin_cos
 
 __all__ = ["OBS_DIM", "N_WEIGHTS", "N_TRIG", "batch_step", "batch_step_exact", "score_external", "gaussian",
            "workspace"]
@@ -211,7 +211,7 @@ def _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, dpar):
         if phi == trig[i, 0] and phi != 0.0:  # ±0 compare equal but have sines of different sign
             blk[_C * _B + j], blk[_S * _B + j] = trig[i, 1], trig[i, 2]
         else:
-            s, c = sin_cos_call(phi)
+            s, c = sin_cos(phi)
             blk[_C * _B + j], blk[_S * _B + j] = c, s
         kc = coeffs(plant, i)
         for c in range(N_COEFFS):

@@ -52,7 +52,7 @@ def dist_point(rows: np.ndarray, i: int, t: float) -> tuple[float, float, float,
     return _wheel(rows, i, t, 0), _wheel(rows, i, t, 1), _wheel(rows, i, t, 2), _wheel(rows, i, t, 3)
 
 
-@nb.njit(**STAGE)
+@nb.njit(inline="always", cache=True, nogil=True)
 def dist_load(rows: np.ndarray, idx: np.ndarray, m: int, par: np.ndarray) -> None:
     """Copy the disturbance rows ``idx[:m]`` into the flat structure-of-arrays ``par`` (N_DIST rows of BLOCK).
 
