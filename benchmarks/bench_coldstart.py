@@ -56,10 +56,8 @@ def _run(cache: str) -> dict[str, list[float]]:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def main(argv: list[str] | None = None) -> str:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", default=None, help="also write the table to this Markdown file")
-    args = ap.parse_args(argv)
+def measure() -> tuple[dict[str, list[float]], dict[str, list[float]], float, float]:
+    """Cold and warm [wall s, CPU s] of each stage (import, single, vector), and the load average before and after."""
     cache = tempfile.mkdtemp(prefix="mecanum-numba-cache-")
     try:
         load0 = os.getloadavg()[0]
@@ -68,6 +66,11 @@ def main(argv: list[str] | None = None) -> str:
         load1 = os.getloadavg()[0]
     finally:
         shutil.rmtree(cache, ignore_errors=True)
+    return cold, warm, load0, load1
+
+
+def table(cold: dict[str, list[float]], warm: dict[str, list[float]], load0: float, load1: float) -> str:
+    """The Markdown table of :func:`measure`'s figures."""
     lines = [(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, 1 thread; "
               f"load average {load0:.1f} before, {load1:.1f} after."), "",
              "| stage | cold cache: wall s | cold: CPU s | warm cache: wall s | warm: CPU s |",
@@ -76,7 +79,14 @@ def main(argv: list[str] | None = None) -> str:
              "vector": "then first vector-env (N = 8) reset + step"}
     for key, label in names.items():
         lines.append(f"| {label} | {cold[key][0]:.1f} | {cold[key][1]:.1f} | {warm[key][0]:.1f} | {warm[key][1]:.1f} |")
-    text = "\n".join(lines)
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> str:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default=None, help="also write the table to this Markdown file")
+    args = ap.parse_args(argv)
+    text = table(*measure())
     print(text)
     if args.out:
         atomic_write_text(args.out, text + "\n")

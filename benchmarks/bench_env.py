@@ -9,7 +9,8 @@ Everything runs in one process on one thread (numpy and numba), after a warm-up 
 * closed loop: ``policy.predict(obs)`` + vector step for iPD, iPDSMC and the classical SMC
   (:func:`baselines.make_policy`, paper gains) on the realistic preset, beside that preset's
   env-only figure at the same N;
-* cold start (``--coldstart``): :mod:`benchmarks.bench_coldstart` in fresh processes.
+* cold start (``--coldstart``): :mod:`benchmarks.bench_coldstart` in fresh processes;
+* the speed goals these figures measure, each with its figure and whether it is met.
 
 Rates are robot-steps per CPU-second of this process (``time.process_time``): on a shared machine
 the wall clock also counts the time other jobs hold the core, the CPU time does not. Each
@@ -122,6 +123,37 @@ def _best(pairs: list[tuple], seconds: float, repeats: int) -> list[float]:
     return best
 
 
+def _met(ok: bool) -> str:
+    return "met" if ok else "**not met**"
+
+
+def _goals(env_rate: dict[tuple[int, str], float], cart_rate: dict[int, float],
+           loop_rate: dict[tuple[int, str], float], cold: dict[str, list[float]] | None) -> list[str]:
+    """One line per speed goal these figures measure: the figure, the goal, met or not.
+
+    The cold start is judged on CPU seconds (the compile work; on a shared machine the wall clock
+    also counts other jobs), the rates as measured (per CPU-second).
+    """
+    out = []
+    if cold is not None:
+        wall, cpu = cold["single"]
+        out.append(f"* Cold start, first single-env step: {cpu:.1f} CPU-s ({wall:.1f} s wall); goal <= 10 s: "
+                   f"{_met(cpu <= 10.0)}.")
+        wall, cpu = cold["vector"]
+        out.append(f"* Then the first vector-env step: {cpu:.1f} CPU-s more ({wall:.1f} s wall); goal <= 10 s more: "
+                   f"{_met(cpu <= 10.0)}.")
+    for n in sorted(cart_rate):
+        ratio = env_rate[(n, "ideal")] / min(env_rate[(n, p)] for p in PRESETS)
+        cart = env_rate[(n, "realistic")] / cart_rate[n]
+        line = f"* N = {n}: slowest preset / ideal {ratio:.2f}x, goal <= 1.5x: {_met(ratio <= 1.5)}; "
+        line += f"realistic / CartPoleVectorEnv {cart:.2f}x"
+        out.append(line + (f", goal >= 0.3x: {_met(cart >= 0.3)}." if n == 1024 else "."))
+    for n, c in sorted(k for k in loop_rate if k[1] != "env"):
+        r = loop_rate[(n, c)] / loop_rate[(n, "env")]
+        out.append(f"* Closed loop {c}, realistic, N = {n}: {r:.2f}x the env alone, goal >= 0.5x: {_met(r >= 0.5)}.")
+    return out
+
+
 def main(argv: list[str] | None = None) -> str:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=1.0, help="CPU time per measurement [s]")
@@ -145,9 +177,12 @@ def main(argv: list[str] | None = None) -> str:
               "| N | CartPoleVectorEnv | " + " | ".join(PRESETS) + " | slowest / ideal |",
               "|---:|---:|" + "---:|" * len(PRESETS) + "---:|"]
     env_rate: dict[tuple[int, str], float] = {}
+    cart_rate: dict[int, float] = {}
+    loop_rate: dict[tuple[int, str], float] = {}
     for n in args.sizes:
         pairs = [(_cartpole_vector(n), n)] + [(_mecanum_vector(n, p), n) for p in PRESETS]
         rates = _best(pairs, sec, rep)
+        cart_rate[n] = rates[0]
         for p, r in zip(PRESETS, rates[1:]):
             env_rate[(n, p)] = r
         cells = [f"{r / 1e6:.2f}M ({r / rates[0]:.2f}x)" for r in rates[1:]]
@@ -161,14 +196,22 @@ def main(argv: list[str] | None = None) -> str:
     for n in args.loop_sizes:
         pairs = [(_mecanum_vector(n, "realistic"), n)] + [(_closed_loop(n, "realistic", c), n) for c in CONTROLLERS]
         rates = _best(pairs, sec, rep)
+        loop_rate[(n, "env")] = rates[0]
+        for c, r in zip(CONTROLLERS, rates[1:]):
+            loop_rate[(n, c)] = r
         cells = [f"{r / 1e6:.2f}M ({r / rates[0]:.2f}x)" for r in rates[1:]]
         lines.append(f"| {n} | {rates[0] / 1e6:.2f}M | " + " | ".join(cells) + " |")
     lines.append("")
 
+    cold = None
     if args.coldstart:
-        from benchmarks.bench_coldstart import main as coldstart
+        from benchmarks.bench_coldstart import measure, table
 
-        lines += ["**Cold start** (fresh processes, empty private numba cache, then warm):", "", coldstart([]), ""]
+        cold, warm, c_load0, c_load1 = measure()
+        lines += ["**Cold start** (fresh processes, empty private numba cache, then warm):", "",
+                  table(cold, warm, c_load0, c_load1), ""]
+
+    lines += ["**Speed goals**, from the figures above:", ""] + _goals(env_rate, cart_rate, loop_rate, cold) + [""]
 
     load1 = os.getloadavg()[0]
     head = [(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, 1 thread; numpy "
