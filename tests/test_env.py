@@ -98,6 +98,37 @@ def test_vector_env_matches_single_envs(preset):
             assert vr[i] == r and vterm[i] == te and vtrunc[i] == tr
 
 
+def test_vector_env_in_many_blocks_matches_single_envs():
+    """Over several blocks of the compiled step, whose robots are regrouped by kind (reference,
+    disturbance events) at every reset and which skip the terms none of their robots uses, and
+    across autoresets (which also drop the cached disturbance torques), each sub-env is still
+    exactly its single env."""
+    from mecanum_env.vmath import BLOCK
+
+    n, steps = 2 * BLOCK + 7, 45
+    kw = dict(preset="realistic", duration=0.02, step_load_prob=0.5, event_time=(0.0, 0.01))
+    venv = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **kw)
+    singles = [gym.make(ENV_ID, **kw) for _ in range(n)]
+    acts = _actions(steps, seed=3, batch=n)
+    vobs, _ = venv.reset(seed=7)
+    kinds_before = venv.unwrapped.reference_names
+    np.testing.assert_array_equal(vobs, np.stack([e.reset(seed=7 + i)[0] for i, e in enumerate(singles)]))
+    pending = [False] * n
+    for k in range(steps):
+        vobs, vr, *_, vinfo = venv.step(acts[k])
+        for i, e in enumerate(singles):
+            if pending[i]:
+                o, r = e.reset()[0], 0.0
+                pending[i] = False
+            else:
+                o, r, te, tr, info = e.step(acts[k, i])
+                np.testing.assert_array_equal(vinfo["tau_disturbance"][i], info["tau_disturbance"])
+                pending[i] = te or tr
+            np.testing.assert_array_equal(vobs[i], o)
+            assert vr[i] == r
+    assert venv.unwrapped.reference_names != kinds_before  # the autoresets drew new kinds
+
+
 def test_vector_env_spaces_and_seeding():
     venv = gym.make_vec(ENV_ID, num_envs=3, vectorization_mode="vector_entry_point")
     assert venv.observation_space.shape == (3, OBS_DIM)
