@@ -57,7 +57,7 @@ def _run(cache: str) -> dict[str, list[float]]:
 
 
 def measure() -> tuple[dict[str, list[float]], dict[str, list[float]], float, float]:
-    """Cold and warm [wall s, CPU s] of each stage (import, single, vector), and the load average before and after."""
+    """Cold and warm [wall s, CPU s] of each stage (import, single, vector); the load average before and after."""
     cache = tempfile.mkdtemp(prefix="mecanum-numba-cache-")
     try:
         load0 = os.getloadavg()[0]

@@ -140,8 +140,8 @@ def _goals(env_rate: dict[tuple[int, str], float], cart_rate: dict[int, float],
         out.append(f"* Cold start, first single-env step: {cpu:.1f} CPU-s ({wall:.1f} s wall); goal <= 10 s: "
                    f"{_met(cpu <= 10.0)}.")
         wall, cpu = cold["vector"]
-        out.append(f"* Then the first vector-env step: {cpu:.1f} CPU-s more ({wall:.1f} s wall); goal <= 10 s more: "
-                   f"{_met(cpu <= 10.0)}.")
+        out.append(f"* Then the first vector-env step: {cpu:.1f} CPU-s more ({wall:.1f} s wall); "
+                   f"goal <= 10 s more: {_met(cpu <= 10.0)}.")
     for n in sorted(cart_rate):
         ratio = env_rate[(n, "ideal")] / min(env_rate[(n, p)] for p in PRESETS)
         cart = env_rate[(n, "realistic")] / cart_rate[n]
@@ -150,7 +150,8 @@ def _goals(env_rate: dict[tuple[int, str], float], cart_rate: dict[int, float],
         out.append(line + (f", goal >= 0.3x: {_met(cart >= 0.3)}." if n == 1024 else "."))
     for n, c in sorted(k for k in loop_rate if k[1] != "env"):
         r = loop_rate[(n, c)] / loop_rate[(n, "env")]
-        out.append(f"* Closed loop {c}, realistic, N = {n}: {r:.2f}x the env alone, goal >= 0.5x: {_met(r >= 0.5)}.")
+        out.append(f"* Closed loop {c}, realistic, N = {n}: {r:.2f}x the env alone, "
+                   f"goal >= 0.5x: {_met(r >= 0.5)}.")
     return out
 
 
@@ -211,7 +212,8 @@ def main(argv: list[str] | None = None) -> str:
         lines += ["**Cold start** (fresh processes, empty private numba cache, then warm):", "",
                   table(cold, warm, c_load0, c_load1), ""]
 
-    lines += ["**Speed goals**, from the figures above:", ""] + _goals(env_rate, cart_rate, loop_rate, cold) + [""]
+    lines += ["**Speed goals**, from the figures above:", ""]
+    lines += _goals(env_rate, cart_rate, loop_rate, cold) + [""]
 
     load1 = os.getloadavg()[0]
     head = [(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, 1 thread; numpy "

@@ -132,7 +132,8 @@ class RobotBatch:
         self.qdd = np.zeros((n, 3))
         self.tau_dist = np.zeros((n, 4))
         self.diverged = np.zeros(n, dtype=bool)
-        self.trig = np.full((n, N_TRIG), np.nan)  # φ, cos φ, sin φ, t, τ_d of the last step (a cache, see batch_step)
+        # φ, cos φ, sin φ, t, τ_d at the end of the last step (a cache, see batch_step)
+        self.trig = np.full((n, N_TRIG), np.nan)
         self.active = np.ones(n, dtype=bool)
         # the robots in the order batch_step takes them, sorted by kind (see _kind) so that its blocks
         # of robots share the terms they use

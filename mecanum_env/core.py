@@ -199,7 +199,7 @@ def _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, dpar):
     for j in range(m):
         i = idx[j]
         # the actuator limit of this episode, never beyond the action space's bound
-        tmax = w[4] if w[4] < plant[i, _TMAX] else plant[i, _TMAX]  # min(), without its overload
+        tmax = w[4] if w[4] < plant[i, _TMAX] else plant[i, _TMAX]  # noqa: FURB136 (min(), without its overload)
         for c in range(4):
             a = action[i, c]
             tq = tmax if a > tmax else (-tmax if a < -tmax else a)

@@ -101,7 +101,7 @@ def _eval_rows(rows: np.ndarray, t: np.ndarray, out: np.ndarray, idx: np.ndarray
     # idx = arange(n) and the scratch come from numpy: an allocation here costs compile time
     n = t.shape[0]
     for start in range(0, n, BLOCK):
-        m = n - start if n - start < BLOCK else BLOCK
+        m = n - start if n - start < BLOCK else BLOCK  # noqa: FURB136 (min() compiles an overload)
         dist_load(rows, idx[start:start + m], m, par)
         dist_eval(par, m, t[start:start + m], buf)
         for j in range(m):

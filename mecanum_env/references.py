@@ -20,8 +20,8 @@ from typing import Any
 import numba as nb
 import numpy as np
 
-from .validation import check_int, check_mapping, check_number, show
 from ._jit import STAGE
+from .validation import check_int, check_mapping, check_number, show
 from .vmath import BLOCK, sin_cos
 
 __all__ = ["N_REF", "REFERENCES", "REFERENCE_PARAMS", "ref_eval", "evaluate", "step", "circle", "figure_eight",
@@ -129,7 +129,7 @@ def _eval_rows(rows: np.ndarray, t: np.ndarray, out: np.ndarray, idx: np.ndarray
     # idx = arange(n) and the scratch come from numpy: an allocation here costs compile time
     n = t.shape[0]
     for start in range(0, n, BLOCK):
-        m = n - start if n - start < BLOCK else BLOCK
+        m = n - start if n - start < BLOCK else BLOCK  # noqa: FURB136 (min() compiles an overload)
         ref_eval(rows, idx[start:start + m], m, t, buf, scr)
         for j in range(m):
             for c in range(9):

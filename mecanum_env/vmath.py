@@ -16,7 +16,6 @@ take logarithms of numbers in (0, 1]).
 from __future__ import annotations
 
 import numba as nb
-import numpy as np
 from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
