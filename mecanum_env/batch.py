@@ -28,6 +28,8 @@ __all__ = ["RobotBatch", "DEFAULT_REWARD_WEIGHTS", "episode_config", "check_init
 DEFAULT_REWARD_WEIGHTS: dict[str, float] = {"position": 100.0, "heading": 10.0, "effort": 0.01, "smoothness": 1.0}
 
 _OPTION_KEYS = frozenset(FIELDS) | {"preset", "initial_state"}
+#: Robots per window within which the step's order groups robots by kind (16 blocks).
+_SORT_WINDOW = 1024
 
 
 def episode_config(preset: str | ScenarioConfig, overrides: Mapping[str, Any],
@@ -204,7 +206,9 @@ class RobotBatch:
         for i in idx:
             self.load(int(i), sample_scenario(cfg, rngs[int(i)]), state0)
         if not np.array_equal(kinds, self.kind):
-            self.order = np.argsort(self.kind, kind="stable")
+            # by kind within windows of _SORT_WINDOW robots: blocks of one kind, whose robots stay
+            # near each other in memory
+            self.order = np.lexsort((self.kind, np.arange(self.n) // _SORT_WINDOW))
         self._reset[idx] = True
         try:
             batch_step(self.action, self._reset, self.order, *self._args(), self.exact, *self._work, True)
