@@ -201,7 +201,8 @@ class RobotBatch:
 
     def reset_rows(self, idx: np.ndarray, cfg: ScenarioConfig, rngs: list[np.random.Generator],
                    state0: np.ndarray | None = None) -> None:
-        """Draw and load a new scenario for each robot in ``idx``, each from its own generator."""
+        """Draw and load a new scenario for each robot in ``idx``, each from its own generator, and
+        write their observations; regroups the step's order where a robot's kind changed."""
         kinds = self.kind.copy()
         for i in idx:
             self.load(int(i), sample_scenario(cfg, rngs[int(i)]), state0)

@@ -162,6 +162,7 @@ def _scratch(fw, iw):
 
 @nb.njit(inline="always", cache=True, nogil=True)
 def _no_times(tt):
+    """Set the cached stage times ``tt`` to NaN: no time equals them (see :func:`_stage_torques`)."""
     for j in range(tt.shape[0]):
         tt[j] = np.nan
 
