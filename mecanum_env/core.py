@@ -17,6 +17,7 @@ import math
 import numba as nb
 import numpy as np
 
+from ._jit import STAGE
 from .disturbances import N_DIST, dist_eval, dist_load
 from .dynamics import N_COEFFS, Coeffs, accel_cs, coeffs
 from .integrator import TAYLOR_MAX, has_disturbance, rk4_point, rk4_substep, rotate_taylor
@@ -24,9 +25,9 @@ from .observation import OBS_DIM
 from .params import P
 from .references import ref_eval
 from .vmath import BLOCK as _B
-from .vmath import log_pos, sin_cos, sin_cos_call
+from .vmath import log_pos, sin_cos
 
-__all__ = ["OBS_DIM", "N_WEIGHTS", "batch_step", "batch_step_exact", "batch_observe", "score_external", "gaussian",
+__all__ = ["OBS_DIM", "N_WEIGHTS", "N_TRIG", "batch_step", "batch_step_exact", "score_external", "gaussian",
            "workspace"]
 
 _TMAX = P.TMAX
@@ -34,9 +35,13 @@ _TMAX = P.TMAX
 _OBS_LIMIT = 3.0e38
 # The stages of batch_step are compiled as functions of their own, each called once per block of
 # robots: inlining all of them into one function made numba's compilation of the step take ~45 s.
-_BLK = {"cache": True, "nogil": True, "error_model": "numpy"}
+_BLK = STAGE  # the stages, compiled apart (see above) and only called by the kernels
 N_WEIGHTS = 7  # w_position, w_heading, w_effort, w_smoothness, torque_scale, max_pos_err, max_heading_err
 _U64 = np.uint64
+#: Columns of the per-robot cache ``trig`` of batch_step (the end of the robot's last step): φ, cos φ,
+#: sin φ, the time and τ_d (4 columns) at that time. It is only used where φ (the time) still equals
+#: the cached one; RobotBatch sets the time to NaN where a robot's disturbance changes.
+N_TRIG, _TG_T, _TG_D = 8, 3, 4
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
@@ -111,18 +116,6 @@ def _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs, g0, g1, k
             obs[i, 15 + c] = tau_prev[i, c]
 
 
-@nb.njit(cache=True, nogil=True)
-def batch_observe(idx, state, t, k, ref, nstd, key, tau_prev, obs):
-    """Write the observation of robots ``idx`` (after a reset) into ``obs``."""
-    fw, iw, uw, _ = workspace()
-    _, refblk, _, _, _, _, _, g0, g1, scr, _, kk = _scratch(fw, iw)
-    for start in range(0, idx.shape[0], _B):
-        part = idx[start:start + _B]
-        m = part.shape[0]
-        ref_eval(ref, part, m, t, refblk, scr)
-        _observe_block(part, m, state, k, nstd, key, tau_prev, refblk, obs, g0, g1, kk, uw)
-
-
 # Rows of the structure-of-arrays block in which batch_step integrates _B robots at a time: a flat
 # array, row r at r * _B, one column per robot, so that the loops over robots vectorise. The row
 # offsets are compile-time constants, which lets the compiler prove the rows independent without
@@ -148,10 +141,9 @@ _W_SCR = _W_TT + 3  # 4: ref_eval's scratch
 _W_ROWS = _W_SCR + 4
 
 
-@nb.njit(cache=True, nogil=True)
 def workspace() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Scratch arrays of :func:`batch_step` (float64, int64, uint64, bool), allocated once per batch
-    so that a step allocates nothing."""
+    so that a step allocates nothing (by numpy: an allocation in a kernel costs compile time)."""
     return (np.empty(_W_ROWS * _B), np.empty(2 * _B, np.int64), np.empty(_B, np.uint64),
             np.empty(_B, np.bool_))
 
@@ -169,13 +161,22 @@ def _scratch(fw, iw):
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
-def _next_block(active, i0, idx):
-    """The next up to _B active robots from index ``i0`` into ``idx``: (index to continue from, count)."""
-    n = active.shape[0]
+def _no_times(tt):
+    """Set the cached stage times ``tt`` to NaN: no time equals them (see :func:`_stage_torques`)."""
+    for j in range(tt.shape[0]):
+        tt[j] = np.nan
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def _next_block(active, order, i0, idx):
+    """The next up to _B active robots from position ``i0`` of ``order`` into ``idx``: (position to
+    continue from, count)."""
+    n = order.shape[0]
     m = 0
     while i0 < n and m < _B:
-        if active[i0]:
-            idx[m] = i0
+        i = order[i0]
+        if active[i]:
+            idx[m] = i
             m += 1
         i0 += 1
     return i0, m
@@ -199,7 +200,7 @@ def _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, dpar):
     for j in range(m):
         i = idx[j]
         # the actuator limit of this episode, never beyond the action space's bound
-        tmax = min(plant[i, _TMAX], w[4])
+        tmax = w[4] if w[4] < plant[i, _TMAX] else plant[i, _TMAX]  # noqa: FURB136 (min(), without its overload)
         for c in range(4):
             a = action[i, c]
             tq = tmax if a > tmax else (-tmax if a < -tmax else a)
@@ -211,7 +212,7 @@ def _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, dpar):
         if phi == trig[i, 0] and phi != 0.0:  # ±0 compare equal but have sines of different sign
             blk[_C * _B + j], blk[_S * _B + j] = trig[i, 1], trig[i, 2]
         else:
-            s, c = sin_cos_call(phi)
+            s, c = sin_cos(phi)
             blk[_C * _B + j], blk[_S * _B + j] = c, s
         kc = coeffs(plant, i)
         for c in range(N_COEFFS):
@@ -222,7 +223,7 @@ def _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, dpar):
     return anydist
 
 
-@nb.njit(**_BLK)
+@nb.njit(inline="always", cache=True, nogil=True)
 def _rk4_block(m, h, last, blk, big):
     """One RK4 substep of the robots of the block under the stage torques in rows _TA, _TB, _TC,
     vectorised across robots."""
@@ -244,20 +245,29 @@ def _rk4_block(m, h, last, blk, big):
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
-def _stage_torques(idx, m, dpar, t, sub, h, blk, tt, td, ttc, tdc):
+def _stage_torques(idx, m, dpar, t, sub, h, blk, tt, td, ttc, tdc, trig):
     """τ + τ_d at the three stage times of substep ``sub`` into rows _TA, _TB, _TC (as stage_torques).
 
     The times and τ_d of the last stage are kept in ``ttc``, ``tdc``: where the period ends at that
-    very time, :func:`_finish` reuses them.
+    very time, :func:`_finish` reuses them. The first stage of a period is at the time the last
+    period ended, whose τ_d ``trig`` keeps (columns _TG_T, _TG_D): where every robot of the block
+    has it, it is not evaluated again (the same function of the same time: the same bits).
     """
     hh = 0.5 * h
     for r in range(3):
         times = ttc if r == 2 else tt
         vals = tdc if r == 2 else td
+        hit = r == 0
         for j in range(m):
             ts = t[idx[j]] + sub * h  # the stage times of integrator.stage_torques, in its arithmetic
             times[j] = ts if r == 0 else (ts + hh if r == 1 else ts + h)
-        dist_eval(dpar, m, times, vals)
+            hit &= trig[idx[j], _TG_T] == times[j]
+        if hit:
+            for c in range(4):
+                for j in range(m):
+                    vals[c * _B + j] = trig[idx[j], _TG_D + c]
+        else:
+            dist_eval(dpar, m, times, vals)
         row = _TA + 4 * r
         for c in range(4):
             for j in range(m):
@@ -276,7 +286,7 @@ def _integrate_exact(idx, m, state, t, plant, dist, dt, substeps, blk):
 
 
 @nb.njit(**_BLK)
-def _integrate(idx, m, t, dpar, dt, substeps, blk, anydist, tt, td, ttc, tdc, big):
+def _integrate(idx, m, t, dpar, dt, substeps, blk, anydist, tt, td, ttc, tdc, big, trig):
     """RK4 over one control period for the robots of the block, vectorised across robots.
 
     The vectorised loop takes every stage heading from the Taylor series. ``big[j]`` flags a robot
@@ -295,7 +305,7 @@ def _integrate(idx, m, t, dpar, dt, substeps, blk, anydist, tt, td, ttc, tdc, bi
                     blk[(_TA + 4 * r + c) * _B + j] = blk[(_TAU + c) * _B + j]
     for sub in range(substeps):
         if anydist:
-            _stage_torques(idx, m, dpar, t, sub, h, blk, tt, td, ttc, tdc)
+            _stage_torques(idx, m, dpar, t, sub, h, blk, tt, td, ttc, tdc, trig)
         _rk4_block(m, h, sub + 1 == substeps, blk, big)
     flagged = False
     for j in range(m):
@@ -353,7 +363,10 @@ def _finish(idx, m, state, t, k, ref, dpar, dt, w, trig, blk, anydist, tt, td, t
         for c in range(4):
             for j in range(m):
                 tau_dist[idx[j], c] = td[c * _B + j]
+                trig[idx[j], _TG_D + c] = td[c * _B + j]
                 blk[(_TA + c) * _B + j] = blk[(_TAU + c) * _B + j] + td[c * _B + j]
+        for j in range(m):
+            trig[idx[j], _TG_T] = tt[j]
     else:
         for c in range(4):
             for j in range(m):
@@ -425,13 +438,22 @@ def _score_block(idx, m, w, blk, refblk, err, terms, reward, diverged):
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_prev, dt, substeps, w,
-               obs, terms, err, qdd, tau_dist, diverged, reward, trig, exact, fw, iw, uw, bw):
+def batch_step(action, active, order, state, t, k, plant, ref, dist, nstd, key, tau_prev, dt, substeps, w,
+               obs, terms, err, qdd, tau_dist, diverged, reward, trig, exact, fw, iw, uw, bw, observe_only):
     """Advance the robots with ``active[i]`` by one control period.
 
+    With ``observe_only`` (after a reset), only write their observation at their time: nothing is
+    stepped, ``action`` is not read, and the outputs other than ``obs`` are left as they are (one
+    compiled function for both, so that a reset and the first step compile once).
+
     ``action`` is float64 (N, 4): the kernel is compiled for that one type (the environments cast).
-    ``trig`` (N, 3) caches φ, cos φ, sin φ of each robot's last step; it is only used where φ still
-    equals the cached one, so it needs no invalidation (initialise φ to NaN).
+    ``order`` (N,) is a permutation of the robots: they are stepped in blocks of BLOCK in that order.
+    Each robot's arithmetic is the same in any block; the order only decides which terms a block
+    can skip (a term no robot of the block uses), so robots of one kind (reference, disturbance,
+    noise) are best kept together (:meth:`~mecanum_env.batch.RobotBatch.reset_rows` sorts them).
+    ``trig`` (N, N_TRIG) caches φ, cos φ, sin φ, t and τ_d(t) of each robot's last step; it is only
+    used where φ (t) still equals the cached one; initialise it to NaN, and set the cached t to NaN
+    where a robot's disturbance row changes.
 
     A robot whose yaw rate is too high for the vectorised integration (see :func:`_integrate`) is
     not stepped here but flagged in ``exact`` (N,); step those with :func:`batch_step_exact`, which
@@ -439,6 +461,16 @@ def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_pre
     action is not finite, in which case nothing has been changed; the number of flagged robots).
     """
     n = state.shape[0]
+    blk, refblk, td, dpar, ttc, tdc, tt, g0, g1, scr, idx, kk = _scratch(fw, iw)
+    if observe_only:
+        i0 = 0
+        while i0 < n:
+            i0, m = _next_block(active, order, i0, idx)
+            if m == 0:
+                break
+            ref_eval(ref, idx, m, t, refblk, scr)
+            _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs, g0, g1, kk, uw)
+        return -1, 0
     for i in range(n):
         exact[i] = False
         if active[i]:
@@ -446,20 +478,19 @@ def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_pre
                 if not math.isfinite(action[i, j]):
                     return i, 0
     flagged = 0
-    blk, refblk, td, dpar, ttc, tdc, tt, g0, g1, scr, idx, kk = _scratch(fw, iw)
     big = bw
-    ttc[:] = np.nan  # see _stage_torques
+    _no_times(ttc)  # see _stage_torques
     i0 = 0
     while i0 < n:
-        i0, m = _next_block(active, i0, idx)
+        i0, m = _next_block(active, order, i0, idx)
         if m == 0:
             break
         anydist = _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, dpar)
-        if _integrate(idx, m, t, dpar, dt, substeps, blk, anydist, tt, td, ttc, tdc, big):
+        if _integrate(idx, m, t, dpar, dt, substeps, blk, anydist, tt, td, ttc, tdc, big, trig):
             m2 = _set_aside(idx, m, blk, dpar, big, exact)
             flagged += m - m2
             m = m2
-            ttc[:] = np.nan  # its columns no longer match: _finish evaluates τ_d afresh
+            _no_times(ttc)  # its columns no longer match: _finish evaluates τ_d afresh
         _finish(idx, m, state, t, k, ref, dpar, dt, w, trig, blk, anydist, tt, td, ttc, tdc, refblk, scr, qdd, tau_prev, err, terms,
                 reward, diverged, tau_dist)
         _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs, g0, g1, kk, uw)
@@ -467,16 +498,16 @@ def batch_step(action, active, state, t, k, plant, ref, dist, nstd, key, tau_pre
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def batch_step_exact(action, active, state, t, k, plant, ref, dist, nstd, key, tau_prev, dt, substeps, w,
+def batch_step_exact(action, active, order, state, t, k, plant, ref, dist, nstd, key, tau_prev, dt, substeps, w,
                      obs, terms, err, qdd, tau_dist, diverged, reward, trig, fw, iw, uw, bw):
     """:func:`batch_step` for the robots it flagged: each integrated by :func:`rk4_point` (exact
     stage headings), then the same outputs. Their actions have been checked by batch_step."""
     n = state.shape[0]
     blk, refblk, td, dpar, ttc, tdc, tt, g0, g1, scr, idx, kk = _scratch(fw, iw)
-    ttc[:] = np.nan  # see _stage_torques
+    _no_times(ttc)  # see _stage_torques
     i0 = 0
     while i0 < n:
-        i0, m = _next_block(active, i0, idx)
+        i0, m = _next_block(active, order, i0, idx)
         if m == 0:
             break
         anydist = _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, dpar)
@@ -495,7 +526,7 @@ def score_external(idx, tau, state, t, k, ref, nstd, key, tau_prev, w, obs, term
     evaluate the reference, write the reward ``terms``, their sum ``reward``, ``err``, ``diverged``,
     set ``tau_prev`` to ``tau`` and write the observation, with :func:`batch_step`'s own functions.
     """
-    fw, iw, uw, _ = workspace()
+    fw, iw, uw = np.empty(_W_ROWS * _B), np.empty(2 * _B, np.int64), np.empty(_B, np.uint64)
     blk, refblk, _, _, _, _, _, g0, g1, scr, _, kk = _scratch(fw, iw)
     for start in range(0, idx.shape[0], _B):
         part = idx[start:start + _B]

@@ -13,6 +13,7 @@ import math
 import numba as nb
 import numpy as np
 
+from ._jit import STAGE
 from .vmath import BLOCK, sin_cos, sin_cos_call
 
 __all__ = ["N_DIST", "dist_point", "dist_load", "dist_eval", "evaluate", "none", "paper", "sinusoidal", "step_load", "impulse",
@@ -51,31 +52,21 @@ def dist_point(rows: np.ndarray, i: int, t: float) -> tuple[float, float, float,
     return _wheel(rows, i, t, 0), _wheel(rows, i, t, 1), _wheel(rows, i, t, 2), _wheel(rows, i, t, 3)
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(inline="always", cache=True, nogil=True)
 def dist_load(rows: np.ndarray, idx: np.ndarray, m: int, par: np.ndarray) -> None:
     """Copy the disturbance rows ``idx[:m]`` into the flat structure-of-arrays ``par`` (N_DIST rows of BLOCK).
 
-    Column c of robot j goes to ``par[c * BLOCK + j]``; ω and ψ of a sinusoid slot whose amplitude
-    is zero for every robot are not copied (:func:`dist_eval` skips that slot).
+    Column c of robot j goes to ``par[c * BLOCK + j]``.
     """
-    for c in range(_OM):
-        for j in range(m):
-            par[c * BLOCK + j] = rows[idx[j], c]
-    for c in range(_OM):
-        used = False
-        for j in range(m):
-            used |= par[c * BLOCK + j] != 0.0
-        if used:
-            for j in range(m):
-                i = idx[j]
-                par[(_OM + c) * BLOCK + j] = rows[i, _OM + c]
-                par[(_PH + c) * BLOCK + j] = rows[i, _PH + c]
-    for c in range(_ST, N_DIST):
-        for j in range(m):
-            par[c * BLOCK + j] = rows[idx[j], c]
+    # robot by robot, a row's 35 columns at a time: small code (column by column, the compiler
+    # emits a gathering loop per column, which compiles slower and runs no faster)
+    for j in range(m):
+        i = idx[j]
+        for c in range(N_DIST):
+            par[c * BLOCK + j] = rows[i, c]
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(**STAGE)
 def dist_eval(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
     """τ_d [N·m] of the four wheels of the robots loaded by :func:`dist_load`, at times ``tt[:m]`` [s].
 
@@ -105,13 +96,12 @@ def dist_eval(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
 
 
 @nb.njit(cache=True, nogil=True)
-def _eval_rows(rows: np.ndarray, t: np.ndarray, out: np.ndarray) -> None:
+def _eval_rows(rows: np.ndarray, t: np.ndarray, out: np.ndarray, idx: np.ndarray, buf: np.ndarray,
+               par: np.ndarray) -> None:
+    # idx = arange(n) and the scratch come from numpy: an allocation here costs compile time
     n = t.shape[0]
-    buf = np.empty(4 * BLOCK)
-    par = np.empty(N_DIST * BLOCK)
-    idx = np.arange(n)
     for start in range(0, n, BLOCK):
-        m = min(BLOCK, n - start)
+        m = n - start if n - start < BLOCK else BLOCK  # noqa: FURB136 (min() compiles an overload)
         dist_load(rows, idx[start:start + m], m, par)
         dist_eval(par, m, t[start:start + m], buf)
         for j in range(m):
@@ -130,7 +120,8 @@ def evaluate(row: np.ndarray, t: np.ndarray | float) -> np.ndarray:
     # writable contiguous copies: the compiled function is compiled for one array type
     rows = np.broadcast_to(row, lead + (N_DIST,)).reshape(n, N_DIST).copy()
     out = np.empty((n, 4))
-    _eval_rows(rows, np.broadcast_to(t, lead).reshape(n).copy(), out)
+    _eval_rows(rows, np.broadcast_to(t, lead).reshape(n).copy(), out, np.arange(n, dtype=np.int64),
+               np.empty(4 * BLOCK), np.empty(N_DIST * BLOCK))
     return out.reshape(lead + (4,))
 
 
