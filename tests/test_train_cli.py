@@ -49,6 +49,8 @@ TINY = ["--steps", "160", "--n-envs", "2", "--duration", "1", "--learning-starts
     (["--base-gains", "/no/such/file.json"], "--base-gains"),
     (["--vanishing", "--algo", "td3"], "--vanishing"),
     (["--agent-hz", "30"], "agent_hz"),
+    (["--gate-mode", "signed"], "gate_mode"),
+    (["--gate-mode", "foo"], "--gate-mode"),
 ])
 def test_bad_arguments_are_one_line_errors(args, flag, capsys, tmp_path):
     from train.cli import main

@@ -116,6 +116,9 @@ def build_parser() -> argparse.ArgumentParser:
       help="SAC residual: actor mean minus its value at zero tracking error (zero error => zero residual)")
     a("--gate", type=_NONNEG, default=d.gate,
       help="fade the residual out near the base's sliding surface: scale min(1, |s|/gate) [m/s, rad/s] (0: off)")
+    a("--gate-mode", choices=["fade", "signed"], default=d.gate_mode,
+      help="fade: the gate above; signed: the residual times clip(s/gate, -1, 1), s held at the agent's decision "
+           "(the action is a gain on the sliding variable; zero error => zero residual); needs --gate > 0")
     a("--heading-weight", type=_NONNEG, default=TRAIN_REWARD_WEIGHTS["heading"],
       help="the env reward's heading weight during training [1/rad²] (env default 10)")
     a("--lr", type=_number(float, 0, 1, low_open=True), default=None, help="learning rate")
@@ -124,6 +127,8 @@ def build_parser() -> argparse.ArgumentParser:
     a("--buffer-size", type=_number(int, 1, 100_000_000), default=None, help="SAC/TD3 replay buffer")
     a("--learning-starts", type=_number(int, 0, 100_000_000), default=None)
     a("--gradient-steps", type=_number(int, 1, 1000), default=None, help="SAC/TD3 updates per batch step of n-envs")
+    a("--n-steps", type=_number(int, 1, 1_000_000), default=None, help="PPO: steps per robot per rollout")
+    a("--n-epochs", type=_number(int, 1, 1000), default=None, help="PPO: passes over each rollout")
     a("--ent-coef", type=_ent_coef, default=None, help="SAC entropy coefficient (auto, auto_0.1, 0.01)")
     a("--eval-freq", type=_number(int, 0, 100_000_000), default=d.eval_freq,
       help="steps between evaluations (0: only at the end)")
@@ -148,19 +153,22 @@ def settings_from_args(args: argparse.Namespace) -> TrainSettings:
     hp: dict[str, Any] = {}
     for flag, key in (("lr", "learning_rate"), ("gamma", "gamma"), ("batch_size", "batch_size"),
                       ("buffer_size", "buffer_size"), ("learning_starts", "learning_starts"),
-                      ("gradient_steps", "gradient_steps"), ("ent_coef", "ent_coef")):
+                      ("gradient_steps", "gradient_steps"), ("ent_coef", "ent_coef"), ("n_steps", "n_steps"),
+                      ("n_epochs", "n_epochs")):
         v = getattr(args, flag)
         if v is not None:
             hp[key] = v
     if args.algo == "ppo":
         hp = {k: v for k, v in hp.items() if k not in ("learning_starts", "gradient_steps", "buffer_size")}
+    else:
+        hp = {k: v for k, v in hp.items() if k not in ("n_steps", "n_epochs")}
     return TrainSettings(algo=args.algo, mode=args.mode, steps=args.steps, seed=args.seed, n_envs=args.n_envs,
                          agent_hz=args.agent_hz, budget_xy=args.budget, budget_yaw=args.budget_yaw,
                          torque_scale=args.torque_scale, duration=args.duration, base_gains=args.base_gains,
                          net_arch=tuple(args.net_arch), init_std=args.init_std, warmup=args.warmup,
                          actor_delay=args.actor_delay, reward_scale=args.reward_scale, reward_floor=args.reward_floor,
                          residual_penalty=args.residual_penalty, log_weight=args.log_weight, vanishing=args.vanishing,
-                         gate=args.gate, reward_weights={"heading": args.heading_weight}, hyperparams=hp,
+                         gate=args.gate, gate_mode=args.gate_mode, reward_weights={"heading": args.heading_weight}, hyperparams=hp,
                          eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, eval_duration=args.eval_duration,
                          checkpoint_freq=args.checkpoint_freq, name=args.name, out=args.out, log_dir=args.log_dir,
                          tensorboard=not args.no_tensorboard, progress_bar=not args.no_progress, print_eval=True,

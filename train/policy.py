@@ -145,6 +145,7 @@ class AgentPolicy:
             act = np.clip(np.asarray(act, dtype=np.float64).reshape(agent_obs.shape[0], -1), -1.0, 1.0)
             self._held[due] = act
             core.last_action[due] = act
+            core.decide(due)
             self._sq += float(np.sum(act * act)) / act.shape[1]
             self._count += act.shape[0]
         self._phase += 1

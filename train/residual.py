@@ -70,6 +70,7 @@ from mecanum_env.observation import OBS_DIM, unpack
 
 __all__ = [
     "ERROR_FEATURES",
+    "GATE_MODES",
     "LOG_SCALES",
     "MODES",
     "OBS_CLIP",
@@ -87,6 +88,8 @@ __all__ = [
 ]
 
 MODES = ("residual", "direct")
+#: How the gate acts (:attr:`AgentConfig.gate_mode`).
+GATE_MODES = ("fade", "signed")
 
 #: Wheel torques of a body-frame three-axis correction (lateral, forward, lever·yaw) [N·m each]:
 #: τ = ζ(φ) u with u = R(φ) (b_x, b_y) and u_φ = b_φ/(a+b) is J b, independent of φ. The yaw column
@@ -158,9 +161,15 @@ class AgentConfig:
         log_weight: Weight of the logarithmic tracking term −mean_k[log(1 + |e_xy|/1 mm) +
             log(1 + |e_φ|/1 mrad)] over the held control steps (true error): it resolves sub-millimetre
             differences that the quadratic env reward (≈ 0.01 per step at 1 mm) loses in the critic's noise.
-        gate: Residual mode: if > 0, each body axis' residual is scaled by min(1, |s_i|/gate), s the
-            base's sliding variable ė + λe rotated into the body frame [m/s, m/s, rad/s]: the residual
-            fades out on the sliding surface, so it cannot hold a steady-state offset (0: no gate).
+        gate: Residual mode: if > 0, each body axis' residual is scaled by the gate g_i of the base's
+            sliding variable s = ė + λe rotated into the body frame [m/s, m/s, rad/s] (0: no gate).
+        gate_mode: ``"fade"``: g_i = min(1, |s_i|/gate) with s recomputed at every control step (the
+            residual fades out on the sliding surface, so it cannot hold a steady-state offset).
+            ``"signed"``: g_i = clip(s_i/gate, −1, 1) with s taken at the agent's decision and held
+            with its action, so the action is a gain on the sliding variable, an extra saturated-linear
+            reaching term the agent schedules: zero tracking error at a decision gives zero residual
+            over its hold, whatever the action; s is held rather than recomputed at 1 kHz because
+            feeding the sensor noise of ė through that gain at every control step chatters.
     """
 
     mode: str = "residual"
@@ -177,6 +186,7 @@ class AgentConfig:
     residual_penalty: float = 0.0
     log_weight: float = 0.0
     gate: float = 0.0
+    gate_mode: str = "fade"
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -187,6 +197,11 @@ class AgentConfig:
                 raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
         if not (math.isfinite(self.gate) and self.gate >= 0):
             raise ValueError(f"gate must be a finite number >= 0, got {self.gate!r}")
+        if self.gate_mode not in GATE_MODES:
+            raise ValueError(f"gate_mode must be one of {GATE_MODES}, got {self.gate_mode!r}")
+        if self.gate_mode == "signed" and not (self.mode == "residual" and self.gate > 0):
+            raise ValueError(f"gate_mode 'signed' needs residual mode and a gate > 0, got mode={self.mode!r}, "
+                             f"gate={self.gate!r}")
         for name in ("reward_floor", "termination_penalty", "residual_penalty"):
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"{name} must be finite, got {getattr(self, name)!r}")
@@ -304,6 +319,7 @@ class AgentCore:
         self.controller = self.policy.controller
         self.last_action = np.zeros((0, config.action_dim))
         self.s = np.zeros((0, 3))
+        self.s_held = np.zeros((0, 3))
         self.last_residual_torque = np.zeros((0, 4))
         self._res_scale = np.array([config.budget_xy, config.budget_xy, config.budget_yaw])
 
@@ -315,11 +331,13 @@ class AgentCore:
         """Start N fresh episodes."""
         self.controller.reset(batch_size=n)
         self.last_action = np.zeros((n, self.config.action_dim))
+        self.s_held = np.zeros((n, 3))
 
     def reset_rows(self, mask: np.ndarray) -> None:
         """Start fresh episodes in the rows flagged (the others keep their memory)."""
         self.controller.reset(rows=mask)
         self.last_action[mask] = 0.0
+        self.s_held[mask] = 0.0
 
     def base(self, obs: np.ndarray) -> np.ndarray:
         """iPDSMC's wheel torques (N, 4) float64 for observations (N, 19); advances its observer.
@@ -333,10 +351,27 @@ class AgentCore:
             self.s = np.stack([sx, sy, s[:, 2]], axis=-1)
         return tau
 
+    def decide(self, rows: np.ndarray | None = None) -> None:
+        """Mark an agent decision on the last :meth:`base` call's sample (all rows, or the rows flagged).
+
+        Call it when the rows take a new action: the signed gate holds the sliding variable of this
+        sample with the action (a no-op for the other gate modes)."""
+        if self.config.gate_mode == "signed":
+            if rows is None:
+                self.s_held = self.s.copy()
+            else:
+                self.s_held[rows] = self.s[rows]
+
     def gate(self) -> np.ndarray:
-        """The residual's per-axis scale (N, 3) in [0, 1] for the last :meth:`base` call (ones without a gate)."""
-        if self.config.gate > 0:
-            return np.minimum(1.0, np.abs(self.s) / self.config.gate)
+        """The residual's per-axis scale (N, 3) for the last :meth:`base` call (ones without a gate).
+
+        In [0, 1] for the fading gate; in [-1, 1] for the signed gate (of the sliding variable held
+        at the last :meth:`decide`)."""
+        cfg = self.config
+        if cfg.gate > 0 and cfg.gate_mode == "signed":
+            return np.clip(self.s_held / cfg.gate, -1.0, 1.0)
+        if cfg.gate > 0:
+            return np.minimum(1.0, np.abs(self.s) / cfg.gate)
         return np.ones((self.last_action.shape[0], 3))
 
     def probe_base(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -456,6 +491,7 @@ class AgentEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action must be finite, got {a.tolist()}")
         a = np.clip(a, -1.0, 1.0)[None]
+        core.decide()
         total, logsum, n = 0.0, 0.0, 0
         terminated = truncated = False
         info: dict[str, Any] = {}

@@ -63,6 +63,7 @@ class TrainSettings:
     log_weight: float = 0.0
     vanishing: bool = False
     gate: float = 0.0
+    gate_mode: str = "fade"
     reward_weights: dict[str, float] = field(default_factory=lambda: dict(TRAIN_REWARD_WEIGHTS))
     hyperparams: dict[str, Any] = field(default_factory=dict)
     eval_freq: int = 20_000
@@ -96,7 +97,8 @@ def agent_config(s: TrainSettings) -> tuple[Any, str]:
                       torque_scale=s.torque_scale, base_gains=gains, reward_scale=s.reward_scale,
                       reward_floor=s.reward_floor, termination_penalty=s.reward_floor / (1.0 - gamma),
                       residual_penalty=s.residual_penalty, log_weight=s.log_weight,
-                      gate=s.gate if s.mode == "residual" else 0.0)
+                      gate=s.gate if s.mode == "residual" else 0.0,
+                      gate_mode=s.gate_mode if s.mode == "residual" else "fade")
     return cfg, source
 
 

@@ -136,6 +136,7 @@ class AgentVecEnv(VecEnv):
         if not np.all(np.isfinite(a)):
             raise ValueError("actions must be finite")
         a = np.clip(a, -1.0, 1.0)
+        core.decide()
         alive = np.ones(n, dtype=bool)
         terminated = np.zeros(n, dtype=bool)
         truncated = np.zeros(n, dtype=bool)

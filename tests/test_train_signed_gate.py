@@ -1,0 +1,92 @@
+"""The signed gate: the residual as a held gain on the base's sliding variable (zero error => zero residual)."""
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from baselines.suites import SEED_BASE, TRAIN_OPTIONS
+from train.residual import WHEEL_MAP, AgentConfig, ResidualEnv
+from train.vec_env import AgentVecEnv
+
+OPTS = dict(TRAIN_OPTIONS, duration=0.2)
+SIGNED = AgentConfig(gate=0.05, gate_mode="signed", budget_xy=1.0, budget_yaw=0.8)
+
+
+class _Constant:
+    """A stand-in agent with a fixed nonzero action for every observation (what the adapter calls)."""
+
+    def __init__(self, action: np.ndarray) -> None:
+        self.action = np.asarray(action, dtype=np.float32)
+
+    def predict(self, obs: np.ndarray, deterministic: bool = True) -> tuple[np.ndarray, None]:
+        return np.tile(self.action, (len(obs), 1)), None
+
+
+def test_signed_gate_needs_a_gate_and_residual_mode():
+    with pytest.raises(ValueError, match="gate_mode must be one of"):
+        AgentConfig(gate=0.05, gate_mode="bogus")
+    with pytest.raises(ValueError, match="needs residual mode and a gate > 0"):
+        AgentConfig(gate_mode="signed")
+    with pytest.raises(ValueError, match="needs residual mode and a gate > 0"):
+        AgentConfig(mode="direct", gate=0.05, gate_mode="signed")
+    assert AgentConfig.from_dict({k: v for k, v in SIGNED.to_dict().items()}) == SIGNED
+    assert AgentConfig.from_dict({k: v for k, v in SIGNED.to_dict().items() if k != "gate_mode"}).gate_mode == "fade"
+
+
+def test_signed_gate_residual_is_the_action_times_the_held_sliding_variable():
+    """Over an agent step the residual is budget·a·clip(s/gate, −1, 1) of the decision's s, held (not recomputed)."""
+    env = ResidualEnv(config=SIGNED, **OPTS)
+    env.reset(seed=3)
+    scale = np.array([SIGNED.budget_xy, SIGNED.budget_xy, SIGNED.budget_yaw])
+    a = np.array([0.7, -0.4, 0.9])
+    for _ in range(4):
+        s0 = env.core.s[0].copy()
+        assert np.any(np.abs(s0) > 0)
+        _, _, _, _, info = env.step(a.astype(np.float32))
+        gate = np.clip(s0 / SIGNED.gate, -1.0, 1.0)
+        np.testing.assert_array_equal(info["gate"], gate)
+        np.testing.assert_allclose(info["tau_residual"], (a.astype(np.float32) * scale * gate) @ WHEEL_MAP.T,
+                                   rtol=1e-12, atol=1e-15)
+        assert not np.allclose(env.core.s[0], s0)  # s moved during the hold; the gate did not
+
+
+def test_signed_gate_at_zero_tracking_error_commands_the_base_bit_for_bit():
+    """Raw observations with q = q_ref and q̇ = q̇_ref: whatever the action, the adapter's torques are iPDSMC's."""
+    import gymnasium as gym
+
+    from baselines import make_policy
+    from mecanum_env.observation import OBS_SLICES as S
+    from train.policy import AgentPolicy
+
+    pol = AgentPolicy(_Constant([1.0, -1.0, 0.6]), SIGNED, label="signed")
+    base = make_policy("ipdsmc")
+    envs = gym.make_vec("MecanumTrack-v0", num_envs=4, vectorization_mode="vector_entry_point", **OPTS)
+    obs, _ = envs.reset(seed=0)
+    exact = obs.copy()
+    exact[:, S["q"]] = exact[:, S["q_ref"]]
+    exact[:, S["qd"]] = exact[:, S["qd_ref"]]
+    for _ in range(SIGNED.period + 3):  # across a decision and its hold
+        np.testing.assert_array_equal(pol.predict(exact)[0], base.predict(exact)[0])
+    assert pol.residual_rms > 0.5  # the agent did act; the gate zeroed it
+    pol.reset()
+    base.reset()
+    assert not np.array_equal(pol.predict(obs)[0], base.predict(obs)[0])  # off the reference it acts
+
+
+def test_vec_env_rows_are_single_wrappers_with_the_signed_gate():
+    venv = AgentVecEnv(2, SIGNED, OPTS, seed=4)
+    venv.reset()
+    singles = [ResidualEnv(config=SIGNED, **OPTS) for _ in range(2)]
+    for i, s in enumerate(singles):
+        s.reset(seed=SEED_BASE["train"] + 4000 + i)
+    rng = np.random.default_rng(0)
+    for _ in range(12):  # past the 0.2 s episode end: the reset rows start from a fresh held s
+        a = rng.uniform(-1, 1, (2, 3)).astype(np.float32)
+        vo, vr, _, _ = venv.step(a)
+        for i, s in enumerate(singles):
+            o, r, term, trunc, _ = s.step(a[i])
+            assert vr[i] == pytest.approx(r, rel=1e-6)
+            if term or trunc:
+                o, _ = s.reset()
+            np.testing.assert_array_equal(vo[i], o)
