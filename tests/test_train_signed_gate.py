@@ -90,3 +90,23 @@ def test_vec_env_rows_are_single_wrappers_with_the_signed_gate():
             if term or trunc:
                 o, _ = s.reset()
             np.testing.assert_array_equal(vo[i], o)
+
+
+def test_reaching_gate_only_pushes_toward_the_sliding_surface():
+    """gate_mode "reaching": a < 0 acts as 0, and each body axis' residual has the sign of the held s_i (or is 0)."""
+    cfg = AgentConfig(gate=0.05, gate_mode="reaching", budget_xy=1.0, budget_yaw=0.3)
+    env = ResidualEnv(config=cfg, **OPTS)
+    env.reset(seed=5)
+    rng = np.random.default_rng(1)
+    body = np.linalg.pinv(WHEEL_MAP)  # wheel torques -> body-frame correction (J has full column rank)
+    for _ in range(8):
+        s0 = env.core.s[0].copy()
+        a = rng.uniform(-1, 1, 3).astype(np.float32)
+        _, _, _, _, info = env.step(a)
+        b = body @ info["tau_residual"]
+        np.testing.assert_allclose(b, np.maximum(a, 0) * [1.0, 1.0, 0.3] * np.clip(s0 / cfg.gate, -1, 1), atol=1e-12)
+        assert np.all(b * s0 >= 0)
+    env.reset(seed=5)
+    _, _, _, _, info = env.step(-np.ones(3, dtype=np.float32))
+    np.testing.assert_array_equal(info["tau_residual"], 0.0)
+    np.testing.assert_array_equal(info["tau_command"], info["tau_base"].astype(np.float32))

@@ -116,9 +116,11 @@ def build_parser() -> argparse.ArgumentParser:
       help="SAC residual: actor mean minus its value at zero tracking error (zero error => zero residual)")
     a("--gate", type=_NONNEG, default=d.gate,
       help="fade the residual out near the base's sliding surface: scale min(1, |s|/gate) [m/s, rad/s] (0: off)")
-    a("--gate-mode", choices=["fade", "signed"], default=d.gate_mode,
+    a("--gate-mode", choices=["fade", "signed", "reaching"], default=d.gate_mode,
       help="fade: the gate above; signed: the residual times clip(s/gate, -1, 1), s held at the agent's decision "
-           "(the action is a gain on the sliding variable; zero error => zero residual); needs --gate > 0")
+           "(the action is a gain on the sliding variable; zero error => zero residual); reaching: signed with "
+           "the action clipped to [0, 1] (a nonnegative gain: the residual only pushes toward the surface); "
+           "signed and reaching need --gate > 0")
     a("--heading-weight", type=_NONNEG, default=TRAIN_REWARD_WEIGHTS["heading"],
       help="the env reward's heading weight during training [1/rad²] (env default 10)")
     a("--lr", type=_number(float, 0, 1, low_open=True), default=None, help="learning rate")

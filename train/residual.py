@@ -89,7 +89,7 @@ __all__ = [
 
 MODES = ("residual", "direct")
 #: How the gate acts (:attr:`AgentConfig.gate_mode`).
-GATE_MODES = ("fade", "signed")
+GATE_MODES = ("fade", "signed", "reaching")
 
 #: Wheel torques of a body-frame three-axis correction (lateral, forward, lever·yaw) [N·m each]:
 #: τ = ζ(φ) u with u = R(φ) (b_x, b_y) and u_φ = b_φ/(a+b) is J b, independent of φ. The yaw column
@@ -170,6 +170,10 @@ class AgentConfig:
             reaching term the agent schedules: zero tracking error at a decision gives zero residual
             over its hold, whatever the action; s is held rather than recomputed at 1 kHz because
             feeding the sensor noise of ė through that gain at every control step chatters.
+            ``"reaching"``: the signed gate with the action clipped to [0, 1] (a < 0 acts as 0), so the
+            residual is a *nonnegative* gain on the held s: each axis' residual has the sign of s_i (or
+            is 0), an extra saturated-linear reaching term that can only push toward the sliding
+            surface, never against the base's own reaching law.
     """
 
     mode: str = "residual"
@@ -199,9 +203,9 @@ class AgentConfig:
             raise ValueError(f"gate must be a finite number >= 0, got {self.gate!r}")
         if self.gate_mode not in GATE_MODES:
             raise ValueError(f"gate_mode must be one of {GATE_MODES}, got {self.gate_mode!r}")
-        if self.gate_mode == "signed" and not (self.mode == "residual" and self.gate > 0):
-            raise ValueError(f"gate_mode 'signed' needs residual mode and a gate > 0, got mode={self.mode!r}, "
-                             f"gate={self.gate!r}")
+        if self.gate_mode in ("signed", "reaching") and not (self.mode == "residual" and self.gate > 0):
+            raise ValueError(f"gate_mode {self.gate_mode!r} needs residual mode and a gate > 0, got "
+                             f"mode={self.mode!r}, gate={self.gate!r}")
         for name in ("reward_floor", "termination_penalty", "residual_penalty"):
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"{name} must be finite, got {getattr(self, name)!r}")
@@ -356,7 +360,7 @@ class AgentCore:
 
         Call it when the rows take a new action: the signed gate holds the sliding variable of this
         sample with the action (a no-op for the other gate modes)."""
-        if self.config.gate_mode == "signed":
+        if self.config.gate_mode in ("signed", "reaching"):
             if rows is None:
                 self.s_held = self.s.copy()
             else:
@@ -368,7 +372,7 @@ class AgentCore:
         In [0, 1] for the fading gate; in [-1, 1] for the signed gate (of the sliding variable held
         at the last :meth:`decide`)."""
         cfg = self.config
-        if cfg.gate > 0 and cfg.gate_mode == "signed":
+        if cfg.gate > 0 and cfg.gate_mode in ("signed", "reaching"):
             return np.clip(self.s_held / cfg.gate, -1.0, 1.0)
         if cfg.gate > 0:
             return np.minimum(1.0, np.abs(self.s) / cfg.gate)
@@ -382,7 +386,10 @@ class AgentCore:
 
     def residual_torque(self, action: np.ndarray) -> np.ndarray:
         """Wheel torques (N, 4) [N·m] of residual actions (N, 3) in [-1, 1] (gated, if configured)."""
-        b = np.asarray(action, dtype=np.float64) * self._res_scale
+        a = np.asarray(action, dtype=np.float64)
+        if self.config.gate_mode == "reaching":
+            a = np.maximum(a, 0.0)
+        b = a * self._res_scale
         if self.config.gate > 0:
             b = b * self.gate()
         return b @ WHEEL_MAP.T
