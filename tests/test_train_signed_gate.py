@@ -110,3 +110,23 @@ def test_reaching_gate_only_pushes_toward_the_sliding_surface():
     _, _, _, _, info = env.step(-np.ones(3, dtype=np.float32))
     np.testing.assert_array_equal(info["tau_residual"], 0.0)
     np.testing.assert_array_equal(info["tau_command"], info["tau_base"].astype(np.float32))
+
+
+def test_constant_ablation_model_acts_the_constant_and_is_refused_for_bad_input(tmp_path):
+    from train.cli import main
+    from train.constant import constant_model
+    from train.policy import load_policy
+
+    tiny = ["--algo", "ppo", "--base-gains", "paper", "--gate", "0.05", "--gate-mode", "reaching", "--steps", "64",
+            "--n-envs", "2", "--n-steps", "32", "--batch-size", "32", "--n-epochs", "1", "--duration", "1",
+            "--net-arch", "8", "--eval-episodes", "0", "--checkpoint-freq", "0", "--no-progress", "--no-tensorboard",
+            "--name", "tiny", "--out", str(tmp_path), "--log-dir", str(tmp_path / "logs")]
+    assert main(tiny) == 0
+    path = constant_model(tmp_path / "tiny.zip", [1.0, 0.5, -0.25], name="const", out=tmp_path)
+    pol = load_policy(path)
+    assert pol.label == "iPDSMC + constant gain" and pol.config.gate_mode == "reaching"
+    obs = np.random.default_rng(0).normal(size=(5, pol.config.obs_dim)).astype(np.float32)
+    np.testing.assert_array_equal(pol.model.predict(obs, deterministic=True)[0], np.tile([1.0, 0.5, -0.25], (5, 1)))
+    with pytest.raises(ValueError, match="action must be 3 numbers in"):
+        constant_model(tmp_path / "tiny.zip", [2.0, 0.0, 0.0], name="bad", out=tmp_path)
+    assert not (tmp_path / "bad.zip").exists()
