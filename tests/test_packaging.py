@@ -50,7 +50,7 @@ def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_wheel_holds_the_shipped_artifacts_and_entry_points(wheel: Path) -> None:
     names = set(zipfile.ZipFile(wheel).namelist())
     assert "baselines/data/tuned_gains.json" in names
-    for stem in ("residual_sac", "sac_scratch"):
+    for stem in ("residual_ppo", "residual_ppo_tuned", "residual_sac", "sac_scratch"):
         assert f"train/models/{stem}.zip" in names and f"train/models/{stem}.json" in names
     (ep,) = [n for n in names if n.endswith(".dist-info/entry_points.txt")]
     text = zipfile.ZipFile(wheel).read(ep).decode()
