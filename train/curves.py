@@ -55,6 +55,7 @@ def plot_learning_curves(sidecars: Sequence[dict[str, Any]], path: str | Path, *
     ax.set_yscale("log")
     # SAC runs of 80k steps and PPO runs of millions in one figure: linear up to 10k, logarithmic above
     ax.set_xscale("symlog", linthresh=10.0)
+    ax.set_xlim(left=0.0)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title(title or "Held-out evaluation during training (train_eval seeds, realistic preset)", fontsize=9)
