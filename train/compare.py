@@ -2,7 +2,7 @@
 
     python -m train.compare runs/bench-rl/base/benchmark.csv runs/bench-rl/models/benchmark.csv \\
         --pair "iPDSMC + residual SAC" "iPDSMC (paper)" \\
-        --pair "iPDSMC (tuned) + residual SAC" "iPDSMC (tuned)" --out results/rl/paired.md
+        --pair "iPDSMC (tuned) + residual PPO" "iPDSMC (tuned)" --out results/rl/paired.md
 
 For each pair and suite: the paired mean difference of position RMSE with its 95% bootstrap interval
 (:func:`baselines.metrics.paired_difference`, episodes matched by scenario and seed), the win rate,
