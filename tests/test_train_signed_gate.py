@@ -130,3 +130,22 @@ def test_constant_ablation_model_acts_the_constant_and_is_refused_for_bad_input(
     with pytest.raises(ValueError, match="action must be 3 numbers in"):
         constant_model(tmp_path / "tiny.zip", [2.0, 0.0, 0.0], name="bad", out=tmp_path)
     assert not (tmp_path / "bad.zip").exists()
+
+
+def test_diagnose_splits_the_base_error_by_window():
+    from train.diagnose import error_by_window
+    from train.residual import base_gains
+
+    r = error_by_window("paper", gain=0.0, n=2, duration=4.0, seed=3)
+    assert [w[:2] for w in r["windows"]] == [(0, 1), (1, 3), (3, 10)]
+    assert sum(w[3] for w in r["windows"]) == pytest.approx(1.0)
+    # k = 0 is the base: the same rows with no gate and a zero action give the same errors
+    venv = AgentVecEnv(2, AgentConfig(base_gains=base_gains("paper")[0]), dict(TRAIN_OPTIONS, duration=4.0), seed=3)
+    venv.reset()
+    sq = []
+    for _ in range(200):
+        sq.append(np.sum(venv.error[:, :2] ** 2, axis=1))
+        venv.step(np.zeros((2, 3)))
+    assert r["rmse_mm"] == pytest.approx(1e3 * np.sqrt(np.mean(sq)), rel=1e-12)
+    with pytest.raises(ValueError, match="n must be >= 1"):
+        error_by_window("paper", n=0)

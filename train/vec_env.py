@@ -93,6 +93,11 @@ class AgentVecEnv(VecEnv):
         self.agent_steps = 0
 
     @property
+    def error(self) -> np.ndarray:
+        """The true tracking error (N, 3) [m, m, rad] of the rows' latest control step (a view; read-only use)."""
+        return self._b.err
+
+    @property
     def reward_weights(self) -> dict[str, float]:
         """The env reward's weights in use (the defaults updated with ``reward_weights``)."""
         return dict(self._b.reward_weights)
