@@ -10,7 +10,9 @@
 - :mod:`train.policy`: :func:`~train.policy.load_policy` (hash-checked), the benchmark adapter and
   the entry points through which the benchmark finds the models;
 - :mod:`train.cli`: ``mecanum-train``;
-- :mod:`train.compare`, :mod:`train.curves`: paired tables against the base, learning curves.
+- :mod:`train.compare`, :mod:`train.curves`: paired tables against the base, learning curves;
+- :mod:`train.constant`, :mod:`train.diagnose`: the constant-action ablation of a gated residual, and
+  a base's error by time window with a scripted reaching term.
 
 See docs/rl.md. Needs the ``rl`` extra (stable-baselines3, torch).
 """
