@@ -1,6 +1,6 @@
 """Tracking-control metrics of recorded rollouts, and statistics across seeds for the benchmark table.
 
-Pure numpy: no Gymnasium, no I/O.
+numpy, with one compiled (numba) pass over the samples per family of metrics; no Gymnasium, no I/O.
 
 ## Array conventions
 Time is the first axis, then any batch axes (episodes, seeds, ...), then the components:
@@ -70,10 +70,13 @@ import math
 import numbers
 from typing import Literal, NamedTuple
 
+import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mecanum_env.kinematics import wrap_angle
+
+from .controllers import wrap_heading
 
 __all__ = ["EPISODE_KEYS", "ERROR_COLUMNS", "N_WHEELS", "ConfidenceInterval", "PairedDifference",
            "bootstrap_ci", "chattering_index", "control_effort", "cvar", "episode_metrics", "iae", "itae",
@@ -158,12 +161,40 @@ def _base_mask(shape: tuple[int, ...], valid: ArrayLike | None, length: ArrayLik
     return np.ones(shape, dtype=bool)
 
 
+def _flat(x: Float, width: int) -> Float:
+    """``x`` (T, ..., width) as (T, B, width), B the product of the batch axes (a view where possible)."""
+    return np.ascontiguousarray(x).reshape(x.shape[0], -1, width)
+
+
+def _batch_of(mask: Bool) -> tuple[int, ...]:
+    return mask.shape[1:]
+
+
+@nb.njit(cache=True)
+def _cut_kernel(mask: Bool, x: Float) -> Bool:  # pragma: no cover - compiled
+    """``mask`` (T, B) minus everything from the first masked sample of x (T, B, C) with a non-finite component on."""
+    T, B = mask.shape
+    out = mask.copy()
+    dead = np.zeros(B, dtype=np.bool_)
+    for k in range(T):
+        for b in range(B):
+            if dead[b]:
+                out[k, b] = False
+            elif mask[k, b]:
+                for c in range(x.shape[2]):
+                    if not math.isfinite(x[k, b, c]):
+                        dead[b] = True
+                        out[k, b] = False
+                        break
+    return out
+
+
 def _cut_nonfinite(mask: Bool, *arrays: Float) -> Bool:
     """``mask`` minus everything from the first masked non-finite sample of any of ``arrays`` on."""
-    bad = np.zeros_like(mask)
-    for a in arrays:
-        bad |= ~np.all(np.isfinite(a), axis=-1)
-    return mask & ~np.logical_or.accumulate(bad & mask, axis=0)
+    flat = mask.reshape(mask.shape[0], -1)
+    for a in arrays:  # cutting at each array's first bad sample in turn = cutting at the earliest
+        flat = _cut_kernel(flat, _flat(a, a.shape[-1]))
+    return flat.reshape(mask.shape)
 
 
 def _mask_for(x: Float, valid: ArrayLike | None, length: ArrayLike | None) -> Bool:
@@ -178,22 +209,147 @@ def _div(num: ArrayLike, den: ArrayLike) -> Float:
     return out
 
 
-def _error_columns(e: Float) -> Float:
-    """|e| per column (x, y, φ wrapped, pos), shape (T, ..., 4)."""
-    with np.errstate(invalid="ignore", over="ignore"):
-        ex, ey, ephi = e[..., 0], e[..., 1], wrap_angle(e[..., 2])
-        return np.stack([np.abs(ex), np.abs(ey), np.abs(ephi), np.hypot(ex, ey)], axis=-1)
+# One pass over the samples per family of metrics (the error columns, the torques, the observer):
+# a time-major loop that adds in the order of numpy's reductions over the time axis (sample 0, 1, ...),
+# so the sums are those of the array expressions in the metric docstrings, to the last bit.
+
+@nb.njit(cache=True)
+def _error_sums(e: Float, mask: Bool, dt: float, n_win: int) -> tuple[Float, NDArray[np.int64]]:  # pragma: no cover
+    """Sums of the error columns |e_x|, |e_y|, |wrap(e_φ)|, ‖(e_x, e_y)‖ over the masked samples.
+
+    Args:
+        e: (T, B, 3) errors; mask: (T, B) valid samples; dt: sample period [s]; n_win: samples of the
+            late window (those after the episode's last valid sample minus ``n_win``).
+
+    Returns:
+        ``sums`` (B, 5, 4): Σa², Σa, Σ t_k·a (t_k = (k+1)·dt), max a (−inf without samples), Σa² over
+        the late window; ``counts`` (B, 3): valid samples, late samples, index of the last valid sample (−1).
+    """
+    T, B = mask.shape
+    counts = np.zeros((B, 3), dtype=np.int64)
+    counts[:, 2] = -1
+    for k in range(T):
+        for b in range(B):
+            if mask[k, b]:
+                counts[b, 2] = k
+    sums = np.zeros((B, 5, 4))
+    sums[:, 3, :] = -np.inf
+    a = np.empty(4)
+    for k in range(T):
+        t = (k + 1.0) * dt
+        for b in range(B):
+            if not mask[k, b]:
+                continue
+            ex, ey = e[k, b, 0], e[k, b, 1]
+            a[0], a[1], a[2], a[3] = abs(ex), abs(ey), abs(wrap_heading(e[k, b, 2])), math.hypot(ex, ey)
+            late = k > counts[b, 2] - n_win
+            counts[b, 0] += 1
+            if late:
+                counts[b, 1] += 1
+            for c in range(4):
+                v = a[c]
+                sums[b, 0, c] += v * v
+                sums[b, 1, c] += v
+                sums[b, 2, c] += v * t
+                if v > sums[b, 3, c]:
+                    sums[b, 3, c] = v
+                if late:
+                    sums[b, 4, c] += v * v
+    return sums, counts
+
+
+@nb.njit(cache=True)
+def _torque_sums(tau: Float, mask: Bool, threshold: Float) -> tuple[Float, NDArray[np.int64]]:  # pragma: no cover
+    """Sums over the masked samples of Σ_i τ_i², of Σ_i |τ_i[k] − τ_i[k−1]| (both samples valid) and of
+    the wheels with |τ_i| >= threshold[b].
+
+    Returns:
+        ``sums`` (B, 3) in that order; ``counts`` (B, 2): valid samples, valid consecutive pairs.
+    """
+    T, B = mask.shape
+    W = tau.shape[2]
+    sums = np.zeros((B, 3))
+    counts = np.zeros((B, 2), dtype=np.int64)
+    for k in range(T):
+        for b in range(B):
+            if not mask[k, b]:
+                continue
+            counts[b, 0] += 1
+            sq = tau[k, b, 0] * tau[k, b, 0]
+            sat = 1.0 if abs(tau[k, b, 0]) >= threshold[b] else 0.0
+            for i in range(1, W):
+                sq += tau[k, b, i] * tau[k, b, i]
+                if abs(tau[k, b, i]) >= threshold[b]:
+                    sat += 1.0
+            sums[b, 0] += sq
+            sums[b, 2] += sat
+            if k > 0 and mask[k - 1, b]:
+                counts[b, 1] += 1
+                tv = abs(tau[k, b, 0] - tau[k - 1, b, 0])
+                for i in range(1, W):
+                    tv += abs(tau[k, b, i] - tau[k - 1, b, i])
+                sums[b, 1] += tv
+    return sums, counts
+
+
+@nb.njit(cache=True)
+def _sq_diff_sums(x: Float, y: Float, mask: Bool) -> tuple[Float, NDArray[np.int64]]:  # pragma: no cover
+    """Σ (x − y)² per component (B, C) and the number of samples (B,), over the masked samples."""
+    T, B = mask.shape
+    sums = np.zeros((B, x.shape[2]))
+    counts = np.zeros(B, dtype=np.int64)
+    for k in range(T):
+        for b in range(B):
+            if mask[k, b]:
+                counts[b] += 1
+                for c in range(x.shape[2]):
+                    d = x[k, b, c] - y[k, b, c]
+                    sums[b, c] += d * d
+    return sums, counts
+
+
+def _late_samples(dt: float, window: float) -> int:
+    """Samples in the last ``window`` s (at least one, else a ValueError)."""
+    window = _positive("window", window)
+    n_win = math.floor(window / dt + 1e-9)
+    if n_win < 1:
+        raise ValueError(f"window must cover at least one sample period dt={dt} s, got {window} s")
+    return n_win
+
+
+def _error_metrics(e: Float, mask: Bool, *, dt: float = 1.0, n_win: int = 1) -> dict[str, Float]:
+    """rmse, iae, itae, max, late_rmse (each (..., 4)) of ``e`` (T, ..., 3) over ``mask`` (T, ...), and
+    ``n``, ``k_last`` (...,): the number of valid samples and the index of the last one (−1 if none)."""
+    batch = _batch_of(mask)
+    sums, counts = _error_sums(_flat(e, 3), mask.reshape(mask.shape[0], -1), float(dt), int(n_win))
+    sums = sums.reshape(batch + (5, 4))
+    counts = counts.reshape(batch + (3,))
+    n, n_late = counts[..., 0], counts[..., 1]
+    some = (n > 0)[..., None]
+    with np.errstate(over="ignore"):
+        return {"rmse": np.sqrt(_div(sums[..., 0, :], n[..., None])),
+                "iae": np.where(some, sums[..., 1, :] * dt, np.nan),
+                "itae": np.where(some, sums[..., 2, :] * dt, np.nan),
+                "max": np.where(some, sums[..., 3, :], np.nan),
+                "late_rmse": np.sqrt(_div(sums[..., 4, :], n_late[..., None])),
+                "n": n, "k_last": counts[..., 2]}
+
+
+def _torque_metrics(tau: Float, mask: Bool, *, dt: float = 1.0, threshold: ArrayLike = np.inf) -> dict[str, Float]:
+    """effort, chattering, saturation (each (...,)) of ``tau`` (T, ..., 4) over ``mask`` (T, ...)."""
+    batch = _batch_of(mask)
+    thr = np.ascontiguousarray(np.broadcast_to(np.asarray(threshold, dtype=np.float64), batch)).reshape(-1)
+    sums, counts = _torque_sums(_flat(tau, N_WHEELS), mask.reshape(mask.shape[0], -1), thr)
+    sums, counts = sums.reshape(batch + (3,)), counts.reshape(batch + (2,))
+    return {"effort": _div(sums[..., 0], counts[..., 0]),
+            "chattering": _div(sums[..., 1], counts[..., 1] * dt),
+            "saturation": _div(sums[..., 2], counts[..., 0] * N_WHEELS)}
 
 
 def _prep_error(e: ArrayLike, valid: ArrayLike | None, length: ArrayLike | None,
                 axis: int = 0) -> tuple[Float, Bool]:
     arr, valid = _time_axis_first("e", e, 3, valid, axis)
-    return _error_columns(arr), _mask_for(arr, valid, length)
-
-
-def _masked_sum(v: Float, mask: Bool) -> Float:
-    """Σ over time of v (T, ..., C) where mask (T, ...)."""
-    return np.where(mask[..., None], v, 0.0).sum(axis=0)
+    return arr, _mask_for(arr, valid, length)
 
 
 # ----------------------------------------------------------------------------------------- error metrics
@@ -212,8 +368,7 @@ def rmse(e: ArrayLike, *, valid: ArrayLike | None = None, length: ArrayLike | No
         (..., 4): RMS of e_x, e_y [m], e_φ [rad] and of ‖(e_x, e_y)‖ [m]; NaN without valid samples.
     """
     a, m = _prep_error(e, valid, length, axis)
-    with np.errstate(over="ignore"):
-        return np.sqrt(_div(_masked_sum(a * a, m), m.sum(axis=0)[..., None]))
+    return _error_metrics(a, m)["rmse"]
 
 
 def iae(e: ArrayLike, *, dt: float, valid: ArrayLike | None = None, length: ArrayLike | None = None,
@@ -232,7 +387,7 @@ def iae(e: ArrayLike, *, dt: float, valid: ArrayLike | None = None, length: Arra
     """
     dt = _positive("dt", dt)
     a, m = _prep_error(e, valid, length, axis)
-    return np.where(m.any(axis=0)[..., None], _masked_sum(a, m) * dt, np.nan)
+    return _error_metrics(a, m, dt=dt)["iae"]
 
 
 def itae(e: ArrayLike, *, dt: float, valid: ArrayLike | None = None, length: ArrayLike | None = None,
@@ -253,9 +408,7 @@ def itae(e: ArrayLike, *, dt: float, valid: ArrayLike | None = None, length: Arr
     """
     dt = _positive("dt", dt)
     a, m = _prep_error(e, valid, length, axis)
-    t = (np.arange(a.shape[0], dtype=np.float64) + 1.0) * dt
-    a = a * t.reshape((-1,) + (1,) * (a.ndim - 1))
-    return np.where(m.any(axis=0)[..., None], _masked_sum(a, m) * dt, np.nan)
+    return _error_metrics(a, m, dt=dt)["itae"]
 
 
 def max_abs(e: ArrayLike, *, valid: ArrayLike | None = None, length: ArrayLike | None = None,
@@ -272,19 +425,7 @@ def max_abs(e: ArrayLike, *, valid: ArrayLike | None = None, length: ArrayLike |
         (..., 4): max |e_x|, |e_y| [m], |e_φ| [rad] and ‖(e_x, e_y)‖ [m]; NaN without valid samples.
     """
     a, m = _prep_error(e, valid, length, axis)
-    mx = np.where(m[..., None], a, -np.inf).max(axis=0)
-    return np.where(m.any(axis=0)[..., None], mx, np.nan)
-
-
-def _late_mask(mask: Bool, dt: float, window: float) -> Bool:
-    """The valid samples within the last ``window`` s of each episode's valid part."""
-    window = _positive("window", window)
-    n_win = math.floor(window / dt + 1e-9)
-    if n_win < 1:
-        raise ValueError(f"window must cover at least one sample period dt={dt} s, got {window} s")
-    k = np.arange(mask.shape[0]).reshape((-1,) + (1,) * (mask.ndim - 1))
-    k_last = np.where(mask, k, -1).max(axis=0)
-    return mask & (k > k_last - n_win)
+    return _error_metrics(a, m)["max"]
 
 
 def late_rmse(e: ArrayLike, *, dt: float, window: float, valid: ArrayLike | None = None,
@@ -306,9 +447,7 @@ def late_rmse(e: ArrayLike, *, dt: float, window: float, valid: ArrayLike | None
     """
     dt = _positive("dt", dt)
     a, m = _prep_error(e, valid, length)
-    m = _late_mask(m, dt, window)
-    with np.errstate(over="ignore"):
-        return np.sqrt(_div(_masked_sum(a * a, m), m.sum(axis=0)[..., None]))
+    return _error_metrics(a, m, dt=dt, n_win=_late_samples(dt, window))["late_rmse"]
 
 
 # ----------------------------------------------------------------------------------------- torque metrics
@@ -334,9 +473,7 @@ def control_effort(tau: ArrayLike, *, valid: ArrayLike | None = None,
         (...,) effort [(N·m)²]; NaN without valid samples.
     """
     arr, m = _prep_torque(tau, valid, length)
-    with np.errstate(over="ignore"):
-        sq = np.sum(arr * arr, axis=-1, keepdims=True)
-    return _div(_masked_sum(sq, m)[..., 0], m.sum(axis=0))
+    return _torque_metrics(arr, m)["effort"]
 
 
 def chattering_index(tau: ArrayLike, *, dt: float, valid: ArrayLike | None = None,
@@ -359,10 +496,22 @@ def chattering_index(tau: ArrayLike, *, dt: float, valid: ArrayLike | None = Non
     """
     dt = _positive("dt", dt)
     arr, m = _prep_torque(tau, valid, length)
-    pair = m[1:] & m[:-1]
-    with np.errstate(invalid="ignore", over="ignore"):
-        tv = np.sum(np.abs(np.diff(arr, axis=0)), axis=-1, keepdims=True)
-    return _div(_masked_sum(tv, pair)[..., 0], pair.sum(axis=0) * dt)
+    return _torque_metrics(arr, m, dt=dt)["chattering"]
+
+
+def _saturation_threshold(limit: ArrayLike, tol: float, batch: tuple[int, ...]) -> Float:
+    """limit − tol, checked, of the batch shape."""
+    lim = np.asarray(limit, dtype=np.float64)
+    if not np.all(np.isfinite(lim) & (lim > 0)):
+        raise ValueError(f"limit must be finite and > 0 N·m, got {lim.tolist()}")
+    try:
+        lim = np.broadcast_to(lim, batch)
+    except ValueError:
+        raise ValueError(f"limit must broadcast to the batch shape {batch}, got {lim.shape}") from None
+    tol = float(tol)
+    if not (math.isfinite(tol) and tol >= 0):
+        raise ValueError(f"tol must be a finite number >= 0, got {tol!r}")
+    return lim - tol
 
 
 def saturation_ratio(tau: ArrayLike, *, limit: ArrayLike, tol: float = 1e-9, valid: ArrayLike | None = None,
@@ -380,21 +529,20 @@ def saturation_ratio(tau: ArrayLike, *, limit: ArrayLike, tol: float = 1e-9, val
         (...,) ratio in [0, 1]; NaN without valid samples.
     """
     arr, m = _prep_torque(tau, valid, length)
-    lim = np.asarray(limit, dtype=np.float64)
-    if not np.all(np.isfinite(lim) & (lim > 0)):
-        raise ValueError(f"limit must be finite and > 0 N·m, got {lim.tolist()}")
-    try:
-        lim = np.broadcast_to(lim, arr.shape[1:-1])
-    except ValueError:
-        raise ValueError(f"limit must broadcast to the batch shape {arr.shape[1:-1]}, got {lim.shape}") from None
-    tol = float(tol)
-    if not (math.isfinite(tol) and tol >= 0):
-        raise ValueError(f"tol must be a finite number >= 0, got {tol!r}")
-    sat = (np.abs(arr) >= (lim - tol)[..., None]).sum(axis=-1, keepdims=True).astype(np.float64)
-    return _div(_masked_sum(sat, m)[..., 0], m.sum(axis=0) * N_WHEELS)
+    thr = _saturation_threshold(limit, tol, arr.shape[1:-1])
+    return _torque_metrics(arr, m, threshold=thr)["saturation"]
 
 
 # ----------------------------------------------------------------------------------------- observer
+
+def _observer_rms(fh: Float, ft: Float, mask: Bool) -> Float:
+    """RMS of fh − ft (T, ..., 3) per axis over ``mask`` minus the samples from a non-finite one on."""
+    m = _cut_nonfinite(mask, fh, ft)
+    batch = _batch_of(m)
+    sums, counts = _sq_diff_sums(_flat(fh, 3), _flat(ft, 3), m.reshape(m.shape[0], -1))
+    with np.errstate(over="ignore"):
+        return np.sqrt(_div(sums.reshape(batch + (3,)), counts.reshape(batch)[..., None]))
+
 
 def observer_error(F_hat: ArrayLike, F_true: ArrayLike, *, valid: ArrayLike | None = None,
                    length: ArrayLike | None = None) -> Float:
@@ -414,10 +562,7 @@ def observer_error(F_hat: ArrayLike, F_true: ArrayLike, *, valid: ArrayLike | No
     fh, ft = _components("F_hat", F_hat, 3), _components("F_true", F_true, 3)
     if fh.shape != ft.shape:
         raise ValueError(f"F_hat and F_true must have the same shape, got {fh.shape} and {ft.shape}")
-    m = _cut_nonfinite(_base_mask(fh.shape[:-1], valid, length), fh, ft)
-    with np.errstate(invalid="ignore", over="ignore"):
-        d = fh - ft
-        return np.sqrt(_div(_masked_sum(d * d, m), m.sum(axis=0)[..., None]))
+    return _observer_rms(fh, ft, _base_mask(fh.shape[:-1], valid, length))
 
 
 # ----------------------------------------------------------------------------------------- per episode
@@ -459,35 +604,36 @@ def episode_metrics(e: ArrayLike, tau: ArrayLike, *, dt: float, limit: ArrayLike
     if ea.shape[:-1] != ta.shape[:-1]:
         raise ValueError(f"e and tau must share the shape (T, ...), got {ea.shape} and {ta.shape}")
     base = _base_mask(ea.shape[:-1], valid, length)
-    m = _cut_nonfinite(base, ea, ta)
-    cut = np.any(base & ~m, axis=0)
+    n_win = _late_samples(dt, late_window)
+    thr = _saturation_threshold(limit, tol, ea.shape[1:-1])
     if (F_hat is None) != (F_true is None):
         raise ValueError("pass both F_hat and F_true, or neither")
-
-    out: dict[str, np.ndarray] = {}
-    for name, vals in (("rmse", rmse(ea, valid=m)), ("iae", iae(ea, dt=dt, valid=m)),
-                       ("itae", itae(ea, dt=dt, valid=m)), ("max", max_abs(ea, valid=m)),
-                       ("late_rmse", late_rmse(ea, dt=dt, window=late_window, valid=m))):
-        for i, c in enumerate(ERROR_COLUMNS):
-            out[f"{name}_{c}"] = vals[..., i]
-    out["effort"] = control_effort(ta, valid=m)
-    out["chattering"] = chattering_index(ta, dt=dt, valid=m)
-    out["saturation"] = saturation_ratio(ta, limit=limit, tol=tol, valid=m)
+    fh = ft = None
     if F_hat is not None:
         fh = np.asarray(F_hat, dtype=np.float64)
         if fh.shape[:-1] != ea.shape[:-1]:
             raise ValueError(f"F_hat must have shape {ea.shape[:-1] + (3,)}, got {fh.shape}")
-        obs = observer_error(fh, F_true, valid=m)
-    else:
-        obs = np.full(ea.shape[1:-1] + (3,), np.nan)
+        ft = _components("F_true", F_true, 3)
+        fh = _components("F_hat", fh, 3)
+        if fh.shape != ft.shape:
+            raise ValueError(f"F_hat and F_true must have the same shape, got {fh.shape} and {ft.shape}")
+    m = _cut_nonfinite(base, ea, ta)
+    cut = np.any(base & ~m, axis=0)
+
+    err = _error_metrics(ea, m, dt=dt, n_win=n_win)
+    out: dict[str, np.ndarray] = {}
+    for name in ("rmse", "iae", "itae", "max", "late_rmse"):
+        for i, c in enumerate(ERROR_COLUMNS):
+            out[f"{name}_{c}"] = err[name][..., i]
+    out.update(_torque_metrics(ta, m, dt=dt, threshold=thr))
+    obs = _observer_rms(fh, ft, m) if fh is not None else np.full(ea.shape[1:-1] + (3,), np.nan)
     for i, c in enumerate(_AXES):
         out[f"obs_err_{c}"] = obs[..., i]
 
     T = ea.shape[0]
-    k = np.arange(T).reshape((-1,) + (1,) * (m.ndim - 1))
-    k_last = np.where(m, k, -1).max(axis=0)
+    k_last = err["k_last"]
     out["duration"] = (k_last + 1).astype(np.float64) * dt
-    out["n_valid"] = m.sum(axis=0)
+    out["n_valid"] = err["n"]
     if diverged is not None:
         dv = np.asarray(diverged)
         if dv.dtype != np.bool_:
