@@ -251,8 +251,7 @@ def _error_sums(e: Float, mask: Bool, dt: float, n_win: int) -> tuple[Float, NDA
                 sums[b, 0, c] += v * v
                 sums[b, 1, c] += v
                 sums[b, 2, c] += v * t
-                if v > sums[b, 3, c]:
-                    sums[b, 3, c] = v
+                sums[b, 3, c] = max(sums[b, 3, c], v)
                 if late:
                     sums[b, 4, c] += v * v
     return sums, counts

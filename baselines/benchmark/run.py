@@ -66,13 +66,20 @@ def _worker(job: BenchJob, tasks: Any, results: Any) -> None:
 
 
 def _run_pooled(job: BenchJob, indices: Sequence[int], n_workers: int,
-                on_done: Callable[[int, Result], None]) -> None:
+                on_done: Callable[[int, Result], None], *, local: Sequence[int] = (),
+                evaluate_here: Callable[[int], Result] | None = None) -> None:
+    """Evaluate ``indices`` in ``n_workers`` forked workers, and ``local`` in this process meanwhile.
+
+    This process evaluates ``local`` first (with ``evaluate_here``), then takes its share of
+    ``indices`` from the same queue as the workers; between its own evaluations it hands on what
+    the workers finished.
+    """
     # fork: the workers inherit the policy factories (closures) and the compiled kernels
     ctx = mp.get_context("fork")
     tasks, results = ctx.Queue(), ctx.Queue()
     for i in indices:
         tasks.put(i)
-    for _ in range(n_workers):
+    for _ in range(n_workers + (evaluate_here is not None)):  # a stop mark for each worker and this process
         tasks.put(None)
     procs = [ctx.Process(target=_worker, args=(job, tasks, results), daemon=True) for _ in range(n_workers)]
     # the workers are born ignoring SIGINT (no window for a traceback between fork and their own handler)
@@ -84,19 +91,43 @@ def _run_pooled(job: BenchJob, indices: Sequence[int], n_workers: int,
     finally:
         if main_thread:
             signal.signal(signal.SIGINT, previous)
+    left = len(indices)
+
+    def receive(timeout: float | None) -> bool:
+        """Hand on one result of a worker; False if none came within ``timeout`` (None: do not wait)."""
+        nonlocal left
+        try:
+            i, rows, traces, err = results.get(timeout=timeout) if timeout is not None else results.get_nowait()
+        except queue.Empty:
+            return False
+        if err is not None:
+            raise RuntimeError(f"policy {job.entries[i].label!r} failed: {err}")
+        left -= 1
+        on_done(i, (rows, traces))
+        return True
+
     try:
-        left = len(indices)
-        while left:
+        for i in local:
+            assert evaluate_here is not None
+            res = evaluate_here(i)
+            while receive(None):
+                pass
+            on_done(i, res)
+        while evaluate_here is not None:  # help the workers with the rest of the queue
             try:
-                i, rows, traces, err = results.get(timeout=1.0)
-            except queue.Empty:
-                if not any(p.is_alive() for p in procs):
-                    raise RuntimeError("every benchmark worker process died; rerun to resume") from None
+                i = tasks.get(timeout=0.1)
+            except queue.Empty:  # the queue's feeder thread has not delivered yet
                 continue
-            if err is not None:
-                raise RuntimeError(f"policy {job.entries[i].label!r} failed: {err}")
-            on_done(i, (rows, traces))
+            if i is None:  # a stop mark: nothing left to take
+                break
             left -= 1
+            res = evaluate_here(i)
+            while receive(None):
+                pass
+            on_done(i, res)
+        while left:
+            if not receive(1.0) and left and not any(p.is_alive() for p in procs):
+                raise RuntimeError("every benchmark worker process died; rerun to resume") from None
     finally:
         for p in procs:
             if p.is_alive():
@@ -151,13 +182,21 @@ class _Progress:
 
 def _compute(job: BenchJob, todo: Sequence[int], jobs: int, bar: _Progress,
              on_done: Callable[[int, Result], None]) -> None:
-    # torch's thread pools do not survive a fork: models run in this process, controllers in the pool
-    pooled = [i for i in todo if "model" not in job.entries[i].info] if jobs > 1 and len(todo) > 1 else []
+    # torch's thread pools do not survive a fork: models run in this process, controllers in forked
+    # workers; with models to run, this process is one of the ``jobs`` (models first, then controllers)
+    models = [i for i in todo if "model" in job.entries[i].info]
+    pooled = [i for i in todo if i not in models] if jobs > 1 and len(todo) > 1 else []
+    local = [i for i in todo if i not in pooled]
+
+    def here(i: int) -> Result:
+        return job.evaluate(i, progress=bar.step_callback())
+
     if pooled:
-        _run_pooled(job, pooled, min(jobs, len(pooled)), on_done)
-    for i in (i for i in todo if i not in pooled):
-        tick = bar.step_callback()
-        on_done(i, job.evaluate(i, progress=tick))
+        n_workers = min(jobs - 1 if local else jobs, len(pooled))
+        _run_pooled(job, pooled, n_workers, on_done, local=local, evaluate_here=here if local else None)
+        return
+    for i in local:
+        on_done(i, here(i))
 
 
 def _write_outputs(rows: list[dict[str, Any]], traces: Mapping[str, dict[str, Any]], *, labels: Sequence[str],
