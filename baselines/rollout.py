@@ -91,9 +91,9 @@ class _Recorder:
                  dtype: type) -> None:
         self._steps, self._dtype, self._which = steps, dtype, record_components
         self.data: dict[str, np.ndarray] = {}
-        for key in record:
+        for key in record:  # written step by step; what no step writes is set to NaN in trimmed()
             width = RECORDABLE[key]
-            self.data[key] = np.full((steps, n) if width == 0 else (steps, n, width), np.nan, dtype=dtype)
+            self.data[key] = np.empty((steps, n) if width == 0 else (steps, n, width), dtype=dtype)
         self.components: dict[str, np.ndarray] = {}
 
     def store(self, k: int, rows: slice | np.ndarray, obs: np.ndarray, reward: np.ndarray,
@@ -113,21 +113,27 @@ class _Recorder:
             arr[k, rows] = src[rows]
         if not self._which:
             return
-        cs = _controller_components(policy)
-        if cs is None:
-            return
+        cs = _controller_components(policy) or {}
         for name in (cs.keys() if self._which is True else self._which):
             if name not in cs:
                 continue
             v = np.asarray(cs[name])
             if name not in self.components:
-                self.components[name] = np.full((self._steps,) + v.shape, np.nan, dtype=self._dtype)
+                self.components[name] = np.empty((self._steps,) + v.shape, dtype=self._dtype)
+                self.components[name][:k] = np.nan  # a component that appears late
             self.components[name][k, rows] = v[rows]
+        for name, arr in self.components.items():
+            if name not in cs:  # one that a step does not give
+                arr[k] = np.nan
 
-    def trimmed(self, steps: int) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-        """The recordings of the first ``steps`` steps: (data, components)."""
-        return ({key: arr[:steps] for key, arr in self.data.items()},
-                {key: arr[:steps] for key, arr in self.components.items()})
+    def trimmed(self, steps: int, length: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        """The recordings of the first ``steps`` steps, NaN past each episode's ``length``: (data, components)."""
+        data = {key: arr[:steps] for key, arr in self.data.items()}
+        comps = {key: arr[:steps] for key, arr in self.components.items()}
+        for i in np.flatnonzero(length < steps):
+            for arr in (*data.values(), *comps.values()):
+                arr[length[i]:, i] = np.nan
+        return data, comps
 
 
 def rollout(policy: PredictPolicy, *, seeds: Sequence[int], env_kwargs: Mapping[str, Any] | None = None,
@@ -206,7 +212,7 @@ def rollout(policy: PredictPolicy, *, seeds: Sequence[int], env_kwargs: Mapping[
                 steps = k + 1
                 break
         t = (np.arange(steps) + 1) * dt
-        data, comps = rec.trimmed(steps)
+        data, comps = rec.trimmed(steps, length)
     finally:
         env.close()
     return Rollout(dt=dt, seeds=seeds, t=t, length=length, diverged=diverged, data=data, components=comps,

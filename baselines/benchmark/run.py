@@ -199,9 +199,61 @@ def _compute(job: BenchJob, todo: Sequence[int], jobs: int, bar: _Progress,
         on_done(i, here(i))
 
 
+def _draw(tasks: Sequence[str | None], rows: list[dict[str, Any]], traces: Mapping[str, dict[str, Any]],
+          labels: Sequence[str], suites: Sequence[str], folder: Path) -> list[Path]:
+    """Draw the scenario plots of ``tasks`` (``suite/scenario`` keys; None: the RMSE box plot)."""
+    from ..plots import plot_rmse_box, plot_scenario
+
+    return [plot_rmse_box(rows, labels, suites, folder / "rmse_by_suite.png") if key is None
+            else plot_scenario(key, traces[key], folder) for key in tasks]
+
+
+def _draw_in_child(done: Any, tasks: Sequence[str | None], *args: Any) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
+    done.put([(key, str(path)) for key, path in zip(tasks, _draw(tasks, *args))])
+
+
+def _plot(rows: list[dict[str, Any]], traces: Mapping[str, dict[str, Any]], *, labels: Sequence[str],
+          suites: Sequence[str], folder: Path, jobs: int) -> list[Path]:
+    """Every plot of a run (scenarios, then the box plot), drawn by this process and ``jobs − 1`` forked ones."""
+    from .. import plots  # noqa: F401  (matplotlib imported once, before the fork)
+
+    tasks: list[str | None] = [*traces, None]
+    shares = [tasks[i::jobs] for i in range(min(jobs, len(tasks)))]
+    ctx = mp.get_context("fork")
+    done = ctx.Queue()
+    procs = [ctx.Process(target=_draw_in_child, args=(done, share, rows, traces, labels, suites, folder), daemon=True)
+             for share in shares[1:]]
+    paths: dict[str | None, Path] = {}
+    try:
+        for p in procs:
+            p.start()
+        paths.update(zip(shares[0], _draw(shares[0], rows, traces, labels, suites, folder)))
+        received = 0
+        while received < len(procs):
+            try:
+                paths.update((key, Path(path)) for key, path in done.get(timeout=1.0))
+                received += 1
+            except queue.Empty:
+                failed = [p.exitcode for p in procs if p.exitcode not in (None, 0)]
+                if failed:
+                    raise RuntimeError(f"a plotting process failed (exit status {failed[0]}); "
+                                       "rerun to resume") from None
+    finally:
+        for p in procs:
+            if p.is_alive():
+                p.join(timeout=5.0)
+            if p.is_alive():
+                p.terminate()
+                p.join()
+        done.cancel_join_thread()
+        done.close()
+    return [paths[key] for key in tasks]
+
+
 def _write_outputs(rows: list[dict[str, Any]], traces: Mapping[str, dict[str, Any]], *, labels: Sequence[str],
                    suites: Sequence[str], out: Path, plots: bool, meta: dict[str, Any],
-                   prov: Mapping[str, Any]) -> str:
+                   prov: Mapping[str, Any], jobs: int = 1) -> str:
     meta = dict(meta)
     config = {"n_seeds": meta.pop("n_seeds"), "duration": meta.pop("duration")}
     text = make_table(rows, policies=labels, suites=suites, meta=meta)
@@ -209,11 +261,8 @@ def _write_outputs(rows: list[dict[str, Any]], traces: Mapping[str, dict[str, An
     atomic_write_text(out / "benchmark.md", text + "\n")
     written = ["benchmark.csv", "benchmark.md"]
     if plots:
-        from ..plots import plot_rmse_box, plot_scenario
-
-        for key, per_policy in traces.items():
-            written.append(str(plot_scenario(key, per_policy, out / "plots").relative_to(out)))
-        written.append(str(plot_rmse_box(rows, labels, suites, out / "plots" / "rmse_by_suite.png").relative_to(out)))
+        written.extend(str(p.relative_to(out)) for p in _plot(rows, traces, labels=labels, suites=suites,
+                                                             folder=out / "plots", jobs=jobs))
     atomic_write_json(out / "benchmark.provenance.json",
                       {**prov, "policies": list(labels), "suites": list(suites), **config, "files": {name: file_sha256(out / name) for name in written}})
     return text
@@ -288,6 +337,7 @@ def run_benchmark(entries: Sequence[PolicyEntry], *, suites: Sequence[str], n_se
                 "wall time": f"{wall:.1f} s with {jobs} worker process(es)",
                 "simulated robot-seconds per wall-second": f"{sum(x['duration'] for x in rows) / max(wall, 1e-9):,.0f}",
                 "n_seeds": n_seeds, "duration": float(duration)}
-        text = _write_outputs(rows, traces, labels=labels, suites=suites, out=out, plots=plots, meta=meta, prov=prov)
+        text = _write_outputs(rows, traces, labels=labels, suites=suites, out=out, plots=plots, meta=meta, prov=prov,
+                              jobs=jobs)
         store.clear()
     return rows, text
