@@ -156,3 +156,25 @@ def test_an_interrupted_benchmark_resumes(tmp_path, monkeypatch):
     assert calls == ["iPD (paper)", "iPDSMC (paper)", "iPDSMC (paper)"]  # iPD was not run again
     assert len(rows) == 2 * len(SUITES["paper"]) and not (out / ".partial").exists()
     assert (out / "benchmark.csv").read_bytes() == (tmp_path / "whole" / "benchmark.csv").read_bytes()
+
+
+def test_recordings_are_nan_exactly_past_an_episodes_end():
+    class PushOne:
+        """iPDSMC on every robot but robot 1, which gets full torque on every wheel and diverges."""
+
+        def __init__(self):
+            self.inner = make_policy("ipdsmc")
+            self.controller = self.inner.controller
+
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            act, state = self.inner.predict(obs, state=state, episode_start=episode_start)
+            act = np.array(act)
+            act[1] = 20.0
+            return act, state
+
+    data = rollout(PushOne(), seeds=[0, 1, 2], options={"preset": "ideal", "reference": "circle"}, duration=3.0,
+                   record=("state", "error", "tau", "reward"), record_components=("F_hat",))
+    n = int(data.length[1])
+    assert data.diverged.tolist() == [False, True, False] and 0 < n < data.t.size == int(data.length[0])
+    for arr in (*data.data.values(), data.components["F_hat"]):
+        assert np.isfinite(arr[:, [0, 2]]).all() and np.isfinite(arr[:n, 1]).all() and np.isnan(arr[n:, 1]).all()

@@ -232,6 +232,11 @@ class _Progress:
 
             self._bar = tqdm(total=total, desc=name, unit="trial")
 
+    @property
+    def enabled(self) -> bool:
+        """Whether a bar is shown (else nothing needs the study's counts)."""
+        return self._bar is not None
+
     def advance(self, study: Any, n: int = 1) -> None:
         if self._bar is None:
             return
@@ -269,7 +274,8 @@ def _run_trials(cfg: TuneConfig, args: argparse.Namespace, storage: Any) -> Any:
     t0 = time.perf_counter()
     try:
         if cfg.workers > 1:
-            run_local_workers(cfg, storage, on_progress=lambda k: bar.advance(study, k), on_message=_say)
+            run_local_workers(cfg, storage, on_progress=(lambda k: bar.advance(study, k)) if bar.enabled else None,
+                              on_message=_say)
         else:
             run_worker(cfg, storage, on_trial=lambda s, t: bar.advance(s), on_message=_say)
     finally:

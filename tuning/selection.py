@@ -73,7 +73,9 @@ def select_winner(study: optuna.Study, cfg: TuneConfig,
     paper = dict(spaces.PAPER_GAINS[ctrl])
     hold_spec = cfg.holdout_spec
     hold = evaluate_fn(ctrl, gains + [paper], spec=hold_spec, cost=cfg.cost)
-    paper_train = evaluate_fn(ctrl, [paper], spec=cfg.eval, cost=cfg.cost)[0]
+    paper_train = _paper_trial_summary(study, ctrl, paper)
+    if paper_train is None:
+        paper_train = evaluate_fn(ctrl, [paper], spec=cfg.eval, cost=cfg.cost)[0].summary()
     best = int(np.argmin([r.cost for r in hold[:-1]]))
     win = cands[best]
     train = {"cost": win.user_attrs.get("cost", None if cfg.multi_objective else win.value),
@@ -85,7 +87,7 @@ def select_winner(study: optuna.Study, cfg: TuneConfig,
         "derived": spaces.derived(ctrl, gains[best]),
         "trial": win.number,
         "objective": {"train": train, "holdout": hold[best].summary()},
-        "paper": {"gains": paper, "train": paper_train.summary(), "holdout": hold[-1].summary()},
+        "paper": {"gains": paper, "train": paper_train, "holdout": hold[-1].summary()},
         "candidates": [{"trial": t.number, "train_cost": t.user_attrs.get("cost"), "holdout_cost": float(r.cost),
                         "params": dict(t.params)} for t, r in zip(cands, hold[:-1])],
         "seeds": {"train": cfg.eval.seeds, "holdout": hold_spec.seeds},
@@ -95,6 +97,21 @@ def select_winner(study: optuna.Study, cfg: TuneConfig,
         **provenance(command),
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
     }
+
+
+def _paper_trial_summary(study: optuna.Study, controller: str, paper: dict[str, float]) -> dict[str, Any] | None:
+    """The training result of the paper's gains as the study ran them (trial 0, enqueued by
+    :func:`tuning.study.open_study`), or None if no complete trial ran exactly those gains.
+
+    The same gains on the same episodes give the same result bit for bit (each robot of a batch is
+    simulated alone), so the stored summary stands for a new evaluation of 16 × 30 s episodes.
+    """
+    keys = ("cost", *_TRAIN_KEYS, "n_episodes", "pruned_at_s")
+    for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
+        if (t.user_attrs.get("paper") is True and spaces.full_gains(controller, t.params) == paper
+                and all(k in t.user_attrs for k in keys) and t.user_attrs["pruned_at_s"] is None):
+            return {k: t.user_attrs[k] for k in keys}
+    return None
 
 
 def _study_record(study: optuna.Study, cfg: TuneConfig) -> dict[str, Any]:

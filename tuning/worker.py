@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import bisect
 import contextlib
+import copy
 import signal
 import threading
 import time
@@ -164,21 +165,40 @@ def _signals_deferred() -> Iterator[None]:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
+class _Snapshot:
+    """The part of a study a pruner reads (``direction``, ``get_trials``), from one read of the storage.
+
+    Optuna's ``Trial.should_prune`` reads the study's trials once per trial; a checkpoint of a batch
+    asks for all its trials at once, so it reads them once and hands the pruner this snapshot.
+    """
+
+    def __init__(self, study: optuna.Study) -> None:
+        self.direction = study.direction
+        self.directions = study.directions
+        self.trials = study.get_trials(deepcopy=False)
+
+    def get_trials(self, deepcopy: bool = True, states: Sequence[TrialState] | None = None
+                   ) -> list[optuna.trial.FrozenTrial]:
+        out = [t for t in self.trials if states is None or t.state in states]
+        return [copy.deepcopy(t) for t in out] if deepcopy else out
+
+
 def _pruning_callback(trials: Sequence[optuna.Trial], cfg: TuneConfig
                       ) -> Callable[[float, list[float | None]], list[int]] | None:
     if cfg.multi_objective:  # Optuna does not prune multi-objective trials
         return None
 
     def report(t: float, costs: list[float | None]) -> list[int]:
-        stop = []
         step = round(t * 1000)  # ms of simulated time
-        for j, (trial, c) in enumerate(zip(trials, costs)):
-            if c is None:
-                continue
-            trial.report(c, step)
-            if trial.should_prune():
-                stop.append(j)
-        return stop
+        running = [(j, trial) for j, (trial, c) in enumerate(zip(trials, costs)) if c is not None]
+        for j, trial in running:
+            trial.report(costs[j], step)
+        if not running:
+            return []
+        study = running[0][1].study
+        snap = _Snapshot(study)
+        frozen = {t.number: t for t in snap.trials}
+        return [j for j, trial in running if study.pruner.prune(snap, frozen[trial.number])]  # type: ignore[arg-type]
 
     return report
 

@@ -77,7 +77,7 @@ def _describe(rc: int) -> str:
 
 
 def run_local_workers(cfg: TuneConfig, storage: optuna.storages.BaseStorage | None = None,
-                      on_progress: Callable[[int], None] | None = None, poll: float = 0.5, *,
+                      on_progress: Callable[[int], None] | None = None, poll: float = 2.0, *,
                       on_message: Callable[[str], None] | None = None) -> list[int]:
     """Start up to ``cfg.workers`` worker processes on this machine, all on ``cfg``'s storage; wait for them.
 
@@ -129,17 +129,24 @@ def run_local_workers(cfg: TuneConfig, storage: optuna.storages.BaseStorage | No
 
 def _watch(procs: list[subprocess.Popen[bytes]], study: optuna.Study, start: int,
            on_progress: Callable[[int], None] | None, poll: float) -> None:
+    """Wait for the workers; count the study's finished trials every ``poll`` s and once at the end.
+
+    A count reads every unfinished trial of the study from the storage, so it is done only as often
+    as a progress bar needs; the workers' exits are noticed within 0.1 s.
+    """
     last = start
+    next_count = time.monotonic() + poll
     while True:
         alive = any(p.poll() is None for p in procs)
-        if on_progress is not None:
+        if on_progress is not None and (not alive or time.monotonic() >= next_count):
+            next_count = time.monotonic() + poll
             now = finished_count(study)
             if now != last:
                 on_progress(now - last)
                 last = now
         if not alive:
             return
-        time.sleep(poll)
+        time.sleep(min(poll, 0.1))
 
 
 def _stop(procs: list[subprocess.Popen[bytes]], sig: signal.Signals, *, wait: float) -> None:
