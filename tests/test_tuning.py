@@ -261,6 +261,24 @@ def test_median_pruner_prunes_trials_worse_than_the_median(tmp_path):
                for t in new)
 
 
+def test_a_checkpoint_prunes_exactly_the_trials_that_should_prune_says(tmp_path):
+    """The batch's checkpoint reads the study once for all its trials: the same decisions as Optuna's own
+    per-trial ``Trial.should_prune``, on a study with a spread of finished trials."""
+    from tuning.worker import _pruning_callback
+
+    cfg = _tiny_cfg(tmp_path, controller="ipd")
+    study = open_study(cfg)
+    dists = spaces.search_space("ipd")
+    for v in (1.0, 2.0, 3.0, 4.0, 5.0, 6.0):
+        study.add_trial(optuna.trial.create_trial(params=spaces.paper_params("ipd"), distributions=dists, value=v,
+                                                  intermediate_values={250: v, 500: v}))
+    trials = [study.ask() for _ in range(6)]
+    costs = [0.5, 3.4, 3.6, 9.0, None, 3.5]  # None: a trial the batch stopped earlier
+    stop = _pruning_callback(trials, cfg)(0.25, costs)
+    expected = [j for j, (t, c) in enumerate(zip(trials, costs)) if c is not None and t.should_prune()]
+    assert stop == expected == [2, 3]
+
+
 def test_sqlite_storage_pops_a_queued_trial_once(tmp_path):
     """Optuna's WAITING → RUNNING step relies on SELECT ... FOR UPDATE, which SQLite ignores: without
     open_storage's BEGIN IMMEDIATE, concurrent workers run the same queued trial (seen: 14 in 10 rounds)."""
