@@ -178,3 +178,28 @@ def test_recordings_are_nan_exactly_past_an_episodes_end():
     assert data.diverged.tolist() == [False, True, False] and 0 < n < data.t.size == int(data.length[0])
     for arr in (*data.data.values(), data.components["F_hat"]):
         assert np.isfinite(arr[:, [0, 2]]).all() and np.isfinite(arr[:n, 1]).all() and np.isnan(arr[n:, 1]).all()
+
+
+def test_two_jobs_run_models_here_controllers_in_a_worker_and_give_the_rows_of_one_job(tmp_path):
+    import os
+
+    from baselines.registry import PolicyEntry
+
+    made_in = []
+
+    def make_model(dt, overrides):  # stands for a trained model: it must run in this process
+        made_in.append(os.getpid())
+        return make_policy("ipdsmc", dt=dt, **overrides)
+
+    model = tmp_path / "m.zip"
+    model.write_bytes(b"weights")
+    entries = [*_entries(["iPD (paper)", "SMC (paper)", "iPDSMC (paper)"]),
+               PolicyEntry("model", make_model, {"model": str(model)})]
+    kw = {"suites": ["randomized", "saturated"], "n_seeds": 1, "duration": 0.2, "show_progress": False}
+    run_benchmark(entries, out=tmp_path / "two", jobs=2, plots=True, **kw)
+    assert made_in == [os.getpid()]
+    run_benchmark(entries, out=tmp_path / "one", jobs=1, plots=False, **kw)
+    assert (tmp_path / "two" / "benchmark.csv").read_bytes() == (tmp_path / "one" / "benchmark.csv").read_bytes()
+    prov = json.loads((tmp_path / "two" / "benchmark.provenance.json").read_text())
+    plots = sorted(p.relative_to(tmp_path / "two").as_posix() for p in (tmp_path / "two" / "plots").iterdir())
+    assert plots == sorted(f for f in prov["files"] if f.startswith("plots/")) and len(plots) == 3
