@@ -290,29 +290,101 @@ def _run_trials(cfg: TuneConfig, args: argparse.Namespace, storage: Any) -> Any:
     return study
 
 
-def _results(cfg: TuneConfig, study: Any, command: Sequence[str]) -> None:
-    """After the trials: the plots and Pareto export, the held-out selection and the tuned-gains file."""
-    if cfg.multi_objective:
-        print(f"Pareto front: {len(study.best_trials)} trial(s)")
-    elif any(t.state.name == "COMPLETE" for t in study.get_trials(deepcopy=False)):
-        print(f"best training cost {study.best_value:.4g} (trial {study.best_trial.number})")
-    if cfg.plots_dir is not None:
+def _plots_in_child(done: Any, study: Any, out_dir: Path, cfg: TuneConfig, command: Sequence[str]) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
+    try:
         import matplotlib
 
         matplotlib.use("Agg")  # the CLI draws files only; library code leaves the backend to its caller
         from .export import export_pareto
         from .plots import study_plots
 
-        out_dir = Path(cfg.plots_dir) / cfg.name
         files = study_plots(study, out_dir, cfg.controller, command=command)
         if cfg.multi_objective:
             files += export_pareto(study, out_dir, command=command)
-        print(f"plots: {', '.join(str(f) for f in files)}")
-    if cfg.output is not None:
-        from .gainsfile import write_tuned_gains
-        from .selection import select_winner
+        done.put(("ok", [str(f) for f in files]))
+    except BaseException as exc:  # noqa: BLE001 - reported by the parent
+        done.put(("error", f"{type(exc).__name__}: {exc}"))
 
-        entry = select_winner(study, cfg, command=command)
+
+def _start_plots(cfg: TuneConfig, study: Any, command: Sequence[str]) -> tuple[Any, Any]:
+    """Draw the study's plots in a forked process (while this one runs the held-out selection).
+
+    The child gets an in-memory copy of the study: a database connection must not cross a fork.
+    """
+    import multiprocessing as mp
+    import warnings
+
+    import optuna
+
+    copy = optuna.create_study(storage=optuna.storages.InMemoryStorage(), study_name=study.study_name,
+                               directions=study.directions)
+    if study.metric_names:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            copy.set_metric_names(study.metric_names)
+    copy.add_trials(study.get_trials(deepcopy=False))
+    ctx = mp.get_context("fork")
+    done = ctx.Queue()
+    proc = ctx.Process(target=_plots_in_child, args=(done, copy, Path(cfg.plots_dir) / cfg.name, cfg, command),
+                       daemon=True)
+    proc.start()
+    return proc, done
+
+
+def _finish_plots(proc: Any, done: Any) -> list[str]:
+    import queue
+
+    try:
+        while True:
+            try:
+                status, payload = done.get(timeout=0.5)
+                break
+            except queue.Empty:
+                if proc.exitcode is not None:
+                    raise RuntimeError(f"the plotting process exited with status {proc.exitcode}") from None
+        if status != "ok":
+            raise RuntimeError(f"plots: {payload}")
+        return payload
+    finally:
+        _stop_plots(proc, done, wait=5.0)
+
+
+def _stop_plots(proc: Any, done: Any, wait: float = 0.0) -> None:
+    proc.join(timeout=wait)
+    if proc.is_alive():
+        proc.terminate()
+        proc.join()
+    done.cancel_join_thread()
+    done.close()
+
+
+def _results(cfg: TuneConfig, study: Any, command: Sequence[str]) -> None:
+    """After the trials: the plots and Pareto export, the held-out selection and the tuned-gains file.
+
+    The plots are drawn in a forked process while this one runs the held-out evaluation.
+    """
+    if cfg.multi_objective:
+        print(f"Pareto front: {len(study.best_trials)} trial(s)")
+    elif any(t.state.name == "COMPLETE" for t in study.get_trials(deepcopy=False)):
+        print(f"best training cost {study.best_value:.4g} (trial {study.best_trial.number})")
+    plotting = _start_plots(cfg, study, command) if cfg.plots_dir is not None else None
+    entry = None
+    try:
+        if cfg.output is not None:
+            from .selection import select_winner
+
+            entry = select_winner(study, cfg, command=command)
+    except BaseException:
+        if plotting is not None:
+            _stop_plots(*plotting)
+        raise
+    files = _finish_plots(*plotting) if plotting is not None else None
+    if files is not None:
+        print(f"plots: {', '.join(files)}")
+    if entry is not None:
+        from .gainsfile import write_tuned_gains
+
         write_tuned_gains(cfg.output, cfg.controller, entry)
         print(f"held-out ({cfg.holdout_episodes} episodes) cost: tuned {entry['objective']['holdout']['cost']:.4g} "
               f"(trial {entry['trial']}), paper {entry['paper']['holdout']['cost']:.4g}; training cost: tuned "
