@@ -80,7 +80,7 @@ from .controllers import wrap_heading
 
 __all__ = ["EPISODE_KEYS", "ERROR_COLUMNS", "N_WHEELS", "ConfidenceInterval", "PairedDifference",
            "bootstrap_ci", "chattering_index", "control_effort", "cvar", "episode_metrics", "iae", "itae",
-           "late_rmse", "max_abs", "observer_error", "paired_difference", "rmse", "saturation_ratio",
+           "late_rmse", "max_abs", "observer_error", "paired_difference", "rmse", "running_sums_step", "saturation_ratio",
            "wrap_angle"]
 
 #: Columns of the error metrics: the three axes and the Euclidean position error.
@@ -646,6 +646,35 @@ def episode_metrics(e: ArrayLike, tau: ArrayLike, *, dt: float, limit: ArrayLike
         failed = cut | (k_last < T - 1)
     out["failed"] = np.array(failed, dtype=bool)
     return {key: out[key] for key in EPISODE_KEYS}
+
+
+# ----------------------------------------------------------------------------------------- running sums
+
+@nb.njit(cache=True)
+def running_sums_step(err: np.ndarray, tau: np.ndarray, tau_last: np.ndarray, increments: bool,
+                      alive: np.ndarray, e2_pos: np.ndarray, e2_phi: np.ndarray, dtau: np.ndarray,
+                      count: np.ndarray) -> None:  # pragma: no cover - compiled
+    """One control step of running sums, in place, from which the RMSE and the chattering of a run in
+    progress follow (the tuner's cost, :mod:`tuning.objective`): e_x² + e_y², e_φ², Σ_i |τ_i − τ_i,last|
+    (if ``increments``) and the sample count, each times ``alive`` (1.0 or 0.0) per robot.
+
+    The arithmetic of the array expressions ``(e_x·e_x + e_y·e_y)·alive`` and
+    ``|τ − τ_last|.sum(axis=1)·alive`` (wheels summed in order), element by element.
+
+    Args:
+        err: Tracking errors (N, 3) of this step; tau, tau_last: wheel torques (N, 4) of this step and
+            the last [N·m]; alive: (N,) 1.0 or 0.0; e2_pos, e2_phi, dtau, count: the sums (N,), updated.
+    """
+    for i in range(err.shape[0]):
+        a = alive[i]
+        e2_pos[i] += (err[i, 0] * err[i, 0] + err[i, 1] * err[i, 1]) * a
+        e2_phi[i] += (err[i, 2] * err[i, 2]) * a
+        if increments:
+            d = abs(tau[i, 0] - tau_last[i, 0])
+            for w in range(1, tau.shape[1]):
+                d += abs(tau[i, w] - tau_last[i, w])
+            dtau[i] += d * a
+        count[i] += a
 
 
 # ----------------------------------------------------------------------------------------- statistics

@@ -43,7 +43,6 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import gymnasium as gym
-import numba as nb
 import numpy as np
 
 import mecanum_env  # noqa: F401  (registers MecanumTrack-v0)
@@ -236,26 +235,6 @@ def _gain_arrays(gains_list: Sequence[Mapping[str, float]], episodes: int) -> di
     return out
 
 
-@nb.njit(cache=True)
-def _accumulate(err: np.ndarray, tau: np.ndarray, tau_last: np.ndarray, increments: bool, alive: np.ndarray,
-                e2_pos: np.ndarray, e2_phi: np.ndarray, dtau: np.ndarray, count: np.ndarray) -> None:  # pragma: no cover
-    """One step of :class:`_Batch`'s running sums, in place: e_x² + e_y², e_φ², Σ_i |τ_i − τ_i,last|
-    (if ``increments``) and the sample count, each times ``alive`` (1.0 or 0.0) per robot.
-
-    The arithmetic of the array expressions ``(e_x·e_x + e_y·e_y)·alive`` and
-    ``|τ − τ_last|.sum(axis=1)·alive`` (wheels summed in order), element by element.
-    """
-    for i in range(err.shape[0]):
-        a = alive[i]
-        e2_pos[i] += (err[i, 0] * err[i, 0] + err[i, 1] * err[i, 1]) * a
-        e2_phi[i] += (err[i, 2] * err[i, 2]) * a
-        if increments:
-            d = abs(tau[i, 0] - tau_last[i, 0])
-            for w in range(1, tau.shape[1]):
-                d += abs(tau[i, w] - tau_last[i, w])
-            dtau[i] += d * a
-        count[i] += a
-
 
 class _Batch:
     """Running per-robot sums of one evaluation batch, from which the metrics of any prefix follow.
@@ -297,8 +276,8 @@ class _Batch:
         err = np.ascontiguousarray(info["error"], dtype=np.float64)
         tau = np.ascontiguousarray(info["tau_applied"], dtype=np.float64)
         last = tau if self._tau_last is None else self._tau_last
-        _accumulate(err, tau, last, self._tau_last is not None, self._alive_f, self.e2_pos, self.e2_phi,
-                    self.dtau, self.count)
+        M.running_sums_step(err, tau, last, self._tau_last is not None, self._alive_f, self.e2_pos, self.e2_phi,
+                            self.dtau, self.count)
         self._tau_last = tau
 
     def end(self, term: np.ndarray, trunc: np.ndarray, t: float) -> None:
