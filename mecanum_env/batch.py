@@ -13,11 +13,11 @@ from typing import Any
 
 import numpy as np
 
-from .core import N_WEIGHTS, batch_observe, batch_step, batch_step_exact, workspace
-from .disturbances import N_DIST
+from .core import N_TRIG, N_WEIGHTS, batch_step, batch_step_exact, workspace
+from .disturbances import IMPULSE_TIME, N_DIST, STEP_TIME
 from .observation import OBS_DIM
 from .params import N_PARAMS, RobotParams
-from .references import N_REF
+from .references import N_REF, REFERENCES
 from .scenarios import FIELDS, Scenario, ScenarioConfig, make_config, sample_scenario
 from .validation import check_mapping, show
 
@@ -28,6 +28,8 @@ __all__ = ["RobotBatch", "DEFAULT_REWARD_WEIGHTS", "episode_config", "check_init
 DEFAULT_REWARD_WEIGHTS: dict[str, float] = {"position": 100.0, "heading": 10.0, "effort": 0.01, "smoothness": 1.0}
 
 _OPTION_KEYS = frozenset(FIELDS) | {"preset", "initial_state"}
+#: Robots per window within which the step's order groups robots by kind (16 blocks).
+_SORT_WINDOW = 1024
 
 
 def episode_config(preset: str | ScenarioConfig, overrides: Mapping[str, Any],
@@ -132,9 +134,15 @@ class RobotBatch:
         self.qdd = np.zeros((n, 3))
         self.tau_dist = np.zeros((n, 4))
         self.diverged = np.zeros(n, dtype=bool)
-        self.trig = np.full((n, 3), np.nan)  # φ, cos φ, sin φ of the last step (a cache, see batch_step)
+        # φ, cos φ, sin φ, t, τ_d at the end of the last step (a cache, see batch_step)
+        self.trig = np.full((n, N_TRIG), np.nan)
         self.active = np.ones(n, dtype=bool)
+        # the robots in the order batch_step takes them, sorted by kind (see _kind) so that its blocks
+        # of robots share the terms they use
+        self.order = np.arange(n, dtype=np.int64)
+        self.kind = np.zeros(n, dtype=np.int64)
         self.exact = np.zeros(n, dtype=bool)  # robots batch_step left to batch_step_exact
+        self._reset = np.zeros(n, dtype=bool)  # the robots reset_rows observes
         self._work = workspace()  # the step's scratch, so that it allocates nothing
         self.action = np.zeros((n, 4))
         self.ref_names: list[str] = [""] * n
@@ -169,6 +177,7 @@ class RobotBatch:
         self.plant[i] = sc.plant
         self.ref[i] = sc.reference
         self.dist[i] = sc.disturbance
+        self.trig[i] = np.nan  # its cached τ_d is that of another disturbance
         self.nstd[i] = sc.noise_std
         self.key[i] = sc.noise_key
         self.tau_prev[i] = 0.0
@@ -176,17 +185,42 @@ class RobotBatch:
         self.reward[i] = 0.0
         self.diverged[i] = False
         self.ref_names[i] = sc.reference_name
+        self.kind[i] = self._kind(sc)
         self.err[i] = 0.0
         self.qdd[i] = 0.0
         self.tau_dist[i] = 0.0
 
+    @staticmethod
+    def _kind(sc: Scenario) -> int:
+        """Which terms the step evaluates for this scenario: its reference, sinusoidal disturbance,
+        disturbance events, noise (robots of one kind share them in a block of the step)."""
+        d = sc.disturbance
+        events = math.isfinite(d[STEP_TIME]) or math.isfinite(d[IMPULSE_TIME])
+        return (REFERENCES.index(sc.reference_name) + len(REFERENCES) * (bool(np.any(d[:8] != 0.0))
+                + 2 * events + 4 * bool(np.any(sc.noise_std != 0.0))))
+
     def reset_rows(self, idx: np.ndarray, cfg: ScenarioConfig, rngs: list[np.random.Generator],
                    state0: np.ndarray | None = None) -> None:
-        """Draw and load a new scenario for each robot in ``idx``, each from its own generator."""
+        """Draw and load a new scenario for each robot in ``idx``, each from its own generator, and
+        write their observations; regroups the step's order where a robot's kind changed."""
+        kinds = self.kind.copy()
         for i in idx:
             self.load(int(i), sample_scenario(cfg, rngs[int(i)]), state0)
-        idx = np.asarray(idx, dtype=np.int64)
-        batch_observe(idx, self.state, self.t, self.k, self.ref, self.nstd, self.key, self.tau_prev, self.obs)
+        if not np.array_equal(kinds, self.kind):
+            # by kind within windows of _SORT_WINDOW robots: blocks of one kind, whose robots stay
+            # near each other in memory
+            self.order = np.lexsort((self.kind, np.arange(self.n) // _SORT_WINDOW))
+        self._reset[idx] = True
+        try:
+            batch_step(self.action, self._reset, self.order, *self._args(), self.exact, *self._work, True)
+        finally:
+            self._reset[idx] = False
+
+    def _args(self) -> tuple:
+        """The arrays and settings of :func:`~mecanum_env.core.batch_step` between ``order`` and ``exact``."""
+        return (self.state, self.t, self.k, self.plant, self.ref, self.dist, self.nstd, self.key, self.tau_prev,
+                self.dt, self.substeps, self.w, self.obs, self.terms, self.err, self.qdd, self.tau_dist,
+                self.diverged, self.reward, self.trig)
 
     def step(self, action: np.ndarray, active: np.ndarray) -> None:
         """Advance the robots flagged in ``active`` under ``action`` (N, 4) [N·m], float64 C-contiguous.
@@ -194,14 +228,12 @@ class RobotBatch:
         Writes ``terms`` (r_tracking, r_effort, r_smoothness) and their sum ``reward``, equal bit for bit
         to ``terms.sum(axis=1)``.
         """
-        args = (self.state, self.t, self.k, self.plant, self.ref, self.dist, self.nstd, self.key, self.tau_prev,
-                self.dt, self.substeps, self.w, self.obs, self.terms, self.err, self.qdd, self.tau_dist,
-                self.diverged, self.reward, self.trig)
-        bad, flagged = batch_step(action, active, *args, self.exact, *self._work)
+        args = self._args()
+        bad, flagged = batch_step(action, active, self.order, *args, self.exact, *self._work, False)
         if bad >= 0:
             raise ValueError(f"action must be finite wheel torques [N·m]; robot {bad} got {action[bad].tolist()}")
         if flagged:
-            batch_step_exact(action, self.exact, *args, *self._work)
+            batch_step_exact(action, self.exact, self.order, *args, *self._work)
 
     def single_outcome(self) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Robot 0's last step as a single env returns it: (obs, reward, terminated, truncated, info).
