@@ -235,6 +235,7 @@ def _gain_arrays(gains_list: Sequence[Mapping[str, float]], episodes: int) -> di
     return out
 
 
+
 class _Batch:
     """Running per-robot sums of one evaluation batch, from which the metrics of any prefix follow.
 
@@ -272,13 +273,11 @@ class _Batch:
 
     def accumulate(self, info: Mapping[str, np.ndarray]) -> None:
         """Add one control step's squared errors and torque increments (the vector env's ``info``)."""
-        err, tau = info["error"], info["tau_applied"]
-        e2 = err * err
-        self.e2_pos += (e2[:, 0] + e2[:, 1]) * self._alive_f
-        self.e2_phi += e2[:, 2] * self._alive_f
-        if self._tau_last is not None:
-            self.dtau += np.abs(tau - self._tau_last).sum(axis=1) * self._alive_f
-        self.count += self._alive_f
+        err = np.ascontiguousarray(info["error"], dtype=np.float64)
+        tau = np.ascontiguousarray(info["tau_applied"], dtype=np.float64)
+        last = tau if self._tau_last is None else self._tau_last
+        M.running_sums_step(err, tau, last, self._tau_last is not None, self._alive_f, self.e2_pos, self.e2_phi,
+                            self.dtau, self.count)
         self._tau_last = tau
 
     def end(self, term: np.ndarray, trunc: np.ndarray, t: float) -> None:

@@ -66,13 +66,20 @@ def _worker(job: BenchJob, tasks: Any, results: Any) -> None:
 
 
 def _run_pooled(job: BenchJob, indices: Sequence[int], n_workers: int,
-                on_done: Callable[[int, Result], None]) -> None:
+                on_done: Callable[[int, Result], None], *, local: Sequence[int] = (),
+                evaluate_here: Callable[[int], Result] | None = None) -> None:
+    """Evaluate ``indices`` in ``n_workers`` forked workers, and ``local`` in this process meanwhile.
+
+    This process evaluates ``local`` first (with ``evaluate_here``), then takes its share of
+    ``indices`` from the same queue as the workers; between its own evaluations it hands on what
+    the workers finished.
+    """
     # fork: the workers inherit the policy factories (closures) and the compiled kernels
     ctx = mp.get_context("fork")
     tasks, results = ctx.Queue(), ctx.Queue()
     for i in indices:
         tasks.put(i)
-    for _ in range(n_workers):
+    for _ in range(n_workers + (evaluate_here is not None)):  # a stop mark for each worker and this process
         tasks.put(None)
     procs = [ctx.Process(target=_worker, args=(job, tasks, results), daemon=True) for _ in range(n_workers)]
     # the workers are born ignoring SIGINT (no window for a traceback between fork and their own handler)
@@ -84,19 +91,43 @@ def _run_pooled(job: BenchJob, indices: Sequence[int], n_workers: int,
     finally:
         if main_thread:
             signal.signal(signal.SIGINT, previous)
+    left = len(indices)
+
+    def receive(timeout: float | None) -> bool:
+        """Hand on one result of a worker; False if none came within ``timeout`` (None: do not wait)."""
+        nonlocal left
+        try:
+            i, rows, traces, err = results.get(timeout=timeout) if timeout is not None else results.get_nowait()
+        except queue.Empty:
+            return False
+        if err is not None:
+            raise RuntimeError(f"policy {job.entries[i].label!r} failed: {err}")
+        left -= 1
+        on_done(i, (rows, traces))
+        return True
+
     try:
-        left = len(indices)
-        while left:
+        for i in local:
+            assert evaluate_here is not None
+            res = evaluate_here(i)
+            while receive(None):
+                pass
+            on_done(i, res)
+        while evaluate_here is not None:  # help the workers with the rest of the queue
             try:
-                i, rows, traces, err = results.get(timeout=1.0)
-            except queue.Empty:
-                if not any(p.is_alive() for p in procs):
-                    raise RuntimeError("every benchmark worker process died; rerun to resume") from None
+                i = tasks.get(timeout=0.1)
+            except queue.Empty:  # the queue's feeder thread has not delivered yet
                 continue
-            if err is not None:
-                raise RuntimeError(f"policy {job.entries[i].label!r} failed: {err}")
-            on_done(i, (rows, traces))
+            if i is None:  # a stop mark: nothing left to take
+                break
             left -= 1
+            res = evaluate_here(i)
+            while receive(None):
+                pass
+            on_done(i, res)
+        while left:
+            if not receive(1.0) and left and not any(p.is_alive() for p in procs):
+                raise RuntimeError("every benchmark worker process died; rerun to resume") from None
     finally:
         for p in procs:
             if p.is_alive():
@@ -151,18 +182,78 @@ class _Progress:
 
 def _compute(job: BenchJob, todo: Sequence[int], jobs: int, bar: _Progress,
              on_done: Callable[[int, Result], None]) -> None:
-    # torch's thread pools do not survive a fork: models run in this process, controllers in the pool
-    pooled = [i for i in todo if "model" not in job.entries[i].info] if jobs > 1 and len(todo) > 1 else []
+    # torch's thread pools do not survive a fork: models run in this process, controllers in forked
+    # workers; with models to run, this process is one of the ``jobs`` (models first, then controllers)
+    models = [i for i in todo if "model" in job.entries[i].info]
+    pooled = [i for i in todo if i not in models] if jobs > 1 and len(todo) > 1 else []
+    local = [i for i in todo if i not in pooled]
+
+    def here(i: int) -> Result:
+        return job.evaluate(i, progress=bar.step_callback())
+
     if pooled:
-        _run_pooled(job, pooled, min(jobs, len(pooled)), on_done)
-    for i in (i for i in todo if i not in pooled):
-        tick = bar.step_callback()
-        on_done(i, job.evaluate(i, progress=tick))
+        n_workers = min(jobs - 1 if local else jobs, len(pooled))
+        _run_pooled(job, pooled, n_workers, on_done, local=local, evaluate_here=here if local else None)
+        return
+    for i in local:
+        on_done(i, here(i))
+
+
+def _draw(tasks: Sequence[str | None], rows: list[dict[str, Any]], traces: Mapping[str, dict[str, Any]],
+          labels: Sequence[str], suites: Sequence[str], folder: Path) -> list[Path]:
+    """Draw the scenario plots of ``tasks`` (``suite/scenario`` keys; None: the RMSE box plot)."""
+    from ..plots import plot_rmse_box, plot_scenario
+
+    return [plot_rmse_box(rows, labels, suites, folder / "rmse_by_suite.png") if key is None
+            else plot_scenario(key, traces[key], folder) for key in tasks]
+
+
+def _draw_in_child(done: Any, tasks: Sequence[str | None], *args: Any) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
+    done.put([(key, str(path)) for key, path in zip(tasks, _draw(tasks, *args))])
+
+
+def _plot(rows: list[dict[str, Any]], traces: Mapping[str, dict[str, Any]], *, labels: Sequence[str],
+          suites: Sequence[str], folder: Path, jobs: int) -> list[Path]:
+    """Every plot of a run (scenarios, then the box plot), drawn by this process and ``jobs − 1`` forked ones."""
+    from .. import plots  # noqa: F401  (matplotlib imported once, before the fork)
+
+    tasks: list[str | None] = [*traces, None]
+    shares = [tasks[i::jobs] for i in range(min(jobs, len(tasks)))]
+    ctx = mp.get_context("fork")
+    done = ctx.Queue()
+    procs = [ctx.Process(target=_draw_in_child, args=(done, share, rows, traces, labels, suites, folder), daemon=True)
+             for share in shares[1:]]
+    paths: dict[str | None, Path] = {}
+    try:
+        for p in procs:
+            p.start()
+        paths.update(zip(shares[0], _draw(shares[0], rows, traces, labels, suites, folder)))
+        received = 0
+        while received < len(procs):
+            try:
+                paths.update((key, Path(path)) for key, path in done.get(timeout=1.0))
+                received += 1
+            except queue.Empty:
+                failed = [p.exitcode for p in procs if p.exitcode not in (None, 0)]
+                if failed:
+                    raise RuntimeError(f"a plotting process failed (exit status {failed[0]}); "
+                                       "rerun to resume") from None
+    finally:
+        for p in procs:
+            if p.is_alive():
+                p.join(timeout=5.0)
+            if p.is_alive():
+                p.terminate()
+                p.join()
+        done.cancel_join_thread()
+        done.close()
+    return [paths[key] for key in tasks]
 
 
 def _write_outputs(rows: list[dict[str, Any]], traces: Mapping[str, dict[str, Any]], *, labels: Sequence[str],
                    suites: Sequence[str], out: Path, plots: bool, meta: dict[str, Any],
-                   prov: Mapping[str, Any]) -> str:
+                   prov: Mapping[str, Any], jobs: int = 1) -> str:
     meta = dict(meta)
     config = {"n_seeds": meta.pop("n_seeds"), "duration": meta.pop("duration")}
     text = make_table(rows, policies=labels, suites=suites, meta=meta)
@@ -170,11 +261,8 @@ def _write_outputs(rows: list[dict[str, Any]], traces: Mapping[str, dict[str, An
     atomic_write_text(out / "benchmark.md", text + "\n")
     written = ["benchmark.csv", "benchmark.md"]
     if plots:
-        from ..plots import plot_rmse_box, plot_scenario
-
-        for key, per_policy in traces.items():
-            written.append(str(plot_scenario(key, per_policy, out / "plots").relative_to(out)))
-        written.append(str(plot_rmse_box(rows, labels, suites, out / "plots" / "rmse_by_suite.png").relative_to(out)))
+        written.extend(str(p.relative_to(out)) for p in _plot(rows, traces, labels=labels, suites=suites,
+                                                             folder=out / "plots", jobs=jobs))
     atomic_write_json(out / "benchmark.provenance.json",
                       {**prov, "policies": list(labels), "suites": list(suites), **config, "files": {name: file_sha256(out / name) for name in written}})
     return text
@@ -249,6 +337,7 @@ def run_benchmark(entries: Sequence[PolicyEntry], *, suites: Sequence[str], n_se
                 "wall time": f"{wall:.1f} s with {jobs} worker process(es)",
                 "simulated robot-seconds per wall-second": f"{sum(x['duration'] for x in rows) / max(wall, 1e-9):,.0f}",
                 "n_seeds": n_seeds, "duration": float(duration)}
-        text = _write_outputs(rows, traces, labels=labels, suites=suites, out=out, plots=plots, meta=meta, prov=prov)
+        text = _write_outputs(rows, traces, labels=labels, suites=suites, out=out, plots=plots, meta=meta, prov=prov,
+                              jobs=jobs)
         store.clear()
     return rows, text
