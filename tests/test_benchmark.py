@@ -180,24 +180,31 @@ def test_recordings_are_nan_exactly_past_an_episodes_end():
         assert np.isfinite(arr[:, [0, 2]]).all() and np.isfinite(arr[:n, 1]).all() and np.isnan(arr[n:, 1]).all()
 
 
-def test_two_jobs_run_models_here_controllers_in_a_worker_and_give_the_rows_of_one_job(tmp_path):
+@pytest.mark.parametrize("torch_loaded", [True, False])
+def test_two_jobs_give_the_rows_of_one_job_with_models_where_torch_allows(tmp_path, monkeypatch, torch_loaded):
+    """With torch imported, models run in this process and controllers in a worker; without, the
+    workers take the models too. Either way the rows are those of one job."""
     import os
 
+    import baselines.benchmark.run as run_mod
     from baselines.registry import PolicyEntry
 
-    made_in = []
+    pids = tmp_path / "made_in.txt"
 
-    def make_model(dt, overrides):  # stands for a trained model: it must run in this process
-        made_in.append(os.getpid())
+    def make_model(dt, overrides):  # stands for a trained model
+        with open(pids, "a") as f:
+            f.write(f"{os.getpid()}\n")
         return make_policy("ipdsmc", dt=dt, **overrides)
 
+    monkeypatch.setattr(run_mod, "models_may_fork", lambda: not torch_loaded)
     model = tmp_path / "m.zip"
     model.write_bytes(b"weights")
     entries = [*_entries(["iPD (paper)", "SMC (paper)", "iPDSMC (paper)"]),
                PolicyEntry("model", make_model, {"model": str(model)})]
     kw = {"suites": ["randomized", "saturated"], "n_seeds": 1, "duration": 0.2, "show_progress": False}
     run_benchmark(entries, out=tmp_path / "two", jobs=2, plots=True, **kw)
-    assert made_in == [os.getpid()]
+    made_in = [int(x) for x in pids.read_text().split()]
+    assert len(made_in) == 1 and (made_in[0] == os.getpid()) == torch_loaded
     run_benchmark(entries, out=tmp_path / "one", jobs=1, plots=False, **kw)
     assert (tmp_path / "two" / "benchmark.csv").read_bytes() == (tmp_path / "one" / "benchmark.csv").read_bytes()
     prov = json.loads((tmp_path / "two" / "benchmark.provenance.json").read_text())

@@ -180,12 +180,23 @@ class _Progress:
             self.bar.close()
 
 
+def models_may_fork() -> bool:
+    """Whether forked workers may load and run trained models: only while this process has not
+    imported torch (its thread pools do not survive a fork; a worker that imports it itself is fine)."""
+    return "torch" not in sys.modules
+
+
 def _compute(job: BenchJob, todo: Sequence[int], jobs: int, bar: _Progress,
              on_done: Callable[[int, Result], None]) -> None:
-    # torch's thread pools do not survive a fork: models run in this process, controllers in forked
-    # workers; with models to run, this process is one of the ``jobs`` (models first, then controllers)
     models = [i for i in todo if "model" in job.entries[i].info]
-    pooled = [i for i in todo if i not in models] if jobs > 1 and len(todo) > 1 else []
+    if models_may_fork():
+        # every policy shares the queue, the models (the longest tasks) first
+        order = models + [i for i in todo if i not in models]
+        pooled = order if jobs > 1 and len(todo) > 1 else []
+    else:
+        # torch's thread pools do not survive a fork: models run in this process, controllers in forked
+        # workers; with models to run, this process is one of the ``jobs`` (models first, then controllers)
+        pooled = [i for i in todo if i not in models] if jobs > 1 and len(todo) > 1 else []
     local = [i for i in todo if i not in pooled]
 
     def here(i: int) -> Result:
