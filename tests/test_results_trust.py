@@ -51,6 +51,16 @@ def test_the_readme_table_is_generated_from_the_csv():
     assert readme_table(CSV) in readme, "run `python -m baselines.benchmark.readme --write`"
 
 
+def test_the_readme_speed_tables_are_results_bench_env_md():
+    """The README's speed tables are the output of `benchmarks/bench_env.py` in results/bench_env.md, verbatim."""
+    from benchmarks.bench_env import README_BEGIN, README_END, readme_block
+
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    i, j = readme.find(README_BEGIN), readme.find(README_END)
+    assert 0 <= i < j
+    assert readme[i:j + len(README_END)] == readme_block((ROOT / "results" / "bench_env.md").read_text(encoding="utf-8"))
+
+
 def test_results_table_means_and_failures():
     rows = [{"policy": "A", "suite": "paper", "rmse_pos": 0.001, "failed": False},
             {"policy": "A", "suite": "paper", "rmse_pos": 0.003, "failed": True},

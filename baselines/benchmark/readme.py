@@ -57,16 +57,22 @@ def readme_table(csv_path: str | os.PathLike[str]) -> str:
     return f"{BEGIN}\n{results_table(read_csv(csv_path))}\n{END}"
 
 
-def replace_table(readme: str, table: str) -> str:
+def replace_table(readme: str, table: str, *, begin: str = BEGIN, end: str = END) -> str:
     """``readme`` with the text between (and including) the markers replaced by ``table``.
+
+    Args:
+        readme: The README's text.
+        table: The new block, markers included.
+        begin, end: The markers (default: the results table's; the speed tables of
+            ``benchmarks/bench_env.py`` use their own).
 
     Raises:
         ValueError: The README lacks the markers.
     """
-    start, end = readme.find(BEGIN), readme.find(END)
-    if start < 0 or end < start:
-        raise ValueError(f"the README has no results table markers ({BEGIN!r} ... {END!r})")
-    return readme[:start] + table + readme[end + len(END):]
+    i, j = readme.find(begin), readme.find(end)
+    if i < 0 or j < i:
+        raise ValueError(f"the README has no markers {begin!r} ... {end!r}")
+    return readme[:i] + table + readme[j + len(end):]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
