@@ -39,7 +39,7 @@ from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
 
 import mecanum_env  # noqa: F401
 from baselines import make_policy
-from baselines.io import atomic_write_text
+from baselines.io import atomic_write_text, provenance
 
 PRESETS = ("ideal", "disturbed", "randomized", "realistic")
 #: The markers of the README's speed tables (``--readme``; tests/test_results_trust.py checks the block
@@ -224,8 +224,12 @@ def main(argv: list[str] | None = None) -> str:
     lines += _goals(env_rate, cart_rate, loop_rate, cold) + [""]
 
     load1 = os.getloadavg()[0]
-    head = [(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, 1 thread; numpy "
-             f"{np.__version__}, gymnasium {gym.__version__}; load average {load0:.1f} at the start, {load1:.1f} "
+    prov = provenance(["benchmarks/bench_env.py", *(sys.argv[1:] if argv is None else argv)])
+    dirty = " (modified)" if prov["git_dirty"] else ""
+    versions = ", ".join(f"{k} {v}" for k, v in prov["versions"].items() if k in ("numpy", "numba", "gymnasium"))
+    head = [f"Command: `python {prov['command']}`; code: git {prov['git_revision']}{dirty}; {versions}.", "",
+            (f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, 1 thread; "
+             f"load average {load0:.1f} at the start, {load1:.1f} "
              "at the end; rates per CPU-second of the process."), ""]
     text = "\n".join(head + lines).rstrip() + "\n"
     print(text)
