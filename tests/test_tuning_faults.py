@@ -65,6 +65,19 @@ def _wait_finished(db: Path, n: int, proc: subprocess.Popen, timeout: float = 90
     raise AssertionError(f"fewer than {n} finished trials after {timeout} s")
 
 
+def _wait_running_owned_by(db: Path, pid: int, proc: subprocess.Popen, timeout: float = 90.0) -> None:
+    """Until a RUNNING trial records ``pid`` as its owner (so that killing ``pid`` leaves it RUNNING)."""
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        assert proc.poll() is None, "the run ended before it could be interrupted"
+        with contextlib.suppress(Exception):
+            for t in _study(db).get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+                if (t.user_attrs.get(OWNER_KEY) or {}).get("pid") == pid:
+                    return
+        time.sleep(0.02)
+    raise AssertionError(f"no RUNNING trial of worker {pid} after {timeout} s")
+
+
 def _children(pid: int) -> list[int]:
     out: list[int] = []
     for task in Path(f"/proc/{pid}/task").iterdir():
@@ -144,6 +157,7 @@ def test_sigkill_of_a_worker_then_of_the_parent_and_a_plain_rerun_finishes_exact
     proc = subprocess.Popen(argv, env=_env(), stderr=subprocess.PIPE, text=True)
     workers = _worker_pids(proc.pid)
     _wait_finished(db, 2, proc)
+    _wait_running_owned_by(db, workers[0], proc)  # killed between two trials it would leave nothing RUNNING
     os.kill(workers[0], signal.SIGKILL)
     done_at_kill = study_counts(_study(db))["COMPLETE"]
     _wait_finished(db, done_at_kill + 2, proc)  # the survivor keeps working
