@@ -77,33 +77,30 @@ def _single(env_id: str, **kwargs):
     return step
 
 
-def _cartpole_vector(n: int):
-    env = CartPoleVectorEnv(num_envs=n)
-    env.action_space.seed(0)
-    acts = [env.action_space.sample() for _ in range(64)]
+def _vector_stepper(env, acts: list[np.ndarray]):
+    """A ``step()`` of the vector env ``env`` cycling through the pre-sampled ``acts``, after a reset
+    and 8 warm-up steps (autoreset is the env's own)."""
     env.reset(seed=0)
     it = iter(range(1 << 62))
 
     def step():
-        env.step(acts[next(it) % 64])
+        env.step(acts[next(it) % len(acts)])
     for _ in range(8):
         step()
     return step
+
+
+def _cartpole_vector(n: int):
+    env = CartPoleVectorEnv(num_envs=n)
+    env.action_space.seed(0)
+    return _vector_stepper(env, [env.action_space.sample() for _ in range(64)])
 
 
 def _mecanum_vector(n: int, preset: str):
     env = gym.make_vec("MecanumTrack-v0", num_envs=n, vectorization_mode="vector_entry_point", preset=preset,
                        duration=3600.0)
     rng = np.random.default_rng(0)
-    acts = [rng.uniform(-2.0, 2.0, (n, 4)).astype(np.float32) for _ in range(64)]
-    env.reset(seed=0)
-    it = iter(range(1 << 62))
-
-    def step():
-        env.step(acts[next(it) % 64])
-    for _ in range(8):
-        step()
-    return step
+    return _vector_stepper(env, [rng.uniform(-2.0, 2.0, (n, 4)).astype(np.float32) for _ in range(64)])
 
 
 def _closed_loop(n: int, preset: str, controller: str):
