@@ -150,22 +150,15 @@ def test_vanishing_residual_is_zero_at_zero_tracking_error(tmp_path):
     np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], act)
 
 
-def test_adapter_with_a_vanishing_residual_commands_the_base_at_zero_error():
+def test_adapter_with_a_vanishing_residual_commands_the_base_at_zero_error(on_reference_observations):
     """Raw observations with q = q_ref and q̇ = q̇_ref: the adapter's torques are iPDSMC's, bit for bit."""
-    import gymnasium as gym
-
     from baselines import make_policy
-    from mecanum_env.observation import OBS_SLICES as S
     from train.policy import AgentPolicy
 
     venv = AgentVecEnv(4, AgentConfig(), OPTS, seed=0)
     pol = AgentPolicy(_vanishing_model(venv), AgentConfig(), label="vanishing")
     base = make_policy("ipdsmc")
-    envs = gym.make_vec("MecanumTrack-v0", num_envs=4, vectorization_mode="vector_entry_point", **OPTS)
-    obs, _ = envs.reset(seed=0)
-    exact = obs.copy()
-    exact[:, S["q"]] = exact[:, S["q_ref"]]
-    exact[:, S["qd"]] = exact[:, S["qd_ref"]]
+    obs, exact = on_reference_observations(OPTS)
     np.testing.assert_array_equal(pol.predict(exact)[0], base.predict(exact)[0])
     assert pol.residual_rms == 0.0
     pol.reset()

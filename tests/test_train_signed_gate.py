@@ -51,21 +51,14 @@ def test_signed_gate_residual_is_the_action_times_the_held_sliding_variable():
         assert not np.allclose(env.core.s[0], s0)  # s moved during the hold; the gate did not
 
 
-def test_signed_gate_at_zero_tracking_error_commands_the_base_bit_for_bit():
+def test_signed_gate_at_zero_tracking_error_commands_the_base_bit_for_bit(on_reference_observations):
     """Raw observations with q = q_ref and q̇ = q̇_ref: whatever the action, the adapter's torques are iPDSMC's."""
-    import gymnasium as gym
-
     from baselines import make_policy
-    from mecanum_env.observation import OBS_SLICES as S
     from train.policy import AgentPolicy
 
     pol = AgentPolicy(_Constant([1.0, -1.0, 0.6]), SIGNED, label="signed")
     base = make_policy("ipdsmc")
-    envs = gym.make_vec("MecanumTrack-v0", num_envs=4, vectorization_mode="vector_entry_point", **OPTS)
-    obs, _ = envs.reset(seed=0)
-    exact = obs.copy()
-    exact[:, S["q"]] = exact[:, S["q_ref"]]
-    exact[:, S["qd"]] = exact[:, S["qd_ref"]]
+    obs, exact = on_reference_observations(OPTS)
     for _ in range(SIGNED.period + 3):  # across a decision and its hold
         np.testing.assert_array_equal(pol.predict(exact)[0], base.predict(exact)[0])
     assert pol.residual_rms > 0.5  # the agent did act; the gate zeroed it
