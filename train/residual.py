@@ -71,6 +71,7 @@ from mecanum_env.observation import OBS_DIM, unpack
 __all__ = [
     "ERROR_FEATURES",
     "GATE_MODES",
+    "HELD_GATE_MODES",
     "LOG_SCALES",
     "MODES",
     "OBS_CLIP",
@@ -90,6 +91,8 @@ __all__ = [
 MODES = ("residual", "direct")
 #: How the gate acts (:attr:`AgentConfig.gate_mode`).
 GATE_MODES = ("fade", "signed", "reaching")
+#: The gate modes that hold the sliding variable of the agent's decision with its action.
+HELD_GATE_MODES = ("signed", "reaching")
 
 #: Wheel torques of a body-frame three-axis correction (lateral, forward, lever·yaw) [N·m each]:
 #: τ = ζ(φ) u with u = R(φ) (b_x, b_y) and u_φ = b_φ/(a+b) is J b, independent of φ. The yaw column
@@ -203,7 +206,7 @@ class AgentConfig:
             raise ValueError(f"gate must be a finite number >= 0, got {self.gate!r}")
         if self.gate_mode not in GATE_MODES:
             raise ValueError(f"gate_mode must be one of {GATE_MODES}, got {self.gate_mode!r}")
-        if self.gate_mode in ("signed", "reaching") and not (self.mode == "residual" and self.gate > 0):
+        if self.gate_mode in HELD_GATE_MODES and not (self.mode == "residual" and self.gate > 0):
             raise ValueError(f"gate_mode {self.gate_mode!r} needs residual mode and a gate > 0, got "
                              f"mode={self.mode!r}, gate={self.gate!r}")
         for name in ("reward_floor", "termination_penalty", "residual_penalty"):
@@ -360,7 +363,7 @@ class AgentCore:
 
         Call it when the rows take a new action: the signed gate holds the sliding variable of this
         sample with the action (a no-op for the other gate modes)."""
-        if self.config.gate_mode in ("signed", "reaching"):
+        if self.config.gate_mode in HELD_GATE_MODES:
             if rows is None:
                 self.s_held = self.s.copy()
             else:
@@ -372,7 +375,7 @@ class AgentCore:
         In [0, 1] for the fading gate; in [-1, 1] for the signed gate (of the sliding variable held
         at the last :meth:`decide`)."""
         cfg = self.config
-        if cfg.gate > 0 and cfg.gate_mode in ("signed", "reaching"):
+        if cfg.gate > 0 and cfg.gate_mode in HELD_GATE_MODES:
             return np.clip(self.s_held / cfg.gate, -1.0, 1.0)
         if cfg.gate > 0:
             return np.minimum(1.0, np.abs(self.s) / cfg.gate)
