@@ -9,8 +9,11 @@ Model-free means that nothing here knows the plant's dynamics or parameters: thi
 only numpy, numba (a compiler), :mod:`mecanum_env.observation` (the observation layout),
 :mod:`mecanum_env.kinematics` (angle wrapping) and the two model-free modules above
 (``tests/test_import_boundary.py`` enforces it). The laws are compiled batch kernels
-(:func:`ipd_law`, :func:`ipdsmc_law`), the one implementation the classes call every sample. The model-based controllers live in
-:mod:`baselines.model_based`.
+(:func:`ipd_law`, :func:`ipdsmc_law`), the one implementation of each law. The classes run a
+sample as one compiled call, :func:`ipd_step` or :func:`ipdsmc_step`: ζ⁺ of the applied torque, the
+LESO's :func:`~baselines.observer.leso_step`, the law and the allocation, the same kernels one after
+the other (a test checks the torques bit for bit), without a Python round trip between them. The
+model-based controllers live in :mod:`baselines.model_based`.
 
 Conventions: e = q_ref − q (heading wrapped to [−π, π)), ė = q̇_ref − q̇, both from the measured
 pose and velocity; every array has a leading batch axis N (one row per robot).
@@ -27,14 +30,15 @@ from mecanum_env.kinematics import wrap_angle
 from mecanum_env.observation import OBS_DIM, OBS_SLICES, unpack
 
 from .allocation import Geometry, allocate_rows, unallocate_rows
-from .observer import LESO, gain_rows, kernel_array
+from .observer import LESO, gain_rows, kernel_array, leso_step
 
 __all__ = ["IPD", "IPDSMC", "Controller", "UltraLocalController", "check_gain", "check_timing", "double_power",
-           "ipd_law", "ipdsmc_law", "tracking_error", "wrap_heading"]
+           "ipd_law", "ipd_step", "ipdsmc_law", "ipdsmc_step", "tracking_error", "wrap_heading"]
 
 # observation columns, frozen into the kernels
 _Q, _QD, _QR = OBS_SLICES["q"].start, OBS_SLICES["qd"].start, OBS_SLICES["q_ref"].start
 _QDR, _QDDR = OBS_SLICES["qd_ref"].start, OBS_SLICES["qdd_ref"].start
+_TP = OBS_SLICES["tau_prev"].start
 
 
 def check_gain(name: str, value: object, *, low: float = 0.0, high: float = math.inf, low_open: bool = True,
@@ -160,6 +164,66 @@ def ipdsmc_law(obs: np.ndarray, f_hat: np.ndarray, lam: np.ndarray, k1: np.ndarr
             ui = (obs[i, _QDDR + j] + lam[gl, j] * ed - f_hat[i, j]) / a
             us = _reach(sv, k1[g1, j], k2[g2, j], gamma[gg, j], beta[gb, j]) / a
             s[i, j], u_ipd[i, j], u_sw[i, j], u[i, j] = sv, ui, us, ui + us
+
+
+@nb.njit(cache=True)
+def _estimate(obs: np.ndarray, phi_prev: np.ndarray, lever: float, x1: np.ndarray, f: np.ndarray, y_prev: np.ndarray,
+              fresh: np.ndarray, l1: np.ndarray, l2: np.ndarray, l_alpha: np.ndarray, dt: float, exact: bool,
+              tau_prev: np.ndarray, y: np.ndarray, u_prev: np.ndarray, f_hat: np.ndarray) -> None:
+    """The first half of an ultra-local sample: the control applied over the last period,
+    u_prev = ζ⁺(φ_prev) τ_prev (τ_prev read from the observation into ``tau_prev`` (N, 4)), one
+    LESO sample (:func:`leso_step` on the observer's arrays) with the measured q̇ (into ``y``
+    (N, 3)), and a copy of its F̂ into ``f_hat`` (N, 3)."""
+    # copied into the caller's C arrays, so that every kernel keeps its one compiled signature
+    for i in range(obs.shape[0]):
+        for c in range(4):
+            tau_prev[i, c] = obs[i, _TP + c]
+        for j in range(3):
+            y[i, j] = obs[i, _QD + j]
+    unallocate_rows(tau_prev, phi_prev, lever, u_prev)
+    leso_step(y, u_prev, x1, f, y_prev, fresh, l1, l2, l_alpha, dt, exact)
+    for i in range(f.shape[0]):
+        for j in range(3):
+            f_hat[i, j] = f[i, j]
+
+
+@nb.njit(cache=True)
+def _allocate_at_heading(obs: np.ndarray, u: np.ndarray, lever: float, phi_prev: np.ndarray, tau: np.ndarray) -> None:
+    """The second half: τ = ζ(φ) u at the measured heading φ, which becomes ``phi_prev`` (N,)."""
+    for i in range(obs.shape[0]):
+        phi_prev[i] = obs[i, _Q + 2]
+    allocate_rows(u, phi_prev, lever, tau)
+
+
+@nb.njit(cache=True)
+def ipd_step(obs: np.ndarray, phi_prev: np.ndarray, lever: float, x1: np.ndarray, f: np.ndarray, y_prev: np.ndarray,
+             fresh: np.ndarray, l1: np.ndarray, l2: np.ndarray, l_alpha: np.ndarray, dt: float, exact: bool,
+             tau_prev: np.ndarray, y: np.ndarray, kp: np.ndarray, kd: np.ndarray, alpha: np.ndarray,
+             u_prev: np.ndarray, f_hat: np.ndarray, u: np.ndarray, tau: np.ndarray) -> None:
+    """One sample of :class:`IPD` in one call: LESO (:func:`_estimate`), :func:`ipd_law`, allocation.
+
+    Args:
+        obs: Observations (N, 19) float64. phi_prev: Headings of the last allocation (N,), updated.
+        lever: a + b [m]. x1 … exact: The LESO's :meth:`~baselines.observer.LESO.kernel_state`.
+        tau_prev, y: Scratch (N, 4) and (N, 3). kp, kd, alpha: Gains, (1, 3) or (N, 3).
+        u_prev, f_hat, u: Outputs (N, 3). tau: Output (N, 4) [N·m], not yet clipped.
+    """
+    _estimate(obs, phi_prev, lever, x1, f, y_prev, fresh, l1, l2, l_alpha, dt, exact, tau_prev, y, u_prev, f_hat)
+    ipd_law(obs, f_hat, kp, kd, alpha, u)
+    _allocate_at_heading(obs, u, lever, phi_prev, tau)
+
+
+@nb.njit(cache=True)
+def ipdsmc_step(obs: np.ndarray, phi_prev: np.ndarray, lever: float, x1: np.ndarray, f: np.ndarray,
+                y_prev: np.ndarray, fresh: np.ndarray, l1: np.ndarray, l2: np.ndarray, l_alpha: np.ndarray, dt: float,
+                exact: bool, tau_prev: np.ndarray, y: np.ndarray, lam: np.ndarray, k1: np.ndarray, k2: np.ndarray, gamma: np.ndarray, beta: np.ndarray,
+                alpha: np.ndarray, u_prev: np.ndarray, f_hat: np.ndarray, u: np.ndarray, u_ipd: np.ndarray,
+                u_sw: np.ndarray, s: np.ndarray, tau: np.ndarray) -> None:
+    """One sample of :class:`IPDSMC` in one call: LESO, :func:`ipdsmc_law`, allocation (arguments as
+    :func:`ipd_step`, then the law's gains and outputs)."""
+    _estimate(obs, phi_prev, lever, x1, f, y_prev, fresh, l1, l2, l_alpha, dt, exact, tau_prev, y, u_prev, f_hat)
+    ipdsmc_law(obs, f_hat, lam, k1, k2, gamma, beta, alpha, u, u_ipd, u_sw, s)
+    _allocate_at_heading(obs, u, lever, phi_prev, tau)
 
 
 class Controller:
@@ -301,6 +365,7 @@ class UltraLocalController(Controller):
         self.alpha = check_gain("alpha", alpha)
         self.observer = LESO(omega0=self.omega0, alpha=self.alpha, dt=self.dt, width=3, method=observer)
         self._phi_prev = np.zeros(0)
+        self._scratch = (np.zeros((0, 4)), np.zeros((0, 3)))
 
     def _gain_arrays(self) -> list[tuple[str, np.ndarray]]:
         return [("omega0", self.omega0), ("alpha", self.alpha)]
@@ -317,26 +382,29 @@ class UltraLocalController(Controller):
     def _allocate(self, n: int) -> None:
         self.observer.reset(n)
         self._phi_prev = np.zeros(n)
+        self._scratch = (np.empty((n, 4)), np.empty((n, 3)))
 
     def _reset_rows(self, mask: np.ndarray) -> None:
         self.observer.reset(rows=mask)
 
     def _control(self, obs: np.ndarray) -> np.ndarray:
         o = kernel_array(obs)
-        n, lever = o.shape[0], self.geometry.lever
-        phi = o[:, _Q + 2].copy()
-        u_prev = np.empty((n, 3))
-        unallocate_rows(o[:, OBS_SLICES["tau_prev"]].copy(), self._phi_prev, lever, u_prev)
-        f_hat = self.observer.update(o[:, OBS_SLICES["qd"]].copy(), u_prev).copy()
-        u, parts = self._law(o, f_hat)
-        self._phi_prev = phi
-        self.components = {"F_hat": f_hat, **parts, "u": u}
+        n = o.shape[0]
+        u_prev, f_hat, u = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
         tau = np.empty((n, 4))
-        allocate_rows(u, phi, lever, tau)
+        front = (o, self._phi_prev, self.geometry.lever, *self.observer.kernel_state(n), *self._scratch)
+        parts = self._step(o, front, (u_prev, f_hat, u), tau)
+        self.components = {"F_hat": f_hat, **parts, "u": u}
         return tau
 
-    def _law(self, obs: np.ndarray, f_hat: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """u (N, 3) and the law's components from the observations (N, 19) float64 and F̂ (N, 3)."""
+    def _step(self, obs: np.ndarray, front: tuple, outputs: tuple[np.ndarray, np.ndarray, np.ndarray],
+              tau: np.ndarray) -> dict[str, np.ndarray]:
+        """One sample by the law's compiled step (:func:`ipd_step`, :func:`ipdsmc_step`).
+
+        ``front`` holds its arguments up to the law's gains (observation, φ_prev, lever, the LESO's
+        state, scratch), ``outputs`` (u_prev, F̂, u) (N, 3); the torque goes into ``tau`` (N, 4). Returns the
+        law's own components.
+        """
         raise NotImplementedError
 
 
@@ -377,10 +445,11 @@ class IPD(UltraLocalController):
         """(kp, kd, alpha) as :func:`ipd_law` takes them: float64 (1, 3) or (N, 3)."""
         return self._kgains
 
-    def _law(self, obs: np.ndarray, f_hat: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        u = np.empty_like(f_hat)
-        ipd_law(obs, f_hat, *self._kgains, u)
-        return u, {"u_ipd": u.copy(), "u_switch": np.zeros_like(u)}
+    def _step(self, obs: np.ndarray, front: tuple, outputs: tuple[np.ndarray, np.ndarray, np.ndarray],
+              tau: np.ndarray) -> dict[str, np.ndarray]:
+        ipd_step(*front, *self._kgains, *outputs, tau)
+        u = outputs[2]
+        return {"u_ipd": u.copy(), "u_switch": np.zeros_like(u)}
 
 
 class IPDSMC(UltraLocalController):
@@ -429,7 +498,9 @@ class IPDSMC(UltraLocalController):
         """(lam, k1, k2, gamma, beta, alpha) as :func:`ipdsmc_law` takes them: float64 (1, 3) or (N, 3)."""
         return self._kgains
 
-    def _law(self, obs: np.ndarray, f_hat: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        u, u_ipd, u_sw, s = (np.empty_like(f_hat) for _ in range(4))
-        ipdsmc_law(obs, f_hat, *self._kgains, u, u_ipd, u_sw, s)
-        return u, {"u_ipd": u_ipd, "u_switch": u_sw, "s": s}
+    def _step(self, obs: np.ndarray, front: tuple, outputs: tuple[np.ndarray, np.ndarray, np.ndarray],
+              tau: np.ndarray) -> dict[str, np.ndarray]:
+        n = obs.shape[0]
+        u_ipd, u_sw, s = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+        ipdsmc_step(*front, *self._kgains, *outputs, u_ipd, u_sw, s, tau)
+        return {"u_ipd": u_ipd, "u_switch": u_sw, "s": s}

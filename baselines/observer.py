@@ -213,6 +213,24 @@ class LESO:
         self._y_prev = np.zeros((n, self.width))
         self._fresh = np.ones(n, dtype=bool)
 
+    def kernel_state(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                            np.ndarray, float, bool]:
+        """The arguments of :func:`leso_step` after ``(y, u_prev)``, for a compiled caller that updates
+        this observer itself: (x̂1, F̂, y_prev, fresh, l1, l2, alpha, dt, exact).
+
+        The arrays are the observer's state, updated in place by leso_step. Fixes the batch size at
+        ``n`` if it is not fixed yet.
+
+        Raises:
+            ValueError: The batch size is fixed at another number than ``n``.
+        """
+        if self._n is None:
+            self._allocate(int(n))
+        if n != self._n:
+            raise ValueError(f"the observer's batch size is {self._n}, got {n} rows")
+        return (self._x1, self._f, self._y_prev, self._fresh, self._k_l1, self._k_l2, self._k_alpha, self.dt,
+                self.method == "exact")
+
     def update(self, y: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """Advance one sample.
 
