@@ -77,6 +77,9 @@ class MecanumTrackVectorEnv(VectorEnv):
                              max_heading_error=max_heading_error)
         self._rngs: list[np.random.Generator] | None = None
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        # the info mask of a key every sub-env has (read-only: it is handed out at every step)
+        self._everyone = np.ones(self.num_envs, dtype=bool)
+        self._everyone.flags.writeable = False
         self._started = False
 
     def _check_seeds(self, seed: int | Sequence[int] | None) -> list[int] | None:
@@ -167,24 +170,23 @@ class MecanumTrackVectorEnv(VectorEnv):
         except ValueError:
             b.restore_outputs(previous)
             raise
-        if resetting.any():
+        any_reset = bool(resetting.any())
+        if any_reset:
             # a reset row gets reward 0, is neither terminated nor truncated (k = 0 < n_steps)
             cfg, init = episode_config(self._preset, self._overrides, None)
             b.reset_rows(np.flatnonzero(resetting), cfg, self._rngs, init)
         terminated = b.diverged
         truncated = b.k >= b.n_steps
         self._autoreset = terminated | truncated
-        stepped = ~resetting
-        everyone = np.ones(self.num_envs, dtype=bool)
+        stepped = ~resetting if any_reset else self._everyone
+        everyone = self._everyone
         terms = b.terms
-        info = {"t": b.t.copy(), "state": b.state.copy(), "qdd": b.qdd, "tau_applied": b.tau_prev.copy(),
-                "tau_disturbance": b.tau_dist, "error": b.err, "r_tracking": terms[:, 0], "r_effort": terms[:, 1],
-                "r_smoothness": terms[:, 2]}
-        for key in ("qdd", "tau_disturbance", "error", "r_tracking", "r_effort", "r_smoothness"):
-            info["_" + key] = stepped
-        for key in ("t", "state", "tau_applied"):
-            info["_" + key] = everyone
-        return b.obs, b.reward, terminated, truncated, info
+        return b.obs, b.reward, terminated, truncated, {
+            "t": b.t.copy(), "state": b.state.copy(), "qdd": b.qdd, "tau_applied": b.tau_prev.copy(),
+            "tau_disturbance": b.tau_dist, "error": b.err, "r_tracking": terms[:, 0], "r_effort": terms[:, 1],
+            "r_smoothness": terms[:, 2], "_qdd": stepped, "_tau_disturbance": stepped, "_error": stepped,
+            "_r_tracking": stepped, "_r_effort": stepped, "_r_smoothness": stepped, "_t": everyone, "_state": everyone,
+            "_tau_applied": everyone}
 
     # -- read-only views of the batch (copies) -----------------------------------------------------
     @property
