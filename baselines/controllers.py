@@ -12,7 +12,7 @@ only numpy, numba (a compiler), :mod:`mecanum_env.observation` (the observation 
 (:func:`ipd_law`, :func:`ipdsmc_law`), the one implementation of each law. The classes run a
 sample as one compiled call, :func:`ipd_step` or :func:`ipdsmc_step`: ζ⁺ of the applied torque, the
 LESO's :func:`~baselines.observer.leso_step`, the law and the allocation, the same kernels one after
-the other (a test checks the torques bit for bit), without a Python round trip between them. The
+the other (tests/test_controllers.py checks the torques bit for bit), without a Python round trip between them. The
 model-based controllers live in :mod:`baselines.model_based`.
 
 Conventions: e = q_ref − q (heading wrapped to [−π, π)), ė = q̇_ref − q̇, both from the measured

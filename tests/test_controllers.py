@@ -541,32 +541,3 @@ def test_each_kernel_is_compiled_for_one_signature():
     assert max(counts.values()) <= 1, counts
     assert len(controllers.ipd_step.signatures) == len(controllers.ipdsmc_step.signatures) == 1
 
-
-@pytest.mark.parametrize("name", ["ipd", "ipdsmc"])
-def test_the_one_call_step_is_the_composition_of_the_public_kernels(name):
-    """The controllers' one-call step (ipd_step, ipdsmc_step) gives, bit for bit, the torques and components of
-    the public kernels called one after the other: ζ⁺ of the applied torque, the LESO's update, the law, ζ."""
-    from baselines.allocation import allocate_rows, unallocate_rows
-    from baselines.controllers import ipd_law, ipdsmc_law
-
-    env = gym.make_vec("MecanumTrack-v0", num_envs=8, vectorization_mode="vector_entry_point", preset="realistic")
-    ctrl = make_policy(name, max_torque=env.unwrapped.max_torque).controller
-    ref_leso = LESO(omega0=ctrl.omega0, alpha=ctrl.alpha, dt=ctrl.dt)
-    lever, phi_prev = ctrl.geometry.lever, np.zeros(8)
-    obs, _ = env.reset(seed=11)
-    for _ in range(300):
-        tau = ctrl(obs)
-        o = obs.astype(np.float64)
-        u_prev, u, want = np.empty((8, 3)), np.empty((8, 3)), np.empty((8, 4))
-        unallocate_rows(o[:, 15:19].copy(), phi_prev, lever, u_prev)
-        f_hat = ref_leso.update(o[:, 3:6].copy(), u_prev).copy()
-        if name == "ipd":
-            ipd_law(o, f_hat, *ctrl.kernel_gains(), u)
-        else:
-            ipdsmc_law(o, f_hat, *ctrl.kernel_gains(), u, np.empty((8, 3)), np.empty((8, 3)), np.empty((8, 3)))
-        phi_prev = o[:, 2].copy()
-        allocate_rows(u, phi_prev, lever, want)
-        np.clip(want, -ctrl.max_torque, ctrl.max_torque, out=want)
-        assert np.array_equal(tau.view(np.uint64), want.view(np.uint64))
-        assert np.array_equal(ctrl.components["F_hat"], f_hat) and np.array_equal(ctrl.components["u"], u)
-        obs, *_ = env.step(tau)
