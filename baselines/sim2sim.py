@@ -40,6 +40,7 @@ from .gains import PAPER_GAINS, SHIPPED_TUNED_GAINS, load_tuned_gains
 from .io import atomic_write_json, atomic_write_text, check_writable_dir, provenance, read_json
 from .registry import PolicyEntry
 from .suites import SUITES, TRAIN_OPTIONS, ScenarioSpec
+from .threads import use_one_thread
 
 __all__ = ["PHYSICS", "SIM2SIM_SPECS", "main", "run_sim2sim", "scripted_entries", "write_report"]
 
@@ -144,6 +145,7 @@ class _WorkerJob:
 
     @classmethod
     def set_entries(cls, entries: Sequence[PolicyEntry]) -> None:
+        use_one_thread()  # the workers share the cores
         cls.entries = list(entries)
 
     @classmethod

@@ -25,6 +25,8 @@ from pathlib import Path
 
 import optuna
 
+from baselines.threads import one_thread_env
+
 from .config import TuneConfig, TuneError
 from .liveness import quiet_thread
 from .storage import STORAGE_ENV, open_storage, resolve_storage_url
@@ -60,9 +62,7 @@ def worker_command(cfg: TuneConfig, *, worker_index: int) -> list[str]:
 
 def worker_environment(cfg: TuneConfig) -> dict[str, str]:
     """The environment of a local worker: the storage URL, the parent's pid, one thread per process."""
-    env = dict(os.environ)
-    for key in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        env.setdefault(key, "1")
+    env = dict(one_thread_env(dict(os.environ)))
     env["PYTHONPATH"] = os.pathsep.join([str(_PACKAGE_ROOT)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
     env[STORAGE_ENV] = resolve_storage_url(cfg.storage)
     env[PARENT_ENV] = str(os.getpid())

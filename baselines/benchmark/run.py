@@ -26,6 +26,7 @@ from mecanum_env._imports import try_import
 from ..io import atomic_write_json, atomic_write_text, check_writable_dir, file_sha256, provenance
 from ..registry import PolicyEntry
 from ..suites import ScenarioSpec, suite_specs
+from ..threads import one_thread_meanwhile, use_one_thread
 from .evaluate import episodes, evaluate_policy_on
 from .report import make_table, write_csv
 from .resume import OutputLock, PartialStore, entry_key
@@ -57,6 +58,7 @@ class BenchJob:
 
 def _worker(job: BenchJob, tasks: Any, results: Any) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the workers
+    use_one_thread()  # the workers share the cores with each other and with this process's parent
     while (index := tasks.get()) is not None:
         try:
             rows, traces = job.evaluate(index)
@@ -107,27 +109,28 @@ def _run_pooled(job: BenchJob, indices: Sequence[int], n_workers: int,
         return True
 
     try:
-        for i in local:
-            assert evaluate_here is not None
-            res = evaluate_here(i)
-            while receive(None):
-                pass
-            on_done(i, res)
-        while evaluate_here is not None:  # help the workers with the rest of the queue
-            try:
-                i = tasks.get(timeout=0.1)
-            except queue.Empty:  # the queue's feeder thread has not delivered yet
-                continue
-            if i is None:  # a stop mark: nothing left to take
-                break
-            left -= 1
-            res = evaluate_here(i)
-            while receive(None):
-                pass
-            on_done(i, res)
-        while left:
-            if not receive(1.0) and left and not any(p.is_alive() for p in procs):
-                raise RuntimeError("every benchmark worker process died; rerun to resume") from None
+        with one_thread_meanwhile():  # this process evaluates beside its workers
+            for i in local:
+                assert evaluate_here is not None
+                res = evaluate_here(i)
+                while receive(None):
+                    pass
+                on_done(i, res)
+            while evaluate_here is not None:  # help the workers with the rest of the queue
+                try:
+                    i = tasks.get(timeout=0.1)
+                except queue.Empty:  # the queue's feeder thread has not delivered yet
+                    continue
+                if i is None:  # a stop mark: nothing left to take
+                    break
+                left -= 1
+                res = evaluate_here(i)
+                while receive(None):
+                    pass
+                on_done(i, res)
+            while left:
+                if not receive(1.0) and left and not any(p.is_alive() for p in procs):
+                    raise RuntimeError("every benchmark worker process died; rerun to resume") from None
     finally:
         for p in procs:
             if p.is_alive():
