@@ -40,7 +40,7 @@ def _save(fig: Any, path: Path) -> None:
     save_figure(fig, path, bbox_inches="tight")
 
 
-def _decimate(n: int, max_points: int = 4000) -> slice:
+def _decimate(n: int, max_points: int = 2000) -> slice:
     return slice(None, None, max(1, n // max_points))
 
 
@@ -84,7 +84,7 @@ def plot_scenario(key: str, traces: Mapping[str, Mapping[str, Any]], out_dir: Pa
             ax_f.plot(tr["t"][s], tr["F_true"][s, i], lw=1.2, label=f"F {axis} (true)")
             ax_f.plot(tr["t"][s], tr["F_hat"][s, i], lw=0.8, ls="--", label=f"F̂ {axis}")
         ax_f.set_title(f"lumped term: {obs_label}")
-        ax_f.legend(fontsize=7, ncol=2)
+        ax_f.legend(fontsize=7, ncol=2, loc="upper right")
     else:
         ax_f.set_visible(False)
     ax_xy.set(xlabel="x [m]", ylabel="y [m]", title=f"{key}: paths")
@@ -94,14 +94,15 @@ def plot_scenario(key: str, traces: Mapping[str, Mapping[str, Any]], out_dir: Pa
     ax_ep.set(xlabel="t [s]", ylabel="e_φ [mrad]", title="heading error")
     ax_tau.set(xlabel="t [s]", ylabel="τ [N·m]")
     ax_f.set(xlabel="t [s]", ylabel="F [m/s², rad/s²]")
-    ax_xy.legend(fontsize=7)
-    ax_ex.legend(fontsize=7)
-    ax_tau.legend(fontsize=7)
+    # fixed corners: "best" scans every line's points for each legend, a third of the plot's cost
+    ax_xy.legend(fontsize=7, loc="upper right")
+    ax_ex.legend(fontsize=7, loc="upper right")
+    ax_tau.legend(fontsize=7, loc="upper right")
     for ax in axes.flat:
         ax.grid(alpha=0.3)
     fig.tight_layout()
     path = out_dir / (key.replace("/", "_") + ".png")
-    _save(fig, path)
+    save_figure(fig, path)  # tight_layout has fitted the figure: no second draw for a tight bounding box
     return path
 
 
