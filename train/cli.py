@@ -21,6 +21,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from .policy import ALGOS
+from .residual import GATE_MODES, MODES
 from .run import DEFAULT_OUT, DEFAULT_STEPS, TRAIN_REWARD_WEIGHTS, TrainSettings, train
 
 __all__ = ["DEFAULT_OUT", "DEFAULT_STEPS", "TrainSettings", "build_parser", "main", "settings_from_args", "train"]
@@ -84,8 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="mecanum-train", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     a = ap.add_argument
-    a("--algo", choices=["sac", "td3", "ppo"], default=d.algo)
-    a("--mode", choices=["residual", "direct"], default=d.mode,
+    a("--algo", choices=list(ALGOS), default=d.algo)
+    a("--mode", choices=list(MODES), default=d.mode,
       help="residual on iPDSMC, or plain RL on wheel torques (from scratch)")
     a("--steps", type=_number(int, 1, 100_000_000), default=d.steps, help="agent transitions (summed over envs)")
     a("--seed", type=_number(int, 0, 99), default=d.seed, help="torch, numpy and the training rows")
@@ -116,7 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
       help="SAC residual: actor mean minus its value at zero tracking error (zero error => zero residual)")
     a("--gate", type=_NONNEG, default=d.gate,
       help="fade the residual out near the base's sliding surface: scale min(1, |s|/gate) [m/s, rad/s] (0: off)")
-    a("--gate-mode", choices=["fade", "signed", "reaching"], default=d.gate_mode,
+    a("--gate-mode", choices=list(GATE_MODES), default=d.gate_mode,
       help="fade: the gate above; signed: the residual times clip(s/gate, -1, 1), s held at the agent's decision "
            "(the action is a gain on the sliding variable; zero error => zero residual); reaching: signed with "
            "the action clipped to [0, 1] (a nonnegative gain: the residual only pushes toward the surface); "
