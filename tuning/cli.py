@@ -26,6 +26,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
+from baselines.forked import ForkedCall
+
 from . import spaces
 from .config import DEFAULT_OUTPUT, DEFAULT_PLOTS_DIR, DEFAULT_STORAGE, LIMITS, TuneConfig, TuneError
 from .objective import CostSpec, EvalSpec
@@ -290,29 +292,25 @@ def _run_trials(cfg: TuneConfig, args: argparse.Namespace, storage: Any) -> Any:
     return study
 
 
-def _plots_in_child(done: Any, study: Any, out_dir: Path, cfg: TuneConfig, command: Sequence[str]) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
-    try:
-        import matplotlib
+def _draw_study_plots(study: Any, out_dir: Path, cfg: TuneConfig, command: Sequence[str]) -> list[str]:
+    """The study's plots (and Pareto export) into ``out_dir``; runs in a forked child (see :func:`_results`)."""
+    import matplotlib
 
-        matplotlib.use("Agg")  # the CLI draws files only; library code leaves the backend to its caller
-        from .export import export_pareto
-        from .plots import study_plots
+    matplotlib.use("Agg")  # the CLI draws files only; library code leaves the backend to its caller
+    from .export import export_pareto
+    from .plots import study_plots
 
-        files = study_plots(study, out_dir, cfg.controller, command=command)
-        if cfg.multi_objective:
-            files += export_pareto(study, out_dir, command=command)
-        done.put(("ok", [str(f) for f in files]))
-    except BaseException as exc:  # noqa: BLE001 - reported by the parent
-        done.put(("error", f"{type(exc).__name__}: {exc}"))
+    files = study_plots(study, out_dir, cfg.controller, command=command)
+    if cfg.multi_objective:
+        files += export_pareto(study, out_dir, command=command)
+    return [str(f) for f in files]
 
 
-def _start_plots(cfg: TuneConfig, study: Any, command: Sequence[str]) -> tuple[Any, Any]:
+def _start_plots(cfg: TuneConfig, study: Any, command: Sequence[str]) -> ForkedCall:
     """Draw the study's plots in a forked process (while this one runs the held-out selection).
 
     The child gets an in-memory copy of the study: a database connection must not cross a fork.
     """
-    import multiprocessing as mp
     import warnings
 
     import optuna
@@ -324,39 +322,8 @@ def _start_plots(cfg: TuneConfig, study: Any, command: Sequence[str]) -> tuple[A
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
             copy.set_metric_names(study.metric_names)
     copy.add_trials(study.get_trials(deepcopy=False))
-    ctx = mp.get_context("fork")
-    done = ctx.Queue()
-    proc = ctx.Process(target=_plots_in_child, args=(done, copy, Path(cfg.plots_dir) / cfg.name, cfg, command),
-                       daemon=True)
-    proc.start()
-    return proc, done
-
-
-def _finish_plots(proc: Any, done: Any) -> list[str]:
-    import queue
-
-    try:
-        while True:
-            try:
-                status, payload = done.get(timeout=0.5)
-                break
-            except queue.Empty:
-                if proc.exitcode is not None:
-                    raise RuntimeError(f"the plotting process exited with status {proc.exitcode}") from None
-        if status != "ok":
-            raise RuntimeError(f"plots: {payload}")
-        return payload
-    finally:
-        _stop_plots(proc, done, wait=5.0)
-
-
-def _stop_plots(proc: Any, done: Any, wait: float = 0.0) -> None:
-    proc.join(timeout=wait)
-    if proc.is_alive():
-        proc.terminate()
-        proc.join()
-    done.cancel_join_thread()
-    done.close()
+    return ForkedCall(_draw_study_plots, copy, Path(cfg.plots_dir) / cfg.name, cfg, command,
+                      what="the plotting process")
 
 
 def _results(cfg: TuneConfig, study: Any, command: Sequence[str]) -> None:
@@ -377,9 +344,9 @@ def _results(cfg: TuneConfig, study: Any, command: Sequence[str]) -> None:
             entry = select_winner(study, cfg, command=command)
     except BaseException:
         if plotting is not None:
-            _stop_plots(*plotting)
+            plotting.stop()
         raise
-    files = _finish_plots(*plotting) if plotting is not None else None
+    files = plotting.result() if plotting is not None else None
     if files is not None:
         print(f"plots: {', '.join(files)}")
     if entry is not None:

@@ -23,6 +23,7 @@ from typing import Any
 
 from mecanum_env._imports import try_import
 
+from ..forked import ForkedCall
 from ..io import atomic_write_json, atomic_write_text, check_writable_dir, file_sha256, provenance
 from ..registry import PolicyEntry
 from ..suites import ScenarioSpec, suite_specs
@@ -222,11 +223,6 @@ def _draw(tasks: Sequence[str | None], rows: list[dict[str, Any]], traces: Mappi
             else plot_scenario(key, traces[key], folder) for key in tasks]
 
 
-def _draw_in_child(done: Any, tasks: Sequence[str | None], *args: Any) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
-    done.put([(key, str(path)) for key, path in zip(tasks, _draw(tasks, *args))])
-
-
 def _plot(rows: list[dict[str, Any]], traces: Mapping[str, dict[str, Any]], *, labels: Sequence[str],
           suites: Sequence[str], folder: Path, jobs: int) -> list[Path]:
     """Every plot of a run (scenarios, then the box plot), drawn by this process and ``jobs − 1`` forked ones."""
@@ -234,34 +230,16 @@ def _plot(rows: list[dict[str, Any]], traces: Mapping[str, dict[str, Any]], *, l
 
     tasks: list[str | None] = [*traces, None]
     shares = [tasks[i::jobs] for i in range(min(jobs, len(tasks)))]
-    ctx = mp.get_context("fork")
-    done = ctx.Queue()
-    procs = [ctx.Process(target=_draw_in_child, args=(done, share, rows, traces, labels, suites, folder), daemon=True)
-             for share in shares[1:]]
-    paths: dict[str | None, Path] = {}
+    children: list[ForkedCall] = []
     try:
-        for p in procs:
-            p.start()
-        paths.update(zip(shares[0], _draw(shares[0], rows, traces, labels, suites, folder)))
-        received = 0
-        while received < len(procs):
-            try:
-                paths.update((key, Path(path)) for key, path in done.get(timeout=1.0))
-                received += 1
-            except queue.Empty:
-                failed = [p.exitcode for p in procs if p.exitcode not in (None, 0)]
-                if failed:
-                    raise RuntimeError(f"a plotting process failed (exit status {failed[0]}); "
-                                       "rerun to resume") from None
+        for share in shares[1:]:
+            children.append(ForkedCall(_draw, share, rows, traces, labels, suites, folder, what="a plotting process"))
+        paths = dict(zip(shares[0], _draw(shares[0], rows, traces, labels, suites, folder)))
+        for share, child in zip(shares[1:], children):
+            paths.update(zip(share, child.result()))
     finally:
-        for p in procs:
-            if p.is_alive():
-                p.join(timeout=5.0)
-            if p.is_alive():
-                p.terminate()
-                p.join()
-        done.cancel_join_thread()
-        done.close()
+        for child in children:
+            child.stop()
     return [paths[key] for key in tasks]
 
 
