@@ -9,6 +9,7 @@ and stops the child); an exception in the child comes back as a ``RuntimeError``
 from __future__ import annotations
 
 import multiprocessing as mp
+import pickle
 import queue
 import signal
 from collections.abc import Callable
@@ -20,7 +21,8 @@ __all__ = ["ForkedCall"]
 def _run(done: Any, fn: Callable[..., Any], args: tuple[Any, ...]) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
     try:
-        done.put(("ok", fn(*args)))
+        # pickled here, not by the queue's feeder thread, where a failure would go unreported
+        done.put(("ok", pickle.dumps(fn(*args))))
     except BaseException as exc:  # noqa: BLE001 - reported by the parent
         done.put(("error", f"{type(exc).__name__}: {exc}"))
 
@@ -43,24 +45,31 @@ class ForkedCall:
         self._proc.start()
 
     def result(self, *, poll: float = 0.5) -> Any:
-        """Wait for the child's return value, then stop it.
+        """Wait for the child's return value, then stop it (at once if the wait is interrupted).
 
         Raises:
             RuntimeError: The child raised (named) or exited without a result (its exit status).
         """
         try:
-            while True:
-                try:
-                    status, payload = self._done.get(timeout=poll)
-                    break
-                except queue.Empty:
-                    if self._proc.exitcode is not None:
+            status, payload = self._wait(poll)
+        except BaseException:
+            self.stop()
+            raise
+        self.stop(wait=5.0)
+        if status != "ok":
+            raise RuntimeError(f"{self.what} failed: {payload}")
+        return pickle.loads(payload)
+
+    def _wait(self, poll: float) -> tuple[str, Any]:
+        while True:
+            try:
+                return self._done.get(timeout=poll)
+            except queue.Empty:
+                if self._proc.exitcode is not None:
+                    try:  # it may have delivered just before it exited
+                        return self._done.get(timeout=poll)
+                    except queue.Empty:
                         raise RuntimeError(f"{self.what} exited with status {self._proc.exitcode}") from None
-            if status != "ok":
-                raise RuntimeError(f"{self.what} failed: {payload}")
-            return payload
-        finally:
-            self.stop(wait=5.0)
 
     def stop(self, *, wait: float = 0.0) -> None:
         """End the child: wait up to ``wait`` s for it to exit, then terminate it (again: nothing)."""

@@ -77,9 +77,6 @@ class MecanumTrackVectorEnv(VectorEnv):
                              max_heading_error=max_heading_error)
         self._rngs: list[np.random.Generator] | None = None
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
-        # the info mask of a key every sub-env has (read-only: it is handed out at every step)
-        self._everyone = np.ones(self.num_envs, dtype=bool)
-        self._everyone.flags.writeable = False
         self._started = False
 
     def _check_seeds(self, seed: int | Sequence[int] | None) -> list[int] | None:
@@ -178,8 +175,8 @@ class MecanumTrackVectorEnv(VectorEnv):
         terminated = b.diverged
         truncated = b.k >= b.n_steps
         self._autoreset = terminated | truncated
-        stepped = ~resetting if any_reset else self._everyone
-        everyone = self._everyone
+        stepped = ~resetting
+        everyone = np.ones(self.num_envs, dtype=bool)
         terms = b.terms
         return b.obs, b.reward, terminated, truncated, {
             "t": b.t.copy(), "state": b.state.copy(), "qdd": b.qdd, "tau_applied": b.tau_prev.copy(),

@@ -35,3 +35,12 @@ def test_a_child_that_dies_gives_its_exit_status_and_stop_is_idempotent():
         call.result(poll=0.05)
     call.stop()
     call.stop()
+
+
+def _unpicklable():
+    return lambda: 1
+
+
+def test_a_result_that_cannot_be_pickled_is_named():
+    with pytest.raises(RuntimeError, match="failed: .*(Pickl|pickl)"):
+        ForkedCall(_unpicklable).result()
