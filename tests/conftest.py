@@ -34,3 +34,34 @@ def on_reference_observations():
         return obs, exact
 
     return make
+
+
+@pytest.fixture
+def vec_rows_match_single_wrappers():
+    """``f(cfg, opts, check_info=None)``: steps an AgentVecEnv of 2 rows and two single ResidualEnvs seeded as its
+    rows with the same random actions for 12 steps (past a 0.2 s episode's end), and asserts that each row's reward
+    and observation are the single wrapper's (across the autoreset); ``check_info(info)`` sees each single step's info."""
+    from baselines.suites import SEED_BASE
+    from train.residual import ResidualEnv
+    from train.vec_env import AgentVecEnv
+
+    def check(cfg, opts: dict, check_info=None) -> None:
+        venv = AgentVecEnv(2, cfg, opts, seed=4)
+        venv.reset()
+        singles = [ResidualEnv(config=cfg, **opts) for _ in range(2)]
+        for i, s in enumerate(singles):
+            s.reset(seed=SEED_BASE["train"] + 4000 + i)
+        rng = np.random.default_rng(0)
+        for _ in range(12):
+            a = rng.uniform(-1, 1, (2, 3)).astype(np.float32)
+            vo, vr, _, _ = venv.step(a)
+            for i, s in enumerate(singles):
+                o, r, term, trunc, info = s.step(a[i])
+                assert vr[i] == pytest.approx(r, rel=1e-6)
+                if check_info is not None:
+                    check_info(info)
+                if term or trunc:
+                    o, _ = s.reset()
+                np.testing.assert_array_equal(vo[i], o)
+
+    return check

@@ -11,7 +11,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from baselines.suites import TRAIN_OPTIONS
-from train.residual import ERROR_FEATURES, AgentConfig, ResidualEnv, log_tracking
+from train.residual import ERROR_FEATURES, AgentConfig, log_tracking
 from train.vec_env import AgentVecEnv
 
 REPO = Path(__file__).resolve().parent.parent
@@ -171,27 +171,12 @@ def test_log_tracking_term():
     np.testing.assert_allclose(log_tracking(e), [np.log(2.0), np.log(2.0), 0.0, 0.0])
 
 
-def test_vec_env_rows_are_single_wrappers_with_the_log_term_and_the_gate():
-    from baselines.suites import SEED_BASE
+def test_vec_env_rows_are_single_wrappers_with_the_log_term_and_the_gate(vec_rows_match_single_wrappers):
+    def gate_in_unit_interval(info):
+        assert np.all((info["gate"] >= 0) & (info["gate"] <= 1))
 
-    cfg = AgentConfig(log_weight=0.5, gate=0.05)
-    opts = dict(TRAIN_OPTIONS, duration=0.2)
-    venv = AgentVecEnv(2, cfg, opts, seed=4)
-    venv.reset()
-    singles = [ResidualEnv(config=cfg, **opts) for _ in range(2)]
-    for i, s in enumerate(singles):
-        s.reset(seed=SEED_BASE["train"] + 4000 + i)
-    rng = np.random.default_rng(0)
-    for _ in range(12):
-        a = rng.uniform(-1, 1, (2, 3)).astype(np.float32)
-        vo, vr, _, _ = venv.step(a)
-        for i, s in enumerate(singles):
-            o, r, term, trunc, info = s.step(a[i])
-            assert vr[i] == pytest.approx(r, rel=1e-6)
-            assert np.all((info["gate"] >= 0) & (info["gate"] <= 1))
-            if term or trunc:
-                o, _ = s.reset()
-            np.testing.assert_array_equal(vo[i], o)
+    vec_rows_match_single_wrappers(AgentConfig(log_weight=0.5, gate=0.05), dict(TRAIN_OPTIONS, duration=0.2),
+                                   check_info=gate_in_unit_interval)
 
 
 def test_vec_env_seed_none_leaves_the_global_rng_alone():

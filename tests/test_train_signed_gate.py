@@ -5,7 +5,7 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from baselines.suites import SEED_BASE, TRAIN_OPTIONS
+from baselines.suites import TRAIN_OPTIONS
 from train.residual import WHEEL_MAP, AgentConfig, ResidualEnv
 from train.vec_env import AgentVecEnv
 
@@ -67,22 +67,9 @@ def test_signed_gate_at_zero_tracking_error_commands_the_base_bit_for_bit(on_ref
     assert not np.array_equal(pol.predict(obs)[0], base.predict(obs)[0])  # off the reference it acts
 
 
-def test_vec_env_rows_are_single_wrappers_with_the_signed_gate():
-    venv = AgentVecEnv(2, SIGNED, OPTS, seed=4)
-    venv.reset()
-    singles = [ResidualEnv(config=SIGNED, **OPTS) for _ in range(2)]
-    for i, s in enumerate(singles):
-        s.reset(seed=SEED_BASE["train"] + 4000 + i)
-    rng = np.random.default_rng(0)
-    for _ in range(12):  # past the 0.2 s episode end: the reset rows start from a fresh held s
-        a = rng.uniform(-1, 1, (2, 3)).astype(np.float32)
-        vo, vr, _, _ = venv.step(a)
-        for i, s in enumerate(singles):
-            o, r, term, trunc, _ = s.step(a[i])
-            assert vr[i] == pytest.approx(r, rel=1e-6)
-            if term or trunc:
-                o, _ = s.reset()
-            np.testing.assert_array_equal(vo[i], o)
+def test_vec_env_rows_are_single_wrappers_with_the_signed_gate(vec_rows_match_single_wrappers):
+    # past the 0.2 s episode end: the reset rows start from a fresh held s
+    vec_rows_match_single_wrappers(SIGNED, OPTS)
 
 
 def test_reaching_gate_only_pushes_toward_the_sliding_surface():
