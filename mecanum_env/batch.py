@@ -148,6 +148,8 @@ class RobotBatch:
         self.ref_names: list[str] = [""] * n
         assert self.plant.shape[1] == N_PARAMS
 
+    _OUTPUTS = ("obs", "terms", "reward", "err", "qdd", "tau_dist", "diverged")
+
     def renew_outputs(self, *, keep: bool) -> tuple[np.ndarray, ...]:
         """Give the per-step output arrays (obs, terms, reward, err, qdd, tau_dist, diverged) new storage.
 
@@ -156,14 +158,15 @@ class RobotBatch:
         partial reset); without it the new arrays are uninitialised, for a step that writes every row.
         Returns the previous arrays (for :meth:`restore_outputs`).
         """
-        old = (self.obs, self.terms, self.reward, self.err, self.qdd, self.tau_dist, self.diverged)
-        new = tuple(a.copy() for a in old) if keep else tuple(np.empty_like(a) for a in old)
-        self.obs, self.terms, self.reward, self.err, self.qdd, self.tau_dist, self.diverged = new
+        old = tuple(getattr(self, name) for name in self._OUTPUTS)
+        for name, arr in zip(self._OUTPUTS, old):
+            setattr(self, name, arr.copy() if keep else np.empty_like(arr))
         return old
 
     def restore_outputs(self, arrays: tuple[np.ndarray, ...]) -> None:
         """Put back the arrays :meth:`renew_outputs` returned (after a step that raised)."""
-        self.obs, self.terms, self.reward, self.err, self.qdd, self.tau_dist, self.diverged = arrays
+        for name, arr in zip(self._OUTPUTS, arrays):
+            setattr(self, name, arr)
 
     def load(self, i: int, sc: Scenario, state0: np.ndarray | None = None) -> None:
         """Start robot ``i`` on scenario ``sc`` at t = 0 (``state0`` overrides the scenario's)."""

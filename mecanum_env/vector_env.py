@@ -167,8 +167,7 @@ class MecanumTrackVectorEnv(VectorEnv):
         except ValueError:
             b.restore_outputs(previous)
             raise
-        any_reset = bool(resetting.any())
-        if any_reset:
+        if resetting.any():
             # a reset row gets reward 0, is neither terminated nor truncated (k = 0 < n_steps)
             cfg, init = episode_config(self._preset, self._overrides, None)
             b.reset_rows(np.flatnonzero(resetting), cfg, self._rngs, init)
@@ -178,12 +177,14 @@ class MecanumTrackVectorEnv(VectorEnv):
         stepped = ~resetting
         everyone = np.ones(self.num_envs, dtype=bool)
         terms = b.terms
-        return b.obs, b.reward, terminated, truncated, {
-            "t": b.t.copy(), "state": b.state.copy(), "qdd": b.qdd, "tau_applied": b.tau_prev.copy(),
-            "tau_disturbance": b.tau_dist, "error": b.err, "r_tracking": terms[:, 0], "r_effort": terms[:, 1],
-            "r_smoothness": terms[:, 2], "_qdd": stepped, "_tau_disturbance": stepped, "_error": stepped,
-            "_r_tracking": stepped, "_r_effort": stepped, "_r_smoothness": stepped, "_t": everyone, "_state": everyone,
-            "_tau_applied": everyone}
+        info = {"t": b.t.copy(), "state": b.state.copy(), "qdd": b.qdd, "tau_applied": b.tau_prev.copy(),
+                "tau_disturbance": b.tau_dist, "error": b.err, "r_tracking": terms[:, 0], "r_effort": terms[:, 1],
+                "r_smoothness": terms[:, 2]}
+        for key in ("qdd", "tau_disturbance", "error", "r_tracking", "r_effort", "r_smoothness"):
+            info["_" + key] = stepped
+        for key in ("t", "state", "tau_applied"):
+            info["_" + key] = everyone
+        return b.obs, b.reward, terminated, truncated, info
 
     # -- read-only views of the batch (copies) -----------------------------------------------------
     @property
