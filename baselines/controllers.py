@@ -393,11 +393,11 @@ class UltraLocalController(Controller):
         u_prev, f_hat, u = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
         tau = np.empty((n, 4))
         front = (o, self._phi_prev, self.geometry.lever, *self.observer.kernel_state(n), *self._scratch)
-        parts = self._step(o, front, (u_prev, f_hat, u), tau)
+        parts = self._step(front, (u_prev, f_hat, u), tau)
         self.components = {"F_hat": f_hat, **parts, "u": u}
         return tau
 
-    def _step(self, obs: np.ndarray, front: tuple, outputs: tuple[np.ndarray, np.ndarray, np.ndarray],
+    def _step(self, front: tuple, outputs: tuple[np.ndarray, np.ndarray, np.ndarray],
               tau: np.ndarray) -> dict[str, np.ndarray]:
         """One sample by the law's compiled step (:func:`ipd_step`, :func:`ipdsmc_step`).
 
@@ -445,7 +445,7 @@ class IPD(UltraLocalController):
         """(kp, kd, alpha) as :func:`ipd_law` takes them: float64 (1, 3) or (N, 3)."""
         return self._kgains
 
-    def _step(self, obs: np.ndarray, front: tuple, outputs: tuple[np.ndarray, np.ndarray, np.ndarray],
+    def _step(self, front: tuple, outputs: tuple[np.ndarray, np.ndarray, np.ndarray],
               tau: np.ndarray) -> dict[str, np.ndarray]:
         ipd_step(*front, *self._kgains, *outputs, tau)
         u = outputs[2]
@@ -498,9 +498,9 @@ class IPDSMC(UltraLocalController):
         """(lam, k1, k2, gamma, beta, alpha) as :func:`ipdsmc_law` takes them: float64 (1, 3) or (N, 3)."""
         return self._kgains
 
-    def _step(self, obs: np.ndarray, front: tuple, outputs: tuple[np.ndarray, np.ndarray, np.ndarray],
+    def _step(self, front: tuple, outputs: tuple[np.ndarray, np.ndarray, np.ndarray],
               tau: np.ndarray) -> dict[str, np.ndarray]:
-        n = obs.shape[0]
+        n = tau.shape[0]
         u_ipd, u_sw, s = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
         ipdsmc_step(*front, *self._kgains, *outputs, u_ipd, u_sw, s, tau)
         return {"u_ipd": u_ipd, "u_switch": u_sw, "s": s}

@@ -62,7 +62,8 @@ def worker_command(cfg: TuneConfig, *, worker_index: int) -> list[str]:
 
 def worker_environment(cfg: TuneConfig) -> dict[str, str]:
     """The environment of a local worker: the storage URL, the parent's pid, one thread per process."""
-    env = dict(one_thread_env(dict(os.environ)))
+    env = dict(os.environ)
+    one_thread_env(env)
     env["PYTHONPATH"] = os.pathsep.join([str(_PACKAGE_ROOT)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
     env[STORAGE_ENV] = resolve_storage_url(cfg.storage)
     env[PARENT_ENV] = str(os.getpid())

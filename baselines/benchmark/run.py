@@ -109,14 +109,18 @@ def _run_pooled(job: BenchJob, indices: Sequence[int], n_workers: int,
         on_done(i, (rows, traces))
         return True
 
+    def evaluate_and_hand_on(i: int) -> None:
+        """Evaluate ``i`` here, hand on what the workers finished meanwhile, then ``i``'s result."""
+        assert evaluate_here is not None
+        res = evaluate_here(i)
+        while receive(None):
+            pass
+        on_done(i, res)
+
     try:
         with one_thread_meanwhile():  # this process evaluates beside its workers
             for i in local:
-                assert evaluate_here is not None
-                res = evaluate_here(i)
-                while receive(None):
-                    pass
-                on_done(i, res)
+                evaluate_and_hand_on(i)
             while evaluate_here is not None:  # help the workers with the rest of the queue
                 try:
                     i = tasks.get(timeout=0.1)
@@ -125,10 +129,7 @@ def _run_pooled(job: BenchJob, indices: Sequence[int], n_workers: int,
                 if i is None:  # a stop mark: nothing left to take
                     break
                 left -= 1
-                res = evaluate_here(i)
-                while receive(None):
-                    pass
-                on_done(i, res)
+                evaluate_and_hand_on(i)
             while left:
                 if not receive(1.0) and left and not any(p.is_alive() for p in procs):
                     raise RuntimeError("every benchmark worker process died; rerun to resume") from None
