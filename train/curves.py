@@ -29,13 +29,9 @@ def plot_learning_curves(sidecars: Sequence[dict[str, Any]], path: str | Path, *
     Raises:
         ValueError: A sidecar without an evaluation history.
     """
-    import io
+    from baselines.plots import new_figure, save_figure
 
-    from matplotlib.figure import Figure
-
-    from baselines.io import atomic_write_bytes
-
-    fig = Figure(figsize=(7.5, 4.5), dpi=120)
+    fig = new_figure(figsize=(7.5, 4.5), dpi=120)
     ax = fig.subplots()
     bases: dict[str, float] = {}
     for meta in sidecars:
@@ -60,9 +56,7 @@ def plot_learning_curves(sidecars: Sequence[dict[str, Any]], path: str | Path, *
     ax.legend(fontsize=8)
     ax.set_title(title or "Held-out evaluation during training (train_eval seeds, realistic preset)", fontsize=9)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    return atomic_write_bytes(path, buf.getvalue())
+    return save_figure(fig, path, dpi=120)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
