@@ -196,8 +196,8 @@ class RobotBatch:
         disturbance events, noise (robots of one kind share them in a block of the step)."""
         d = sc.disturbance
         events = math.isfinite(d[STEP_TIME]) or math.isfinite(d[IMPULSE_TIME])
-        return (REFERENCES.index(sc.reference_name) + len(REFERENCES) * (bool(np.any(d[:8] != 0.0))
-                + 2 * events + 4 * bool(np.any(sc.noise_std != 0.0))))
+        return (REFERENCES.index(sc.reference_name) + len(REFERENCES) * (bool(d[:8].any())
+                + 2 * events + 4 * bool(sc.noise_std.any())))
 
     def reset_rows(self, idx: np.ndarray, cfg: ScenarioConfig, rngs: list[np.random.Generator],
                    state0: np.ndarray | None = None) -> None:

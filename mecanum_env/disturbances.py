@@ -17,6 +17,7 @@ from ._jit import STAGE
 from .vmath import BLOCK, sin_cos, sin_cos_call
 
 __all__ = ["N_DIST", "dist_point", "dist_load", "dist_eval", "evaluate", "none", "paper", "sinusoidal", "step_load", "impulse",
+           "set_sinusoids", "set_step_load", "set_impulse",
            "AMPLITUDE", "OMEGA", "PHASE", "STEP_TIME", "STEP_MAGNITUDE", "IMPULSE_TIME", "IMPULSE_DURATION",
            "IMPULSE_MAGNITUDE"]
 
@@ -146,12 +147,17 @@ def sinusoidal(amplitude: object, omega: object, phase: object, *, slot: int = 0
     if slot not in (0, 1):
         raise ValueError(f"slot must be 0 or 1, got {slot}")
     d = none() if base is None else base.copy()
-    a, w, p = _check4("amplitude", amplitude), _check4("omega", omega), _check4("phase", phase)
-    for wheel in range(4):
-        d[_AMP + 2 * wheel + slot] = a[wheel]
-        d[_OM + 2 * wheel + slot] = w[wheel]
-        d[_PH + 2 * wheel + slot] = p[wheel]
+    set_sinusoids(d, _check4("amplitude", amplitude), _check4("omega", omega), _check4("phase", phase), slot)
     return d
+
+
+def set_sinusoids(d: np.ndarray, amplitude: np.ndarray, omega: np.ndarray, phase: np.ndarray, slot: int) -> None:
+    """Write sinusoid ``slot`` (0, 1) of each wheel into row ``d`` in place: four finite values each,
+    unchecked (:func:`sinusoidal` checks them; a scenario's draw is valid by its config's ranges)."""
+    for wheel in range(4):
+        d[_AMP + 2 * wheel + slot] = amplitude[wheel]
+        d[_OM + 2 * wheel + slot] = omega[wheel]
+        d[_PH + 2 * wheel + slot] = phase[wheel]
 
 
 def paper(*, amplitude: float = 0.5, omega: float = 2.0) -> np.ndarray:
@@ -163,9 +169,14 @@ def paper(*, amplitude: float = 0.5, omega: float = 2.0) -> np.ndarray:
 def step_load(magnitude: object, *, start: float, base: np.ndarray | None = None) -> np.ndarray:
     """A constant wheel-torque load [N·m] from ``start`` [s] on (added to ``base``)."""
     d = none() if base is None else base.copy()
-    d[_ST] = float(start)
-    d[_SM:_SM + 4] = _check4("magnitude", magnitude)
+    set_step_load(d, _check4("magnitude", magnitude), float(start))
     return d
+
+
+def set_step_load(d: np.ndarray, magnitude: np.ndarray, start: float) -> None:
+    """Write the step load of :func:`step_load` into row ``d`` in place, unchecked (as :func:`set_sinusoids`)."""
+    d[_ST] = start
+    d[_SM:_SM + 4] = magnitude
 
 
 def impulse(magnitude: object, *, start: float, duration: float = 0.05,
@@ -174,7 +185,12 @@ def impulse(magnitude: object, *, start: float, duration: float = 0.05,
     if not duration > 0:
         raise ValueError(f"duration must be > 0 s, got {duration}")
     d = none() if base is None else base.copy()
-    d[_IT] = float(start)
-    d[_ID] = float(duration)
-    d[_IM:_IM + 4] = _check4("magnitude", magnitude)
+    set_impulse(d, _check4("magnitude", magnitude), float(start), float(duration))
     return d
+
+
+def set_impulse(d: np.ndarray, magnitude: np.ndarray, start: float, duration: float) -> None:
+    """Write the impulse of :func:`impulse` into row ``d`` in place, unchecked (as :func:`set_sinusoids`)."""
+    d[_IT] = start
+    d[_ID] = duration
+    d[_IM:_IM + 4] = magnitude

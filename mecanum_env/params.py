@@ -17,7 +17,7 @@ import numpy as np
 
 from .validation import check_number, interval, show
 
-__all__ = ["RobotParams", "PARAM_FIELDS", "PARAM_BOUNDS", "N_PARAMS", "P"]
+__all__ = ["RobotParams", "PARAM_FIELDS", "PARAM_BOUNDS", "N_PARAMS", "P", "pack_params"]
 
 #: Valid range (low, high, unit) of each field: physically meaningful for a wheeled mobile robot, and
 #: narrow enough that the packed and derived values (1/R, (a+b)², ...) cannot overflow.
@@ -119,26 +119,9 @@ class RobotParams:
         Slots 0-12 are the fields; slots 13-21 are derived from them (1/R, 4I_w/R², inverse effective
         inertias, a+b, f_i·R) and are recomputed here, never read back by :meth:`from_array`.
         """
-        out = np.empty(N_PARAMS)
-        out[P.MASS] = self.mass
-        out[P.IZ] = self.yaw_inertia
-        out[P.IW] = self.wheel_inertia
-        out[P.R] = self.wheel_radius
-        out[P.A] = self.half_width
-        out[P.B] = self.half_length
-        out[P.D] = self.viscous_friction
-        out[P.F1:P.F1 + 4] = self.coulomb_friction
-        out[P.EPS] = self.coulomb_speed
-        out[P.TMAX] = self.max_torque
-        # derived slots, so that the kernels multiply instead of divide
-        r, lev = self.wheel_radius, self.lever
-        out[P.INV_R] = 1.0 / r
-        out[P.KW] = 4.0 * self.wheel_inertia / r**2
-        out[P.INV_ME] = 1.0 / self.effective_mass
-        out[P.INV_IZE] = 1.0 / self.effective_yaw_inertia
-        out[P.LEV] = lev
-        out[P.FR1:P.FR1 + 4] = np.asarray(self.coulomb_friction) * r
-        return out
+        return pack_params(self.mass, self.yaw_inertia, self.wheel_inertia, self.wheel_radius, self.half_width,
+                           self.half_length, self.viscous_friction, self.coulomb_friction, self.coulomb_speed,
+                           self.max_torque)
 
     @classmethod
     def from_array(cls, arr: np.ndarray) -> RobotParams:
@@ -146,9 +129,43 @@ class RobotParams:
         a = np.asarray(arr, float)
         if a.shape not in ((N_PARAMS,), (P.TMAX + 1,)):
             raise ValueError(f"params array must have shape ({N_PARAMS},), got {a.shape}")
-        return cls(mass=a[P.MASS], yaw_inertia=a[P.IZ], wheel_inertia=a[P.IW], wheel_radius=a[P.R],
-                   half_width=a[P.A], half_length=a[P.B], viscous_friction=a[P.D],
-                   coulomb_friction=tuple(a[P.F1:P.F1 + 4]), coulomb_speed=a[P.EPS], max_torque=a[P.TMAX])
+        v = a.tolist()  # Python floats: the checks' fast path (a reset builds one for its info)
+        return cls(mass=v[P.MASS], yaw_inertia=v[P.IZ], wheel_inertia=v[P.IW], wheel_radius=v[P.R],
+                   half_width=v[P.A], half_length=v[P.B], viscous_friction=v[P.D],
+                   coulomb_friction=tuple(v[P.F1:P.F1 + 4]), coulomb_speed=v[P.EPS], max_torque=v[P.TMAX])
+
+
+def pack_params(mass: float, yaw_inertia: float, wheel_inertia: float, wheel_radius: float, half_width: float,
+                half_length: float, viscous_friction: float, coulomb_friction: tuple[float, float, float, float],
+                coulomb_speed: float, max_torque: float) -> np.ndarray:
+    """The packed vector of :meth:`RobotParams.to_array` of these field values, without checking them.
+
+    For values already known to be valid: those of a :class:`RobotParams`, or a plant drawn from a
+    :class:`~mecanum_env.scenarios.ScenarioConfig`, whose ranges were checked to keep every draw
+    inside :data:`PARAM_BOUNDS` (a scenario's draw skips building and checking a RobotParams).
+    """
+    mass, yaw_inertia, wheel_inertia, r = float(mass), float(yaw_inertia), float(wheel_inertia), float(wheel_radius)
+    lev = float(half_width) + float(half_length)
+    out = np.empty(N_PARAMS)
+    out[P.MASS] = mass
+    out[P.IZ] = yaw_inertia
+    out[P.IW] = wheel_inertia
+    out[P.R] = r
+    out[P.A] = half_width
+    out[P.B] = half_length
+    out[P.D] = viscous_friction
+    out[P.F1:P.F1 + 4] = coulomb_friction
+    out[P.EPS] = coulomb_speed
+    out[P.TMAX] = max_torque
+    # derived slots, so that the kernels multiply instead of divide (the arithmetic of the
+    # effective_mass and effective_yaw_inertia properties)
+    out[P.INV_R] = 1.0 / r
+    out[P.KW] = 4.0 * wheel_inertia / r**2
+    out[P.INV_ME] = 1.0 / (mass + 4.0 * wheel_inertia / r**2)
+    out[P.INV_IZE] = 1.0 / (yaw_inertia + 4.0 * wheel_inertia * lev**2 / r**2)
+    out[P.LEV] = lev
+    out[P.FR1:P.FR1 + 4] = out[P.F1:P.F1 + 4] * r
+    return out
 
 
 class P:

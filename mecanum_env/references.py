@@ -15,6 +15,7 @@ The step's second derivative is a Dirac impulse at the kink; it is reported as 0
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numba as nb
@@ -25,7 +26,7 @@ from .validation import check_int, check_mapping, check_number, show
 from .vmath import BLOCK, sin_cos
 
 __all__ = ["N_REF", "REFERENCES", "REFERENCE_PARAMS", "ref_eval", "evaluate", "step", "circle", "figure_eight",
-           "lemniscate", "random_smooth", "make_reference", "check_reference_kwargs"]
+           "lemniscate", "random_smooth", "make_reference", "build_reference", "check_reference_kwargs"]
 
 N_REF = 52
 _C, _V, _KT, _KV, _AMP, _OM, _PH, _LA, _LW = 0, 3, 6, 8, 14, 26, 38, 50, 51
@@ -150,6 +151,11 @@ def evaluate(row: np.ndarray, t: np.ndarray | float) -> np.ndarray:
     row = np.asarray(row, dtype=np.float64)
     if row.shape[-1:] != (N_REF,):
         raise ValueError(f"reference row must have shape (..., {N_REF}), got {row.shape}")
+    if row.ndim == 1 and t.ndim == 0:  # one row at one time (every reset): the same call, fewer steps
+        out = np.empty((1, 9))
+        _eval_rows(row.reshape(1, N_REF).copy(), t.reshape(1).copy(), out, np.zeros(1, dtype=np.int64),
+                   np.empty(9 * BLOCK), np.empty(4 * BLOCK))
+        return out.reshape(3, 3)
     lead = np.broadcast_shapes(t.shape, row.shape[:-1])
     n = int(np.prod(lead)) if lead else 1
     # writable contiguous copies: ref_eval is compiled once, for the batch's array types
@@ -174,7 +180,10 @@ def _set_sine(r: np.ndarray, axis: int, slot: int, amp: float, omega: float, pha
 
 def step(*, speed: float = 0.1, switch_time: float = 10.0) -> np.ndarray:
     """Eq. (57): along +y at ``speed`` [m/s] until ``switch_time`` [s], then along +x; φ_ref = 0."""
-    check_reference_kwargs("step", {"speed": speed, "switch_time": switch_time})
+    return _step_row(None, **check_reference_kwargs("step", {"speed": speed, "switch_time": switch_time}))
+
+
+def _step_row(rng: np.random.Generator | None, *, speed: float = 0.1, switch_time: float = 10.0) -> np.ndarray:
     r = _row()
     r[_V + 1] = speed
     r[_KT] = switch_time
@@ -185,7 +194,12 @@ def step(*, speed: float = 0.1, switch_time: float = 10.0) -> np.ndarray:
 
 def circle(*, radius: float = 0.6, omega: float = 0.2, heading_amplitude: float = 0.6) -> np.ndarray:
     """Eq. (58): x = ρ sin(ωt), y = ρ cos(ωt), φ = A_φ sin(ωt) [m, m, rad]."""
-    check_reference_kwargs("circle", {"radius": radius, "omega": omega, "heading_amplitude": heading_amplitude})
+    return _circle_row(None, **check_reference_kwargs(
+        "circle", {"radius": radius, "omega": omega, "heading_amplitude": heading_amplitude}))
+
+
+def _circle_row(rng: np.random.Generator | None, *, radius: float = 0.6, omega: float = 0.2,
+                heading_amplitude: float = 0.6) -> np.ndarray:
     r = _row()
     _set_sine(r, 0, 0, radius, omega, 0.0)
     _set_sine(r, 1, 0, radius, omega, math.pi / 2)
@@ -195,7 +209,12 @@ def circle(*, radius: float = 0.6, omega: float = 0.2, heading_amplitude: float 
 
 def figure_eight(*, size: float = 0.6, omega: float = 0.2, heading_amplitude: float = 0.3) -> np.ndarray:
     """Gerono figure-eight: x = s sin(ωt), y = (s/2) sin(2ωt), φ = A_φ sin(ωt)."""
-    check_reference_kwargs("figure_eight", {"size": size, "omega": omega, "heading_amplitude": heading_amplitude})
+    return _figure_eight_row(None, **check_reference_kwargs(
+        "figure_eight", {"size": size, "omega": omega, "heading_amplitude": heading_amplitude}))
+
+
+def _figure_eight_row(rng: np.random.Generator | None, *, size: float = 0.6, omega: float = 0.2,
+                      heading_amplitude: float = 0.3) -> np.ndarray:
     r = _row()
     _set_sine(r, 0, 0, size, omega, 0.0)
     _set_sine(r, 1, 0, size / 2, 2 * omega, 0.0)
@@ -205,7 +224,12 @@ def figure_eight(*, size: float = 0.6, omega: float = 0.2, heading_amplitude: fl
 
 def lemniscate(*, size: float = 0.8, omega: float = 0.2, heading_amplitude: float = 0.3) -> np.ndarray:
     """Bernoulli lemniscate: x = s cos u/(1+sin²u), y = s sin u cos u/(1+sin²u), u = ωt; starts at (0,0)."""
-    check_reference_kwargs("lemniscate", {"size": size, "omega": omega, "heading_amplitude": heading_amplitude})
+    return _lemniscate_row(None, **check_reference_kwargs(
+        "lemniscate", {"size": size, "omega": omega, "heading_amplitude": heading_amplitude}))
+
+
+def _lemniscate_row(rng: np.random.Generator | None, *, size: float = 0.8, omega: float = 0.2,
+                    heading_amplitude: float = 0.3) -> np.ndarray:
     r = _row()
     r[_LA] = size
     r[_LW] = omega
@@ -221,9 +245,13 @@ def random_smooth(rng: np.random.Generator, *, amplitude: float = 0.5, max_omega
     Amplitudes are drawn in [0, amplitude]/components per term (heading: heading_amplitude), angular
     frequencies in [0.05, max_omega] rad/s and phases in [0, 2π), all from ``rng``.
     """
-    components = check_reference_kwargs("random", {"amplitude": amplitude, "max_omega": max_omega,
-                                                   "heading_amplitude": heading_amplitude,
-                                                   "components": components})["components"]
+    return _random_row(rng, **check_reference_kwargs("random", {"amplitude": amplitude, "max_omega": max_omega,
+                                                               "heading_amplitude": heading_amplitude,
+                                                               "components": components}))
+
+
+def _random_row(rng: np.random.Generator, *, amplitude: float = 0.5, max_omega: float = 0.5,
+                heading_amplitude: float = 0.5, components: int = 3) -> np.ndarray:
     r = _row()
     for axis, amp in ((0, amplitude), (1, amplitude), (2, heading_amplitude)):
         a = rng.uniform(0.0, amp / components, size=components)
@@ -296,9 +324,16 @@ def make_reference(name: str, rng: np.random.Generator | None = None, **kwargs: 
     if not isinstance(name, str) or name not in REFERENCE_PARAMS:
         raise ValueError(f"unknown reference {show(name)}; valid: {list(REFERENCES)}")
     kwargs = check_reference_kwargs(name, kwargs)
-    if name == "random":
-        if rng is None:
-            raise ValueError("reference 'random' needs an rng")
-        return random_smooth(rng, **kwargs)
-    builders = {"step": step, "circle": circle, "figure_eight": figure_eight, "lemniscate": lemniscate}
-    return builders[name](**kwargs)
+    if name == "random" and rng is None:
+        raise ValueError("reference 'random' needs an rng")
+    return build_reference(name, rng, kwargs)
+
+
+def build_reference(name: str, rng: np.random.Generator | None, kwargs: Mapping[str, float]) -> np.ndarray:
+    """:func:`make_reference` for a name and kwargs already checked (:func:`check_reference_kwargs`,
+    as a :class:`~mecanum_env.scenarios.ScenarioConfig` does once): a scenario's draw checks nothing again."""
+    return _BUILDERS[name](rng, **kwargs)
+
+
+_BUILDERS = {"step": _step_row, "circle": _circle_row, "figure_eight": _figure_eight_row,
+             "lemniscate": _lemniscate_row, "random": _random_row}

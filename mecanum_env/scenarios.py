@@ -24,7 +24,7 @@ import numpy as np
 
 from . import disturbances as dist
 from . import references as refs
-from .params import PARAM_BOUNDS, RobotParams
+from .params import PARAM_BOUNDS, RobotParams, pack_params
 from .validation import check_number, check_pair, interval, show
 
 __all__ = ["ScenarioConfig", "Scenario", "PRESETS", "make_config", "sample_scenario", "DISTURBANCES", "NOISE"]
@@ -253,52 +253,57 @@ class Scenario:
 
 def sample_scenario(cfg: ScenarioConfig, rng: np.random.Generator) -> Scenario:
     """Draw one episode's realisation of ``cfg`` from ``rng``."""
-    g_ref, g_par, g_dist, g_event, g_init, g_noise = (np.random.default_rng(s) for s in
-                                                      rng.integers(0, 2**63 - 1, size=6))
+    # One child generator per component, from six seeds drawn here. A component that draws nothing
+    # under this config (a single fixed reference, no random disturbance, no events) gets no
+    # generator: its draws would be discarded, and each generator is its own stream, so skipping
+    # them changes no other draw. Nothing else is checked again: the config's checks make every
+    # draw valid (a reset is called once per episode and robot, so this is kept lean).
+    seeds = rng.integers(0, 2**63 - 1, size=6)
     # reference
     names = (cfg.reference,) if isinstance(cfg.reference, str) else cfg.reference
-    name = names[int(g_ref.integers(len(names)))]
-    ref_row = refs.make_reference(name, g_ref, **dict(cfg.reference_kwargs))
+    g_ref = np.random.default_rng(seeds[0]) if len(names) > 1 or "random" in names else None
+    name = names[int(g_ref.integers(len(names)))] if g_ref is not None else names[0]
+    ref_row = refs.build_reference(name, g_ref, cfg.reference_kwargs)
     # plant
-    u = g_par.uniform(size=8)
+    u = np.random.default_rng(seeds[1]).uniform(size=8)
 
     def scale(r: Range, x: float) -> float:
         return min(r[1], r[0] + (r[1] - r[0]) * x)  # min: rounding must not leave the validated range
 
     nom = cfg.params
     coul = np.array(nom.coulomb_friction) * np.array([scale(cfg.coulomb_range, x) for x in u[4:8]])
-    true = nom.replace(
-        mass=nom.mass * scale(cfg.mass_range, u[0]),
-        yaw_inertia=nom.yaw_inertia * scale(cfg.yaw_inertia_range, u[1]),
-        wheel_inertia=nom.wheel_inertia * scale(cfg.wheel_inertia_range, u[2]),
-        viscous_friction=nom.viscous_friction * scale(cfg.viscous_range, u[3]),
-        coulomb_friction=tuple(coul),
-        max_torque=nom.max_torque if cfg.max_torque is None else cfg.max_torque,
-    )
+    plant = pack_params(nom.mass * scale(cfg.mass_range, u[0]), nom.yaw_inertia * scale(cfg.yaw_inertia_range, u[1]),
+                        nom.wheel_inertia * scale(cfg.wheel_inertia_range, u[2]), nom.wheel_radius, nom.half_width,
+                        nom.half_length, nom.viscous_friction * scale(cfg.viscous_range, u[3]), coul,
+                        nom.coulomb_speed, nom.max_torque if cfg.max_torque is None else cfg.max_torque)
     # disturbance
-    amp = g_dist.uniform(*cfg.disturbance_amplitude, size=4)
-    om = g_dist.uniform(*cfg.disturbance_omega, size=4)
-    ph = g_dist.uniform(0.0, 2 * math.pi, size=4)
-    if cfg.disturbance == "paper":
-        d = dist.paper()
-    elif cfg.disturbance == "random":
-        d = dist.sinusoidal(amp, om, ph)
-    else:
-        d = dist.none()
-    ev = g_event.uniform(size=4)
-    step_mag = g_event.uniform(-cfg.step_load_magnitude, cfg.step_load_magnitude, size=4)
-    imp_mag = g_event.uniform(-cfg.impulse_magnitude, cfg.impulse_magnitude, size=4)
-    if ev[0] < cfg.step_load_prob:
-        d = dist.step_load(step_mag, start=scale(cfg.event_time, ev[1]), base=d)
-    if ev[2] < cfg.impulse_prob:
-        d = dist.impulse(imp_mag, start=scale(cfg.event_time, ev[3]), duration=cfg.impulse_duration, base=d)
+    d = _PAPER.copy() if cfg.disturbance == "paper" else dist.none()
+    if cfg.disturbance == "random":
+        g_dist = np.random.default_rng(seeds[2])
+        amp = g_dist.uniform(*cfg.disturbance_amplitude, size=4)
+        om = g_dist.uniform(*cfg.disturbance_omega, size=4)
+        ph = g_dist.uniform(0.0, 2 * math.pi, size=4)
+        dist.set_sinusoids(d, amp, om, ph, 0)
+    if cfg.step_load_prob > 0 or cfg.impulse_prob > 0:
+        g_event = np.random.default_rng(seeds[3])
+        ev = g_event.uniform(size=4)
+        step_mag = g_event.uniform(-cfg.step_load_magnitude, cfg.step_load_magnitude, size=4)
+        imp_mag = g_event.uniform(-cfg.impulse_magnitude, cfg.impulse_magnitude, size=4)
+        if ev[0] < cfg.step_load_prob:
+            dist.set_step_load(d, step_mag, float(scale(cfg.event_time, ev[1])))
+        if ev[2] < cfg.impulse_prob:
+            dist.set_impulse(d, imp_mag, float(scale(cfg.event_time, ev[3])), cfg.impulse_duration)
     # initial state: at rest on the reference, plus an offset
-    off = g_init.uniform(-1.0, 1.0, size=3) * np.array([cfg.position_offset, cfg.position_offset,
-                                                         cfg.heading_offset])
-    q0 = refs.evaluate(ref_row, 0.0)[0] + off
-    state0 = np.concatenate([q0, np.zeros(3)])
+    off = np.random.default_rng(seeds[4]).uniform(-1.0, 1.0, size=3) * np.array(
+        [cfg.position_offset, cfg.position_offset, cfg.heading_offset])
+    state0 = np.zeros(6)
+    state0[:3] = refs.evaluate(ref_row, 0.0)[0] + off
     nstd = np.array([cfg.noise_position, cfg.noise_position, cfg.noise_heading,
                      cfg.noise_velocity, cfg.noise_velocity, cfg.noise_yaw_rate], float)
-    key = np.uint64(g_noise.integers(0, 2**63 - 1))
-    return Scenario(plant=true.to_array(), reference=ref_row, reference_name=name, disturbance=d,
+    key = np.uint64(np.random.default_rng(seeds[5]).integers(0, 2**63 - 1))
+    return Scenario(plant=plant, reference=ref_row, reference_name=name, disturbance=d,
                     noise_std=nstd, noise_key=key, state0=state0, duration=float(cfg.duration))
+
+
+#: The eq. (59) disturbance row, copied by every "paper" draw.
+_PAPER = dist.paper()
