@@ -158,9 +158,11 @@ class RobotBatch:
         partial reset); without it the new arrays are uninitialised, for a step that writes every row.
         Returns the previous arrays (for :meth:`restore_outputs`).
         """
-        old = tuple(getattr(self, name) for name in self._OUTPUTS)
-        for name, arr in zip(self._OUTPUTS, old):
-            setattr(self, name, arr.copy() if keep else np.empty_like(arr))
+        old = (self.obs, self.terms, self.reward, self.err, self.qdd, self.tau_dist, self.diverged)
+        new = np.copy if keep else np.empty_like
+        # spelled out (this runs every step of the vector env)
+        self.obs, self.terms, self.reward, self.err = new(self.obs), new(self.terms), new(self.reward), new(self.err)
+        self.qdd, self.tau_dist, self.diverged = new(self.qdd), new(self.tau_dist), new(self.diverged)
         return old
 
     def restore_outputs(self, arrays: tuple[np.ndarray, ...]) -> None:
@@ -241,11 +243,12 @@ class RobotBatch:
         The one definition of a single env's ``step`` result and ``info`` keys (the eq. 13 and the
         MuJoCo env both return it); every array is a copy.
         """
-        terms = self.terms[0]
-        terminated = bool(self.diverged[0])
-        truncated = bool(self.k[0] >= self.n_steps[0])
-        info = {"t": float(self.t[0]), "state": self.state[0].copy(), "qdd": self.qdd[0].copy(),
+        # Python scalars by item()/tolist(): this runs every step of a single env
+        r_tracking, r_effort, r_smoothness = self.terms[0].tolist()
+        terminated = self.diverged.item(0)
+        truncated = self.k.item(0) >= self.n_steps.item(0)
+        info = {"t": self.t.item(0), "state": self.state[0].copy(), "qdd": self.qdd[0].copy(),
                 "tau_applied": self.tau_prev[0].copy(), "tau_disturbance": self.tau_dist[0].copy(),
-                "error": self.err[0].copy(), "r_tracking": float(terms[0]), "r_effort": float(terms[1]),
-                "r_smoothness": float(terms[2])}
-        return self.obs[0].copy(), float(terms[0] + terms[1] + terms[2]), terminated, truncated, info
+                "error": self.err[0].copy(), "r_tracking": r_tracking, "r_effort": r_effort,
+                "r_smoothness": r_smoothness}
+        return self.obs[0].copy(), r_tracking + r_effort + r_smoothness, terminated, truncated, info

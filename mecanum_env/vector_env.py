@@ -177,13 +177,12 @@ class MecanumTrackVectorEnv(VectorEnv):
         stepped = ~resetting
         everyone = np.ones(self.num_envs, dtype=bool)
         terms = b.terms
+        # one literal, every key with its "_" mask (this runs every step)
         info = {"t": b.t.copy(), "state": b.state.copy(), "qdd": b.qdd, "tau_applied": b.tau_prev.copy(),
                 "tau_disturbance": b.tau_dist, "error": b.err, "r_tracking": terms[:, 0], "r_effort": terms[:, 1],
-                "r_smoothness": terms[:, 2]}
-        for key in ("qdd", "tau_disturbance", "error", "r_tracking", "r_effort", "r_smoothness"):
-            info["_" + key] = stepped
-        for key in ("t", "state", "tau_applied"):
-            info["_" + key] = everyone
+                "r_smoothness": terms[:, 2], "_t": everyone, "_state": everyone, "_qdd": stepped,
+                "_tau_applied": everyone, "_tau_disturbance": stepped, "_error": stepped, "_r_tracking": stepped,
+                "_r_effort": stepped, "_r_smoothness": stepped}
         return b.obs, b.reward, terminated, truncated, info
 
     # -- read-only views of the batch (copies) -----------------------------------------------------
