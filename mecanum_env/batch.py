@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .core import N_TRIG, N_WEIGHTS, batch_step, batch_step_exact, workspace
+from .core import N_TRIG, N_WEIGHTS, batch_step, batch_step_exact, slots, workspace
 from .disturbances import IMPULSE_TIME, N_DIST, STEP_TIME
 from .observation import OBS_DIM
 from .params import N_PARAMS, RobotParams
@@ -144,6 +144,10 @@ class RobotBatch:
         self.exact = np.zeros(n, dtype=bool)  # robots batch_step left to batch_step_exact
         self._reset = np.zeros(n, dtype=bool)  # the robots reset_rows observes
         self._work = workspace()  # the step's scratch, so that it allocates nothing
+        # each block's constants, kept from step to step (see core.slots); gen counts each robot's
+        # episodes, so that a slot filled before a robot's reset is never used for its new episode
+        self.gen = np.zeros(n, dtype=np.int64)
+        self._slots = slots(n)
         self.action = np.zeros((n, 4))
         self.ref_names: list[str] = [""] * n
         assert self.plant.shape[1] == N_PARAMS
@@ -179,6 +183,7 @@ class RobotBatch:
         self.plant[i] = sc.plant
         self.ref[i] = sc.reference
         self.dist[i] = sc.disturbance
+        self.gen[i] += 1  # its constant rows changed (see core.slots)
         self.trig[i] = np.nan  # its cached τ_d is that of another disturbance
         self.nstd[i] = sc.noise_std
         self.key[i] = sc.noise_key
@@ -214,7 +219,8 @@ class RobotBatch:
             self.order = np.lexsort((self.kind, np.arange(self.n) // _SORT_WINDOW))
         self._reset[idx] = True
         try:
-            batch_step(self.action, self._reset, self.order, *self._args(), self.exact, *self._work, True)
+            batch_step(self.action, self._reset, self.order, *self._args(), self.exact, self.gen, *self._slots,
+                       *self._work, True)
         finally:
             self._reset[idx] = False
 
@@ -231,7 +237,8 @@ class RobotBatch:
         to ``terms.sum(axis=1)``.
         """
         args = self._args()
-        bad, flagged = batch_step(action, active, self.order, *args, self.exact, *self._work, False)
+        bad, flagged = batch_step(action, active, self.order, *args, self.exact, self.gen, *self._slots, *self._work,
+                                  False)
         if bad >= 0:
             raise ValueError(f"action must be finite wheel torques [N·m]; robot {bad} got {action[bad].tolist()}")
         if flagged:

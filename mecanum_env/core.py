@@ -5,6 +5,12 @@ limit, integrate (RK4, torque held), advance time, evaluate the reference, draw 
 write the observation and the reward terms, and flag divergence. The single environment is the
 batch of one, so both environments run exactly the same arithmetic.
 
+The robots are stepped in blocks of BLOCK, laid out as structures of arrays (one row per quantity,
+one column per robot) so that the loops over robots vectorise. What stays fixed for an episode (the
+dynamics coefficients, the disturbance, reference and noise rows) is kept in that layout in one slot
+per block from step to step (:func:`slots`), and gathered from the per-robot rows again only where a
+block's robots or episodes changed.
+
 Sensor noise is counter-based: sample ``k`` of channel ``c`` of a robot is a pure function of the
 robot's noise key (drawn from the environment's ``np_random`` at reset), ``k`` and ``c``, so a batch
 and N single environments see the same noise, whatever order they step in.
@@ -23,12 +29,12 @@ from .dynamics import N_COEFFS, Coeffs, accel_cs, coeffs
 from .integrator import TAYLOR_MAX, has_disturbance, rk4_point, rk4_substep, rotate_taylor
 from .observation import OBS_DIM
 from .params import P
-from .references import ref_eval
+from .references import N_REF, ref_eval, ref_load
 from .vmath import BLOCK as _B
 from .vmath import log_pos, sin_cos
 
 __all__ = ["OBS_DIM", "N_WEIGHTS", "N_TRIG", "batch_step", "batch_step_exact", "score_external", "gaussian",
-           "workspace"]
+           "workspace", "slots"]
 
 _TMAX = P.TMAX
 #: Largest |state| that does not diverge: beyond it the float32 observation (state + bounded noise) overflows.
@@ -81,8 +87,9 @@ def _wrap(a):
 
 
 @nb.njit(**_BLK)
-def _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs, g0, g1, kk, ky):
-    """Write the observation of robots ``idx[:m]``, their references evaluated in ``refblk`` (rows of BLOCK).
+def _observe_block(idx, m, state, k, cb, key, tau_prev, refblk, obs, g0, g1, kk, ky):
+    """Write the observation of robots ``idx[:m]``, their references evaluated in ``refblk`` (rows of
+    BLOCK), their noise levels in rows _CN of their constants ``cb``.
 
     The noise of a channel is drawn in a loop over the robots that vectorises, and skipped where no
     robot of the block has noise on it (a zero standard deviation adds a zero). ``g0``, ``g1``,
@@ -92,17 +99,17 @@ def _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs, g0, g1, k
         kk[j] = k[idx[j]]
         ky[j] = key[idx[j]]
     for p in range(3):
+        r0, r1 = (_CN + 2 * p) * _B, (_CN + 2 * p + 1) * _B
         noisy = False
         for j in range(m):
-            i = idx[j]
-            noisy |= (nstd[i, 2 * p] != 0.0) | (nstd[i, 2 * p + 1] != 0.0)
+            noisy |= (cb[r0 + j] != 0.0) | (cb[r1 + j] != 0.0)
         if noisy:
             for j in range(m):
                 g0[j], g1[j] = _gaussian_pair(ky[j], kk[j], p)
             for j in range(m):
                 i = idx[j]
-                obs[i, 2 * p] = state[i, 2 * p] + nstd[i, 2 * p] * g0[j]
-                obs[i, 2 * p + 1] = state[i, 2 * p + 1] + nstd[i, 2 * p + 1] * g1[j]
+                obs[i, 2 * p] = state[i, 2 * p] + cb[r0 + j] * g0[j]
+                obs[i, 2 * p + 1] = state[i, 2 * p + 1] + cb[r1 + j] * g1[j]
         else:
             for j in range(m):
                 i = idx[j]
@@ -125,20 +132,26 @@ _C, _S = 6, 7  # cos φ, sin φ
 _TA, _TB, _TC = 8, 12, 16  # total wheel torques τ + τ_d at the RK4 stage times t, t + h/2, t + h
 _TAU = 20  # 20-23: held (clipped) torque
 _TP = 24  # 24-27: torque of the previous period
-_K = 28  # 28-38: the robot's Coeffs
-_EFF, _SMO = 39, 40  # sums of squared scaled torques and torque changes
-_QDD = 41  # 41-43: q̈ at the end of the period
-_ROWS = 44
+_EFF, _SMO = 28, 29  # sums of squared scaled torques and torque changes
+_QDD = 30  # 30-32: q̈ at the end of the period
+_ROWS = 33
+# Rows of a block's episode constants, laid out as the block (row r at r * _B): they change only at
+# a reset, so batch_step keeps them in a slot per block from step to step (see slots()) instead of
+# gathering them from the per-robot rows every step.
+_CK = 0  # 0-10: the robots' Coeffs
+_CD = N_COEFFS  # 11-45: their disturbance rows (dist_load's layout)
+_CR = _CD + N_DIST  # 46-97: their references (ref_load's layout)
+_CN = _CR + N_REF  # 98-103: the standard deviations of their sensor noise
+_CROWS = _CN + 6
 # The flat float64 workspace of batch_step, in rows of _B (allocated once per batch, see workspace()).
 _W_BLK = 0
 _W_REF = _W_BLK + _ROWS  # 9 rows: the references of the block
 _W_TD = _W_REF + 9  # 4: τ_d at one time
-_W_DPAR = _W_TD + 4  # N_DIST: the block's disturbance rows
-_W_TTC, _W_TDC = _W_DPAR + N_DIST, _W_DPAR + N_DIST + 1  # 1 + 4: the last stage's times and τ_d
+_W_CB = _W_TD + 4  # _CROWS: the block's constants (where batch_step's slots are not used)
+_W_TTC, _W_TDC = _W_CB + _CROWS, _W_CB + _CROWS + 1  # 1 + 4: the last stage's times and τ_d
 _W_TT = _W_TDC + 4  # 1: times
 _W_G0, _W_G1 = _W_TT + 1, _W_TT + 2  # noise scratch
-_W_SCR = _W_TT + 3  # 4: ref_eval's scratch
-_W_ROWS = _W_SCR + 4
+_W_ROWS = _W_TT + 3
 
 
 def workspace() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -148,16 +161,30 @@ def workspace() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
             np.empty(_B, np.bool_))
 
 
+#: Columns of a slot's int64 record (:func:`slots`): robots m, whether one has a disturbance, then
+#: the robot of each column (_B) and that robot's episode count ``gen`` when it was loaded (_B).
+_SL_M, _SL_DIST, _SL_ID = 0, 1, 2
+_SL_GEN = _SL_ID + _B
+
+
+def slots(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The per-block constant slots of :func:`batch_step` for ``n`` robots: (float64 (n_blocks,
+    _CROWS·BLOCK): each block's constants, int64 (n_blocks, 2 + 2·BLOCK): which robots, of which
+    episode, they hold). A slot is used where it holds exactly the block's robots and episodes
+    (``gen``, which RobotBatch.load increments); otherwise it is filled again. Initially empty."""
+    nb_ = -(-n // _B)
+    return np.zeros((nb_, _CROWS * _B)), np.full((nb_, _SL_GEN + _B), -1, np.int64)
+
+
 @nb.njit(inline="always", cache=True, nogil=True)
 def _scratch(fw, iw):
     """The named views of the workspace (:func:`workspace`): the block, its references, τ_d, the
-    disturbance rows, the last stage's times and τ_d, times, noise and reference scratch, the robot
-    indices and their step counts."""
+    block's constants, the last stage's times and τ_d, times, noise scratch, the robot indices and
+    their step counts."""
     return (fw[_W_BLK * _B:(_W_BLK + _ROWS) * _B], fw[_W_REF * _B:(_W_REF + 9) * _B],
-            fw[_W_TD * _B:(_W_TD + 4) * _B], fw[_W_DPAR * _B:(_W_DPAR + N_DIST) * _B],
+            fw[_W_TD * _B:(_W_TD + 4) * _B], fw[_W_CB * _B:(_W_CB + _CROWS) * _B],
             fw[_W_TTC * _B:(_W_TTC + 1) * _B], fw[_W_TDC * _B:(_W_TDC + 4) * _B], fw[_W_TT * _B:(_W_TT + 1) * _B],
-            fw[_W_G0 * _B:(_W_G0 + 1) * _B], fw[_W_G1 * _B:(_W_G1 + 1) * _B], fw[_W_SCR * _B:(_W_SCR + 4) * _B],
-            iw[:_B], iw[_B:2 * _B])
+            fw[_W_G0 * _B:(_W_G0 + 1) * _B], fw[_W_G1 * _B:(_W_G1 + 1) * _B], iw[:_B], iw[_B:2 * _B])
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
@@ -183,20 +210,72 @@ def _next_block(active, order, i0, idx):
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
-def _coeffs_at(blk: np.ndarray, j: int) -> Coeffs:
-    return Coeffs(blk[_K * _B + j], blk[(_K + 1) * _B + j], blk[(_K + 2) * _B + j], blk[(_K + 3) * _B + j], blk[(_K + 4) * _B + j], blk[(_K + 5) * _B + j],
-                  blk[(_K + 6) * _B + j], blk[(_K + 7) * _B + j], blk[(_K + 8) * _B + j], blk[(_K + 9) * _B + j], blk[(_K + 10) * _B + j])
+def _coeffs_at(cb: np.ndarray, j: int) -> Coeffs:
+    return Coeffs(cb[_CK * _B + j], cb[(_CK + 1) * _B + j], cb[(_CK + 2) * _B + j], cb[(_CK + 3) * _B + j], cb[(_CK + 4) * _B + j], cb[(_CK + 5) * _B + j],
+                  cb[(_CK + 6) * _B + j], cb[(_CK + 7) * _B + j], cb[(_CK + 8) * _B + j], cb[(_CK + 9) * _B + j], cb[(_CK + 10) * _B + j])
 
 
 @nb.njit(**_BLK)
-def _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, dpar):
-    """Load the robots ``idx[:m]`` into the block: state, cos/sin φ, clipped torque, coefficients.
+def _fill(idx, m, plant, dist, ref, nstd, cb):
+    """Load the episode constants of robots ``idx[:m]`` into ``cb``: coefficients, references, noise
+    and, where a robot of the block has a disturbance, the disturbance rows. Returns whether one has."""
+    _fill_obs(idx, m, ref, nstd, cb)
+    anydist = False
+    for j in range(m):
+        i = idx[j]
+        kc = coeffs(plant, i)
+        for c in range(N_COEFFS):
+            cb[(_CK + c) * _B + j] = kc[c]
+        anydist |= has_disturbance(dist, i)
+    if anydist:
+        dist_load(dist, idx, m, cb[_CD * _B:])
+    return anydist
+
+
+@nb.njit(**_BLK)
+def _fill_obs(idx, m, ref, nstd, cb):
+    """Load what the observation of robots ``idx[:m]`` takes into ``cb``: references and noise."""
+    ref_load(ref, idx, m, cb[_CR * _B:])
+    for j in range(m):
+        i = idx[j]
+        for c in range(6):
+            cb[(_CN + c) * _B + j] = nstd[i, c]
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def _times(idx, m, t, tt):
+    for j in range(m):
+        tt[j] = t[idx[j]]
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def _slot(bn, idx, m, plant, dist, ref, nstd, gen, sres, sint):
+    """The constants of the block ``idx[:m]``, the ``bn``-th of the step, from its slot (filled
+    again unless it holds exactly these robots and episodes): (the slot's row, whether a robot of
+    the block has a disturbance)."""
+    cb = sres[bn]
+    rec = sint[bn]
+    same = rec[_SL_M] == m
+    if same:
+        for j in range(m):
+            same &= (rec[_SL_ID + j] == idx[j]) & (rec[_SL_GEN + j] == gen[idx[j]])
+    if same:
+        return cb, rec[_SL_DIST] != 0
+    anydist = _fill(idx, m, plant, dist, ref, nstd, cb)
+    rec[_SL_M] = m
+    rec[_SL_DIST] = 1 if anydist else 0
+    for j in range(m):
+        rec[_SL_ID + j] = idx[j]
+        rec[_SL_GEN + j] = gen[idx[j]]
+    return cb, anydist
+
+
+@nb.njit(**_BLK)
+def _gather(idx, m, action, state, plant, tau_prev, w, trig, blk):
+    """Load the robots ``idx[:m]`` into the block: state, cos/sin φ, clipped torque.
 
     cos φ and sin φ come from ``trig`` (φ, cos φ, sin φ of the last step's end) when φ has not changed.
-    Returns whether a robot of the block has a disturbance; then their disturbance rows are loaded
-    into ``dpar`` (:func:`~mecanum_env.disturbances.dist_load`).
     """
-    anydist = False
     for j in range(m):
         i = idx[j]
         # the actuator limit of this episode, never beyond the action space's bound
@@ -214,17 +293,10 @@ def _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, dpar):
         else:
             s, c = sin_cos(phi)
             blk[_C * _B + j], blk[_S * _B + j] = c, s
-        kc = coeffs(plant, i)
-        for c in range(N_COEFFS):
-            blk[(_K + c) * _B + j] = kc[c]
-        anydist |= has_disturbance(dist, i)
-    if anydist:
-        dist_load(dist, idx, m, dpar)
-    return anydist
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
-def _rk4_block(m, h, last, blk, big):
+def _rk4_block(m, h, last, blk, cb, big):
     """One RK4 substep of the robots of the block under the stage torques in rows _TA, _TB, _TC,
     vectorised across robots."""
     for j in range(m):
@@ -234,7 +306,7 @@ def _rk4_block(m, h, last, blk, big):
             c0, s0, (blk[_TA * _B + j], blk[(_TA + 1) * _B + j], blk[(_TA + 2) * _B + j], blk[(_TA + 3) * _B + j]),
             (blk[_TB * _B + j], blk[(_TB + 1) * _B + j], blk[(_TB + 2) * _B + j], blk[(_TB + 3) * _B + j]),
             (blk[_TC * _B + j], blk[(_TC + 1) * _B + j], blk[(_TC + 2) * _B + j], blk[(_TC + 3) * _B + j]),
-            _coeffs_at(blk, j), h, True)
+            _coeffs_at(cb, j), h, True)
         if not last:
             c0, s0 = rotate_taylor(c0, s0, dphi)
             bg |= abs(dphi) > TAYLOR_MAX
@@ -286,7 +358,7 @@ def _integrate_exact(idx, m, state, t, plant, dist, dt, substeps, blk):
 
 
 @nb.njit(**_BLK)
-def _integrate(idx, m, t, dpar, dt, substeps, blk, anydist, tt, td, ttc, tdc, big, trig):
+def _integrate(idx, m, t, cb, dt, substeps, blk, anydist, tt, td, ttc, tdc, big, trig):
     """RK4 over one control period for the robots of the block, vectorised across robots.
 
     The vectorised loop takes every stage heading from the Taylor series. ``big[j]`` flags a robot
@@ -303,10 +375,11 @@ def _integrate(idx, m, t, dpar, dt, substeps, blk, anydist, tt, td, ttc, tdc, bi
             for c in range(4):
                 for j in range(m):
                     blk[(_TA + 4 * r + c) * _B + j] = blk[(_TAU + c) * _B + j]
+    dpar = cb[_CD * _B:]
     for sub in range(substeps):
         if anydist:
             _stage_torques(idx, m, dpar, t, sub, h, blk, tt, td, ttc, tdc, trig)
-        _rk4_block(m, h, sub + 1 == substeps, blk, big)
+        _rk4_block(m, h, sub + 1 == substeps, blk, cb, big)
     flagged = False
     for j in range(m):
         flagged |= big[j]
@@ -314,9 +387,9 @@ def _integrate(idx, m, t, dpar, dt, substeps, blk, anydist, tt, td, ttc, tdc, bi
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
-def _set_aside(idx, m, blk, dpar, big, exact):
-    """Drop the flagged robots from the block (columns of ``blk`` and ``dpar`` moved up), marking them in
-    ``exact``; returns the new m."""
+def _set_aside(idx, m, blk, cb, big, exact):
+    """Drop the flagged robots from the block (columns of ``blk`` and of its constants ``cb`` moved up),
+    marking them in ``exact``; returns the new m."""
     w = 0
     for j in range(m):
         if big[j]:
@@ -326,14 +399,14 @@ def _set_aside(idx, m, blk, dpar, big, exact):
                 idx[w] = idx[j]
                 for r in range(_ROWS):
                     blk[r * _B + w] = blk[r * _B + j]
-                for r in range(N_DIST):
-                    dpar[r * _B + w] = dpar[r * _B + j]
+                for r in range(_CROWS):
+                    cb[r * _B + w] = cb[r * _B + j]
             w += 1
     return w
 
 
 @nb.njit(**_BLK)
-def _finish(idx, m, state, t, k, ref, dpar, dt, w, trig, blk, anydist, tt, td, ttc, tdc, refblk, scr, qdd, tau_prev, err, terms,
+def _finish(idx, m, state, t, k, cb, dt, w, trig, blk, anydist, tt, td, ttc, tdc, refblk, qdd, tau_prev, err, terms,
             reward, diverged, tau_dist):
     """Store the new state and time; τ_d, q̈ at the end of the period, the reference (into ``refblk``)
     and the per-robot outputs: errors, reward terms, divergence."""
@@ -359,7 +432,7 @@ def _finish(idx, m, state, t, k, ref, dpar, dt, w, trig, blk, anydist, tt, td, t
             for j in range(4 * _B):
                 td[j] = tdc[j]
         else:
-            dist_eval(dpar, m, tt, td)
+            dist_eval(cb[_CD * _B:], m, tt, td)
         for c in range(4):
             for j in range(m):
                 tau_dist[idx[j], c] = td[c * _B + j]
@@ -372,17 +445,17 @@ def _finish(idx, m, state, t, k, ref, dpar, dt, w, trig, blk, anydist, tt, td, t
             for j in range(m):
                 tau_dist[idx[j], c] = 0.0
                 blk[(_TA + c) * _B + j] = blk[(_TAU + c) * _B + j]
-    _end_block(m, 1.0 / w[4], blk)
-    ref_eval(ref, idx, m, t, refblk, scr)
+    _end_block(m, 1.0 / w[4], blk, cb)
+    ref_eval(cb[_CR * _B:], m, tt, refblk)
     _reward(idx, m, w, blk, refblk, qdd, tau_prev, err, terms, reward, diverged)
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
-def _end_block(m, inv_ts, blk):
+def _end_block(m, inv_ts, blk, cb):
     """q̈ under the total torque in rows _TA, and the effort sums; vectorised across robots."""
     for j in range(m):
         a0, a1, a2 = accel_cs(blk[_C * _B + j], blk[_S * _B + j], blk[(_X + 3) * _B + j], blk[(_X + 4) * _B + j], blk[(_X + 5) * _B + j],
-                              blk[_TA * _B + j], blk[(_TA + 1) * _B + j], blk[(_TA + 2) * _B + j], blk[(_TA + 3) * _B + j], _coeffs_at(blk, j))
+                              blk[_TA * _B + j], blk[(_TA + 1) * _B + j], blk[(_TA + 2) * _B + j], blk[(_TA + 3) * _B + j], _coeffs_at(cb, j))
         blk[_QDD * _B + j], blk[(_QDD + 1) * _B + j], blk[(_QDD + 2) * _B + j] = a0, a1, a2
     _effort_sums(m, inv_ts, blk)
 
@@ -439,7 +512,8 @@ def _score_block(idx, m, w, blk, refblk, err, terms, reward, diverged):
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def batch_step(action, active, order, state, t, k, plant, ref, dist, nstd, key, tau_prev, dt, substeps, w,
-               obs, terms, err, qdd, tau_dist, diverged, reward, trig, exact, fw, iw, uw, bw, observe_only):
+               obs, terms, err, qdd, tau_dist, diverged, reward, trig, exact, gen, sres, sint, fw, iw, uw, bw,
+               observe_only):
     """Advance the robots with ``active[i]`` by one control period.
 
     With ``observe_only`` (after a reset), only write their observation at their time: nothing is
@@ -453,7 +527,9 @@ def batch_step(action, active, order, state, t, k, plant, ref, dist, nstd, key, 
     noise) are best kept together (:meth:`~mecanum_env.batch.RobotBatch.reset_rows` sorts them).
     ``trig`` (N, N_TRIG) caches φ, cos φ, sin φ, t and τ_d(t) of each robot's last step; it is only
     used where φ (t) still equals the cached one; initialise it to NaN, and set the cached t to NaN
-    where a robot's disturbance row changes.
+    where a robot's disturbance row changes. ``sres``, ``sint`` (:func:`slots`) keep each block's
+    constants (coefficients and disturbance rows) from step to step; ``gen`` (N,) counts each robot's
+    episodes: increment it wherever a robot's ``plant``, ``ref``, ``dist`` or ``nstd`` row changes.
 
     A robot whose yaw rate is too high for the vectorised integration (see :func:`_integrate`) is
     not stepped here but flagged in ``exact`` (N,); step those with :func:`batch_step_exact`, which
@@ -461,15 +537,17 @@ def batch_step(action, active, order, state, t, k, plant, ref, dist, nstd, key, 
     action is not finite, in which case nothing has been changed; the number of flagged robots).
     """
     n = state.shape[0]
-    blk, refblk, td, dpar, ttc, tdc, tt, g0, g1, scr, idx, kk = _scratch(fw, iw)
+    blk, refblk, td, cbs, ttc, tdc, tt, g0, g1, idx, kk = _scratch(fw, iw)
     if observe_only:
         i0 = 0
         while i0 < n:
             i0, m = _next_block(active, order, i0, idx)
             if m == 0:
                 break
-            ref_eval(ref, idx, m, t, refblk, scr)
-            _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs, g0, g1, kk, uw)
+            _fill_obs(idx, m, ref, nstd, cbs)
+            _times(idx, m, t, tt)
+            ref_eval(cbs[_CR * _B:], m, tt, refblk)
+            _observe_block(idx, m, state, k, cbs, key, tau_prev, refblk, obs, g0, g1, kk, uw)
         return -1, 0
     for i in range(n):
         exact[i] = False
@@ -481,19 +559,23 @@ def batch_step(action, active, order, state, t, k, plant, ref, dist, nstd, key, 
     big = bw
     _no_times(ttc)  # see _stage_torques
     i0 = 0
+    bn = 0
     while i0 < n:
         i0, m = _next_block(active, order, i0, idx)
         if m == 0:
             break
-        anydist = _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, dpar)
-        if _integrate(idx, m, t, dpar, dt, substeps, blk, anydist, tt, td, ttc, tdc, big, trig):
-            m2 = _set_aside(idx, m, blk, dpar, big, exact)
+        cb, anydist = _slot(bn, idx, m, plant, dist, ref, nstd, gen, sres, sint)
+        _gather(idx, m, action, state, plant, tau_prev, w, trig, blk)
+        if _integrate(idx, m, t, cb, dt, substeps, blk, anydist, tt, td, ttc, tdc, big, trig):
+            m2 = _set_aside(idx, m, blk, cb, big, exact)
             flagged += m - m2
             m = m2
-            _no_times(ttc)  # its columns no longer match: _finish evaluates τ_d afresh
-        _finish(idx, m, state, t, k, ref, dpar, dt, w, trig, blk, anydist, tt, td, ttc, tdc, refblk, scr, qdd, tau_prev, err, terms,
+            sint[bn, _SL_M] = -1  # its columns no longer match the robots it records
+            _no_times(ttc)  # nor those of the last stage: _finish evaluates τ_d afresh
+        _finish(idx, m, state, t, k, cb, dt, w, trig, blk, anydist, tt, td, ttc, tdc, refblk, qdd, tau_prev, err, terms,
                 reward, diverged, tau_dist)
-        _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs, g0, g1, kk, uw)
+        _observe_block(idx, m, state, k, cb, key, tau_prev, refblk, obs, g0, g1, kk, uw)
+        bn += 1
     return -1, flagged
 
 
@@ -503,18 +585,19 @@ def batch_step_exact(action, active, order, state, t, k, plant, ref, dist, nstd,
     """:func:`batch_step` for the robots it flagged: each integrated by :func:`rk4_point` (exact
     stage headings), then the same outputs. Their actions have been checked by batch_step."""
     n = state.shape[0]
-    blk, refblk, td, dpar, ttc, tdc, tt, g0, g1, scr, idx, kk = _scratch(fw, iw)
+    blk, refblk, td, cb, ttc, tdc, tt, g0, g1, idx, kk = _scratch(fw, iw)
     _no_times(ttc)  # see _stage_torques
     i0 = 0
     while i0 < n:
         i0, m = _next_block(active, order, i0, idx)
         if m == 0:
             break
-        anydist = _gather(idx, m, action, state, plant, dist, tau_prev, w, trig, blk, dpar)
+        anydist = _fill(idx, m, plant, dist, ref, nstd, cb)
+        _gather(idx, m, action, state, plant, tau_prev, w, trig, blk)
         _integrate_exact(idx, m, state, t, plant, dist, dt, substeps, blk)
-        _finish(idx, m, state, t, k, ref, dpar, dt, w, trig, blk, anydist, tt, td, ttc, tdc, refblk, scr, qdd, tau_prev, err, terms,
+        _finish(idx, m, state, t, k, cb, dt, w, trig, blk, anydist, tt, td, ttc, tdc, refblk, qdd, tau_prev, err, terms,
                 reward, diverged, tau_dist)
-        _observe_block(idx, m, state, k, nstd, key, tau_prev, refblk, obs, g0, g1, kk, uw)
+        _observe_block(idx, m, state, k, cb, key, tau_prev, refblk, obs, g0, g1, kk, uw)
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -527,7 +610,7 @@ def score_external(idx, tau, state, t, k, ref, nstd, key, tau_prev, w, obs, term
     set ``tau_prev`` to ``tau`` and write the observation, with :func:`batch_step`'s own functions.
     """
     fw, iw, uw = np.empty(_W_ROWS * _B), np.empty(2 * _B, np.int64), np.empty(_B, np.uint64)
-    blk, refblk, _, _, _, _, _, g0, g1, scr, _, kk = _scratch(fw, iw)
+    blk, refblk, _, cb, _, _, tt, g0, g1, _, kk = _scratch(fw, iw)
     for start in range(0, idx.shape[0], _B):
         part = idx[start:start + _B]
         m = part.shape[0]
@@ -539,9 +622,11 @@ def score_external(idx, tau, state, t, k, ref, nstd, key, tau_prev, w, obs, term
                 blk[(_TAU + c) * _B + j] = tau[i, c]
                 blk[(_TP + c) * _B + j] = tau_prev[i, c]
         _effort_sums(m, 1.0 / w[4], blk)
-        ref_eval(ref, part, m, t, refblk, scr)
+        _fill_obs(part, m, ref, nstd, cb)
+        _times(part, m, t, tt)
+        ref_eval(cb[_CR * _B:], m, tt, refblk)
         _score_block(part, m, w, blk, refblk, err, terms, reward, diverged)
         for j in range(m):
             for c in range(4):
                 tau_prev[part[j], c] = tau[part[j], c]
-        _observe_block(part, m, state, k, nstd, key, tau_prev, refblk, obs, g0, g1, kk, uw)
+        _observe_block(part, m, state, k, cb, key, tau_prev, refblk, obs, g0, g1, kk, uw)

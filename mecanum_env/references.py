@@ -25,7 +25,7 @@ from ._jit import STAGE
 from .validation import check_int, check_mapping, check_number, show
 from .vmath import BLOCK, sin_cos
 
-__all__ = ["N_REF", "REFERENCES", "REFERENCE_PARAMS", "ref_eval", "evaluate", "step", "circle", "figure_eight",
+__all__ = ["N_REF", "REFERENCES", "REFERENCE_PARAMS", "ref_load", "ref_eval", "evaluate", "step", "circle", "figure_eight",
            "lemniscate", "random_smooth", "make_reference", "build_reference", "check_reference_kwargs"]
 
 N_REF = 52
@@ -33,42 +33,47 @@ _C, _V, _KT, _KV, _AMP, _OM, _PH, _LA, _LW = 0, 3, 6, 8, 14, 26, 38, 50, 51
 _NS = 4  # sinusoids per axis
 
 
-@nb.njit(**STAGE)
-def ref_eval(rows: np.ndarray, idx: np.ndarray, m: int, t: np.ndarray, out: np.ndarray, scr: np.ndarray) -> None:
-    """For j < m, write q_ref, q̇_ref, q̈_ref of reference ``rows[idx[j]]`` at time ``t[idx[j]]`` [s] into ``out``.
+@nb.njit(inline="always", cache=True, nogil=True)
+def ref_load(rows: np.ndarray, idx: np.ndarray, m: int, par: np.ndarray) -> None:
+    """Copy the reference rows ``idx[:m]`` into the flat structure-of-arrays ``par`` (N_REF rows of BLOCK),
+    column c of robot j at ``par[c * BLOCK + j]``: the layout :func:`ref_eval` reads."""
+    for j in range(m):
+        i = idx[j]
+        for c in range(N_REF):
+            par[c * BLOCK + j] = rows[i, c]
 
-    ``out`` is flat, 9 rows of BLOCK: component c of robot j at ``out[c * BLOCK + j]``; ``m <= BLOCK``;
-    ``scr`` is scratch (4 BLOCK).
+
+@nb.njit(**STAGE)
+def ref_eval(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
+    """For j < m, write q_ref, q̇_ref, q̈_ref of the reference loaded in column j of ``par`` (:func:`ref_load`)
+    at time ``tt[j]`` [s] into ``out``.
+
+    ``out`` is flat, 9 rows of BLOCK: component c of robot j at ``out[c * BLOCK + j]``; ``m <= BLOCK``.
     One call evaluates a whole block (a compiled helper that takes arrays and is
     called once per robot pays atomic reference-count updates on every call), each term in a loop
     over the robots that vectorises.
     """
     # Branch-free per term, and vectorised across robots: a kink not yet reached and a sinusoid of zero
     # amplitude add zeros, so a term unused by every robot of the call can be skipped.
-    # the arithmetic loops read flat scratch rows (loads through ``idx`` would keep them scalar)
-    # scr rows: t, then amplitude, ω, ψ of one term
     kinks = False
     for jj in range(m):
-        i = idx[jj]
-        t_i = t[i]
-        scr[jj] = t_i
-        kinks |= (t_i >= rows[i, _KT]) | (t_i >= rows[i, _KT + 1])
+        t_i = tt[jj]
+        kinks |= (t_i >= par[_KT * BLOCK + jj]) | (t_i >= par[(_KT + 1) * BLOCK + jj])
         for j in range(3):
-            v = rows[i, _V + j]
+            v = par[(_V + j) * BLOCK + jj]
             # + 0.0 is what the two kinks not yet reached add (x + 0.0 is x, but for -0.0)
-            out[j * BLOCK + jj] = (rows[i, _C + j] + v * t_i) + 0.0
+            out[j * BLOCK + jj] = (par[(_C + j) * BLOCK + jj] + v * t_i) + 0.0
             out[(3 + j) * BLOCK + jj] = v + 0.0
             out[(6 + j) * BLOCK + jj] = 0.0
     if kinks:
         for jj in range(m):
-            i = idx[jj]
-            t_i = scr[jj]
+            t_i = tt[jj]
             for j in range(3):
-                pos = rows[i, _C + j] + rows[i, _V + j] * t_i
-                vel = rows[i, _V + j]
+                pos = par[(_C + j) * BLOCK + jj] + par[(_V + j) * BLOCK + jj] * t_i
+                vel = par[(_V + j) * BLOCK + jj]
                 for kk in range(2):
-                    tk = rows[i, _KT + kk]
-                    dv = rows[i, _KV + 3 * kk + j]
+                    tk = par[(_KT + kk) * BLOCK + jj]
+                    dv = par[(_KV + 3 * kk + j) * BLOCK + jj]
                     on = t_i >= tk
                     pos += dv * (t_i - tk) if on else 0.0
                     vel += dv if on else 0.0
@@ -79,34 +84,26 @@ def ref_eval(rows: np.ndarray, idx: np.ndarray, m: int, t: np.ndarray, out: np.n
             col = _AMP + _NS * j + n
             used = False
             for jj in range(m):
-                a = rows[idx[jj], col]
-                used |= a != 0.0
-                scr[BLOCK + jj] = a
+                used |= par[col * BLOCK + jj] != 0.0
             if not used:
                 continue
+            om = (_OM + _NS * j + n) * BLOCK
+            ph = (_PH + _NS * j + n) * BLOCK
             for jj in range(m):
-                i = idx[jj]
-                scr[2 * BLOCK + jj] = rows[i, _OM + _NS * j + n]
-                scr[3 * BLOCK + jj] = rows[i, _PH + _NS * j + n]
-            for jj in range(m):
-                a = scr[BLOCK + jj]
-                w = scr[2 * BLOCK + jj]
-                sa, ca = sin_cos(w * scr[jj] + scr[3 * BLOCK + jj])
+                a = par[col * BLOCK + jj]
+                w = par[om + jj]
+                sa, ca = sin_cos(w * tt[jj] + par[ph + jj])
                 out[j * BLOCK + jj] += a * sa
                 out[(3 + j) * BLOCK + jj] += a * w * ca
                 out[(6 + j) * BLOCK + jj] -= a * w * w * sa
     used = False
     for jj in range(m):
-        a = rows[idx[jj], _LA]
-        used |= a != 0.0
-        scr[BLOCK + jj] = a
+        used |= par[_LA * BLOCK + jj] != 0.0
     if used:
         for jj in range(m):
-            scr[2 * BLOCK + jj] = rows[idx[jj], _LW]
-        for jj in range(m):
-            la = scr[BLOCK + jj]
-            w = scr[2 * BLOCK + jj]
-            s, c = sin_cos(w * scr[jj])
+            la = par[_LA * BLOCK + jj]
+            w = par[_LW * BLOCK + jj]
+            s, c = sin_cos(w * tt[jj])
             d = 1.0 + s * s
             d1 = 2.0 * s * c
             d2 = 2.0 * (c * c - s * s)
@@ -126,12 +123,13 @@ def ref_eval(rows: np.ndarray, idx: np.ndarray, m: int, t: np.ndarray, out: np.n
 
 @nb.njit(cache=True, nogil=True)
 def _eval_rows(rows: np.ndarray, t: np.ndarray, out: np.ndarray, idx: np.ndarray, buf: np.ndarray,
-               scr: np.ndarray) -> None:
+               par: np.ndarray) -> None:
     # idx = arange(n) and the scratch come from numpy: an allocation here costs compile time
     n = t.shape[0]
     for start in range(0, n, BLOCK):
         m = n - start if n - start < BLOCK else BLOCK  # noqa: FURB136 (min() compiles an overload)
-        ref_eval(rows, idx[start:start + m], m, t, buf, scr)
+        ref_load(rows, idx[start:start + m], m, par)
+        ref_eval(par, m, t[start:start + m], buf)
         for j in range(m):
             for c in range(9):
                 out[start + j, c] = buf[c * BLOCK + j]
@@ -154,7 +152,7 @@ def evaluate(row: np.ndarray, t: np.ndarray | float) -> np.ndarray:
     if row.ndim == 1 and t.ndim == 0:  # one row at one time (every reset): the same call, fewer steps
         out = np.empty((1, 9))
         _eval_rows(row.reshape(1, N_REF).copy(), t.reshape(1).copy(), out, np.zeros(1, dtype=np.int64),
-                   np.empty(9 * BLOCK), np.empty(4 * BLOCK))
+                   np.empty(9 * BLOCK), np.empty(N_REF * BLOCK))
         return out.reshape(3, 3)
     lead = np.broadcast_shapes(t.shape, row.shape[:-1])
     n = int(np.prod(lead)) if lead else 1
@@ -162,7 +160,7 @@ def evaluate(row: np.ndarray, t: np.ndarray | float) -> np.ndarray:
     rows = np.broadcast_to(row, lead + (N_REF,)).reshape(n, N_REF).copy()
     out = np.empty((n, 9))
     _eval_rows(rows, np.broadcast_to(t, lead).reshape(n).copy(), out, np.arange(n, dtype=np.int64),
-               np.empty(9 * BLOCK), np.empty(4 * BLOCK))
+               np.empty(9 * BLOCK), np.empty(N_REF * BLOCK))
     return out.reshape(lead + (3, 3))
 
 

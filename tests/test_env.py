@@ -129,6 +129,47 @@ def test_vector_env_in_many_blocks_matches_single_envs():
     assert venv.unwrapped.reference_names != kinds_before  # the autoresets drew new kinds
 
 
+def test_vector_env_block_constants_follow_every_reset():
+    """The compiled step keeps each block's episode constants (coefficients, disturbance, reference,
+    noise rows) from step to step. Episodes that end at different steps (so that the blocks of an
+    autoreset step shift past the resetting robots and shift back) and a partial reset to another
+    plant must still leave every sub-env exactly its single env: no block may use the constants of
+    a robot's previous episode."""
+    from mecanum_env.vmath import BLOCK
+
+    n, steps = 2 * BLOCK + 7, 40
+    kw = dict(preset="realistic", duration=5.0)
+    venv = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **kw)
+    singles = [gym.make(ENV_ID, **kw) for _ in range(n)]
+    acts = _actions(steps, seed=5, batch=n)
+    # first episodes of 3-9 steps, by sub-env: the autoresets fall on different steps
+    first = [{"duration": 1e-3 * (3 + i % 7)} for i in range(n)]
+    vobs, _ = venv.reset(seed=11, options={"env_options": first})
+    sobs = [e.reset(seed=11 + i, options=first[i])[0] for i, e in enumerate(singles)]
+    np.testing.assert_array_equal(vobs, np.stack(sobs))
+    pending = [False] * n
+    heavy = {"params": {"mass": 60.0, "coulomb_friction": 4.0}}
+    for k in range(steps):
+        if k == 25:  # a partial reset to another plant, in the first and the last block
+            mask = np.zeros(n, dtype=bool)
+            mask[[2, BLOCK + 1, n - 1]] = True
+            vobs, _ = venv.reset(options={"reset_mask": mask, **heavy})
+            for i in np.flatnonzero(mask):
+                o, _ = singles[i].reset(options=heavy)
+                pending[i] = False
+                np.testing.assert_array_equal(vobs[i], o)
+        vobs, vr, *_ = venv.step(acts[k])
+        for i, e in enumerate(singles):
+            if pending[i]:
+                o, r = e.reset()[0], 0.0
+                pending[i] = False
+            else:
+                o, r, te, tr, _ = e.step(acts[k, i])
+                pending[i] = te or tr
+            np.testing.assert_array_equal(vobs[i], o)
+            assert vr[i] == r
+
+
 def test_vector_env_spaces_and_seeding():
     venv = gym.make_vec(ENV_ID, num_envs=3, vectorization_mode="vector_entry_point")
     assert venv.observation_space.shape == (3, OBS_DIM)
