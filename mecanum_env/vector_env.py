@@ -158,24 +158,26 @@ class MecanumTrackVectorEnv(VectorEnv):
         # the kernel is compiled for one action type only, the single env's (float32 → float64 is exact)
         np.copyto(b.action, a, casting="unsafe")
         resetting = self._autoreset
-        np.logical_not(resetting, out=b.active)
+        # What does not depend on the step is made before it: numpy calls right after the kernel run
+        # slower (it has pushed their code and data out of the caches).
+        stepped = ~resetting  # the robots stepped (the kernel's active mask) and the info's mask
+        everyone = np.ones(self.num_envs, dtype=bool)
+        any_reset = bool(resetting.any())
         # Every row is written below (stepped by the kernel or reset), so the per-step outputs go into
         # new arrays that are handed to the caller as they are: nothing returned is ever written again.
         previous = b.renew_outputs(keep=False)
         try:
-            b.step(b.action, b.active)
+            b.step(b.action, stepped)
         except ValueError:
             b.restore_outputs(previous)
             raise
-        if resetting.any():
+        if any_reset:
             # a reset row gets reward 0, is neither terminated nor truncated (k = 0 < n_steps)
             cfg, init = episode_config(self._preset, self._overrides, None)
             b.reset_rows(np.flatnonzero(resetting), cfg, self._rngs, init)
         terminated = b.diverged
         truncated = b.k >= b.n_steps
         self._autoreset = terminated | truncated
-        stepped = ~resetting
-        everyone = np.ones(self.num_envs, dtype=bool)
         terms = b.terms
         # one literal, every key with its "_" mask (this runs every step)
         info = {"t": b.t.copy(), "state": b.state.copy(), "qdd": b.qdd, "tau_applied": b.tau_prev.copy(),
