@@ -200,11 +200,15 @@ class RobotBatch:
     @staticmethod
     def _kind(sc: Scenario) -> int:
         """Which terms the step evaluates for this scenario: its reference, sinusoidal disturbance,
-        disturbance events, noise (robots of one kind share them in a block of the step)."""
+        disturbance events, noise (robots of one kind share them in a block of the step).
+
+        The reference is the most significant part: sorted by kind, robots of one reference are
+        contiguous, so that the fewest blocks mix references (the random one's sums of sinusoids
+        are the dearest term that differs between robots of a preset)."""
         d = sc.disturbance
         events = math.isfinite(d[STEP_TIME]) or math.isfinite(d[IMPULSE_TIME])
-        return (REFERENCES.index(sc.reference_name) + len(REFERENCES) * (bool(d[:8].any())
-                + 2 * events + 4 * bool(sc.noise_std.any())))
+        return (bool(d[:8].any()) + 2 * events + 4 * bool(sc.noise_std.any())
+                + 8 * REFERENCES.index(sc.reference_name))
 
     def reset_rows(self, idx: np.ndarray, cfg: ScenarioConfig, rngs: list[np.random.Generator],
                    state0: np.ndarray | None = None) -> None:
