@@ -9,6 +9,8 @@ Everything runs in one process on one thread (numpy and numba), after a warm-up 
 * closed loop: ``policy.predict(obs)`` + vector step for iPD, iPDSMC and the classical SMC
   (:func:`baselines.make_policy`, paper gains) on the realistic preset, beside that preset's
   env-only figure at the same N;
+* resets: CPU microseconds per robot of a full ``reset()`` of the vector env (N = 256, each robot
+  draws its episode) and of a single env's ``reset()``, per preset;
 * cold start (``--coldstart``): :mod:`benchmarks.bench_coldstart` in fresh processes;
 * the speed goals these figures measure, each with its figure and whether it is met.
 
@@ -24,6 +26,7 @@ The load average is printed with the table.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
 import sys
@@ -117,6 +120,26 @@ def _closed_loop(n: int, preset: str, controller: str):
     return step
 
 
+def _reset_costs(preset: str, repeats: int) -> tuple[float, float]:
+    """CPU microseconds per robot of a vector env's full ``reset()`` (N = 256) and of a single env's
+    ``reset()`` on ``preset``, the best of ``repeats`` rounds (after a first reset that compiles)."""
+    n = 256
+    venv = gym.make_vec("MecanumTrack-v0", num_envs=n, vectorization_mode="vector_entry_point", preset=preset)
+    env = gym.make("MecanumTrack-v0", preset=preset)
+    venv.reset(seed=0)
+    env.reset(seed=0)
+    vec = single = math.inf
+    for _ in range(repeats):
+        t0 = _clock()
+        venv.reset()
+        vec = min(vec, (_clock() - t0) / n)
+        t0 = _clock()
+        for _ in range(n):
+            env.reset()
+        single = min(single, (_clock() - t0) / n)
+    return vec * 1e6, single * 1e6
+
+
 def _best(pairs: list[tuple], seconds: float, repeats: int) -> list[float]:
     """Best rate of each (step, n) over ``repeats`` interleaved rounds."""
     best = [0.0] * len(pairs)
@@ -208,6 +231,13 @@ def main(argv: list[str] | None = None) -> str:
         cells = [f"{r / 1e6:.2f}M ({r / rates[0]:.2f}x)" for r in rates[1:]]
         lines.append(f"| {n} | {rates[0] / 1e6:.2f}M | " + " | ".join(cells) + " |")
     lines.append("")
+
+    lines += ["**Resets** (CPU µs per robot: a full `reset()` of the vector env, N = 256, and a single env's "
+              "`reset()`; each draws a new episode):", "", "| | " + " | ".join(PRESETS) + " |",
+              "|---|" + "---:|" * len(PRESETS)]
+    costs = [_reset_costs(p, max(3, rep)) for p in PRESETS]
+    lines += ["| vector env, per robot | " + " | ".join(f"{v:.0f}" for v, _ in costs) + " |",
+              "| single env | " + " | ".join(f"{s:.0f}" for _, s in costs) + " |", ""]
 
     cold = None
     if args.coldstart:

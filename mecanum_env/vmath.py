@@ -23,7 +23,7 @@ from numba.extending import intrinsic
 __all__ = ["BLOCK", "SIN_COS_MAX", "log_pos", "sin_cos", "sin_cos_call"]
 
 #: Robots per block of the compiled step: its scratch arrays are flat, row r of a block at r * BLOCK.
-BLOCK = 64
+BLOCK = 128
 
 #: Largest |x| for which :func:`sin_cos` is accurate (2^30).
 SIN_COS_MAX = 1073741824.0
