@@ -21,9 +21,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba as nb
 import numpy as np
 
+from mecanum_env._jit import kernel
 from mecanum_env.kinematics import wheel_jacobian
 
 __all__ = ["Geometry", "allocate", "allocate_rows", "implied_alpha", "unallocate", "unallocate_rows"]
@@ -70,7 +70,7 @@ class Geometry:
 # controllers call them every sample, and allocate/unallocate wrap them for any leading shape.
 # They write J R(φ)ᵀ of mecanum_env.kinematics.wheel_jacobian out (a test checks they equal it).
 
-@nb.njit(cache=True)
+@kernel(cache=True)
 def allocate_rows(u: np.ndarray, phi: np.ndarray, lever: float, out: np.ndarray) -> None:
     """τ = ζ(φ) u row by row: u (N, 3), φ (N,) [rad], lever a + b [m] → out (N, 4) [N·m]."""
     for i in range(u.shape[0]):
@@ -84,7 +84,7 @@ def allocate_rows(u: np.ndarray, phi: np.ndarray, lever: float, out: np.ndarray)
         out[i, 3] = -bx + by + lw
 
 
-@nb.njit(cache=True)
+@kernel(cache=True)
 def unallocate_rows(tau: np.ndarray, phi: np.ndarray, lever: float, out: np.ndarray) -> None:
     """u = ζ⁺(φ) τ row by row: τ (N, 4) [N·m], φ (N,) [rad], lever [m] → out (N, 3)."""
     for i in range(tau.shape[0]):

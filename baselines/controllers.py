@@ -23,9 +23,9 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 
+from mecanum_env._jit import kernel
 from mecanum_env.kinematics import wrap_angle
 from mecanum_env.observation import OBS_DIM, OBS_SLICES, unpack
 
@@ -78,14 +78,14 @@ def check_timing(dt: object, max_torque: object) -> tuple[float, float]:
     return float(dt), float(max_torque)
 
 
-@nb.njit(cache=True)
+@kernel(cache=True)
 def wrap_heading(a: float) -> float:
     """The compiled twin of :func:`mecanum_env.kinematics.wrap_angle` for one angle [rad] (a test checks they agree)."""
     w = (a + math.pi) % (2.0 * math.pi) - math.pi
     return w - 2.0 * math.pi if w >= math.pi else w
 
 
-@nb.njit(cache=True)
+@kernel(cache=True)
 def _reach(s: float, k1: float, k2: float, gamma: float, beta: float) -> float:
     a = abs(s)
     sign = 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
@@ -94,7 +94,7 @@ def _reach(s: float, k1: float, k2: float, gamma: float, beta: float) -> float:
     return sign * (k1 * high + k2 * a**beta)
 
 
-@nb.njit(cache=True)
+@kernel(cache=True)
 def _double_power_flat(s: np.ndarray, k1: np.ndarray, k2: np.ndarray, gamma: np.ndarray, beta: np.ndarray,
                        out: np.ndarray) -> None:
     for i in range(s.shape[0]):
@@ -114,7 +114,7 @@ def double_power(s: np.ndarray, k1: np.ndarray | float, k2: np.ndarray | float, 
     return out.reshape(args[0].shape)
 
 
-@nb.njit(cache=True)
+@kernel(cache=True)
 def tracking_error(obs: np.ndarray, i: int, j: int) -> tuple[float, float]:
     """(e, ė) of row i, axis j of observations (N, 19): q_ref − q (heading wrapped) and q̇_ref − q̇."""
     e = obs[i, _QR + j] - obs[i, _Q + j]
@@ -123,7 +123,7 @@ def tracking_error(obs: np.ndarray, i: int, j: int) -> tuple[float, float]:
     return e, obs[i, _QDR + j] - obs[i, _QD + j]
 
 
-@nb.njit(cache=True)
+@kernel(cache=True)
 def ipd_law(obs: np.ndarray, f_hat: np.ndarray, kp: np.ndarray, kd: np.ndarray, alpha: np.ndarray,
             u: np.ndarray) -> None:
     """The iPD law (eq. 21) for every row: u = (Kp e + Kd ė + q̈_ref − F̂) / α.
@@ -141,7 +141,7 @@ def ipd_law(obs: np.ndarray, f_hat: np.ndarray, kp: np.ndarray, kd: np.ndarray, 
             u[i, j] = (kp[gp, j] * e + kd[gd, j] * ed + obs[i, _QDDR + j] - f_hat[i, j]) / alpha[ga, j]
 
 
-@nb.njit(cache=True)
+@kernel(cache=True)
 def ipdsmc_law(obs: np.ndarray, f_hat: np.ndarray, lam: np.ndarray, k1: np.ndarray, k2: np.ndarray,
                gamma: np.ndarray, beta: np.ndarray, alpha: np.ndarray, u: np.ndarray, u_ipd: np.ndarray,
                u_sw: np.ndarray, s: np.ndarray) -> None:
@@ -166,7 +166,7 @@ def ipdsmc_law(obs: np.ndarray, f_hat: np.ndarray, lam: np.ndarray, k1: np.ndarr
             s[i, j], u_ipd[i, j], u_sw[i, j], u[i, j] = sv, ui, us, ui + us
 
 
-@nb.njit(cache=True)
+@kernel(cache=True)
 def _estimate(obs: np.ndarray, phi_prev: np.ndarray, lever: float, x1: np.ndarray, f: np.ndarray, y_prev: np.ndarray,
               fresh: np.ndarray, l1: np.ndarray, l2: np.ndarray, l_alpha: np.ndarray, dt: float, exact: bool,
               tau_prev: np.ndarray, y: np.ndarray, u_prev: np.ndarray, f_hat: np.ndarray) -> None:
@@ -187,7 +187,7 @@ def _estimate(obs: np.ndarray, phi_prev: np.ndarray, lever: float, x1: np.ndarra
             f_hat[i, j] = f[i, j]
 
 
-@nb.njit(cache=True)
+@kernel(cache=True)
 def _allocate_at_heading(obs: np.ndarray, u: np.ndarray, lever: float, phi_prev: np.ndarray, tau: np.ndarray) -> None:
     """The second half: τ = ζ(φ) u at the measured heading φ, which becomes ``phi_prev`` (N,)."""
     for i in range(obs.shape[0]):
@@ -195,7 +195,7 @@ def _allocate_at_heading(obs: np.ndarray, u: np.ndarray, lever: float, phi_prev:
     allocate_rows(u, phi_prev, lever, tau)
 
 
-@nb.njit(cache=True)
+@kernel(cache=True)
 def ipd_step(obs: np.ndarray, phi_prev: np.ndarray, lever: float, x1: np.ndarray, f: np.ndarray, y_prev: np.ndarray,
              fresh: np.ndarray, l1: np.ndarray, l2: np.ndarray, l_alpha: np.ndarray, dt: float, exact: bool,
              tau_prev: np.ndarray, y: np.ndarray, kp: np.ndarray, kd: np.ndarray, alpha: np.ndarray,
@@ -213,7 +213,7 @@ def ipd_step(obs: np.ndarray, phi_prev: np.ndarray, lever: float, x1: np.ndarray
     _allocate_at_heading(obs, u, lever, phi_prev, tau)
 
 
-@nb.njit(cache=True)
+@kernel(cache=True)
 def ipdsmc_step(obs: np.ndarray, phi_prev: np.ndarray, lever: float, x1: np.ndarray, f: np.ndarray,
                 y_prev: np.ndarray, fresh: np.ndarray, l1: np.ndarray, l2: np.ndarray, l_alpha: np.ndarray, dt: float,
                 exact: bool, tau_prev: np.ndarray, y: np.ndarray, lam: np.ndarray, k1: np.ndarray, k2: np.ndarray, gamma: np.ndarray, beta: np.ndarray,

@@ -70,10 +70,10 @@ import math
 import numbers
 from typing import Literal, NamedTuple
 
-import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mecanum_env._jit import kernel
 from mecanum_env.kinematics import wrap_angle
 
 from .controllers import wrap_heading
@@ -170,7 +170,7 @@ def _batch_of(mask: Bool) -> tuple[int, ...]:
     return mask.shape[1:]
 
 
-@nb.njit(cache=True)
+@kernel(cache=True)
 def _cut_kernel(mask: Bool, x: Float) -> Bool:  # pragma: no cover - compiled
     """``mask`` (T, B) minus everything from the first masked sample of x (T, B, C) with a non-finite component on."""
     T, B = mask.shape
@@ -213,7 +213,7 @@ def _div(num: ArrayLike, den: ArrayLike) -> Float:
 # a time-major loop that adds in the order of numpy's reductions over the time axis (sample 0, 1, ...),
 # so the sums are those of the array expressions in the metric docstrings, to the last bit.
 
-@nb.njit(cache=True)
+@kernel(cache=True)
 def _error_sums(e: Float, mask: Bool, dt: float, n_win: int) -> tuple[Float, NDArray[np.int64]]:  # pragma: no cover
     """Sums of the error columns |e_x|, |e_y|, |wrap(e_φ)|, ‖(e_x, e_y)‖ over the masked samples.
 
@@ -257,7 +257,7 @@ def _error_sums(e: Float, mask: Bool, dt: float, n_win: int) -> tuple[Float, NDA
     return sums, counts
 
 
-@nb.njit(cache=True)
+@kernel(cache=True)
 def _torque_sums(tau: Float, mask: Bool, threshold: Float) -> tuple[Float, NDArray[np.int64]]:  # pragma: no cover
     """Sums over the masked samples of Σ_i τ_i², of Σ_i |τ_i[k] − τ_i[k−1]| (both samples valid) and of
     the wheels with |τ_i| >= threshold[b].
@@ -291,7 +291,7 @@ def _torque_sums(tau: Float, mask: Bool, threshold: Float) -> tuple[Float, NDArr
     return sums, counts
 
 
-@nb.njit(cache=True)
+@kernel(cache=True)
 def _sq_diff_sums(x: Float, y: Float, mask: Bool) -> tuple[Float, NDArray[np.int64]]:  # pragma: no cover
     """Σ (x − y)² per component (B, C) and the number of samples (B,), over the masked samples."""
     T, B = mask.shape
@@ -650,7 +650,7 @@ def episode_metrics(e: ArrayLike, tau: ArrayLike, *, dt: float, limit: ArrayLike
 
 # ----------------------------------------------------------------------------------------- running sums
 
-@nb.njit(cache=True)
+@kernel(cache=True)
 def running_sums_step(err: np.ndarray, tau: np.ndarray, tau_last: np.ndarray, increments: bool,
                       alive: np.ndarray, e2_pos: np.ndarray, e2_phi: np.ndarray, dtau: np.ndarray,
                       count: np.ndarray) -> None:  # pragma: no cover - compiled

@@ -21,9 +21,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import numba as nb
 import numpy as np
 
+from mecanum_env._jit import kernel
 from mecanum_env.dynamics import inverse_rows
 from mecanum_env.observation import OBS_SLICES, unpack
 from mecanum_env.params import N_PARAMS, RobotParams
@@ -36,7 +36,7 @@ __all__ = ["ClassicalSMC", "ComputedTorque", "ModelInverse", "smc_law"]
 _QDDR = OBS_SLICES["qdd_ref"].start
 
 
-@nb.njit(cache=True)
+@kernel(cache=True)
 def smc_law(obs: np.ndarray, lam: np.ndarray, k: np.ndarray, boundary_layer: np.ndarray, u_eq: np.ndarray,
             u_sw: np.ndarray, u: np.ndarray, s: np.ndarray) -> None:
     """The classical SMC's commanded acceleration for every row: u = q̈_ref + λ ė + k·sat(s/Φ).

@@ -34,8 +34,9 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
+
+from mecanum_env._jit import kernel
 
 __all__ = ["LESO", "METHODS", "estimation_error_bound", "gain_rows", "kernel_array", "leso_gains", "leso_step"]
 
@@ -91,7 +92,7 @@ def gain_rows(g: np.ndarray | float, width: int) -> np.ndarray:
     return kernel_array(np.broadcast_to(a, (width,))).reshape(1, width)
 
 
-@nb.njit(cache=True)
+@kernel(cache=True)
 def leso_step(y: np.ndarray, u_prev: np.ndarray, x1: np.ndarray, f: np.ndarray, y_prev: np.ndarray,
               fresh: np.ndarray, l1: np.ndarray, l2: np.ndarray, alpha: np.ndarray, dt: float,
               exact: bool) -> None:

@@ -1,16 +1,63 @@
-"""numba options of the compiled kernels that only other kernels call.
+"""How the project's numba kernels are compiled: the decorator :func:`kernel` and the options
+:data:`STAGE` of the kernel stages.
 
 A function compiled by numba gets, besides its machine code, a wrapper that Python can call and
 one for C callers; for the stages of the step, which only the step calls, those wrappers are
 compile time spent at the first step for nothing, so they are not made (calling such a function
 from Python raises). ``error_model="numpy"``: a division by zero gives inf or NaN as in numpy,
 without a branch that would stop a loop over robots from being vectorised.
+
+:func:`kernel` is ``numba.njit`` whose compilations run with LLVM's loop vectoriser told to
+interleave :data:`INTERLEAVE` vectors in every loop it vectorises. The loops over a block of robots
+are long chains of dependent arithmetic (the polynomials of sin/cos and log in the disturbance, the
+references and the sensor noise), and LLVM's own choice for them is mostly one vector at a time;
+with four independent chains in flight the realistic preset's step takes about 10 % less time
+(``benchmarks/bench_env.py``). The setting is LLVM's global ``--force-vector-interleave``, set for
+the duration of a kernel's compilation only (under numba's compiler lock, so that no other
+compilation sees it) and then put back to LLVM's default: code that users compile with numba is
+left to LLVM's own choice. It changes no result: the vectoriser reorders no floating-point operation
+without fast-math, which these kernels do not use.
 """
 
 from __future__ import annotations
 
-__all__ = ["STAGE"]
+import functools
+from collections.abc import Callable
+from typing import Any
+
+import llvmlite.binding as llvm
+import numba as nb
+from numba.core.compiler_lock import global_compiler_lock
+
+__all__ = ["STAGE", "INTERLEAVE", "kernel"]
 
 #: ``numba.njit`` options of a kernel stage (cached, no GIL, numpy error model, no Python wrapper).
 STAGE: dict[str, object] = {"cache": True, "nogil": True, "error_model": "numpy", "no_cpython_wrapper": True,
                             "no_cfunc_wrapper": True}
+
+#: Vectors the loop vectoriser interleaves in each vectorised loop of a :func:`kernel`.
+INTERLEAVE = 4
+_depth = 0  # compilations of kernels in progress (a kernel compiles the kernels it calls inside its own)
+
+
+def _compile(compile_: Callable[[Any], Any], sig: Any) -> Any:
+    global _depth
+    with global_compiler_lock:
+        if _depth == 0:
+            llvm.set_option("", f"--force-vector-interleave={INTERLEAVE}")
+        _depth += 1
+        try:
+            return compile_(sig)
+        finally:
+            _depth -= 1
+            if _depth == 0:
+                llvm.set_option("", "--force-vector-interleave=0")  # LLVM's default: its own choice
+
+
+def kernel(**options: Any) -> Callable[[Callable[..., Any]], Any]:
+    """``numba.njit(**options)`` for the project's kernels: compiled with :data:`INTERLEAVE` (see the module)."""
+    def decorate(fn: Callable[..., Any]) -> Any:
+        dispatcher = nb.njit(**options)(fn)
+        dispatcher.compile = functools.partial(_compile, dispatcher.compile)
+        return dispatcher
+    return decorate

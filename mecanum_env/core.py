@@ -23,7 +23,7 @@ import math
 import numba as nb
 import numpy as np
 
-from ._jit import STAGE
+from ._jit import STAGE, kernel
 from .disturbances import N_DIST, dist_eval, dist_load
 from .dynamics import N_COEFFS, Coeffs, accel_cs, coeffs
 from .integrator import TAYLOR_MAX, has_disturbance, rk4_point, rk4_substep, rotate_taylor
@@ -68,7 +68,7 @@ def _gaussian_pair(key, k, pair):
     return r * c, r * s
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def gaussian(key: np.uint64, k: np.int64, ch: np.int64) -> float:
     """A standard-normal sample that is a pure function of (key, k, ch) (SplitMix64 + Box-Muller).
 
@@ -86,7 +86,7 @@ def _wrap(a):
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@nb.njit(**_BLK)
+@kernel(**_BLK)
 def _observe_block(idx, m, state, k, cb, key, tau_prev, refblk, obs, g0, g1, kk, ky):
     """Write the observation of robots ``idx[:m]``, their references evaluated in ``refblk`` (rows of
     BLOCK), their noise levels in rows _CN of their constants ``cb``.
@@ -215,7 +215,7 @@ def _coeffs_at(cb: np.ndarray, j: int) -> Coeffs:
                   cb[(_CK + 6) * _B + j], cb[(_CK + 7) * _B + j], cb[(_CK + 8) * _B + j], cb[(_CK + 9) * _B + j], cb[(_CK + 10) * _B + j])
 
 
-@nb.njit(**_BLK)
+@kernel(**_BLK)
 def _fill(idx, m, plant, dist, ref, nstd, cb):
     """Load the episode constants of robots ``idx[:m]`` into ``cb``: coefficients, references, noise
     and, where a robot of the block has a disturbance, the disturbance rows. Returns whether one has."""
@@ -232,7 +232,7 @@ def _fill(idx, m, plant, dist, ref, nstd, cb):
     return anydist
 
 
-@nb.njit(**_BLK)
+@kernel(**_BLK)
 def _fill_obs(idx, m, ref, nstd, cb):
     """Load what the observation of robots ``idx[:m]`` takes into ``cb``: references and noise."""
     ref_load(ref, idx, m, cb[_CR * _B:])
@@ -270,7 +270,7 @@ def _slot(bn, idx, m, plant, dist, ref, nstd, gen, sres, sint):
     return cb, anydist
 
 
-@nb.njit(**_BLK)
+@kernel(**_BLK)
 def _gather(idx, m, action, state, plant, tau_prev, w, trig, blk):
     """Load the robots ``idx[:m]`` into the block: state, cos/sin φ, clipped torque.
 
@@ -346,7 +346,7 @@ def _stage_torques(idx, m, dpar, t, sub, h, blk, tt, td, ttc, tdc, trig):
                 blk[(row + c) * _B + j] = blk[(_TAU + c) * _B + j] + vals[c * _B + j]
 
 
-@nb.njit(**_BLK)
+@kernel(**_BLK)
 def _integrate_exact(idx, m, state, t, plant, dist, dt, substeps, blk):
     """The robots of the block integrated one by one with :func:`rk4_point` (exact stage headings)."""
     for j in range(m):
@@ -357,7 +357,7 @@ def _integrate_exact(idx, m, state, t, plant, dist, dt, substeps, blk):
             blk[(_X + c) * _B + j] = state[i, c]
 
 
-@nb.njit(**_BLK)
+@kernel(**_BLK)
 def _integrate(idx, m, t, cb, dt, substeps, blk, anydist, tt, td, ttc, tdc, big, trig):
     """RK4 over one control period for the robots of the block, vectorised across robots.
 
@@ -405,7 +405,7 @@ def _set_aside(idx, m, blk, cb, big, exact):
     return w
 
 
-@nb.njit(**_BLK)
+@kernel(**_BLK)
 def _finish(idx, m, state, t, k, cb, dt, w, trig, blk, anydist, tt, td, ttc, tdc, refblk, qdd, tau_prev, err, terms,
             reward, diverged, tau_dist):
     """Store the new state and time; τ_d, q̈ at the end of the period, the reference (into ``refblk``)
@@ -510,7 +510,7 @@ def _score_block(idx, m, w, blk, refblk, err, terms, reward, diverged):
         diverged[i] = (not finite) or (ex * ex + ey * ey > w[5] * w[5]) or (abs(ep) > w[6])
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@kernel(cache=True, nogil=True, error_model="numpy")
 def batch_step(action, active, order, state, t, k, plant, ref, dist, nstd, key, tau_prev, dt, substeps, w,
                obs, terms, err, qdd, tau_dist, diverged, reward, trig, exact, gen, sres, sint, fw, iw, uw, bw,
                observe_only):
@@ -579,7 +579,7 @@ def batch_step(action, active, order, state, t, k, plant, ref, dist, nstd, key, 
     return -1, flagged
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@kernel(cache=True, nogil=True, error_model="numpy")
 def batch_step_exact(action, active, order, state, t, k, plant, ref, dist, nstd, key, tau_prev, dt, substeps, w,
                      obs, terms, err, qdd, tau_dist, diverged, reward, trig, fw, iw, uw, bw):
     """:func:`batch_step` for the robots it flagged: each integrated by :func:`rk4_point` (exact
@@ -600,7 +600,7 @@ def batch_step_exact(action, active, order, state, t, k, plant, ref, dist, nstd,
         _observe_block(idx, m, state, k, cb, key, tau_prev, refblk, obs, g0, g1, kk, uw)
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@kernel(cache=True, nogil=True, error_model="numpy")
 def score_external(idx, tau, state, t, k, ref, nstd, key, tau_prev, w, obs, terms, err, diverged, reward):
     """The bookkeeping of :func:`batch_step` after a step integrated by another physics (e.g. MuJoCo).
 

@@ -13,7 +13,7 @@ import math
 import numba as nb
 import numpy as np
 
-from ._jit import STAGE
+from ._jit import STAGE, kernel
 from .vmath import BLOCK, sin_cos, sin_cos_call
 
 __all__ = ["N_DIST", "dist_point", "dist_load", "dist_eval", "evaluate", "none", "paper", "sinusoidal", "step_load", "impulse",
@@ -43,7 +43,7 @@ def _wheel(rows: np.ndarray, i: int, t: float, wheel: int) -> float:
     return v
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def dist_point(rows: np.ndarray, i: int, t: float) -> tuple[float, float, float, float]:
     """τ_d of the four wheels of disturbance ``rows[i]`` at time ``t`` [s], [N·m].
 
@@ -67,7 +67,7 @@ def dist_load(rows: np.ndarray, idx: np.ndarray, m: int, par: np.ndarray) -> Non
             par[c * BLOCK + j] = rows[i, c]
 
 
-@nb.njit(**STAGE)
+@kernel(**STAGE)
 def dist_eval(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
     """τ_d [N·m] of the four wheels of the robots loaded by :func:`dist_load`, at times ``tt[:m]`` [s].
 
@@ -96,7 +96,7 @@ def dist_eval(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
             out[w * BLOCK + j] = v
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _eval_rows(rows: np.ndarray, t: np.ndarray, out: np.ndarray, idx: np.ndarray, buf: np.ndarray,
                par: np.ndarray) -> None:
     # idx = arange(n) and the scratch come from numpy: an allocation here costs compile time

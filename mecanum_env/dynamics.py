@@ -23,6 +23,7 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
+from ._jit import kernel
 from .kinematics import wheel_jacobian, wrap_angle
 from .params import N_PARAMS, P, RobotParams
 
@@ -114,7 +115,7 @@ def accel_point(x: float, y: float, phi: float, xd: float, yd: float, phid: floa
     return accel_cs(math.cos(phi), math.sin(phi), xd, yd, phid, t1, t2, t3, t4, coeffs(p, i))
 
 
-@nb.njit(**_JIT)
+@kernel(**_JIT)
 def _accel_rows(q: np.ndarray, qd: np.ndarray, tau: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
     for i in range(q.shape[0]):
         out[i, 0], out[i, 1], out[i, 2] = accel_point(
@@ -242,7 +243,7 @@ def kinetic_energy(q: np.ndarray, qd: np.ndarray, params: RobotParams) -> np.nda
                   + params.wheel_inertia * np.sum(th**2, axis=-1))
 
 
-@nb.njit(**_JIT)
+@kernel(**_JIT)
 def inverse_rows(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, p: np.ndarray, group: np.ndarray,
                  out: np.ndarray) -> None:
     """:func:`inverse_dynamics` of every row, compiled: the one implementation of the inverse.

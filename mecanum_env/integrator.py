@@ -12,6 +12,7 @@ import math
 import numba as nb
 import numpy as np
 
+from ._jit import kernel
 from .disturbances import IMPULSE_TIME, N_DIST, STEP_TIME, dist_point
 from .disturbances import none as _no_disturbance
 from .dynamics import Coeffs, accel_cs, coeffs, params_array
@@ -43,7 +44,7 @@ def rotate_taylor(c0: float, s0: float, delta: float) -> tuple[float, float]:
     return c0 * cd - s0 * sd, s0 * cd + c0 * sd
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def rotate(c0: float, s0: float, delta: float) -> tuple[float, float]:
     """(cos, sin) of φ0 + δ from those of φ0.
 
@@ -116,7 +117,7 @@ def stage_torques(tau: tuple[float, float, float, float], d: np.ndarray, i: int,
     return ta, tb, tc
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def rk4_point(s: np.ndarray, i: int, tau: tuple[float, float, float, float], p: np.ndarray, d: np.ndarray,
               t0: float, dt: float, substeps: int, dist: bool) -> None:
     """Advance robot ``i``'s state ``s[i]`` = (x, y, φ, ẋ, ẏ, φ̇) in place over ``dt`` [s].
@@ -139,7 +140,7 @@ def rk4_point(s: np.ndarray, i: int, tau: tuple[float, float, float, float], p: 
     s[i, 0], s[i, 1], s[i, 2], s[i, 3], s[i, 4], s[i, 5] = x0, x1, x2, x3, x4, x5
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _rk4_rows(s, tau, p, d, t0, dt, substeps):
     for i in range(s.shape[0]):
         rk4_point(s, i, (tau[i, 0], tau[i, 1], tau[i, 2], tau[i, 3]), p, d, t0[i], dt, substeps,

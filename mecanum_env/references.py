@@ -21,7 +21,7 @@ from typing import Any
 import numba as nb
 import numpy as np
 
-from ._jit import STAGE
+from ._jit import STAGE, kernel
 from .validation import check_int, check_mapping, check_number, show
 from .vmath import BLOCK, sin_cos
 
@@ -43,7 +43,7 @@ def ref_load(rows: np.ndarray, idx: np.ndarray, m: int, par: np.ndarray) -> None
             par[c * BLOCK + j] = rows[i, c]
 
 
-@nb.njit(**STAGE)
+@kernel(**STAGE)
 def ref_eval(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
     """For j < m, write q_ref, q̇_ref, q̈_ref of the reference loaded in column j of ``par`` (:func:`ref_load`)
     at time ``tt[j]`` [s] into ``out``.
@@ -121,7 +121,7 @@ def ref_eval(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
                 out[(6 + j) * BLOCK + jj] += la * w * w * f2
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _eval_rows(rows: np.ndarray, t: np.ndarray, out: np.ndarray, idx: np.ndarray, buf: np.ndarray,
                par: np.ndarray) -> None:
     # idx = arange(n) and the scratch come from numpy: an allocation here costs compile time

@@ -20,6 +20,8 @@ from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
+from ._jit import kernel
+
 __all__ = ["BLOCK", "SIN_COS_MAX", "log_pos", "sin_cos", "sin_cos_call"]
 
 #: Robots per block of the compiled step: its scratch arrays are flat, row r of a block at r * BLOCK.
@@ -70,7 +72,7 @@ def sin_cos(x: float) -> tuple[float, float]:
     return (-s if s_neg else s), (-c if c_neg else c)
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def sin_cos_call(x: float) -> tuple[float, float]:
     """:func:`sin_cos` compiled once as a function of its own, for scalar code (the same bits).
 

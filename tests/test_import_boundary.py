@@ -18,8 +18,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL_FREE = ("baselines/controllers.py", "baselines/observer.py", "baselines/allocation.py")
-ALLOWED_PROJECT = {"mecanum_env.observation", "mecanum_env.kinematics", "baselines.controllers", "baselines.observer",
-                   "baselines.allocation"}
+# mecanum_env._jit is the project's numba decorator (how kernels are compiled, no physics)
+ALLOWED_PROJECT = {"mecanum_env.observation", "mecanum_env.kinematics", "mecanum_env._jit", "baselines.controllers",
+                   "baselines.observer", "baselines.allocation"}
 # numba is a compiler, not physics: the control laws are compiled kernels of their own
 ALLOWED_THIRD_PARTY = {"numpy", "numba"}
 

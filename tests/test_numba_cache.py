@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import numba
+import pytest
 
 import mecanum_env  # noqa: F401  (configures the cache)
 from mecanum_env import _numba_cache as C
@@ -42,3 +43,41 @@ def test_a_fresh_process_uses_the_user_base_folder(tmp_path: Path) -> None:
     out = subprocess.run([sys.executable, "-c", "import mecanum_env, numba; print(numba.config.CACHE_DIR)"],
                          env=env, check=True, capture_output=True, text=True).stdout.strip()
     assert Path(out) == tmp_path / "base" / f"src-{C.source_digest()}"
+
+
+def test_kernels_compile_with_interleaving_and_leave_llvm_as_it_was(monkeypatch) -> None:
+    """A :func:`mecanum_env._jit.kernel` compiles (and compiles the kernels it calls) with LLVM's
+    ``--force-vector-interleave`` at INTERLEAVE, set once around the outermost compilation and put
+    back to LLVM's default after it, also when the compilation fails; other numba code is untouched."""
+    import numpy as np
+
+    from mecanum_env import _jit
+
+    calls: list[str] = []
+    real = _jit.llvm.set_option
+    monkeypatch.setattr(_jit.llvm, "set_option", lambda prog, opt: (calls.append(opt), real(prog, opt)))
+
+    @_jit.kernel()
+    def inner(x):
+        s = 0.0
+        for v in x:
+            s += v
+        return s
+
+    @_jit.kernel()
+    def outer(x):
+        return inner(x) * 2.0
+
+    @numba.njit
+    def plain(x):
+        return x.sum()
+
+    assert outer(np.arange(4.0)) == 12.0
+    assert calls == [f"--force-vector-interleave={_jit.INTERLEAVE}", "--force-vector-interleave=0"]
+    assert _jit._depth == 0
+    calls.clear()
+    assert plain(np.arange(4.0)) == 6.0 and calls == []
+    with pytest.raises(numba.TypingError):
+        outer("not an array")
+    assert calls == [f"--force-vector-interleave={_jit.INTERLEAVE}", "--force-vector-interleave=0"]
+    assert _jit._depth == 0

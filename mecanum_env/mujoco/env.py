@@ -6,9 +6,9 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-import numba as nb
 import numpy as np
 
+from .._jit import kernel
 from .._imports import try_import
 from ..core import score_external
 from ..disturbances import dist_point
@@ -31,7 +31,7 @@ _IDX0 = np.zeros(1, dtype=np.int64)
 _MODEL_CACHE_SIZE = 4
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _disturbance(rows: np.ndarray, t: float, out: np.ndarray) -> None:
     """τ_d of the four wheels of disturbance row ``rows[0]`` at time ``t`` [s] into ``out`` [N·m]."""
     out[0], out[1], out[2], out[3] = dist_point(rows, 0, t)
