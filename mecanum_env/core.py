@@ -31,7 +31,7 @@ from .observation import OBS_DIM
 from .params import P
 from .references import N_REF, ref_eval, ref_load
 from .vmath import BLOCK as _B
-from .vmath import log_pos, sin_cos
+from .vmath import load_rows, log_pos, sin_cos
 
 __all__ = ["OBS_DIM", "N_WEIGHTS", "N_TRIG", "batch_step", "batch_step_exact", "score_external", "gaussian",
            "workspace", "slots"]
@@ -236,10 +236,7 @@ def _fill(idx, m, plant, dist, ref, nstd, cb):
 def _fill_obs(idx, m, ref, nstd, cb):
     """Load what the observation of robots ``idx[:m]`` takes into ``cb``: references and noise."""
     ref_load(ref, idx, m, cb[_CR * _B:])
-    for j in range(m):
-        i = idx[j]
-        for c in range(6):
-            cb[(_CN + c) * _B + j] = nstd[i, c]
+    load_rows(nstd, idx, m, cb[_CN * _B:])
 
 
 @nb.njit(inline="always", cache=True, nogil=True)

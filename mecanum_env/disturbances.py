@@ -14,7 +14,7 @@ import numba as nb
 import numpy as np
 
 from ._jit import STAGE, kernel
-from .vmath import BLOCK, sin_cos, sin_cos_call
+from .vmath import BLOCK, load_rows, sin_cos, sin_cos_call
 
 __all__ = ["N_DIST", "dist_point", "dist_load", "dist_eval", "evaluate", "none", "paper", "sinusoidal", "step_load", "impulse",
            "set_sinusoids", "set_step_load", "set_impulse",
@@ -57,14 +57,9 @@ def dist_point(rows: np.ndarray, i: int, t: float) -> tuple[float, float, float,
 def dist_load(rows: np.ndarray, idx: np.ndarray, m: int, par: np.ndarray) -> None:
     """Copy the disturbance rows ``idx[:m]`` into the flat structure-of-arrays ``par`` (N_DIST rows of BLOCK).
 
-    Column c of robot j goes to ``par[c * BLOCK + j]``.
+    Column c of robot j goes to ``par[c * BLOCK + j]`` (:func:`~mecanum_env.vmath.load_rows`).
     """
-    # robot by robot, a row's 35 columns at a time: small code (column by column, the compiler
-    # emits a gathering loop per column, which compiles slower and runs no faster)
-    for j in range(m):
-        i = idx[j]
-        for c in range(N_DIST):
-            par[c * BLOCK + j] = rows[i, c]
+    load_rows(rows, idx, m, par)
 
 
 @kernel(**STAGE)

@@ -23,7 +23,7 @@ import numpy as np
 
 from ._jit import STAGE, kernel
 from .validation import check_int, check_mapping, check_number, show
-from .vmath import BLOCK, sin_cos
+from .vmath import BLOCK, load_rows, sin_cos
 
 __all__ = ["N_REF", "REFERENCES", "REFERENCE_PARAMS", "ref_load", "ref_eval", "evaluate", "step", "circle", "figure_eight",
            "lemniscate", "random_smooth", "make_reference", "build_reference", "check_reference_kwargs"]
@@ -36,11 +36,9 @@ _NS = 4  # sinusoids per axis
 @nb.njit(inline="always", cache=True, nogil=True)
 def ref_load(rows: np.ndarray, idx: np.ndarray, m: int, par: np.ndarray) -> None:
     """Copy the reference rows ``idx[:m]`` into the flat structure-of-arrays ``par`` (N_REF rows of BLOCK),
-    column c of robot j at ``par[c * BLOCK + j]``: the layout :func:`ref_eval` reads."""
-    for j in range(m):
-        i = idx[j]
-        for c in range(N_REF):
-            par[c * BLOCK + j] = rows[i, c]
+    column c of robot j at ``par[c * BLOCK + j]`` (:func:`~mecanum_env.vmath.load_rows`): the layout
+    :func:`ref_eval` reads."""
+    load_rows(rows, idx, m, par)
 
 
 @kernel(**STAGE)

@@ -16,13 +16,14 @@ take logarithms of numbers in (0, 1]).
 from __future__ import annotations
 
 import numba as nb
+import numpy as np
 from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
 from ._jit import kernel
 
-__all__ = ["BLOCK", "SIN_COS_MAX", "log_pos", "sin_cos", "sin_cos_call"]
+__all__ = ["BLOCK", "SIN_COS_MAX", "load_rows", "log_pos", "sin_cos", "sin_cos_call"]
 
 #: Robots per block of the compiled step: its scratch arrays are flat, row r of a block at r * BLOCK.
 BLOCK = 128
@@ -38,6 +39,18 @@ _S0, _S1, _S2 = 1.58962301576546568060e-10, -2.50507477628578072866e-8, 2.755731
 _S3, _S4, _S5 = -1.98412698295895385996e-4, 8.33333333332211858878e-3, -1.66666666666666307295e-1
 _C0, _C1, _C2 = -1.13585365213876817300e-11, 2.08757008419747316778e-9, -2.75573141792967388112e-7
 _C3, _C4, _C5 = 2.48015872888517045348e-5, -1.38888888888730564116e-3, 4.16666666666665929218e-2
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def load_rows(rows: np.ndarray, idx: np.ndarray, m: int, out: np.ndarray) -> None:
+    """Copy the rows ``idx[:m]`` of ``rows`` (N, C) into the block layout ``out`` (C rows of BLOCK):
+    column c of robot j goes to ``out[c * BLOCK + j]``."""
+    # robot by robot, a row's columns at a time: small code (column by column, the compiler emits
+    # a gathering loop per column, which compiles slower and runs no faster)
+    for j in range(m):
+        i = idx[j]
+        for c in range(rows.shape[1]):
+            out[c * BLOCK + j] = rows[i, c]
 
 
 @intrinsic

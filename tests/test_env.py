@@ -73,6 +73,23 @@ def test_episode_k_does_not_depend_on_history():
     assert np.array_equal(a, b)
 
 
+def _step_singles(singles, actions, pending):
+    """Step each single env as sub-env i of a vector env that autoresets in Gymnasium's NEXT_STEP mode:
+    where ``pending[i]`` (its episode ended last step) reset it instead (reward 0, neither terminated
+    nor truncated, no step info). Updates ``pending``; returns (obs, reward, terminated, truncated,
+    info or None) per env."""
+    out = []
+    for i, e in enumerate(singles):
+        if pending[i]:
+            out.append((e.reset()[0], 0.0, False, False, None))
+            pending[i] = False
+        else:
+            o, r, te, tr, info = e.step(actions[i])
+            pending[i] = te or tr
+            out.append((o, r, te, tr, info))
+    return out
+
+
 @pytest.mark.parametrize("preset", ["ideal", "realistic"])
 def test_vector_env_matches_single_envs(preset):
     n, steps = 5, 130
@@ -86,14 +103,9 @@ def test_vector_env_matches_single_envs(preset):
     pending = [False] * n
     for k in range(steps):
         vobs, vr, vterm, vtrunc, vinfo = venv.step(acts[k])
-        for i, e in enumerate(singles):
-            if pending[i]:  # NEXT_STEP autoreset: this step resets and ignores the action
-                o, _ = e.reset()
-                r, te, tr = 0.0, False, False
-            else:
-                o, r, te, tr, info = e.step(acts[k, i])
+        for i, (o, r, te, tr, info) in enumerate(_step_singles(singles, acts[k], pending)):
+            if info is not None:
                 np.testing.assert_array_equal(vinfo["state"][i], info["state"])
-            pending[i] = te or tr
             np.testing.assert_array_equal(vobs[i], o)
             assert vr[i] == r and vterm[i] == te and vtrunc[i] == tr
 
@@ -116,14 +128,9 @@ def test_vector_env_in_many_blocks_matches_single_envs():
     pending = [False] * n
     for k in range(steps):
         vobs, vr, *_, vinfo = venv.step(acts[k])
-        for i, e in enumerate(singles):
-            if pending[i]:
-                o, r = e.reset()[0], 0.0
-                pending[i] = False
-            else:
-                o, r, te, tr, info = e.step(acts[k, i])
+        for i, (o, r, _, _, info) in enumerate(_step_singles(singles, acts[k], pending)):
+            if info is not None:
                 np.testing.assert_array_equal(vinfo["tau_disturbance"][i], info["tau_disturbance"])
-                pending[i] = te or tr
             np.testing.assert_array_equal(vobs[i], o)
             assert vr[i] == r
     assert venv.unwrapped.reference_names != kinds_before  # the autoresets drew new kinds
@@ -159,13 +166,7 @@ def test_vector_env_block_constants_follow_every_reset():
                 pending[i] = False
                 np.testing.assert_array_equal(vobs[i], o)
         vobs, vr, *_ = venv.step(acts[k])
-        for i, e in enumerate(singles):
-            if pending[i]:
-                o, r = e.reset()[0], 0.0
-                pending[i] = False
-            else:
-                o, r, te, tr, _ = e.step(acts[k, i])
-                pending[i] = te or tr
+        for i, (o, r, *_) in enumerate(_step_singles(singles, acts[k], pending)):
             np.testing.assert_array_equal(vobs[i], o)
             assert vr[i] == r
 
