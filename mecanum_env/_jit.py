@@ -15,7 +15,9 @@ with four independent chains in flight the realistic preset's step takes about 1
 (``benchmarks/bench_env.py``). The setting is LLVM's global ``--force-vector-interleave``, set for
 the duration of a kernel's compilation only (under numba's compiler lock, so that no other
 compilation sees it) and then put back to LLVM's default: code that users compile with numba is
-left to LLVM's own choice. It changes no result: the vectoriser reorders no floating-point operation
+left to LLVM's own choice. (A value a user set for this very option with
+``llvmlite.binding.set_option`` is not restored but reset to the default: LLVM offers no way to
+read it back.) It changes no result: the vectoriser reorders no floating-point operation
 without fast-math, which these kernels do not use.
 """
 

@@ -176,7 +176,8 @@ def _set_sine(r: np.ndarray, axis: int, slot: int, amp: float, omega: float, pha
 
 def step(*, speed: float = 0.1, switch_time: float = 10.0) -> np.ndarray:
     """Eq. (57): along +y at ``speed`` [m/s] until ``switch_time`` [s], then along +x; φ_ref = 0."""
-    return _step_row(None, **check_reference_kwargs("step", {"speed": speed, "switch_time": switch_time}))
+    check_reference_kwargs("step", {"speed": speed, "switch_time": switch_time})
+    return _step_row(None, speed=speed, switch_time=switch_time)
 
 
 def _step_row(rng: np.random.Generator | None, *, speed: float = 0.1, switch_time: float = 10.0) -> np.ndarray:
@@ -190,8 +191,8 @@ def _step_row(rng: np.random.Generator | None, *, speed: float = 0.1, switch_tim
 
 def circle(*, radius: float = 0.6, omega: float = 0.2, heading_amplitude: float = 0.6) -> np.ndarray:
     """Eq. (58): x = ρ sin(ωt), y = ρ cos(ωt), φ = A_φ sin(ωt) [m, m, rad]."""
-    return _circle_row(None, **check_reference_kwargs(
-        "circle", {"radius": radius, "omega": omega, "heading_amplitude": heading_amplitude}))
+    check_reference_kwargs("circle", {"radius": radius, "omega": omega, "heading_amplitude": heading_amplitude})
+    return _circle_row(None, radius=radius, omega=omega, heading_amplitude=heading_amplitude)
 
 
 def _circle_row(rng: np.random.Generator | None, *, radius: float = 0.6, omega: float = 0.2,
@@ -205,8 +206,8 @@ def _circle_row(rng: np.random.Generator | None, *, radius: float = 0.6, omega: 
 
 def figure_eight(*, size: float = 0.6, omega: float = 0.2, heading_amplitude: float = 0.3) -> np.ndarray:
     """Gerono figure-eight: x = s sin(ωt), y = (s/2) sin(2ωt), φ = A_φ sin(ωt)."""
-    return _figure_eight_row(None, **check_reference_kwargs(
-        "figure_eight", {"size": size, "omega": omega, "heading_amplitude": heading_amplitude}))
+    check_reference_kwargs("figure_eight", {"size": size, "omega": omega, "heading_amplitude": heading_amplitude})
+    return _figure_eight_row(None, size=size, omega=omega, heading_amplitude=heading_amplitude)
 
 
 def _figure_eight_row(rng: np.random.Generator | None, *, size: float = 0.6, omega: float = 0.2,
@@ -220,8 +221,8 @@ def _figure_eight_row(rng: np.random.Generator | None, *, size: float = 0.6, ome
 
 def lemniscate(*, size: float = 0.8, omega: float = 0.2, heading_amplitude: float = 0.3) -> np.ndarray:
     """Bernoulli lemniscate: x = s cos u/(1+sin²u), y = s sin u cos u/(1+sin²u), u = ωt; starts at (0,0)."""
-    return _lemniscate_row(None, **check_reference_kwargs(
-        "lemniscate", {"size": size, "omega": omega, "heading_amplitude": heading_amplitude}))
+    check_reference_kwargs("lemniscate", {"size": size, "omega": omega, "heading_amplitude": heading_amplitude})
+    return _lemniscate_row(None, size=size, omega=omega, heading_amplitude=heading_amplitude)
 
 
 def _lemniscate_row(rng: np.random.Generator | None, *, size: float = 0.8, omega: float = 0.2,
@@ -241,9 +242,13 @@ def random_smooth(rng: np.random.Generator, *, amplitude: float = 0.5, max_omega
     Amplitudes are drawn in [0, amplitude]/components per term (heading: heading_amplitude), angular
     frequencies in [0.05, max_omega] rad/s and phases in [0, 2π), all from ``rng``.
     """
-    return _random_row(rng, **check_reference_kwargs("random", {"amplitude": amplitude, "max_omega": max_omega,
-                                                               "heading_amplitude": heading_amplitude,
-                                                               "components": components}))
+    # checked, then built from the values as given (the checks convert; a builder's arithmetic
+    # on the caller's own number types is what it has always done)
+    components = check_reference_kwargs("random", {"amplitude": amplitude, "max_omega": max_omega,
+                                                   "heading_amplitude": heading_amplitude,
+                                                   "components": components})["components"]
+    return _random_row(rng, amplitude=amplitude, max_omega=max_omega, heading_amplitude=heading_amplitude,
+                       components=components)
 
 
 def _random_row(rng: np.random.Generator, *, amplitude: float = 0.5, max_omega: float = 0.5,

@@ -61,7 +61,8 @@ SCALAR_BOUNDS: dict[str, tuple[float, float, bool, str]] = {
     "noise_heading": (0.0, math.pi, False, "rad"),
     "noise_velocity": (0.0, 10.0, False, "m/s"),
     "noise_yaw_rate": (0.0, 10.0, False, "rad/s"),
-    "max_torque": (0.0, 1e4, True, "N·m"),
+    # the actuator limit of the drawn plant: RobotParams' own range
+    "max_torque": (PARAM_BOUNDS["max_torque"][0], PARAM_BOUNDS["max_torque"][1], False, "N·m"),
     "duration": (0.0, 1e6, True, "s"),
 }
 

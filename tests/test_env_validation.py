@@ -126,6 +126,8 @@ CALLS = [
     ("make_config-noise", lambda: make_config("ideal", noise_velocity=1e300), "noise_velocity"),
     ("make_config-max_torque-huge", lambda: make_config("ideal", max_torque=1e300), "max_torque"),
     ("make_config-max_torque-str", lambda: make_config("ideal", max_torque="5"), "max_torque"),
+    # below RobotParams' range: the draw packs the plant unchecked, so the config must refuse it
+    ("make_config-max_torque-tiny", lambda: make_config("ideal", max_torque=5e-4), "max_torque"),
     ("make_config-unknown", lambda: make_config("ideal", colour=1), "colour"),
     ("config-replace-unknown", lambda: make_config("ideal").replace(colour=1), "colour"),
     ("config-replace-kwargs", lambda: make_config("ideal").replace(reference=("circle", "step"),

@@ -45,7 +45,7 @@ def test_a_fresh_process_uses_the_user_base_folder(tmp_path: Path) -> None:
     assert Path(out) == tmp_path / "base" / f"src-{C.source_digest()}"
 
 
-def test_kernels_compile_with_interleaving_and_leave_llvm_as_it_was(monkeypatch) -> None:
+def test_kernels_compile_with_interleaving_and_put_llvm_back_to_its_default(monkeypatch) -> None:
     """A :func:`mecanum_env._jit.kernel` compiles (and compiles the kernels it calls) with LLVM's
     ``--force-vector-interleave`` at INTERLEAVE, set once around the outermost compilation and put
     back to LLVM's default after it, also when the compilation fails; other numba code is untouched."""
