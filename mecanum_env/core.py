@@ -241,6 +241,7 @@ def _fill_obs(idx, m, ref, nstd, cb):
 
 @nb.njit(inline="always", cache=True, nogil=True)
 def _times(idx, m, t, tt):
+    """The times of robots ``idx[:m]`` into the block row ``tt``."""
     for j in range(m):
         tt[j] = t[idx[j]]
 
@@ -525,7 +526,7 @@ def batch_step(action, active, order, state, t, k, plant, ref, dist, nstd, key, 
     ``trig`` (N, N_TRIG) caches φ, cos φ, sin φ, t and τ_d(t) of each robot's last step; it is only
     used where φ (t) still equals the cached one; initialise it to NaN, and set the cached t to NaN
     where a robot's disturbance row changes. ``sres``, ``sint`` (:func:`slots`) keep each block's
-    constants (coefficients and disturbance rows) from step to step; ``gen`` (N,) counts each robot's
+    constants (coefficients, disturbance, reference and noise rows) from step to step; ``gen`` (N,) counts each robot's
     episodes: increment it wherever a robot's ``plant``, ``ref``, ``dist`` or ``nstd`` row changes.
 
     A robot whose yaw rate is too high for the vectorised integration (see :func:`_integrate`) is
