@@ -89,9 +89,9 @@ class SingleRobotEnv(gym.Env):
         b.reset_rows(_IDX0, cfg, [self.np_random], init)
         self.config = cfg
         self._on_reset()
-        self._needs_reset = False
         self._trail = [(float(b.state[0, 0]), float(b.state[0, 1]))]
         info = {"t": 0.0, "state": b.state[0].copy(), "reference": b.ref_names[0], "params": self.true_params}
+        self._needs_reset = False  # last: a reset that raised leaves the env needing one
         return b.obs[0].copy(), info
 
     def _on_reset(self) -> None:
