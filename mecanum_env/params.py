@@ -99,12 +99,12 @@ class RobotParams:
     @property
     def effective_mass(self) -> float:
         """m + 4·I_w/R² [kg]: the translational inertia including the wheels' spin."""
-        return self.mass + 4.0 * self.wheel_inertia / self.wheel_radius**2
+        return _effective_mass(self.mass, self.wheel_inertia, self.wheel_radius)
 
     @property
     def effective_yaw_inertia(self) -> float:
         """I_z + 4·I_w·(a+b)²/R² [kg·m²]: the yaw inertia including the wheels' spin."""
-        return self.yaw_inertia + 4.0 * self.wheel_inertia * self.lever**2 / self.wheel_radius**2
+        return _effective_yaw_inertia(self.yaw_inertia, self.wheel_inertia, self.lever, self.wheel_radius)
 
     def replace(self, **changes: Any) -> RobotParams:
         """A copy with some fields changed (validated again)."""
@@ -135,6 +135,14 @@ class RobotParams:
                    coulomb_friction=tuple(v[P.F1:P.F1 + 4]), coulomb_speed=v[P.EPS], max_torque=v[P.TMAX])
 
 
+def _effective_mass(mass: float, wheel_inertia: float, wheel_radius: float) -> float:
+    return mass + 4.0 * wheel_inertia / wheel_radius**2
+
+
+def _effective_yaw_inertia(yaw_inertia: float, wheel_inertia: float, lever: float, wheel_radius: float) -> float:
+    return yaw_inertia + 4.0 * wheel_inertia * lever**2 / wheel_radius**2
+
+
 def pack_params(mass: float, yaw_inertia: float, wheel_inertia: float, wheel_radius: float, half_width: float,
                 half_length: float, viscous_friction: float, coulomb_friction: tuple[float, float, float, float],
                 coulomb_speed: float, max_torque: float) -> np.ndarray:
@@ -157,12 +165,11 @@ def pack_params(mass: float, yaw_inertia: float, wheel_inertia: float, wheel_rad
     out[P.F1:P.F1 + 4] = coulomb_friction
     out[P.EPS] = coulomb_speed
     out[P.TMAX] = max_torque
-    # derived slots, so that the kernels multiply instead of divide (the arithmetic of the
-    # effective_mass and effective_yaw_inertia properties)
+    # derived slots, so that the kernels multiply instead of divide
     out[P.INV_R] = 1.0 / r
     out[P.KW] = 4.0 * wheel_inertia / r**2
-    out[P.INV_ME] = 1.0 / (mass + 4.0 * wheel_inertia / r**2)
-    out[P.INV_IZE] = 1.0 / (yaw_inertia + 4.0 * wheel_inertia * lev**2 / r**2)
+    out[P.INV_ME] = 1.0 / _effective_mass(mass, wheel_inertia, r)
+    out[P.INV_IZE] = 1.0 / _effective_yaw_inertia(yaw_inertia, wheel_inertia, lev, r)
     out[P.LEV] = lev
     out[P.FR1:P.FR1 + 4] = out[P.F1:P.F1 + 4] * r
     return out
