@@ -8,6 +8,7 @@ batch of one; :class:`~mecanum_env.vector_env.MecanumTrackVectorEnv` a batch of 
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Mapping
 from typing import Any
 
@@ -153,6 +154,7 @@ class RobotBatch:
         assert self.plant.shape[1] == N_PARAMS
 
     _OUTPUTS = ("obs", "terms", "reward", "err", "qdd", "tau_dist", "diverged")
+    _outputs = operator.attrgetter(*_OUTPUTS)
 
     def renew_outputs(self, *, keep: bool) -> tuple[np.ndarray, ...]:
         """Give the per-step output arrays (obs, terms, reward, err, qdd, tau_dist, diverged) new storage.
@@ -162,17 +164,15 @@ class RobotBatch:
         partial reset); without it the new arrays are uninitialised, for a step that writes every row.
         Returns the previous arrays (for :meth:`restore_outputs`).
         """
-        old = (self.obs, self.terms, self.reward, self.err, self.qdd, self.tau_dist, self.diverged)
-        new = np.copy if keep else np.empty_like
-        # spelled out (this runs every step of the vector env)
-        self.obs, self.terms, self.reward, self.err = new(self.obs), new(self.terms), new(self.reward), new(self.err)
-        self.qdd, self.tau_dist, self.diverged = new(self.qdd), new(self.tau_dist), new(self.diverged)
+        old = self._outputs(self)
+        # one update of the instance's attributes, without a Python loop (this runs every step of
+        # the vector env)
+        self.__dict__.update(zip(self._OUTPUTS, map(np.copy if keep else np.empty_like, old)))
         return old
 
     def restore_outputs(self, arrays: tuple[np.ndarray, ...]) -> None:
         """Put back the arrays :meth:`renew_outputs` returned (after a step that raised)."""
-        for name, arr in zip(self._OUTPUTS, arrays):
-            setattr(self, name, arr)
+        self.__dict__.update(zip(self._OUTPUTS, arrays))
 
     def load(self, i: int, sc: Scenario, state0: np.ndarray | None = None) -> None:
         """Start robot ``i`` on scenario ``sc`` at t = 0 (``state0`` overrides the scenario's)."""
