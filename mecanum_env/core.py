@@ -240,10 +240,13 @@ def _fill_obs(idx, m, ref, nstd, cb):
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
-def _times(idx, m, t, tt):
-    """The times of robots ``idx[:m]`` into the block row ``tt``."""
+def _refs_now(idx, m, ref, nstd, t, cb, tt, refblk):
+    """The references of robots ``idx[:m]`` at their times ``t`` into ``refblk``, their observation
+    constants loaded into ``cb`` and their times into ``tt`` (where no step has loaded them)."""
+    _fill_obs(idx, m, ref, nstd, cb)
     for j in range(m):
         tt[j] = t[idx[j]]
+    ref_eval(cb[_CR * _B:], m, tt, refblk)
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
@@ -542,9 +545,7 @@ def batch_step(action, active, order, state, t, k, plant, ref, dist, nstd, key, 
             i0, m = _next_block(active, order, i0, idx)
             if m == 0:
                 break
-            _fill_obs(idx, m, ref, nstd, cbs)
-            _times(idx, m, t, tt)
-            ref_eval(cbs[_CR * _B:], m, tt, refblk)
+            _refs_now(idx, m, ref, nstd, t, cbs, tt, refblk)
             _observe_block(idx, m, state, k, cbs, key, tau_prev, refblk, obs, g0, g1, kk, uw)
         return -1, 0
     for i in range(n):
@@ -620,9 +621,7 @@ def score_external(idx, tau, state, t, k, ref, nstd, key, tau_prev, w, obs, term
                 blk[(_TAU + c) * _B + j] = tau[i, c]
                 blk[(_TP + c) * _B + j] = tau_prev[i, c]
         _effort_sums(m, 1.0 / w[4], blk)
-        _fill_obs(part, m, ref, nstd, cb)
-        _times(part, m, t, tt)
-        ref_eval(cb[_CR * _B:], m, tt, refblk)
+        _refs_now(part, m, ref, nstd, t, cb, tt, refblk)
         _score_block(part, m, w, blk, refblk, err, terms, reward, diverged)
         for j in range(m):
             for c in range(4):
