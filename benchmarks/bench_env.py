@@ -16,7 +16,8 @@ Everything runs in one process on one thread (numpy and numba), after a warm-up 
 
 Rates are robot-steps per CPU-second of this process (``time.process_time``): on a shared machine
 the wall clock also counts the time other jobs hold the core, the CPU time does not. Each
-measurement is repeated ``--repeats`` times, interleaved with its reference, and the best is kept.
+measurement is repeated ``--repeats`` times, interleaved with its reference, each time in
+:data:`WINDOWS` windows, and the best window is kept.
 The load average is printed with the table.
 
     python benchmarks/bench_env.py [--seconds 1.0] [--sizes 64 1024 8192] [--coldstart] [--out results/bench_env.md]
@@ -54,14 +55,32 @@ CONTROLLERS = ("ipd", "ipdsmc", "smc")
 _clock = time.process_time
 
 
+#: CPU-time windows a measurement is split into: the best window's rate is kept, so that a burst of
+#: another job's work on the shared machine spoils one short window rather than the measurement.
+WINDOWS = 4
+
+
 def _rate(step, n_robots: int, seconds: float) -> float:
-    """Robot-steps per CPU-second of ``step()`` (one call = one step of ``n_robots``)."""
-    n, t0 = 0, _clock()
-    while _clock() - t0 < seconds:
-        for _ in range(32):
-            step()
-        n += 32
-    return n * n_robots / (_clock() - t0)
+    """Robot-steps per CPU-second of ``step()`` (one call = one step of ``n_robots``): the best of
+    :data:`WINDOWS` consecutive windows of ``seconds / WINDOWS``."""
+    best = 0.0
+    for _ in range(WINDOWS):
+        n, t0 = 0, _clock()
+        while _clock() - t0 < seconds / WINDOWS:
+            for _ in range(16):
+                step()
+            n += 16
+        best = max(best, n * n_robots / (_clock() - t0))
+    return best
+
+
+def _warm_exact_path() -> None:
+    """Compile (or load) the exact-integration kernel before any measurement: a robot spinning
+    beyond the vectorised integration's range is stepped by it, and one that does so for the first
+    time inside a measurement would charge its compilation to that measurement."""
+    env = gym.make_vec("MecanumTrack-v0", num_envs=2, vectorization_mode="vector_entry_point", preset="realistic")
+    env.reset(seed=0, options={"env_options": [{"initial_state": [0.0, 0.0, 0.0, 0.0, 0.0, 30.0]}, {}]})
+    env.step(np.zeros((2, 4), np.float32))
 
 
 def _single(env_id: str, **kwargs):
@@ -195,6 +214,7 @@ def main(argv: list[str] | None = None) -> str:
     load0 = os.getloadavg()[0]
     sec, rep = args.seconds, args.repeats
     lines = []
+    _warm_exact_path()
 
     cp, mt = _best([(_single("CartPole-v1"), 1), (_single("MecanumTrack-v0", preset="ideal", duration=3600.0), 1)],
                    sec, rep)
