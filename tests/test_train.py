@@ -268,6 +268,20 @@ def test_zero_init_starts_at_zero_residual():
         np.testing.assert_array_equal(act, 0.0)
 
 
+def test_training_without_a_log_folder_writes_no_folder(tmp_path, monkeypatch):
+    """Without TensorBoard, learn() makes no folder: SB3's default logger would make an empty
+    SB3-<time> folder in the system temp folder at every call."""
+    import tempfile
+
+    from train.algos import make_model
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    venv = AgentVecEnv(2, AgentConfig(), OPTS, seed=0)
+    model = make_model("ppo", venv, seed=0, residual=True, net_arch=(16, 16), overrides={"n_steps": 32, "batch_size": 32})
+    model.learn(total_timesteps=64)
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_seeded_runs_repeat(tmp_path):
     from train.cli import train
 

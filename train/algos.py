@@ -28,12 +28,14 @@ unobserved bias leaves under the base's weak reaching term near the sliding surf
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 import torch as th
 from stable_baselines3 import PPO, SAC, TD3
+from stable_baselines3.common.logger import HumanOutputFormat, Logger
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, Actor, SACPolicy
@@ -163,7 +165,8 @@ def make_model(algo: str, env: VecEnv, *, seed: int, residual: bool, net_arch: S
         warmup: ``"policy"`` or ``"uniform"`` warm-up actions (SAC/TD3); default policy iff residual.
         actor_delay: Gradient steps before the actor learns (SAC/TD3); default 3000 if residual, else 0.
         vanishing: SAC residual only: the :class:`VanishingSACPolicy` (zero residual at zero error).
-        tensorboard_log: TensorBoard folder, or None.
+        tensorboard_log: TensorBoard folder, or None: then nothing is written (SB3's stdout log with
+            ``verbose`` >= 1), and no empty log folder is made in the system temp folder.
         overrides: Hyperparameters over :data:`DEFAULT_HYPERPARAMS`.
     """
     if algo not in DEFAULT_HYPERPARAMS:
@@ -202,4 +205,8 @@ def make_model(algo: str, env: VecEnv, *, seed: int, residual: bool, net_arch: S
         model.actor_delay = int((3000 if residual else 0) if actor_delay is None else actor_delay)
     if residual:
         zero_init(model, init_std)
+    if tensorboard_log is None:
+        # SB3's own logger without a log folder makes an empty one in the system temp folder at every
+        # learn() (its configure(None)); the caller chose no folder, so none is made
+        model.set_logger(Logger(folder=None, output_formats=[HumanOutputFormat(sys.stdout)] if verbose >= 1 else []))
     return model
