@@ -19,6 +19,14 @@ left to LLVM's own choice. (A value a user set for this very option with
 ``llvmlite.binding.set_option`` is not restored but reset to the default: LLVM offers no way to
 read it back.) It changes no result: the vectoriser reorders no floating-point operation
 without fast-math, which these kernels do not use.
+
+For the same span LLVM's inliner takes functions up to a cost of :data:`INLINE_THRESHOLD` (its own
+default for numba's -O3 is 250, put back after). The small arithmetic functions of the step (sin/cos,
+log, the dynamics' accelerations, one RK4 step) are therefore compiled once each, as functions of
+their own, and LLVM inlines them where the step calls them, before it vectorises the loops; numba's
+own inlining (``inline="always"``) types a function again at every call site, which cost the cold
+start about 0.7 of its 10-11 CPU-seconds (``benchmarks/bench_coldstart.py``, alternating runs). The
+machine code is the same arithmetic: the same bits.
 """
 
 from __future__ import annotations
@@ -31,7 +39,7 @@ import llvmlite.binding as llvm
 import numba as nb
 from numba.core.compiler_lock import global_compiler_lock
 
-__all__ = ["STAGE", "INTERLEAVE", "kernel"]
+__all__ = ["STAGE", "INTERLEAVE", "INLINE_THRESHOLD", "kernel"]
 
 #: ``numba.njit`` options of a kernel stage (cached, no GIL, numpy error model, no Python wrapper).
 STAGE: dict[str, object] = {"cache": True, "nogil": True, "error_model": "numpy", "no_cpython_wrapper": True,
@@ -39,6 +47,10 @@ STAGE: dict[str, object] = {"cache": True, "nogil": True, "error_model": "numpy"
 
 #: Vectors the loop vectoriser interleaves in each vectorised loop of a :func:`kernel`.
 INTERLEAVE = 4
+#: LLVM's inlining threshold while a :func:`kernel` compiles (see the module).
+INLINE_THRESHOLD = 2000
+#: The LLVM options a kernel's compilation sets: (option, its value then, the value put back after).
+_OPTIONS = (("--force-vector-interleave", INTERLEAVE, 0), ("--inline-threshold", INLINE_THRESHOLD, 250))
 _depth = 0  # compilations of kernels in progress (a kernel compiles the kernels it calls inside its own)
 
 
@@ -46,14 +58,16 @@ def _compile(compile_: Callable[[Any], Any], sig: Any) -> Any:
     global _depth
     with global_compiler_lock:
         if _depth == 0:
-            llvm.set_option("", f"--force-vector-interleave={INTERLEAVE}")
+            for name, during, _ in _OPTIONS:
+                llvm.set_option("", f"{name}={during}")
         _depth += 1
         try:
             return compile_(sig)
         finally:
             _depth -= 1
             if _depth == 0:
-                llvm.set_option("", "--force-vector-interleave=0")  # LLVM's default: its own choice
+                for name, _, after in _OPTIONS:
+                    llvm.set_option("", f"{name}={after}")  # LLVM's defaults
 
 
 def kernel(**options: Any) -> Callable[[Callable[..., Any]], Any]:

@@ -50,14 +50,14 @@ _U64 = np.uint64
 N_TRIG, _TG_T, _TG_D = 8, 3, 4
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True)
 def _mix(z):
     z = (z ^ (z >> _U64(30))) * _U64(0xBF58476D1CE4E5B9)
     z = (z ^ (z >> _U64(27))) * _U64(0x94D049BB133111EB)
     return z ^ (z >> _U64(31))
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True)
 def _gaussian_pair(key, k, pair):
     """Two independent standard-normal samples, those of channels 2 pair and 2 pair + 1 (Box-Muller)."""
     base = _mix(key ^ _mix(_U64(k) * _U64(0x9E3779B97F4A7C15) + _U64(pair) * _U64(0xD1B54A32D192ED03)))
@@ -79,7 +79,7 @@ def gaussian(key: np.uint64, k: np.int64, ch: np.int64) -> float:
     return z1 if ch & 1 else z0
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True)
 def _wrap(a):
     if -math.pi <= a < math.pi:
         return a

@@ -14,7 +14,7 @@ import numba as nb
 import numpy as np
 
 from ._jit import STAGE, kernel
-from .vmath import BLOCK, load_rows, sin_cos, sin_cos_call
+from .vmath import BLOCK, load_rows, sin_cos
 
 __all__ = ["N_DIST", "dist_point", "dist_load", "dist_eval", "evaluate", "none", "paper", "sinusoidal", "step_load", "impulse",
            "set_sinusoids", "set_step_load", "set_impulse",
@@ -37,7 +37,7 @@ def _wheel(rows: np.ndarray, i: int, t: float, wheel: int) -> float:
     # whether a sinusoid is evaluated or skipped (dist_eval skips those unused in a block).
     v = 0.0
     for n in range(2):
-        v += rows[i, _AMP + 2 * wheel + n] * sin_cos_call(rows[i, _OM + 2 * wheel + n] * t + rows[i, _PH + 2 * wheel + n])[0]
+        v += rows[i, _AMP + 2 * wheel + n] * sin_cos(rows[i, _OM + 2 * wheel + n] * t + rows[i, _PH + 2 * wheel + n])[0]
     v += rows[i, _SM + wheel] if t >= rows[i, _ST] else 0.0
     v += rows[i, _IM + wheel] if (t >= rows[i, _IT]) & (t < rows[i, _IT] + rows[i, _ID]) else 0.0
     return v

@@ -71,7 +71,7 @@ def coeffs(p: np.ndarray, i: int) -> Coeffs:
                   p[i, _FR1 + 2], p[i, _FR1 + 3], p[i, _KW], p[i, _INV_ME], p[i, _INV_IZE])
 
 
-@nb.njit(inline="always", **_JIT)
+@nb.njit(**_JIT)
 def accel_cs(c: float, s: float, xd: float, yd: float, phid: float,
              t1: float, t2: float, t3: float, t4: float, k: Coeffs) -> tuple[float, float, float]:
     """q̈ of one robot given c = cos φ, s = sin φ (q̈ does not depend on x, y).

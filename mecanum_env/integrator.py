@@ -35,7 +35,7 @@ def has_disturbance(d: np.ndarray, i: int) -> bool:
 TAYLOR_MAX = 0.01
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True)
 def rotate_taylor(c0: float, s0: float, delta: float) -> tuple[float, float]:
     """(cos, sin) of φ0 + δ from those of φ0 by a Taylor series of cos δ, sin δ; for |δ| <= TAYLOR_MAX."""
     d2 = delta * delta
@@ -56,7 +56,7 @@ def rotate(c0: float, s0: float, delta: float) -> tuple[float, float]:
     return rotate_taylor(c0, s0, delta)
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True)
 def rk4_substep(x0: float, x1: float, x2: float, x3: float, x4: float, x5: float, c0: float, s0: float,
                 ta: tuple[float, float, float, float], tb: tuple[float, float, float, float],
                 tc: tuple[float, float, float, float], k: Coeffs, h: float, taylor_only: bool

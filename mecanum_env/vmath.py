@@ -5,7 +5,8 @@ over robots from being vectorised; the disturbance sinusoids, the references and
 evaluate several of them per robot and RK4 stage. These versions are branch-free arithmetic (the
 branches are selects), so that a loop over a block of robots vectorises, and they give the same
 bits in a vectorised loop as in a scalar one (no fused multiply-adds: numba compiles without
-fastmath), so a batch of N and N single environments stay bit-identical.
+fastmath), so a batch of N and N single environments stay bit-identical. Each is compiled once,
+as a function of its own; LLVM inlines it into the loops that call it (:mod:`mecanum_env._jit`).
 
 Accuracy (tested against ``math``): sin/cos within 2 ulp for |x| < 2^30 (Cephes' Cody-Waite
 reduction; beyond, the reduction loses precision, as Cephes' ``lossth``), log within 1 ulp for
@@ -21,9 +22,8 @@ from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
-from ._jit import kernel
 
-__all__ = ["BLOCK", "SIN_COS_MAX", "load_rows", "log_pos", "sin_cos", "sin_cos_call"]
+__all__ = ["BLOCK", "SIN_COS_MAX", "load_rows", "log_pos", "sin_cos"]
 
 #: Robots per block of the compiled step: its scratch arrays are flat, row r of a block at r * BLOCK.
 BLOCK = 128
@@ -66,7 +66,7 @@ def _floor(typingctx, x):
     return types.float64(types.float64), codegen
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True)
 def sin_cos(x: float) -> tuple[float, float]:
     """(sin x, cos x) [-], x in rad (Cephes sin.c / cos.c, with the octant selection as selects)."""
     ax = abs(x)
@@ -83,15 +83,6 @@ def sin_cos(x: float) -> tuple[float, float]:
     s_neg = (q >= 4.0) != (x < 0.0)
     c_neg = (q == 2.0) | (q == 4.0)
     return (-s if s_neg else s), (-c if c_neg else c)
-
-
-@kernel(cache=True, nogil=True)
-def sin_cos_call(x: float) -> tuple[float, float]:
-    """:func:`sin_cos` compiled once as a function of its own, for scalar code (the same bits).
-
-    Inlining costs compilation time at every call site; only the loops that vectorise need it.
-    """
-    return sin_cos(x)
 
 
 @intrinsic
@@ -125,7 +116,7 @@ _LN2_HI, _LN2_LO = 6.93147180369123816490e-01, 1.90821492927058770002e-10
 _MANT = 0x000FFFFFFFFFFFFF
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True)
 def log_pos(x: float) -> float:
     """ln x for a normal, finite x > 0 (fdlibm e_log.c, with its branches as selects)."""
     hx = _bits(x)

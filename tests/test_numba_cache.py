@@ -47,8 +47,9 @@ def test_a_fresh_process_uses_the_user_base_folder(tmp_path: Path) -> None:
 
 def test_kernels_compile_with_interleaving_and_put_llvm_back_to_its_default(monkeypatch) -> None:
     """A :func:`mecanum_env._jit.kernel` compiles (and compiles the kernels it calls) with LLVM's
-    ``--force-vector-interleave`` at INTERLEAVE, set once around the outermost compilation and put
-    back to LLVM's default after it, also when the compilation fails; other numba code is untouched."""
+    ``--force-vector-interleave`` at INTERLEAVE and ``--inline-threshold`` at INLINE_THRESHOLD, set
+    once around the outermost compilation and put back to LLVM's defaults after it, also when the
+    compilation fails; other numba code is untouched."""
     import numpy as np
 
     from mecanum_env import _jit
@@ -72,12 +73,14 @@ def test_kernels_compile_with_interleaving_and_put_llvm_back_to_its_default(monk
     def plain(x):
         return x.sum()
 
+    around = [f"--force-vector-interleave={_jit.INTERLEAVE}", f"--inline-threshold={_jit.INLINE_THRESHOLD}",
+              "--force-vector-interleave=0", "--inline-threshold=250"]
     assert outer(np.arange(4.0)) == 12.0
-    assert calls == [f"--force-vector-interleave={_jit.INTERLEAVE}", "--force-vector-interleave=0"]
+    assert calls == around
     assert _jit._depth == 0
     calls.clear()
     assert plain(np.arange(4.0)) == 6.0 and calls == []
     with pytest.raises(numba.TypingError):
         outer("not an array")
-    assert calls == [f"--force-vector-interleave={_jit.INTERLEAVE}", "--force-vector-interleave=0"]
+    assert calls == around
     assert _jit._depth == 0
