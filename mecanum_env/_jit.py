@@ -25,8 +25,9 @@ default for numba's -O3 is 250, put back after). The small arithmetic functions 
 log, the dynamics' accelerations, one RK4 step) are therefore compiled once each, as functions of
 their own, and LLVM inlines them where the step calls them, before it vectorises the loops; numba's
 own inlining (``inline="always"``) types a function again at every call site, which cost the cold
-start about 0.7 of its 10-11 CPU-seconds (``benchmarks/bench_coldstart.py``, alternating runs). The
-machine code is the same arithmetic: the same bits.
+start 0.4-1 of its 10-11 CPU-seconds (``benchmarks/bench_coldstart.py``, alternating runs). The
+machine code is the same arithmetic: the same bits. (Functions that take arrays stay inlined by
+numba: called per robot inside a loop, a separately compiled one would update reference counts.)
 """
 
 from __future__ import annotations

@@ -22,7 +22,6 @@ from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
-
 __all__ = ["BLOCK", "SIN_COS_MAX", "load_rows", "log_pos", "sin_cos"]
 
 #: Robots per block of the compiled step: its scratch arrays are flat, row r of a block at r * BLOCK.
