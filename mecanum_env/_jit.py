@@ -1,5 +1,5 @@
 """How the project's numba kernels are compiled: the decorator :func:`kernel` and the options
-:data:`STAGE` of the kernel stages.
+:data:`STAGE` of the kernel stages (optimised where they are linked, see the end).
 
 A function compiled by numba gets, besides its machine code, a wrapper that Python can call and
 one for C callers; for the stages of the step, which only the step calls, those wrappers are
@@ -28,6 +28,15 @@ own inlining (``inline="always"``) types a function again at every call site, wh
 start 0.4-1 of its 10-11 CPU-seconds (``benchmarks/bench_coldstart.py``, alternating runs). The
 machine code is the same arithmetic: the same bits. (Functions that take arrays stay inlined by
 numba: called per robot inside a loop, a separately compiled one would update reference counts.)
+
+A stage is optimised by LLVM only where it is linked. numba links the code of every function a
+kernel calls into the kernel's own module, then optimises and compiles that whole module; the
+stage's own optimised machine code is never run (no Python calls it), yet optimising it cost the
+cold start 1.4 of its 10.5 CPU-seconds, and more for every loop added to a stage. So a stage's
+code is kept in a :class:`_LinkedLibrary`, which skips LLVM's module passes (numba's per-function
+clean-up still runs); the kernel's optimisation of the linked module is then the only one. The
+same arithmetic comes out (without fast-math LLVM reorders no floating-point operation): the same
+bits, at the same speed (``benchmarks/bench_env.py``).
 """
 
 from __future__ import annotations
@@ -38,13 +47,35 @@ from typing import Any
 
 import llvmlite.binding as llvm
 import numba as nb
+from numba.core.codegen import JITCodeLibrary
+from numba.core.compiler import Compiler
 from numba.core.compiler_lock import global_compiler_lock
 
 __all__ = ["STAGE", "INTERLEAVE", "INLINE_THRESHOLD", "kernel"]
 
-#: ``numba.njit`` options of a kernel stage (cached, no GIL, numpy error model, no Python wrapper).
+
+
+class _LinkedLibrary(JITCodeLibrary):
+    """The code of a stage: LLVM optimises it only where it is linked, in the kernel that calls it."""
+
+    def _optimize_final_module(self) -> None:
+        pass
+
+
+class _StageCompiler(Compiler):
+    """numba's compiler, with the stage's code kept in a :class:`_LinkedLibrary`."""
+
+    def compile_extra(self, func: Callable[..., Any]) -> Any:
+        if self.state.library is None:
+            self.state.library = _LinkedLibrary(self.state.targetctx.codegen(), func.__qualname__)
+            self.state.library.enable_object_caching()  # as numba's own lowering does, for the cache
+        return super().compile_extra(func)
+
+
+#: ``numba.njit`` options of a kernel stage (cached, no GIL, numpy error model, no Python wrapper,
+#: optimised only where linked).
 STAGE: dict[str, object] = {"cache": True, "nogil": True, "error_model": "numpy", "no_cpython_wrapper": True,
-                            "no_cfunc_wrapper": True}
+                            "no_cfunc_wrapper": True, "pipeline_class": _StageCompiler}
 
 #: Vectors the loop vectoriser interleaves in each vectorised loop of a :func:`kernel`.
 INTERLEAVE = 4

@@ -84,3 +84,38 @@ def test_kernels_compile_with_interleaving_and_put_llvm_back_to_its_default(monk
         outer("not an array")
     assert calls == around
     assert _jit._depth == 0
+
+
+def test_a_stage_is_optimised_only_where_it_is_linked() -> None:
+    """A stage (compiled with :data:`mecanum_env._jit.STAGE`) keeps its code in a library that LLVM
+    does not optimise on its own; the kernel that calls it links that code in, optimises it (its
+    loop vectorised) and computes the same result. Kernels and other numba code get numba's own
+    library."""
+    import numpy as np
+    from numba.core.codegen import JITCodeLibrary
+
+    from mecanum_env import _jit
+
+    @_jit.kernel(**{**_jit.STAGE, "cache": False})
+    def stage(x, out):
+        for i in range(x.shape[0]):
+            out[i] = x[i] * x[i]
+
+    @_jit.kernel()
+    def caller(x, out):
+        stage(x, out)
+
+    @numba.njit
+    def plain(x):
+        return x * x
+
+    x, out = np.arange(37.0), np.zeros(37)
+    caller(x, out)
+    assert np.array_equal(out, plain(x))
+    (stage_cres,) = stage.overloads.values()
+    (caller_cres,) = caller.overloads.values()
+    (plain_cres,) = plain.overloads.values()
+    assert type(stage_cres.library) is _jit._LinkedLibrary
+    assert type(caller_cres.library) is JITCodeLibrary and type(plain_cres.library) is JITCodeLibrary
+    assert "x double>" not in str(stage_cres.library._final_module)  # no vector: not optimised
+    assert "x double>" in str(caller_cres.library._final_module)
