@@ -51,19 +51,20 @@ from numba.core.codegen import JITCodeLibrary
 from numba.core.compiler import Compiler
 from numba.core.compiler_lock import global_compiler_lock
 
-__all__ = ["STAGE", "INTERLEAVE", "INLINE_THRESHOLD", "kernel"]
+__all__ = ["STAGE", "LIGHT", "INTERLEAVE", "INLINE_THRESHOLD", "kernel"]
 
 
 
 class _LinkedLibrary(JITCodeLibrary):
-    """The code of a stage: LLVM optimises it only where it is linked, in the kernel that calls it."""
+    """Code that LLVM's module passes do not optimise on its own: a stage's, optimised where it is
+    linked (in the kernel that calls it), or a :data:`LIGHT` kernel's."""
 
     def _optimize_final_module(self) -> None:
         pass
 
 
 class _StageCompiler(Compiler):
-    """numba's compiler, with the stage's code kept in a :class:`_LinkedLibrary`."""
+    """numba's compiler, with the function's code kept in a :class:`_LinkedLibrary`."""
 
     def compile_extra(self, func: Callable[..., Any]) -> Any:
         if self.state.library is None:
@@ -76,6 +77,10 @@ class _StageCompiler(Compiler):
 #: optimised only where linked).
 STAGE: dict[str, object] = {"cache": True, "nogil": True, "error_model": "numpy", "no_cpython_wrapper": True,
                             "no_cfunc_wrapper": True, "pipeline_class": _StageCompiler}
+#: ``numba.njit`` options of a kernel that runs once per reset, not per step (evaluating one
+#: reference at the start, say): only numba's per-function clean-up, no LLVM module optimisation,
+#: which would cost the first reset half a second for code whose speed does not matter.
+LIGHT: dict[str, object] = {"cache": True, "nogil": True, "pipeline_class": _StageCompiler}
 
 #: Vectors the loop vectoriser interleaves in each vectorised loop of a :func:`kernel`.
 INTERLEAVE = 4

@@ -13,7 +13,7 @@ import math
 import numba as nb
 import numpy as np
 
-from ._jit import STAGE, kernel
+from ._jit import LIGHT, STAGE, kernel
 from .vmath import BLOCK, load_rows, sin_cos
 
 __all__ = ["N_DIST", "dist_point", "dist_load", "dist_eval", "evaluate", "none", "paper", "sinusoidal", "step_load", "impulse",
@@ -91,7 +91,7 @@ def dist_eval(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
             out[w * BLOCK + j] = v
 
 
-@kernel(cache=True, nogil=True)
+@kernel(**LIGHT)
 def _eval_rows(rows: np.ndarray, t: np.ndarray, out: np.ndarray, idx: np.ndarray, buf: np.ndarray,
                par: np.ndarray) -> None:
     # idx = arange(n) and the scratch come from numpy: an allocation here costs compile time

@@ -21,7 +21,7 @@ from typing import Any
 import numba as nb
 import numpy as np
 
-from ._jit import STAGE, kernel
+from ._jit import LIGHT, STAGE, kernel
 from .validation import check_int, check_mapping, check_number, show
 from .vmath import BLOCK, load_rows, sin_cos
 
@@ -119,7 +119,7 @@ def ref_eval(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
                 out[(6 + j) * BLOCK + jj] += la * w * w * f2
 
 
-@kernel(cache=True, nogil=True)
+@kernel(**LIGHT)
 def _eval_rows(rows: np.ndarray, t: np.ndarray, out: np.ndarray, idx: np.ndarray, buf: np.ndarray,
                par: np.ndarray) -> None:
     # idx = arange(n) and the scratch come from numpy: an allocation here costs compile time

@@ -373,3 +373,20 @@ def test_single_and_vector_env_share_one_compiled_step():
     venv.step(np.zeros((3, 4), np.float64))
     venv.step(np.zeros((3, 8), np.float32)[:, ::2])  # a strided view
     assert len(set(batch_step.signatures) - before) <= 1
+
+
+def test_the_observed_reference_is_references_evaluate_bit_for_bit() -> None:
+    """The reference in the observation (evaluated by the step's kernel) and
+    :func:`mecanum_env.references.evaluate` (a kernel of its own, compiled light) are one arithmetic:
+    the same float32 values, for every kind of reference, at every step."""
+    from mecanum_env import references as refs
+
+    venv = gym.make_vec("MecanumTrack-v0", num_envs=12, vectorization_mode="vector_entry_point", preset="randomized")
+    obs, info = venv.reset(seed=4)
+    assert len(set(venv.unwrapped.reference_names)) == 4  # circle, figure-eight, lemniscate, random
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        rows, t = venv.unwrapped.reference_rows.copy(), info["t"].copy()
+        want = refs.evaluate(rows, t).reshape(12, 9).astype(np.float32)
+        np.testing.assert_array_equal(obs[:, 6:15], want)
+        obs, _, _, _, info = venv.step(rng.uniform(-2, 2, (12, 4)).astype(np.float32))
