@@ -31,7 +31,7 @@ from .observation import OBS_DIM
 from .params import P
 from .references import N_REF, ref_eval, ref_load
 from .vmath import BLOCK as _B
-from .vmath import load_rows, log_pos, sin_cos
+from .vmath import at_most_block, load_rows, log_pos, sin_cos
 
 __all__ = ["OBS_DIM", "N_WEIGHTS", "N_TRIG", "batch_step", "batch_step_exact", "score_external", "gaussian",
            "workspace", "slots"]
@@ -95,6 +95,7 @@ def _observe_block(idx, m, state, k, cb, key, tau_prev, refblk, obs, g0, g1, kk,
     robot of the block has noise on it (a zero standard deviation adds a zero). ``g0``, ``g1``,
     ``kk``, ``ky`` are scratch (BLOCK each).
     """
+    m = at_most_block(m)
     for j in range(m):
         kk[j] = k[idx[j]]
         ky[j] = key[idx[j]]
@@ -219,6 +220,7 @@ def _coeffs_at(cb: np.ndarray, j: int) -> Coeffs:
 def _fill(idx, m, plant, dist, ref, nstd, cb):
     """Load the episode constants of robots ``idx[:m]`` into ``cb``: coefficients, references, noise
     and, where a robot of the block has a disturbance, the disturbance rows. Returns whether one has."""
+    m = at_most_block(m)
     _fill_obs(idx, m, ref, nstd, cb)
     anydist = False
     for j in range(m):
@@ -277,6 +279,7 @@ def _gather(idx, m, action, state, plant, tau_prev, w, trig, blk):
 
     cos φ and sin φ come from ``trig`` (φ, cos φ, sin φ of the last step's end) when φ has not changed.
     """
+    m = at_most_block(m)
     for j in range(m):
         i = idx[j]
         # the actuator limit of this episode, never beyond the action space's bound
@@ -368,6 +371,7 @@ def _integrate(idx, m, t, cb, dt, substeps, blk, anydist, tt, td, ttc, tdc, big,
     that of rk4_point. A robot without a disturbance has τ_d = 0 (its row evaluates to zeros, which
     add nothing). Returns whether a robot is flagged.
     """
+    m = at_most_block(m)
     h = dt / substeps
     for j in range(m):
         big[j] = False
@@ -411,6 +415,7 @@ def _finish(idx, m, state, t, k, cb, dt, w, trig, blk, anydist, tt, td, ttc, tdc
             reward, diverged, tau_dist):
     """Store the new state and time; τ_d, q̈ at the end of the period, the reference (into ``refblk``)
     and the per-robot outputs: errors, reward terms, divergence."""
+    m = at_most_block(m)
     for j in range(m):
         i = idx[j]
         k[i] += 1

@@ -14,7 +14,7 @@ import numba as nb
 import numpy as np
 
 from ._jit import LIGHT, STAGE, kernel
-from .vmath import BLOCK, load_rows, sin_cos
+from .vmath import BLOCK, at_most_block, load_rows, sin_cos
 
 __all__ = ["N_DIST", "dist_point", "dist_load", "dist_eval", "evaluate", "none", "paper", "sinusoidal", "step_load", "impulse",
            "set_sinusoids", "set_step_load", "set_impulse",
@@ -70,6 +70,7 @@ def dist_eval(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
     for each robot, in loops over the robots that vectorise (a sinusoid slot whose amplitude is zero
     for every robot is skipped, which adds the same zero as evaluating it).
     """
+    m = at_most_block(m)
     for w in range(4):
         for j in range(m):
             out[w * BLOCK + j] = 0.0

@@ -23,7 +23,7 @@ import numpy as np
 
 from ._jit import LIGHT, STAGE, kernel
 from .validation import check_int, check_mapping, check_number, show
-from .vmath import BLOCK, load_rows, sin_cos
+from .vmath import BLOCK, at_most_block, load_rows, sin_cos
 
 __all__ = ["N_REF", "REFERENCES", "REFERENCE_PARAMS", "ref_load", "ref_eval", "evaluate", "step", "circle", "figure_eight",
            "lemniscate", "random_smooth", "make_reference", "build_reference", "check_reference_kwargs"]
@@ -53,6 +53,7 @@ def ref_eval(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
     """
     # Branch-free per term, and vectorised across robots: a kink not yet reached and a sinusoid of zero
     # amplitude add zeros, so a term unused by every robot of the call can be skipped.
+    m = at_most_block(m)
     kinks = False
     for jj in range(m):
         t_i = tt[jj]
@@ -98,25 +99,36 @@ def ref_eval(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
     for jj in range(m):
         used |= par[_LA * BLOCK + jj] != 0.0
     if used:
-        for jj in range(m):
-            la = par[_LA * BLOCK + jj]
-            w = par[_LW * BLOCK + jj]
-            s, c = sin_cos(w * tt[jj])
-            d = 1.0 + s * s
-            d1 = 2.0 * s * c
-            d2 = 2.0 * (c * c - s * s)
-            # x = a cos u / D, y = a sin u cos u / D; quotient rule in u, then d/dt = ω d/du
-            for j in range(2):
-                if j == 0:
-                    n0, n1, n2 = c, -s, -c
-                else:
-                    n0, n1, n2 = s * c, c * c - s * s, -4.0 * s * c
-                f0 = n0 / d
-                f1 = (n1 * d - n0 * d1) / (d * d)
-                f2 = (n2 * d - n0 * d2) / (d * d) - 2.0 * d1 * (n1 * d - n0 * d1) / (d * d * d)
-                out[j * BLOCK + jj] += la * f0
-                out[(3 + j) * BLOCK + jj] += la * w * f1
-                out[(6 + j) * BLOCK + jj] += la * w * w * f2
+        # a full block with the count as a constant: with a run-time count (at_most_block is not
+        # enough here) this loop took 3x as long (34 against 11 ns per robot, measured alone)
+        if m == BLOCK:
+            _lemniscate(par, BLOCK, tt, out)
+        else:
+            _lemniscate(par, m, tt, out)
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def _lemniscate(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
+    """Add the lemniscate terms of the robots ``j < m`` of ``par`` at times ``tt`` to ``out`` (ref_eval's layout)."""
+    for jj in range(m):
+        la = par[_LA * BLOCK + jj]
+        w = par[_LW * BLOCK + jj]
+        s, c = sin_cos(w * tt[jj])
+        d = 1.0 + s * s
+        d1 = 2.0 * s * c
+        d2 = 2.0 * (c * c - s * s)
+        # x = a cos u / D, y = a sin u cos u / D; quotient rule in u, then d/dt = ω d/du
+        for j in range(2):
+            if j == 0:
+                n0, n1, n2 = c, -s, -c
+            else:
+                n0, n1, n2 = s * c, c * c - s * s, -4.0 * s * c
+            f0 = n0 / d
+            f1 = (n1 * d - n0 * d1) / (d * d)
+            f2 = (n2 * d - n0 * d2) / (d * d) - 2.0 * d1 * (n1 * d - n0 * d1) / (d * d * d)
+            out[j * BLOCK + jj] += la * f0
+            out[(3 + j) * BLOCK + jj] += la * w * f1
+            out[(6 + j) * BLOCK + jj] += la * w * w * f2
 
 
 @kernel(**LIGHT)

@@ -22,7 +22,7 @@ from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
-__all__ = ["BLOCK", "SIN_COS_MAX", "load_rows", "log_pos", "sin_cos"]
+__all__ = ["BLOCK", "SIN_COS_MAX", "at_most_block", "load_rows", "log_pos", "sin_cos"]
 
 #: Robots per block of the compiled step: its scratch arrays are flat, row r of a block at r * BLOCK.
 BLOCK = 128
@@ -38,6 +38,19 @@ _S0, _S1, _S2 = 1.58962301576546568060e-10, -2.50507477628578072866e-8, 2.755731
 _S3, _S4, _S5 = -1.98412698295895385996e-4, 8.33333333332211858878e-3, -1.66666666666666307295e-1
 _C0, _C1, _C2 = -1.13585365213876817300e-11, 2.08757008419747316778e-9, -2.75573141792967388112e-7
 _C3, _C4, _C5 = 2.48015872888517045348e-5, -1.38888888888730564116e-3, 4.16666666666665929218e-2
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def at_most_block(m: int) -> int:
+    """``m`` (a count of robots, 0 <= m <= BLOCK), in a form that tells the compiler it is at most BLOCK.
+
+    A loop over a block's robots reads and writes several rows of one flat array (row r at
+    r * BLOCK). Knowing m <= BLOCK, the compiler can tell that those rows do not overlap, and
+    vectorises the loop without run-time overlap checks, of which it only makes a few before it
+    leaves a loop scalar. Every compiled function that loops over a block's robots starts with
+    ``m = at_most_block(m)``.
+    """
+    return m if m < BLOCK else BLOCK  # noqa: FURB136 (min() compiles an overload)
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
