@@ -24,7 +24,7 @@ import numba as nb
 import numpy as np
 
 from ._jit import STAGE, kernel
-from .disturbances import N_DIST, dist_eval, dist_load
+from .disturbances import N_DIST, N_ROT, dist_eval, dist_eval_pair, dist_load, dist_rot
 from .dynamics import N_COEFFS, Coeffs, accel_cs, coeffs
 from .integrator import TAYLOR_MAX, has_disturbance, rk4_point, rk4_substep, rotate_taylor
 from .observation import OBS_DIM
@@ -143,7 +143,9 @@ _CK = 0  # 0-10: the robots' Coeffs
 _CD = N_COEFFS  # 11-45: their disturbance rows (dist_load's layout)
 _CR = _CD + N_DIST  # 46-97: their references (ref_load's layout)
 _CN = _CR + N_REF  # 98-103: the standard deviations of their sensor noise
-_CROWS = _CN + 6
+_CQ = _CN + 6  # 104-119: the rotation constants of their disturbance sinusoids (dist_rot) for half an RK4 step
+_CHH = _CQ + N_ROT  # 120: that half step [s] (in column 0)
+_CROWS = _CHH + 1
 # The flat float64 workspace of batch_step, in rows of _B (allocated once per batch, see workspace()).
 _W_BLK = 0
 _W_REF = _W_BLK + _ROWS  # 9 rows: the references of the block
@@ -152,7 +154,8 @@ _W_CB = _W_TD + 4  # _CROWS: the block's constants (where batch_step's slots are
 _W_TTC, _W_TDC = _W_CB + _CROWS, _W_CB + _CROWS + 1  # 1 + 4: the last stage's times and τ_d
 _W_TT = _W_TDC + 4  # 1: times
 _W_G0, _W_G1 = _W_TT + 1, _W_TT + 2  # noise scratch
-_W_ROWS = _W_TT + 3
+_W_TTM, _W_TDM = _W_TT + 3, _W_TT + 4  # 1 + 4: the RK4 midpoints' times and τ_d
+_W_ROWS = _W_TDM + 4
 
 
 def workspace() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -180,12 +183,13 @@ def slots(n: int) -> tuple[np.ndarray, np.ndarray]:
 @nb.njit(inline="always", cache=True, nogil=True)
 def _scratch(fw, iw):
     """The named views of the workspace (:func:`workspace`): the block, its references, τ_d, the
-    block's constants, the last stage's times and τ_d, times, noise scratch, the robot indices and
-    their step counts."""
+    block's constants, the last stage's times and τ_d, times, noise scratch, the robot indices,
+    their step counts, and the midpoints' times and τ_d."""
     return (fw[_W_BLK * _B:(_W_BLK + _ROWS) * _B], fw[_W_REF * _B:(_W_REF + 9) * _B],
             fw[_W_TD * _B:(_W_TD + 4) * _B], fw[_W_CB * _B:(_W_CB + _CROWS) * _B],
             fw[_W_TTC * _B:(_W_TTC + 1) * _B], fw[_W_TDC * _B:(_W_TDC + 4) * _B], fw[_W_TT * _B:(_W_TT + 1) * _B],
-            fw[_W_G0 * _B:(_W_G0 + 1) * _B], fw[_W_G1 * _B:(_W_G1 + 1) * _B], iw[:_B], iw[_B:2 * _B])
+            fw[_W_G0 * _B:(_W_G0 + 1) * _B], fw[_W_G1 * _B:(_W_G1 + 1) * _B], iw[:_B], iw[_B:2 * _B],
+            fw[_W_TTM * _B:(_W_TTM + 1) * _B], fw[_W_TDM * _B:(_W_TDM + 4) * _B])
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
@@ -217,9 +221,10 @@ def _coeffs_at(cb: np.ndarray, j: int) -> Coeffs:
 
 
 @kernel(**_BLK)
-def _fill(idx, m, plant, dist, ref, nstd, cb):
+def _fill(idx, m, plant, dist, ref, nstd, hh, cb):
     """Load the episode constants of robots ``idx[:m]`` into ``cb``: coefficients, references, noise
-    and, where a robot of the block has a disturbance, the disturbance rows. Returns whether one has."""
+    and, where a robot of the block has a disturbance, the disturbance rows and their rotation
+    constants for the half RK4 step ``hh`` [s]. Returns whether one has."""
     m = at_most_block(m)
     _fill_obs(idx, m, ref, nstd, cb)
     anydist = False
@@ -229,8 +234,10 @@ def _fill(idx, m, plant, dist, ref, nstd, cb):
         for c in range(N_COEFFS):
             cb[(_CK + c) * _B + j] = kc[c]
         anydist |= has_disturbance(dist, i)
+    cb[_CHH * _B] = hh
     if anydist:
         dist_load(dist, idx, m, cb[_CD * _B:])
+        dist_rot(cb[_CD * _B:], m, hh, cb[_CQ * _B:])
     return anydist
 
 
@@ -252,19 +259,19 @@ def _refs_now(idx, m, ref, nstd, t, cb, tt, refblk):
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
-def _slot(bn, idx, m, plant, dist, ref, nstd, gen, sres, sint):
+def _slot(bn, idx, m, plant, dist, ref, nstd, gen, hh, sres, sint):
     """The constants of the block ``idx[:m]``, the ``bn``-th of the step, from its slot (filled
-    again unless it holds exactly these robots and episodes): (the slot's row, whether a robot of
-    the block has a disturbance)."""
+    again unless it holds exactly these robots and episodes, for the half RK4 step ``hh``): (the
+    slot's row, whether a robot of the block has a disturbance)."""
     cb = sres[bn]
     rec = sint[bn]
-    same = rec[_SL_M] == m
+    same = (rec[_SL_M] == m) & (cb[_CHH * _B] == hh)
     if same:
         for j in range(m):
             same &= (rec[_SL_ID + j] == idx[j]) & (rec[_SL_GEN + j] == gen[idx[j]])
     if same:
         return cb, rec[_SL_DIST] != 0
-    anydist = _fill(idx, m, plant, dist, ref, nstd, cb)
+    anydist = _fill(idx, m, plant, dist, ref, nstd, hh, cb)
     rec[_SL_M] = m
     rec[_SL_DIST] = 1 if anydist else 0
     for j in range(m):
@@ -321,29 +328,39 @@ def _rk4_block(m, h, last, blk, cb, big):
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
-def _stage_torques(idx, m, dpar, t, sub, h, blk, tt, td, ttc, tdc, trig):
-    """τ + τ_d at the three stage times of substep ``sub`` into rows _TA, _TB, _TC (as stage_torques).
+def _stage_torques(idx, m, dpar, rot, t, k, sub, substeps, h, dt, blk, tt, td, ttm, tdm, ttc, tdc, trig):
+    """τ + τ_d at the three stage times of substep ``sub`` into rows _TA, _TB, _TC (as
+    integrator.stage_torques, in rk4_point's stage times).
 
-    The times and τ_d of the last stage are kept in ``ttc``, ``tdc``: where the period ends at that
-    very time, :func:`_finish` reuses them. The first stage of a period is at the time the last
-    period ended, whose τ_d ``trig`` keeps (columns _TG_T, _TG_D): where every robot of the block
-    has it, it is not evaluated again (the same function of the same time: the same bits).
+    The end of the substep (its time and τ_d in ``ttc``, ``tdc``) is the start of the next one,
+    and the end of the last is the end of the period, (k + 1)·dt, where :func:`_finish` reuses
+    them. The start of the first is the time the last period ended, whose τ_d ``trig`` keeps
+    (columns _TG_T, _TG_D): where every robot of the block has it, it is not evaluated again (the
+    same function of the same time: the same bits).
     """
     hh = 0.5 * h
-    for r in range(3):
-        times = ttc if r == 2 else tt
-        vals = tdc if r == 2 else td
-        hit = r == 0
+    if sub == 0:
+        hit = True
         for j in range(m):
-            ts = t[idx[j]] + sub * h  # the stage times of integrator.stage_torques, in its arithmetic
-            times[j] = ts if r == 0 else (ts + hh if r == 1 else ts + h)
-            hit &= trig[idx[j], _TG_T] == times[j]
+            tt[j] = t[idx[j]]  # t + 0·h, the first stage time of rk4_point
+            hit &= trig[idx[j], _TG_T] == tt[j]
         if hit:
             for c in range(4):
                 for j in range(m):
-                    vals[c * _B + j] = trig[idx[j], _TG_D + c]
+                    td[c * _B + j] = trig[idx[j], _TG_D + c]
         else:
-            dist_eval(dpar, m, times, vals)
+            dist_eval(dpar, m, tt, td)
+    else:
+        for j in range(4 * _B):
+            td[j] = tdc[j]  # the end of the last substep, t + sub·h in the same arithmetic
+    last = sub + 1 == substeps
+    for j in range(m):
+        i = idx[j]
+        ttm[j] = (t[i] + sub * h) + hh
+        ttc[j] = (k[i] + 1) * dt if last else t[i] + (sub + 1) * h
+    dist_eval_pair(dpar, rot, m, ttc, ttm, tdc, tdm)
+    for r in range(3):
+        vals = td if r == 0 else (tdm if r == 1 else tdc)
         row = _TA + 4 * r
         for c in range(4):
             for j in range(m):
@@ -351,18 +368,19 @@ def _stage_torques(idx, m, dpar, t, sub, h, blk, tt, td, ttc, tdc, trig):
 
 
 @kernel(**_BLK)
-def _integrate_exact(idx, m, state, t, plant, dist, dt, substeps, blk):
+def _integrate_exact(idx, m, state, t, k, plant, dist, dt, substeps, blk):
     """The robots of the block integrated one by one with :func:`rk4_point` (exact stage headings)."""
     for j in range(m):
         i = idx[j]
         rk4_point(state, i, (blk[_TAU * _B + j], blk[(_TAU + 1) * _B + j], blk[(_TAU + 2) * _B + j],
-                             blk[(_TAU + 3) * _B + j]), plant, dist, t[i], dt, substeps, has_disturbance(dist, i))
+                             blk[(_TAU + 3) * _B + j]), plant, dist, t[i], (k[i] + 1) * dt, dt, substeps,
+                  has_disturbance(dist, i))
         for c in range(6):
             blk[(_X + c) * _B + j] = state[i, c]
 
 
 @kernel(**_BLK)
-def _integrate(idx, m, t, cb, dt, substeps, blk, anydist, tt, td, ttc, tdc, big, trig):
+def _integrate(idx, m, t, k, cb, dt, substeps, blk, anydist, tt, td, ttm, tdm, ttc, tdc, big, trig):
     """RK4 over one control period for the robots of the block, vectorised across robots.
 
     The vectorised loop takes every stage heading from the Taylor series. ``big[j]`` flags a robot
@@ -381,9 +399,10 @@ def _integrate(idx, m, t, cb, dt, substeps, blk, anydist, tt, td, ttc, tdc, big,
                 for j in range(m):
                     blk[(_TA + 4 * r + c) * _B + j] = blk[(_TAU + c) * _B + j]
     dpar = cb[_CD * _B:]
+    rot = cb[_CQ * _B:]
     for sub in range(substeps):
         if anydist:
-            _stage_torques(idx, m, dpar, t, sub, h, blk, tt, td, ttc, tdc, trig)
+            _stage_torques(idx, m, dpar, rot, t, k, sub, substeps, h, dt, blk, tt, td, ttm, tdm, ttc, tdc, trig)
         _rk4_block(m, h, sub + 1 == substeps, blk, cb, big)
     flagged = False
     for j in range(m):
@@ -534,7 +553,7 @@ def batch_step(action, active, order, state, t, k, plant, ref, dist, nstd, key, 
     ``trig`` (N, N_TRIG) caches φ, cos φ, sin φ, t and τ_d(t) of each robot's last step; it is only
     used where φ (t) still equals the cached one; initialise it to NaN, and set the cached t to NaN
     where a robot's disturbance row changes. ``sres``, ``sint`` (:func:`slots`) keep each block's
-    constants (coefficients, disturbance, reference and noise rows) from step to step; ``gen`` (N,) counts each robot's
+    constants (coefficients, disturbance rows and their rotation constants, reference and noise rows) from step to step; ``gen`` (N,) counts each robot's
     episodes: increment it wherever a robot's ``plant``, ``ref``, ``dist`` or ``nstd`` row changes.
 
     A robot whose yaw rate is too high for the vectorised integration (see :func:`_integrate`) is
@@ -543,7 +562,7 @@ def batch_step(action, active, order, state, t, k, plant, ref, dist, nstd, key, 
     action is not finite, in which case nothing has been changed; the number of flagged robots).
     """
     n = state.shape[0]
-    blk, refblk, td, cbs, ttc, tdc, tt, g0, g1, idx, kk = _scratch(fw, iw)
+    blk, refblk, td, cbs, ttc, tdc, tt, g0, g1, idx, kk, ttm, tdm = _scratch(fw, iw)
     if observe_only:
         i0 = 0
         while i0 < n:
@@ -562,15 +581,16 @@ def batch_step(action, active, order, state, t, k, plant, ref, dist, nstd, key, 
     flagged = 0
     big = bw
     _no_times(ttc)  # see _stage_torques
+    hh = 0.5 * (dt / substeps)  # half an RK4 step, as rk4_point computes it
     i0 = 0
     bn = 0
     while i0 < n:
         i0, m = _next_block(active, order, i0, idx)
         if m == 0:
             break
-        cb, anydist = _slot(bn, idx, m, plant, dist, ref, nstd, gen, sres, sint)
+        cb, anydist = _slot(bn, idx, m, plant, dist, ref, nstd, gen, hh, sres, sint)
         _gather(idx, m, action, state, plant, tau_prev, w, trig, blk)
-        if _integrate(idx, m, t, cb, dt, substeps, blk, anydist, tt, td, ttc, tdc, big, trig):
+        if _integrate(idx, m, t, k, cb, dt, substeps, blk, anydist, tt, td, ttm, tdm, ttc, tdc, big, trig):
             m2 = _set_aside(idx, m, blk, cb, big, exact)
             flagged += m - m2
             m = m2
@@ -589,16 +609,16 @@ def batch_step_exact(action, active, order, state, t, k, plant, ref, dist, nstd,
     """:func:`batch_step` for the robots it flagged: each integrated by :func:`rk4_point` (exact
     stage headings), then the same outputs. Their actions have been checked by batch_step."""
     n = state.shape[0]
-    blk, refblk, td, cb, ttc, tdc, tt, g0, g1, idx, kk = _scratch(fw, iw)
+    blk, refblk, td, cb, ttc, tdc, tt, g0, g1, idx, kk, _, _ = _scratch(fw, iw)
     _no_times(ttc)  # see _stage_torques
     i0 = 0
     while i0 < n:
         i0, m = _next_block(active, order, i0, idx)
         if m == 0:
             break
-        anydist = _fill(idx, m, plant, dist, ref, nstd, cb)
+        anydist = _fill(idx, m, plant, dist, ref, nstd, 0.5 * (dt / substeps), cb)
         _gather(idx, m, action, state, plant, tau_prev, w, trig, blk)
-        _integrate_exact(idx, m, state, t, plant, dist, dt, substeps, blk)
+        _integrate_exact(idx, m, state, t, k, plant, dist, dt, substeps, blk)
         _finish(idx, m, state, t, k, cb, dt, w, trig, blk, anydist, tt, td, ttc, tdc, refblk, qdd, tau_prev, err, terms,
                 reward, diverged, tau_dist)
         _observe_block(idx, m, state, k, cb, key, tau_prev, refblk, obs, g0, g1, kk, uw)
@@ -614,7 +634,7 @@ def score_external(idx, tau, state, t, k, ref, nstd, key, tau_prev, w, obs, term
     set ``tau_prev`` to ``tau`` and write the observation, with :func:`batch_step`'s own functions.
     """
     fw, iw, uw = np.empty(_W_ROWS * _B), np.empty(2 * _B, np.int64), np.empty(_B, np.uint64)
-    blk, refblk, _, cb, _, _, tt, g0, g1, _, kk = _scratch(fw, iw)
+    blk, refblk, _, cb, _, _, tt, g0, g1, _, kk, _, _ = _scratch(fw, iw)
     for start in range(0, idx.shape[0], _B):
         part = idx[start:start + _B]
         m = part.shape[0]

@@ -16,7 +16,8 @@ import numpy as np
 from ._jit import LIGHT, STAGE, kernel
 from .vmath import BLOCK, at_most_block, load_rows, sin_cos
 
-__all__ = ["N_DIST", "dist_point", "dist_load", "dist_eval", "evaluate", "none", "paper", "sinusoidal", "step_load", "impulse",
+__all__ = ["N_DIST", "N_ROT", "dist_point", "dist_pair_point", "dist_load", "dist_rot", "dist_eval", "dist_eval_pair",
+           "evaluate", "none", "paper", "sinusoidal", "step_load", "impulse",
            "set_sinusoids", "set_step_load", "set_impulse",
            "AMPLITUDE", "OMEGA", "PHASE", "STEP_TIME", "STEP_MAGNITUDE", "IMPULSE_TIME", "IMPULSE_DURATION",
            "IMPULSE_MAGNITUDE"]
@@ -29,6 +30,22 @@ AMPLITUDE, OMEGA, PHASE, STEP_TIME, STEP_MAGNITUDE = 0, 8, 16, 24, 25
 IMPULSE_TIME, IMPULSE_DURATION, IMPULSE_MAGNITUDE = 29, 30, 31
 _AMP, _OM, _PH, _ST, _SM, _IT, _ID, _IM = (AMPLITUDE, OMEGA, PHASE, STEP_TIME, STEP_MAGNITUDE, IMPULSE_TIME,
                                            IMPULSE_DURATION, IMPULSE_MAGNITUDE)
+#: Rows of the rotation constants of :func:`dist_rot`: cos(ω·h/2) of sinusoid c at row c, sin(ω·h/2) at row 8 + c.
+N_ROT = 16
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def _events(v: float, t: float, st: float, sm: float, it: float, idur: float, im: float) -> float:
+    """``v`` plus one wheel's step load (start st, magnitude sm) and impulse (start it, duration
+    idur, magnitude im) at time ``t``: the one formula of the events (branch-free)."""
+    v += sm if t >= st else 0.0
+    return v + (im if (t >= it) & (t < it + idur) else 0.0)
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def _back(s: float, c: float, cq: float, sq: float) -> float:
+    """sin(θ - δ) from s, c = sin θ, cos θ and cq, sq = cos δ, sin δ (angle subtraction)."""
+    return s * cq - c * sq
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
@@ -38,9 +55,25 @@ def _wheel(rows: np.ndarray, i: int, t: float, wheel: int) -> float:
     v = 0.0
     for n in range(2):
         v += rows[i, _AMP + 2 * wheel + n] * sin_cos(rows[i, _OM + 2 * wheel + n] * t + rows[i, _PH + 2 * wheel + n])[0]
-    v += rows[i, _SM + wheel] if t >= rows[i, _ST] else 0.0
-    v += rows[i, _IM + wheel] if (t >= rows[i, _IT]) & (t < rows[i, _IT] + rows[i, _ID]) else 0.0
-    return v
+    return _events(v, t, rows[i, _ST], rows[i, _SM + wheel], rows[i, _IT], rows[i, _ID], rows[i, _IM + wheel])
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def _wheel_pair(rows: np.ndarray, i: int, te: float, tm: float, hh: float, wheel: int) -> tuple[float, float]:
+    # The arithmetic of dist_eval_pair: each sinusoid at the end te, and at the midpoint rotated
+    # back from there by ω·hh; the events at their own times.
+    ve = 0.0
+    vm = 0.0
+    for n in range(2):
+        c = 2 * wheel + n
+        a = rows[i, _AMP + c]
+        om = rows[i, _OM + c]
+        s, co = sin_cos(om * te + rows[i, _PH + c])
+        sq, cq = sin_cos(om * hh)
+        ve += a * s
+        vm += a * _back(s, co, cq, sq)
+    st, sm, it, idur, im = rows[i, _ST], rows[i, _SM + wheel], rows[i, _IT], rows[i, _ID], rows[i, _IM + wheel]
+    return _events(ve, te, st, sm, it, idur, im), _events(vm, tm, st, sm, it, idur, im)
 
 
 @kernel(cache=True, nogil=True)
@@ -51,6 +84,22 @@ def dist_point(rows: np.ndarray, i: int, t: float) -> tuple[float, float, float,
     costs two atomic reference-count updates. The same arithmetic as :func:`dist_eval`.
     """
     return _wheel(rows, i, t, 0), _wheel(rows, i, t, 1), _wheel(rows, i, t, 2), _wheel(rows, i, t, 3)
+
+
+@kernel(cache=True, nogil=True)
+def dist_pair_point(rows: np.ndarray, i: int, te: float, tm: float, hh: float
+                    ) -> tuple[tuple[float, float, float, float], tuple[float, float, float, float]]:
+    """τ_d [N·m] of the four wheels of ``rows[i]`` at the two later stage times of an RK4 step of
+    length h = 2·``hh``: (at its end ``te``, at its midpoint ``tm``) [s].
+
+    The end is :func:`dist_point` at ``te``. At the midpoint, each sinusoid is the one at ``te``
+    rotated back by ω·hh (sin(θ - δ) = sin θ cos δ - cos θ sin δ), which saves evaluating it
+    afresh; the step load and the impulse are evaluated at ``tm``. The same arithmetic as
+    :func:`dist_eval_pair`.
+    """
+    w0, w1 = _wheel_pair(rows, i, te, tm, hh, 0), _wheel_pair(rows, i, te, tm, hh, 1)
+    w2, w3 = _wheel_pair(rows, i, te, tm, hh, 2), _wheel_pair(rows, i, te, tm, hh, 3)
+    return (w0[0], w1[0], w2[0], w3[0]), (w0[1], w1[1], w2[1], w3[1])
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
@@ -83,13 +132,58 @@ def dist_eval(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
                 for j in range(m):
                     arg = par[(_OM + c) * BLOCK + j] * tt[j] + par[(_PH + c) * BLOCK + j]
                     out[w * BLOCK + j] += par[(_AMP + c) * BLOCK + j] * sin_cos(arg)[0]
+        _events_block(par, m, w, tt, out)
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def _events_block(par: np.ndarray, m: int, w: int, tt: np.ndarray, out: np.ndarray) -> None:
+    """Add wheel ``w``'s events at times ``tt[:m]`` to ``out[w * BLOCK + j]`` (:func:`_events`)."""
+    for j in range(m):
+        out[w * BLOCK + j] = _events(out[w * BLOCK + j], tt[j], par[_ST * BLOCK + j], par[(_SM + w) * BLOCK + j],
+                                     par[_IT * BLOCK + j], par[_ID * BLOCK + j], par[(_IM + w) * BLOCK + j])
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def dist_rot(par: np.ndarray, m: int, hh: float, rot: np.ndarray) -> None:
+    """The rotation constants of :func:`dist_eval_pair` for the robots loaded in ``par``
+    (:func:`dist_load`) and a half RK4 step ``hh`` [s]: cos(ω·hh) of sinusoid c of robot j at
+    ``rot[c * BLOCK + j]``, sin(ω·hh) at ``rot[(8 + c) * BLOCK + j]`` (:data:`N_ROT` rows)."""
+    for c in range(8):
         for j in range(m):
-            t = tt[j]
-            v = out[w * BLOCK + j]
-            v += par[(_SM + w) * BLOCK + j] if t >= par[_ST * BLOCK + j] else 0.0
-            it = par[_IT * BLOCK + j]
-            v += par[(_IM + w) * BLOCK + j] if (t >= it) & (t < it + par[_ID * BLOCK + j]) else 0.0
-            out[w * BLOCK + j] = v
+            sq, cq = sin_cos(par[(_OM + c) * BLOCK + j] * hh)
+            rot[c * BLOCK + j] = cq
+            rot[(8 + c) * BLOCK + j] = sq
+
+
+@kernel(**STAGE)
+def dist_eval_pair(par: np.ndarray, rot: np.ndarray, m: int, te: np.ndarray, tm: np.ndarray, oute: np.ndarray,
+                   outm: np.ndarray) -> None:
+    """τ_d [N·m] of the robots loaded by :func:`dist_load` at the end ``te[:m]`` and the midpoint
+    ``tm[:m]`` of an RK4 step [s], with the rotation constants ``rot`` of :func:`dist_rot` for its
+    half step: wheel w of robot j at ``oute[w * BLOCK + j]`` and ``outm[w * BLOCK + j]``.
+
+    Bit for bit :func:`dist_pair_point` for each robot: each sinusoid is evaluated once, at the end,
+    and rotated back to the midpoint, in loops over the robots that vectorise (a sinusoid slot
+    whose amplitude is zero for every robot is skipped, which adds the same zeros).
+    """
+    m = at_most_block(m)
+    for w in range(4):
+        for j in range(m):
+            oute[w * BLOCK + j] = 0.0
+            outm[w * BLOCK + j] = 0.0
+        for n in range(2):
+            c = 2 * w + n
+            used = False
+            for j in range(m):
+                used |= par[(_AMP + c) * BLOCK + j] != 0.0
+            if used:
+                for j in range(m):
+                    a = par[(_AMP + c) * BLOCK + j]
+                    s, co = sin_cos(par[(_OM + c) * BLOCK + j] * te[j] + par[(_PH + c) * BLOCK + j])
+                    oute[w * BLOCK + j] += a * s
+                    outm[w * BLOCK + j] += a * _back(s, co, rot[c * BLOCK + j], rot[(8 + c) * BLOCK + j])
+        _events_block(par, m, w, te, oute)
+        _events_block(par, m, w, tm, outm)
 
 
 @kernel(**LIGHT)

@@ -2,7 +2,11 @@
 
 The control period ``dt`` is split into ``substeps`` RK4 steps; the commanded torque is constant
 over the whole period, as a digital controller holds it, while the disturbance τ_d(t) is evaluated
-at every RK4 stage time.
+at every RK4 stage time: at the start of each RK4 step, at its end, and at its midpoint, where the
+sinusoids are those of the end rotated back by half a step (:func:`~mecanum_env.disturbances.dist_pair_point`).
+The RK4 step j of a period from t0 to t1 runs from t0 + j·h to t0 + (j + 1)·h, the last one to t1
+itself: the environments pass t1 = (k + 1)·dt, the time they set at the end of the period, so
+that the disturbance at the period's last stage is the one at the next period's first.
 """
 
 from __future__ import annotations
@@ -13,7 +17,7 @@ import numba as nb
 import numpy as np
 
 from ._jit import kernel
-from .disturbances import IMPULSE_TIME, N_DIST, STEP_TIME, dist_point
+from .disturbances import IMPULSE_TIME, N_DIST, STEP_TIME, dist_pair_point, dist_point
 from .disturbances import none as _no_disturbance
 from .dynamics import Coeffs, accel_cs, coeffs, params_array
 from .params import RobotParams
@@ -105,12 +109,14 @@ def rk4_substep(x0: float, x1: float, x2: float, x3: float, x4: float, x5: float
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
-def stage_torques(tau: tuple[float, float, float, float], d: np.ndarray, i: int, t: float, h: float
+def stage_torques(tau: tuple[float, float, float, float], d: np.ndarray, i: int, t: float, te: float, h: float
                   ) -> tuple[tuple[float, float, float, float], tuple[float, float, float, float],
                              tuple[float, float, float, float]]:
-    """τ + τ_d (disturbance row ``d[i]``) at the stage times t, t + h/2, t + h of one RK4 step."""
+    """τ + τ_d (disturbance row ``d[i]``) at the stage times of one RK4 step of length ``h`` from
+    ``t`` to ``te``: its start, its midpoint t + h/2 (the sinusoids rotated back from ``te``) and its end."""
     hh = 0.5 * h
-    da, db, dc = dist_point(d, i, t), dist_point(d, i, t + hh), dist_point(d, i, t + h)
+    da = dist_point(d, i, t)
+    dc, db = dist_pair_point(d, i, te, t + hh, hh)
     ta = (tau[0] + da[0], tau[1] + da[1], tau[2] + da[2], tau[3] + da[3])
     tb = (tau[0] + db[0], tau[1] + db[1], tau[2] + db[2], tau[3] + db[3])
     tc = (tau[0] + dc[0], tau[1] + dc[1], tau[2] + dc[2], tau[3] + dc[3])
@@ -119,11 +125,12 @@ def stage_torques(tau: tuple[float, float, float, float], d: np.ndarray, i: int,
 
 @kernel(cache=True, nogil=True)
 def rk4_point(s: np.ndarray, i: int, tau: tuple[float, float, float, float], p: np.ndarray, d: np.ndarray,
-              t0: float, dt: float, substeps: int, dist: bool) -> None:
+              t0: float, t1: float, dt: float, substeps: int, dist: bool) -> None:
     """Advance robot ``i``'s state ``s[i]`` = (x, y, φ, ẋ, ẏ, φ̇) in place over ``dt`` [s].
 
     ``tau`` is its held torque, ``p[i]`` its packed parameters, ``d[i]`` its disturbance row (only
-    read if ``dist``), ``t0`` the time at the start of the period.
+    read if ``dist``), ``t0`` and ``t1`` the times at the start and the end of the period [s]
+    (t1 = t0 + dt up to rounding; the disturbance's last stage is at ``t1``).
     """
     h = dt / substeps
     k = coeffs(p, i)
@@ -133,7 +140,7 @@ def rk4_point(s: np.ndarray, i: int, tau: tuple[float, float, float, float], p: 
     s0 = math.sin(x2)
     for j in range(substeps):
         if dist:
-            ta, tb, tc = stage_torques(tau, d, i, t0 + j * h, h)
+            ta, tb, tc = stage_torques(tau, d, i, t0 + j * h, t1 if j + 1 == substeps else t0 + (j + 1) * h, h)
         x0, x1, x2, x3, x4, x5, dphi, _ = rk4_substep(x0, x1, x2, x3, x4, x5, c0, s0, ta, tb, tc, k, h, False)
         if j + 1 < substeps:
             c0, s0 = rotate(c0, s0, dphi)
@@ -141,14 +148,15 @@ def rk4_point(s: np.ndarray, i: int, tau: tuple[float, float, float, float], p: 
 
 
 @kernel(cache=True, nogil=True)
-def _rk4_rows(s, tau, p, d, t0, dt, substeps):
+def _rk4_rows(s, tau, p, d, t0, t1, dt, substeps):
     for i in range(s.shape[0]):
-        rk4_point(s, i, (tau[i, 0], tau[i, 1], tau[i, 2], tau[i, 3]), p, d, t0[i], dt, substeps,
+        rk4_point(s, i, (tau[i, 0], tau[i, 1], tau[i, 2], tau[i, 3]), p, d, t0[i], t1[i], dt, substeps,
                   has_disturbance(d, i))
 
 
 def rk4_step(state: np.ndarray, tau: np.ndarray, params: RobotParams | np.ndarray, dt: float, *,
-             substeps: int = 1, t: np.ndarray | float = 0.0, disturbance: np.ndarray | None = None) -> np.ndarray:
+             substeps: int = 1, t: np.ndarray | float = 0.0, t_end: np.ndarray | float | None = None,
+             disturbance: np.ndarray | None = None) -> np.ndarray:
     """One control period of the plant.
 
     Args:
@@ -158,6 +166,8 @@ def rk4_step(state: np.ndarray, tau: np.ndarray, params: RobotParams | np.ndarra
         dt: Control period [s], > 0.
         substeps: RK4 steps per period, >= 1.
         t: Time at the start of the period [s], shape (...) (only matters with a disturbance).
+        t_end: Time at the end of the period [s], shape (...); None: ``t + dt``. The disturbance's
+            last stage is evaluated there; the environments pass (k + 1)·dt for t = k·dt.
         disturbance: Packed disturbance row(s), shape (..., N_DIST), or None.
 
     Returns:
@@ -176,15 +186,16 @@ def rk4_step(state: np.ndarray, tau: np.ndarray, params: RobotParams | np.ndarra
     if d.shape[-1:] != (N_DIST,):
         raise ValueError(f"disturbance must have shape (..., {N_DIST}), got {d.shape}")
     t = np.asarray(t, np.float64)
-    lead = np.broadcast_shapes(state.shape[:-1], tau.shape[:-1], p.shape[:-1], d.shape[:-1], t.shape)
+    t_end = t + float(dt) if t_end is None else np.asarray(t_end, np.float64)
+    lead = np.broadcast_shapes(state.shape[:-1], tau.shape[:-1], p.shape[:-1], d.shape[:-1], t.shape, t_end.shape)
     n = int(np.prod(lead)) if lead else 1
 
     def flat(a: np.ndarray, w: int) -> np.ndarray:
         return np.ascontiguousarray(np.broadcast_to(a, lead + (w,))).reshape(n, w)
 
     s = flat(state, 6).copy()
-    _rk4_rows(s, flat(tau, 4), flat(p, p.shape[-1]), flat(d, N_DIST),
-              np.ascontiguousarray(np.broadcast_to(t, lead)).reshape(n), float(dt), int(substeps))
+    _rk4_rows(s, flat(tau, 4), flat(p, p.shape[-1]), flat(d, N_DIST), np.ascontiguousarray(np.broadcast_to(t, lead)).reshape(n),
+              np.ascontiguousarray(np.broadcast_to(t_end, lead)).reshape(n), float(dt), int(substeps))
     return s.reshape(lead + (6,))
 
 
@@ -203,5 +214,6 @@ def simulate(state0: np.ndarray, tau: np.ndarray, params: RobotParams | np.ndarr
     tau = np.asarray(tau, np.float64)
     out = [np.asarray(state0, np.float64)]
     for k in range(tau.shape[0]):
-        out.append(rk4_step(out[-1], tau[k], params, dt, substeps=substeps, t=k * dt, disturbance=disturbance))
+        out.append(rk4_step(out[-1], tau[k], params, dt, substeps=substeps, t=k * dt, t_end=(k + 1) * dt,
+                            disturbance=disturbance))
     return np.stack(out)

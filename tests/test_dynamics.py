@@ -8,6 +8,7 @@ from scipy.integrate import solve_ivp
 
 from mecanum_env import RobotParams
 from mecanum_env import disturbances as dist
+from mecanum_env.vmath import BLOCK
 from mecanum_env import dynamics as dyn
 from mecanum_env import references as refs
 from mecanum_env.integrator import rk4_step, simulate
@@ -280,6 +281,49 @@ def test_disturbance_block_equals_point_evaluation():
     block = dist.evaluate(rows, t)
     point = np.array([dist.dist_point(rows, i, t[i]) for i in range(rows.shape[0])])
     np.testing.assert_array_equal(block, point)
+
+
+def _pair_block(rows, te, tm, hh, out, oute, outm, par, rot):
+    n = rows.shape[0]
+    for start in range(0, n, BLOCK):
+        m = min(BLOCK, n - start)
+        dist.dist_load(rows, np.arange(start, start + m), m, par)
+        dist.dist_rot(par, m, hh, rot)
+        dist.dist_eval_pair(par, rot, m, te[start:start + m], tm[start:start + m], oute, outm)
+        for j in range(m):
+            for w in range(4):
+                out[start + j, 0, w] = oute[w * BLOCK + j]
+                out[start + j, 1, w] = outm[w * BLOCK + j]
+
+
+@pytest.mark.parametrize("h", [1e-3, 2.5e-3 / 3])
+def test_disturbance_stage_pair_block_equals_point_and_rotates_exactly(h):
+    """The RK4 step's end and midpoint τ_d: the block version (what the step uses) gives
+    dist_pair_point's bits; the end is the direct evaluation's; the midpoint, rotated back from the
+    end, is the disturbance at the midpoint time to rounding."""
+    import numba
+
+    rng = np.random.default_rng(2)
+    rows = np.stack([dist.paper(), dist.none(),
+                     dist.impulse([1, -2, 3, -4], start=0.5, base=dist.step_load(0.3, start=0.2, base=dist.sinusoidal(
+                         rng.uniform(0, 1, 4), rng.uniform(0.5, 5, 4), rng.uniform(0, 6, 4))))] * 50)  # 2 blocks
+    second = slice(1, 8, 2)  # the second sinusoid of each wheel, in use too
+    rows[2::3, dist.AMPLITUDE:dist.AMPLITUDE + 8][:, second] = rng.uniform(0, 1, (50, 4))
+    rows[2::3, dist.OMEGA:dist.OMEGA + 8][:, second] = rng.uniform(0.5, 5, (50, 4))
+    hh = 0.5 * h
+    te = rng.uniform(0, 30, rows.shape[0])
+    te[:20] = rng.uniform(0.2, 0.6, 20)  # around the events' edges
+    tm = te - hh
+    block = np.zeros((rows.shape[0], 2, 4))
+    numba.njit(_pair_block)(rows, te, tm, hh, block, np.empty(4 * BLOCK), np.empty(4 * BLOCK),
+                            np.empty(dist.N_DIST * BLOCK), np.empty(dist.N_ROT * BLOCK))
+    point = np.array([dist.dist_pair_point(rows, i, te[i], tm[i], hh) for i in range(rows.shape[0])])
+    np.testing.assert_array_equal(block, point)
+    np.testing.assert_array_equal(block[:, 0], dist.evaluate(rows, te))
+    # to rounding: mostly that of the argument ω·t, which the direct evaluation has too (~1e-14 at t = 30 s)
+    np.testing.assert_allclose(block[:, 1], dist.evaluate(rows, tm), rtol=0, atol=2e-13)
+    early = te < 1.0
+    np.testing.assert_allclose(block[early, 1], dist.evaluate(rows[early], tm[early]), rtol=0, atol=2e-15)
 
 
 def test_sensor_noise_is_standard_normal_and_pairs_are_independent():

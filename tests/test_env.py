@@ -182,6 +182,22 @@ def test_vector_env_spaces_and_seeding():
         venv.reset(seed=[1, 2])
 
 
+@pytest.mark.parametrize("dt", [1e-3, 2.5e-3])
+def test_the_disturbance_of_a_period_ends_at_its_grid_time(dt):
+    """Each period ends at t = k·dt, and τ_d there (info "tau_disturbance") is the disturbance at
+    exactly that time: the last RK4 stage is at the grid time, whatever t + dt rounds to."""
+    from mecanum_env import disturbances as dist
+
+    env = gym.make(ENV_ID, preset="randomized", dt=dt, duration=1.0)
+    env.reset(seed=4)
+    row = env.unwrapped._b.dist[0].copy()
+    rng = np.random.default_rng(0)
+    for k in range(1, 200):
+        *_, info = env.step(rng.uniform(-2, 2, 4))
+        assert info["t"] == k * dt
+        np.testing.assert_array_equal(info["tau_disturbance"], dist.evaluate(row, k * dt))
+
+
 def test_reset_options_set_the_episode():
     env = gym.make(ENV_ID)
     obs, info = env.reset(seed=0, options={"reference": "step", "initial_state": [0.1, 0.0, 0.0]})
@@ -337,7 +353,7 @@ def test_fast_spin_takes_the_exact_path_bit_identically(preset):
             np.testing.assert_array_equal(o, vo[k + 1][i])
             np.testing.assert_array_equal(base.state, states[k + 1][i])
             if i in spin:  # the exact path is the integrator's own step
-                ref = rk4_step(s0, tau, base.true_params, 1e-3, t=t0, disturbance=row)
+                ref = rk4_step(s0, tau, base.true_params, 1e-3, t=t0, t_end=(k + 1) * 1e-3, disturbance=row)
                 np.testing.assert_array_equal(base.state, ref)
 
 
