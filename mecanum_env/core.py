@@ -345,26 +345,31 @@ def _stage_torques(idx, m, dpar, rot, t, k, sub, substeps, h, dt, blk, tt, td, t
             tt[j] = t[idx[j]]  # t + 0·h, the first stage time of rk4_point
             hit &= trig[idx[j], _TG_T] == tt[j]
         if hit:
-            for c in range(4):
-                for j in range(m):
-                    td[c * _B + j] = trig[idx[j], _TG_D + c]
+            for j in range(m):
+                i = idx[j]
+                for c in range(4):
+                    blk[(_TA + c) * _B + j] = blk[(_TAU + c) * _B + j] + trig[i, _TG_D + c]
         else:
             dist_eval(dpar, m, tt, td)
+            _add_rows(m, blk, _TA, td)
     else:
-        for j in range(4 * _B):
-            td[j] = tdc[j]  # the end of the last substep, t + sub·h in the same arithmetic
+        _add_rows(m, blk, _TA, tdc)  # the end of the last substep, t + sub·h in the same arithmetic
     last = sub + 1 == substeps
     for j in range(m):
         i = idx[j]
         ttm[j] = (t[i] + sub * h) + hh
         ttc[j] = (k[i] + 1) * dt if last else t[i] + (sub + 1) * h
     dist_eval_pair(dpar, rot, m, ttc, ttm, tdc, tdm)
-    for r in range(3):
-        vals = td if r == 0 else (tdm if r == 1 else tdc)
-        row = _TA + 4 * r
-        for c in range(4):
-            for j in range(m):
-                blk[(row + c) * _B + j] = blk[(_TAU + c) * _B + j] + vals[c * _B + j]
+    _add_rows(m, blk, _TB, tdm)
+    _add_rows(m, blk, _TC, tdc)
+
+
+@nb.njit(inline="always", cache=True, nogil=True)
+def _add_rows(m, blk, row, vals):
+    """The total torques τ + τ_d into rows ``row`` to ``row + 3`` of the block, τ_d from ``vals`` (4 rows)."""
+    for c in range(4):
+        for j in range(m):
+            blk[(row + c) * _B + j] = blk[(_TAU + c) * _B + j] + vals[c * _B + j]
 
 
 @kernel(**_BLK)
@@ -453,18 +458,16 @@ def _finish(idx, m, state, t, k, cb, dt, w, trig, blk, anydist, tt, td, ttc, tdc
         same = True  # the period ends at the last stage time of its last substep (bit for bit)
         for j in range(m):
             same &= tt[j] == ttc[j]
-        if same:
-            for j in range(4 * _B):
-                td[j] = tdc[j]
-        else:
+        if not same:
             dist_eval(cb[_CD * _B:], m, tt, td)
-        for c in range(4):
-            for j in range(m):
-                tau_dist[idx[j], c] = td[c * _B + j]
-                trig[idx[j], _TG_D + c] = td[c * _B + j]
-                blk[(_TA + c) * _B + j] = blk[(_TAU + c) * _B + j] + td[c * _B + j]
+        end = tdc if same else td
+        _add_rows(m, blk, _TA, end)
         for j in range(m):
-            trig[idx[j], _TG_T] = tt[j]
+            i = idx[j]
+            for c in range(4):
+                tau_dist[i, c] = end[c * _B + j]
+                trig[i, _TG_D + c] = end[c * _B + j]
+            trig[i, _TG_T] = tt[j]
     else:
         for c in range(4):
             for j in range(m):

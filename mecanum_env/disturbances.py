@@ -132,15 +132,37 @@ def dist_eval(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
                 for j in range(m):
                     arg = par[(_OM + c) * BLOCK + j] * tt[j] + par[(_PH + c) * BLOCK + j]
                     out[w * BLOCK + j] += par[(_AMP + c) * BLOCK + j] * sin_cos(arg)[0]
-        _events_block(par, m, w, tt, out)
+    _events_block(par, m, tt, out)
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
-def _events_block(par: np.ndarray, m: int, w: int, tt: np.ndarray, out: np.ndarray) -> None:
-    """Add wheel ``w``'s events at times ``tt[:m]`` to ``out[w * BLOCK + j]`` (:func:`_events`)."""
+def _events_block(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
+    """Add the four wheels' events at times ``tt[:m]`` to ``out[w * BLOCK + j]`` (:func:`_events`).
+
+    A step load not yet started and an impulse not on add +0.0, which leaves a sum that is not
+    -0.0 as it is (these sums start at +0.0): where no robot has one on, it is not added.
+    """
+    steps = False
+    impulses = False
     for j in range(m):
-        out[w * BLOCK + j] = _events(out[w * BLOCK + j], tt[j], par[_ST * BLOCK + j], par[(_SM + w) * BLOCK + j],
-                                     par[_IT * BLOCK + j], par[_ID * BLOCK + j], par[(_IM + w) * BLOCK + j])
+        t = tt[j]
+        it = par[_IT * BLOCK + j]
+        steps |= t >= par[_ST * BLOCK + j]
+        impulses |= (t >= it) & (t < it + par[_ID * BLOCK + j])
+    if steps and impulses:
+        for w in range(4):
+            for j in range(m):
+                out[w * BLOCK + j] = _events(out[w * BLOCK + j], tt[j], par[_ST * BLOCK + j], par[(_SM + w) * BLOCK + j],
+                                             par[_IT * BLOCK + j], par[_ID * BLOCK + j], par[(_IM + w) * BLOCK + j])
+    elif steps:
+        for w in range(4):
+            for j in range(m):
+                out[w * BLOCK + j] += par[(_SM + w) * BLOCK + j] if tt[j] >= par[_ST * BLOCK + j] else 0.0
+    elif impulses:
+        for w in range(4):
+            for j in range(m):
+                it = par[_IT * BLOCK + j]
+                out[w * BLOCK + j] += par[(_IM + w) * BLOCK + j] if (tt[j] >= it) & (tt[j] < it + par[_ID * BLOCK + j]) else 0.0
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
@@ -182,8 +204,8 @@ def dist_eval_pair(par: np.ndarray, rot: np.ndarray, m: int, te: np.ndarray, tm:
                     s, co = sin_cos(par[(_OM + c) * BLOCK + j] * te[j] + par[(_PH + c) * BLOCK + j])
                     oute[w * BLOCK + j] += a * s
                     outm[w * BLOCK + j] += a * _back(s, co, rot[c * BLOCK + j], rot[(8 + c) * BLOCK + j])
-        _events_block(par, m, w, te, oute)
-        _events_block(par, m, w, tm, outm)
+    _events_block(par, m, te, oute)
+    _events_block(par, m, tm, outm)
 
 
 @kernel(**LIGHT)
