@@ -29,12 +29,19 @@ start 0.4-1 of its 10-11 CPU-seconds (``benchmarks/bench_coldstart.py``, alterna
 machine code is the same arithmetic: the same bits. (Functions that take arrays stay inlined by
 numba: called per robot inside a loop, a separately compiled one would update reference counts.)
 
+LLVM's loop unroller is also told not to unroll a loop for its upper bound alone
+(``--unroll-max-upperbound=0``, LLVM's default 8 put back after): the loops over a block's robots
+run at most BLOCK times (:func:`~mecanum_env.vmath.at_most_block`), which would otherwise make it
+unroll the vectorised loops' remainders, for about a second of compilation and no speed.
+
 A stage is optimised by LLVM only where it is linked. numba links the code of every function a
 kernel calls into the kernel's own module, then optimises and compiles that whole module; the
 stage's own optimised machine code is never run (no Python calls it), yet optimising it cost the
 cold start 1.4 of its 10.5 CPU-seconds, and more for every loop added to a stage. So a stage's
 code is kept in a :class:`_LinkedLibrary`, which skips LLVM's module passes (numba's per-function
-clean-up still runs); the kernel's optimisation of the linked module is then the only one. The
+clean-up still runs); the kernel's optimisation of the linked module is then the only one, and as
+the stage is marked not to be inlined there, it is optimised once however many places of the
+kernel call it (it is called once per block of robots: the call costs nothing measurable). The
 same arithmetic comes out (without fast-math LLVM reorders no floating-point operation): the same
 bits, at the same speed (``benchmarks/bench_env.py``).
 """
@@ -62,6 +69,14 @@ class _LinkedLibrary(JITCodeLibrary):
     def _optimize_final_module(self) -> None:
         pass
 
+    def add_llvm_module(self, ll_module: Any) -> None:
+        # Not inlined where it is linked either: a stage called at several places of a kernel is
+        # optimised and compiled once there, not once per call site (a call per block of robots).
+        for fn in ll_module.functions:
+            if not fn.is_declaration:
+                fn.add_function_attribute("noinline")
+        super().add_llvm_module(ll_module)
+
 
 class _StageCompiler(Compiler):
     """numba's compiler, with the function's code kept in a :class:`_LinkedLibrary`."""
@@ -87,7 +102,8 @@ INTERLEAVE = 4
 #: LLVM's inlining threshold while a :func:`kernel` compiles (see the module).
 INLINE_THRESHOLD = 2000
 #: The LLVM options a kernel's compilation sets: (option, its value then, the value put back after).
-_OPTIONS = (("--force-vector-interleave", INTERLEAVE, 0), ("--inline-threshold", INLINE_THRESHOLD, 250))
+_OPTIONS = (("--force-vector-interleave", INTERLEAVE, 0), ("--inline-threshold", INLINE_THRESHOLD, 250),
+            ("--unroll-max-upperbound", 0, 8))
 _depth = 0  # compilations of kernels in progress (a kernel compiles the kernels it calls inside its own)
 
 

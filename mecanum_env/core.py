@@ -24,7 +24,7 @@ import numba as nb
 import numpy as np
 
 from ._jit import STAGE, kernel
-from .disturbances import N_DIST, N_ROT, dist_eval, dist_eval_pair, dist_load, dist_rot
+from .disturbances import N_DIST, N_ROT, dist_eval_pair, dist_load, dist_rot
 from .dynamics import N_COEFFS, Coeffs, accel_cs, coeffs
 from .integrator import TAYLOR_MAX, has_disturbance, rk4_point, rk4_substep, rotate_taylor
 from .observation import OBS_DIM
@@ -350,7 +350,7 @@ def _stage_torques(idx, m, dpar, rot, t, k, sub, substeps, h, dt, blk, tt, td, t
                 for c in range(4):
                     blk[(_TA + c) * _B + j] = blk[(_TAU + c) * _B + j] + trig[i, _TG_D + c]
         else:
-            dist_eval(dpar, m, tt, td)
+            dist_eval_pair(dpar, rot, m, tt, tt, td, tdm)  # τ_d at tt (tdm: scratch)
             _add_rows(m, blk, _TA, td)
     else:
         _add_rows(m, blk, _TA, tdc)  # the end of the last substep, t + sub·h in the same arithmetic
@@ -435,7 +435,7 @@ def _set_aside(idx, m, blk, cb, big, exact):
 
 
 @kernel(**_BLK)
-def _finish(idx, m, state, t, k, cb, dt, w, trig, blk, anydist, tt, td, ttc, tdc, refblk, qdd, tau_prev, err, terms,
+def _finish(idx, m, state, t, k, cb, dt, w, trig, blk, anydist, tt, td, ttc, tdc, tdm, refblk, qdd, tau_prev, err, terms,
             reward, diverged, tau_dist):
     """Store the new state and time; τ_d, q̈ at the end of the period, the reference (into ``refblk``)
     and the per-robot outputs: errors, reward terms, divergence."""
@@ -459,7 +459,7 @@ def _finish(idx, m, state, t, k, cb, dt, w, trig, blk, anydist, tt, td, ttc, tdc
         for j in range(m):
             same &= tt[j] == ttc[j]
         if not same:
-            dist_eval(cb[_CD * _B:], m, tt, td)
+            dist_eval_pair(cb[_CD * _B:], cb[_CQ * _B:], m, tt, tt, td, tdm)  # τ_d at tt (tdm: scratch)
         end = tdc if same else td
         _add_rows(m, blk, _TA, end)
         for j in range(m):
@@ -599,7 +599,7 @@ def batch_step(action, active, order, state, t, k, plant, ref, dist, nstd, key, 
             m = m2
             sint[bn, _SL_M] = -1  # its columns no longer match the robots it records
             _no_times(ttc)  # nor those of the last stage: _finish evaluates τ_d afresh
-        _finish(idx, m, state, t, k, cb, dt, w, trig, blk, anydist, tt, td, ttc, tdc, refblk, qdd, tau_prev, err, terms,
+        _finish(idx, m, state, t, k, cb, dt, w, trig, blk, anydist, tt, td, ttc, tdc, tdm, refblk, qdd, tau_prev, err, terms,
                 reward, diverged, tau_dist)
         _observe_block(idx, m, state, k, cb, key, tau_prev, refblk, obs, g0, g1, kk, uw)
         bn += 1
@@ -612,7 +612,7 @@ def batch_step_exact(action, active, order, state, t, k, plant, ref, dist, nstd,
     """:func:`batch_step` for the robots it flagged: each integrated by :func:`rk4_point` (exact
     stage headings), then the same outputs. Their actions have been checked by batch_step."""
     n = state.shape[0]
-    blk, refblk, td, cb, ttc, tdc, tt, g0, g1, idx, kk, _, _ = _scratch(fw, iw)
+    blk, refblk, td, cb, ttc, tdc, tt, g0, g1, idx, kk, _, tdm = _scratch(fw, iw)
     _no_times(ttc)  # see _stage_torques
     i0 = 0
     while i0 < n:
@@ -622,7 +622,7 @@ def batch_step_exact(action, active, order, state, t, k, plant, ref, dist, nstd,
         anydist = _fill(idx, m, plant, dist, ref, nstd, 0.5 * (dt / substeps), cb)
         _gather(idx, m, action, state, plant, tau_prev, w, trig, blk)
         _integrate_exact(idx, m, state, t, k, plant, dist, dt, substeps, blk)
-        _finish(idx, m, state, t, k, cb, dt, w, trig, blk, anydist, tt, td, ttc, tdc, refblk, qdd, tau_prev, err, terms,
+        _finish(idx, m, state, t, k, cb, dt, w, trig, blk, anydist, tt, td, ttc, tdc, tdm, refblk, qdd, tau_prev, err, terms,
                 reward, diverged, tau_dist)
         _observe_block(idx, m, state, k, cb, key, tau_prev, refblk, obs, g0, g1, kk, uw)
 

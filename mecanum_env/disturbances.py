@@ -16,8 +16,8 @@ import numpy as np
 from ._jit import LIGHT, STAGE, kernel
 from .vmath import BLOCK, at_most_block, load_rows, sin_cos
 
-__all__ = ["N_DIST", "N_ROT", "dist_point", "dist_pair_point", "dist_load", "dist_rot", "dist_eval", "dist_eval_pair",
-           "evaluate", "none", "paper", "sinusoidal", "step_load", "impulse",
+__all__ = ["N_DIST", "N_ROT", "dist_point", "dist_pair_point", "dist_load", "dist_rot", "dist_eval_pair", "evaluate",
+           "none", "paper", "sinusoidal", "step_load", "impulse",
            "set_sinusoids", "set_step_load", "set_impulse",
            "AMPLITUDE", "OMEGA", "PHASE", "STEP_TIME", "STEP_MAGNITUDE", "IMPULSE_TIME", "IMPULSE_DURATION",
            "IMPULSE_MAGNITUDE"]
@@ -50,8 +50,8 @@ def _back(s: float, c: float, cq: float, sq: float) -> float:
 
 @nb.njit(inline="always", cache=True, nogil=True)
 def _wheel(rows: np.ndarray, i: int, t: float, wheel: int) -> float:
-    # The arithmetic of dist_eval, branch-free. A zero amplitude adds a zero, so it does not matter
-    # whether a sinusoid is evaluated or skipped (dist_eval skips those unused in a block).
+    # The arithmetic of dist_eval_pair's end, branch-free. A zero amplitude adds a zero, so it does
+    # not matter whether a sinusoid is evaluated or skipped (dist_eval_pair skips those unused in a block).
     v = 0.0
     for n in range(2):
         v += rows[i, _AMP + 2 * wheel + n] * sin_cos(rows[i, _OM + 2 * wheel + n] * t + rows[i, _PH + 2 * wheel + n])[0]
@@ -81,7 +81,7 @@ def dist_point(rows: np.ndarray, i: int, t: float) -> tuple[float, float, float,
     """τ_d of the four wheels of disturbance ``rows[i]`` at time ``t`` [s], [N·m].
 
     Takes the rows and an index rather than a row view: a view made per robot in a compiled loop
-    costs two atomic reference-count updates. The same arithmetic as :func:`dist_eval`.
+    costs two atomic reference-count updates. The same arithmetic as the end of :func:`dist_eval_pair`.
     """
     return _wheel(rows, i, t, 0), _wheel(rows, i, t, 1), _wheel(rows, i, t, 2), _wheel(rows, i, t, 3)
 
@@ -112,36 +112,15 @@ def dist_load(rows: np.ndarray, idx: np.ndarray, m: int, par: np.ndarray) -> Non
 
 
 @kernel(**STAGE)
-def dist_eval(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
-    """τ_d [N·m] of the four wheels of the robots loaded by :func:`dist_load`, at times ``tt[:m]`` [s].
-
-    Wheel w of robot j goes to ``out[w * BLOCK + j]``; ``m <= BLOCK``. Bit for bit :func:`dist_point`
-    for each robot, in loops over the robots that vectorise (a sinusoid slot whose amplitude is zero
-    for every robot is skipped, which adds the same zero as evaluating it).
-    """
-    m = at_most_block(m)
-    for w in range(4):
-        for j in range(m):
-            out[w * BLOCK + j] = 0.0
-        for n in range(2):
-            c = 2 * w + n
-            used = False
-            for j in range(m):
-                used |= par[(_AMP + c) * BLOCK + j] != 0.0
-            if used:
-                for j in range(m):
-                    arg = par[(_OM + c) * BLOCK + j] * tt[j] + par[(_PH + c) * BLOCK + j]
-                    out[w * BLOCK + j] += par[(_AMP + c) * BLOCK + j] * sin_cos(arg)[0]
-    _events_block(par, m, tt, out)
-
-
-@nb.njit(inline="always", cache=True, nogil=True)
 def _events_block(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
     """Add the four wheels' events at times ``tt[:m]`` to ``out[w * BLOCK + j]`` (:func:`_events`).
 
     A step load not yet started and an impulse not on add +0.0, which leaves a sum that is not
-    -0.0 as it is (these sums start at +0.0): where no robot has one on, it is not added.
+    -0.0 as it is (these sums start at +0.0): where no robot has one on, it is not added. A stage
+    of its own (:data:`~mecanum_env._jit.STAGE`): inlined at its call sites, its loops would be
+    compiled once for each.
     """
+    m = at_most_block(m)
     steps = False
     impulses = False
     for j in range(m):
@@ -184,8 +163,9 @@ def dist_eval_pair(par: np.ndarray, rot: np.ndarray, m: int, te: np.ndarray, tm:
     ``tm[:m]`` of an RK4 step [s], with the rotation constants ``rot`` of :func:`dist_rot` for its
     half step: wheel w of robot j at ``oute[w * BLOCK + j]`` and ``outm[w * BLOCK + j]``.
 
-    Bit for bit :func:`dist_pair_point` for each robot: each sinusoid is evaluated once, at the end,
-    and rotated back to the midpoint, in loops over the robots that vectorise (a sinusoid slot
+    Bit for bit :func:`dist_pair_point` for each robot, so the end is :func:`dist_point` at ``te``
+    (called with ``tm`` = ``te``, the disturbance at one time): each sinusoid is evaluated once, at
+    the end, and rotated back to the midpoint, in loops over the robots that vectorise (a sinusoid slot
     whose amplitude is zero for every robot is skipped, which adds the same zeros).
     """
     m = at_most_block(m)
@@ -210,13 +190,14 @@ def dist_eval_pair(par: np.ndarray, rot: np.ndarray, m: int, te: np.ndarray, tm:
 
 @kernel(**LIGHT)
 def _eval_rows(rows: np.ndarray, t: np.ndarray, out: np.ndarray, idx: np.ndarray, buf: np.ndarray,
-               par: np.ndarray) -> None:
-    # idx = arange(n) and the scratch come from numpy: an allocation here costs compile time
+               par: np.ndarray, rot: np.ndarray, mid: np.ndarray) -> None:
+    # idx = arange(n) and the scratch come from numpy: an allocation here costs compile time. The
+    # pair's end is the disturbance at t (its midpoint, from the zero rot, is not used).
     n = t.shape[0]
     for start in range(0, n, BLOCK):
         m = n - start if n - start < BLOCK else BLOCK  # noqa: FURB136 (min() compiles an overload)
         dist_load(rows, idx[start:start + m], m, par)
-        dist_eval(par, m, t[start:start + m], buf)
+        dist_eval_pair(par, rot, m, t[start:start + m], t[start:start + m], buf, mid)
         for j in range(m):
             for w in range(4):
                 out[start + j, w] = buf[w * BLOCK + j]
@@ -234,7 +215,7 @@ def evaluate(row: np.ndarray, t: np.ndarray | float) -> np.ndarray:
     rows = np.broadcast_to(row, lead + (N_DIST,)).reshape(n, N_DIST).copy()
     out = np.empty((n, 4))
     _eval_rows(rows, np.broadcast_to(t, lead).reshape(n).copy(), out, np.arange(n, dtype=np.int64),
-               np.empty(4 * BLOCK), np.empty(N_DIST * BLOCK))
+               np.empty(4 * BLOCK), np.empty(N_DIST * BLOCK), np.zeros(N_ROT * BLOCK), np.empty(4 * BLOCK))
     return out.reshape(lead + (4,))
 
 

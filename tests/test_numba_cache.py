@@ -47,7 +47,8 @@ def test_a_fresh_process_uses_the_user_base_folder(tmp_path: Path) -> None:
 
 def test_kernels_compile_with_interleaving_and_put_llvm_back_to_its_default(monkeypatch) -> None:
     """A :func:`mecanum_env._jit.kernel` compiles (and compiles the kernels it calls) with LLVM's
-    ``--force-vector-interleave`` at INTERLEAVE and ``--inline-threshold`` at INLINE_THRESHOLD, set
+    ``--force-vector-interleave`` at INTERLEAVE, ``--inline-threshold`` at INLINE_THRESHOLD and
+    ``--unroll-max-upperbound`` at 0, set
     once around the outermost compilation and put back to LLVM's defaults after it, also when the
     compilation fails; other numba code is untouched."""
     import numpy as np
@@ -74,7 +75,8 @@ def test_kernels_compile_with_interleaving_and_put_llvm_back_to_its_default(monk
         return x.sum()
 
     around = [f"--force-vector-interleave={_jit.INTERLEAVE}", f"--inline-threshold={_jit.INLINE_THRESHOLD}",
-              "--force-vector-interleave=0", "--inline-threshold=250"]
+              "--unroll-max-upperbound=0", "--force-vector-interleave=0", "--inline-threshold=250",
+              "--unroll-max-upperbound=8"]
     assert outer(np.arange(4.0)) == 12.0
     assert calls == around
     assert _jit._depth == 0
@@ -89,7 +91,7 @@ def test_kernels_compile_with_interleaving_and_put_llvm_back_to_its_default(monk
 def test_a_stage_is_optimised_only_where_it_is_linked() -> None:
     """A stage (compiled with :data:`mecanum_env._jit.STAGE`) keeps its code in a library that LLVM
     does not optimise on its own; the kernel that calls it links that code in, optimises it (its
-    loop vectorised) and computes the same result. Kernels and other numba code get numba's own
+    loop vectorised) without inlining it, and computes the same result. Kernels and other numba code get numba's own
     library."""
     import numpy as np
     from numba.core.codegen import JITCodeLibrary
@@ -119,3 +121,6 @@ def test_a_stage_is_optimised_only_where_it_is_linked() -> None:
     assert type(caller_cres.library) is JITCodeLibrary and type(plain_cres.library) is JITCodeLibrary
     assert "x double>" not in str(stage_cres.library._final_module)  # no vector: not optimised
     assert "x double>" in str(caller_cres.library._final_module)
+    # called, not inlined: optimised once however many places call it
+    body = str(caller_cres.library.get_function(caller_cres.fndesc.llvm_func_name))
+    assert stage_cres.fndesc.llvm_func_name in body
