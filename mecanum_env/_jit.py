@@ -43,7 +43,8 @@ clean-up still runs); the kernel's optimisation of the linked module is then the
 the stage is marked not to be inlined there, it is optimised once however many places of the
 kernel call it (it is called once per block of robots: the call costs nothing measurable). The
 same arithmetic comes out (without fast-math LLVM reorders no floating-point operation): the same
-bits, at the same speed (``benchmarks/bench_env.py``).
+bits, at the same speed (``benchmarks/bench_env.py``), but for one stage whose loops LLVM vectorises
+only when it has optimised it on its own first, which keeps numba's way (:data:`STAGE_OPTIMISED`).
 """
 
 from __future__ import annotations
@@ -58,8 +59,7 @@ from numba.core.codegen import JITCodeLibrary
 from numba.core.compiler import Compiler
 from numba.core.compiler_lock import global_compiler_lock
 
-__all__ = ["STAGE", "LIGHT", "INTERLEAVE", "INLINE_THRESHOLD", "kernel"]
-
+__all__ = ["STAGE", "STAGE_OPTIMISED", "LIGHT", "INTERLEAVE", "INLINE_THRESHOLD", "kernel"]
 
 
 class _LinkedLibrary(JITCodeLibrary):
@@ -92,6 +92,11 @@ class _StageCompiler(Compiler):
 #: optimised only where linked).
 STAGE: dict[str, object] = {"cache": True, "nogil": True, "error_model": "numpy", "no_cpython_wrapper": True,
                             "no_cfunc_wrapper": True, "pipeline_class": _StageCompiler}
+#: :data:`STAGE`, but compiled as numba compiles (optimised by LLVM on its own, and inlinable where
+#: it is linked): for a stage whose loops LLVM vectorises only that way. The references' evaluation
+#: (``ref_eval``) is one: optimised only where linked, its loops over the robots were left scalar
+#: and ideal's step took 45 % longer (150 against 105 ns per robot-step at N = 1024, alternating runs).
+STAGE_OPTIMISED: dict[str, object] = {**STAGE, "pipeline_class": Compiler}
 #: ``numba.njit`` options of a kernel that runs once per reset, not per step (evaluating one
 #: reference at the start, say): only numba's per-function clean-up, no LLVM module optimisation,
 #: which would cost the first reset half a second for code whose speed does not matter.

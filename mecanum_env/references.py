@@ -21,7 +21,7 @@ from typing import Any
 import numba as nb
 import numpy as np
 
-from ._jit import LIGHT, STAGE, kernel
+from ._jit import LIGHT, STAGE_OPTIMISED, kernel
 from .validation import check_int, check_mapping, check_number, show
 from .vmath import BLOCK, at_most_block, load_rows, sin_cos
 
@@ -41,7 +41,7 @@ def ref_load(rows: np.ndarray, idx: np.ndarray, m: int, par: np.ndarray) -> None
     load_rows(rows, idx, m, par)
 
 
-@kernel(**STAGE)
+@kernel(**STAGE_OPTIMISED)
 def ref_eval(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
     """For j < m, write q_ref, q̇_ref, q̈_ref of the reference loaded in column j of ``par`` (:func:`ref_load`)
     at time ``tt[j]`` [s] into ``out``.
