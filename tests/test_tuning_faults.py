@@ -153,7 +153,7 @@ def test_sigkill_of_a_worker_then_of_the_parent_and_a_plain_rerun_finishes_exact
     fails the dead one's trial and goes on, then dies with its parent (PR_SET_PDEATHSIG); a plain
     rerun ends with exactly --trials finished trials."""
     db = tmp_path / "s.db"
-    argv = _argv(db, 16, 2)
+    argv = _argv(db, 40, 2)  # enough that the parent dies before the survivor has run them all
     proc = subprocess.Popen(argv, env=_env(), stderr=subprocess.PIPE, text=True)
     workers = _worker_pids(proc.pid)
     _wait_finished(db, 2, proc)
@@ -166,11 +166,11 @@ def test_sigkill_of_a_worker_then_of_the_parent_and_a_plain_rerun_finishes_exact
     _wait_gone(workers, timeout=10)
     st = _study(db)
     c = study_counts(st)
-    assert c["COMPLETE"] + c["PRUNED"] < 16
+    assert c["COMPLETE"] + c["PRUNED"] < 40
     rerun = subprocess.run(argv, env=_env(), capture_output=True, text=True, timeout=180, check=False)
     assert rerun.returncode == 0, rerun.stderr
     st = _study(db)
-    _check_exact(st, 16)
+    _check_exact(st, 40)
     assert c["FAIL"] + c["RUNNING"] >= 1  # the killed worker's trial, failed by the survivor or the rerun
 
 
