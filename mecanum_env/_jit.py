@@ -33,6 +33,10 @@ LLVM's loop unroller is also told not to unroll a loop for its upper bound alone
 (``--unroll-max-upperbound=0``, LLVM's default 8 put back after): the loops over a block's robots
 run at most BLOCK times (:func:`~mecanum_env.vmath.at_most_block`), which would otherwise make it
 unroll the vectorised loops' remainders, for about a second of compilation and no speed.
+Nor does the vectoriser vectorise a loop's remainder (``--enable-epilogue-vectorization=0``, LLVM's
+default 1 put back after): with four vectors of four interleaved, every vectorised loop got a second
+vectorised copy for its last iterations, which the full blocks of 128 robots never run; without it
+the first step compiles 0.4-0.6 CPU-s faster (alternating runs) and steps as fast.
 
 A stage is optimised by LLVM only where it is linked. numba links the code of every function a
 kernel calls into the kernel's own module, then optimises and compiles that whole module; the
@@ -108,7 +112,7 @@ INTERLEAVE = 4
 INLINE_THRESHOLD = 2000
 #: The LLVM options a kernel's compilation sets: (option, its value then, the value put back after).
 _OPTIONS = (("--force-vector-interleave", INTERLEAVE, 0), ("--inline-threshold", INLINE_THRESHOLD, 250),
-            ("--unroll-max-upperbound", 0, 8))
+            ("--unroll-max-upperbound", 0, 8), ("--enable-epilogue-vectorization", 0, 1))
 _depth = 0  # compilations of kernels in progress (a kernel compiles the kernels it calls inside its own)
 
 

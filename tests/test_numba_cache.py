@@ -47,8 +47,8 @@ def test_a_fresh_process_uses_the_user_base_folder(tmp_path: Path) -> None:
 
 def test_kernels_compile_with_interleaving_and_put_llvm_back_to_its_default(monkeypatch) -> None:
     """A :func:`mecanum_env._jit.kernel` compiles (and compiles the kernels it calls) with LLVM's
-    ``--force-vector-interleave`` at INTERLEAVE, ``--inline-threshold`` at INLINE_THRESHOLD and
-    ``--unroll-max-upperbound`` at 0, set
+    ``--force-vector-interleave`` at INTERLEAVE, ``--inline-threshold`` at INLINE_THRESHOLD,
+    ``--unroll-max-upperbound`` and ``--enable-epilogue-vectorization`` at 0, set
     once around the outermost compilation and put back to LLVM's defaults after it, also when the
     compilation fails; other numba code is untouched."""
     import numpy as np
@@ -75,8 +75,8 @@ def test_kernels_compile_with_interleaving_and_put_llvm_back_to_its_default(monk
         return x.sum()
 
     around = [f"--force-vector-interleave={_jit.INTERLEAVE}", f"--inline-threshold={_jit.INLINE_THRESHOLD}",
-              "--unroll-max-upperbound=0", "--force-vector-interleave=0", "--inline-threshold=250",
-              "--unroll-max-upperbound=8"]
+              "--unroll-max-upperbound=0", "--enable-epilogue-vectorization=0", "--force-vector-interleave=0",
+              "--inline-threshold=250", "--unroll-max-upperbound=8", "--enable-epilogue-vectorization=1"]
     assert outer(np.arange(4.0)) == 12.0
     assert calls == around
     assert _jit._depth == 0
