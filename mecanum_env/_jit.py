@@ -38,22 +38,25 @@ default 1 put back after): with four vectors of four interleaved, every vectoris
 vectorised copy for its last iterations, which the full blocks of 128 robots never run; without it
 the first step compiles 0.4-0.6 CPU-s faster (alternating runs) and steps as fast.
 
-A stage is optimised by LLVM only where it is linked. numba links the code of every function a
-kernel calls into the kernel's own module, then optimises and compiles that whole module; the
-stage's own optimised machine code is never run (no Python calls it), yet optimising it cost the
-cold start 1.4 of its 10.5 CPU-seconds, and more for every loop added to a stage. So a stage's
-code is kept in a :class:`_LinkedLibrary`, which skips LLVM's module passes (numba's per-function
-clean-up still runs); the kernel's optimisation of the linked module is then the only one, and as
-the stage is marked not to be inlined there, it is optimised once however many places of the
-kernel call it (it is called once per block of robots: the call costs nothing measurable). The
-same arithmetic comes out (without fast-math LLVM reorders no floating-point operation): the same
-bits, at the same speed (``benchmarks/bench_env.py``), but for one stage whose loops LLVM vectorises
-only when it has optimised it on its own first, which keeps numba's way (:data:`STAGE_OPTIMISED`).
+A stage is optimised and compiled to machine code by LLVM only where it is linked. numba links the
+code of every function a kernel calls into the kernel's own module, then optimises and compiles that
+whole module; the stage's own optimised machine code is never run (no Python calls it), yet
+optimising it cost the cold start 1.4 of its 10.5 CPU-seconds, and more for every loop added to a
+stage. So a stage's code is kept in a :class:`_StageLibrary`, which skips LLVM's module passes
+(numba's per-function clean-up still runs) and makes machine code only of the stage's global
+variables (numba's environment pointers: 0.4-0.5 CPU-s less again, alternating runs); the kernel's
+optimisation of the linked module is then the only one, and as the stage is marked not to be inlined
+there, it is optimised once however many places of the kernel call it (it is called once per block
+of robots: the call costs nothing measurable). The same arithmetic comes out (without fast-math LLVM
+reorders no floating-point operation): the same bits, at the same speed
+(``benchmarks/bench_env.py``), but for one stage whose loops LLVM vectorises only when it has
+optimised it on its own first, which keeps numba's way (:data:`STAGE_OPTIMISED`).
 """
 
 from __future__ import annotations
 
 import functools
+import weakref
 from collections.abc import Callable
 from typing import Any
 
@@ -82,14 +85,46 @@ class _LinkedLibrary(JITCodeLibrary):
         super().add_llvm_module(ll_module)
 
 
+class _StageLibrary(_LinkedLibrary):
+    """A stage's :class:`_LinkedLibrary`: nothing runs its own machine code (no Python or C caller,
+    every kernel runs the copy linked into it), so only its global variables get any."""
+
+    def _finalize_final_module(self) -> None:
+        full = self._final_module
+        try:
+            stub = llvm.parse_assembly("\n".join(
+                [f'target triple = "{full.triple}"', f'target datalayout = "{full.data_layout}"']
+                + [str(gv) for gv in full.global_variables if not gv.is_declaration]))
+            stub.verify()
+        except RuntimeError:  # a global that refers to a function: compile it all, as numba does
+            super()._finalize_final_module()
+            return
+        self._finalize_dynamic_globals()
+        self._verify_declare_only_symbols()
+        stub._CPUCodeLibrary__library = weakref.proxy(self)  # numba's object-cache hook finds it so
+        cleanup = self._codegen._add_module(stub)
+        if cleanup:
+            weakref.finalize(self, cleanup)
+        self._finalize_specific()
+        self._finalized = True
+
+
 class _StageCompiler(Compiler):
     """numba's compiler, with the function's code kept in a :class:`_LinkedLibrary`."""
 
+    library_class: type[_LinkedLibrary] = _StageLibrary
+
     def compile_extra(self, func: Callable[..., Any]) -> Any:
         if self.state.library is None:
-            self.state.library = _LinkedLibrary(self.state.targetctx.codegen(), func.__qualname__)
+            self.state.library = self.library_class(self.state.targetctx.codegen(), func.__qualname__)
             self.state.library.enable_object_caching()  # as numba's own lowering does, for the cache
         return super().compile_extra(func)
+
+
+class _LightCompiler(_StageCompiler):
+    """numba's compiler, with the function's code kept in a :class:`_LinkedLibrary` (and run)."""
+
+    library_class = _LinkedLibrary
 
 
 #: ``numba.njit`` options of a kernel stage (cached, no GIL, numpy error model, no Python wrapper,
@@ -104,7 +139,7 @@ STAGE_OPTIMISED: dict[str, object] = {**STAGE, "pipeline_class": Compiler}
 #: ``numba.njit`` options of a kernel that runs once per reset, not per step (evaluating one
 #: reference at the start, say): only numba's per-function clean-up, no LLVM module optimisation,
 #: which would cost the first reset half a second for code whose speed does not matter.
-LIGHT: dict[str, object] = {"cache": True, "nogil": True, "pipeline_class": _StageCompiler}
+LIGHT: dict[str, object] = {"cache": True, "nogil": True, "pipeline_class": _LightCompiler}
 
 #: Vectors the loop vectoriser interleaves in each vectorised loop of a :func:`kernel`.
 INTERLEAVE = 4

@@ -90,7 +90,7 @@ def test_kernels_compile_with_interleaving_and_put_llvm_back_to_its_default(monk
 
 def test_a_stage_is_optimised_only_where_it_is_linked() -> None:
     """A stage (compiled with :data:`mecanum_env._jit.STAGE`) keeps its code in a library that LLVM
-    does not optimise on its own; the kernel that calls it links that code in, optimises it (its
+    neither optimises nor compiles to machine code on its own; the kernel that calls it links that code in, optimises it (its
     loop vectorised) without inlining it, and computes the same result. Kernels and other numba code get numba's own
     library."""
     import numpy as np
@@ -117,7 +117,11 @@ def test_a_stage_is_optimised_only_where_it_is_linked() -> None:
     (stage_cres,) = stage.overloads.values()
     (caller_cres,) = caller.overloads.values()
     (plain_cres,) = plain.overloads.values()
-    assert type(stage_cres.library) is _jit._LinkedLibrary
+    assert type(stage_cres.library) is _jit._StageLibrary
+    # no machine code of its own (its object code defines no function): only the caller's copy runs
+    stage_name = stage_cres.fndesc.llvm_func_name.encode()
+    assert stage_name not in stage_cres.library._get_compiled_object()
+    assert stage_name in caller_cres.library._get_compiled_object()
     assert type(caller_cres.library) is JITCodeLibrary and type(plain_cres.library) is JITCodeLibrary
     assert "x double>" not in str(stage_cres.library._final_module)  # no vector: not optimised
     assert "x double>" in str(caller_cres.library._final_module)
