@@ -1,5 +1,6 @@
 """The committed results are tied to the code: the paper-gain rows of results/benchmark.csv rerun to the
-same numbers, and the README's results table is the one generated from that CSV."""
+same numbers, the README's results table is the one generated from that CSV, and results/rl (the RL
+benchmark and its paired comparisons) agrees with that CSV and with train.compare."""
 
 from __future__ import annotations
 
@@ -91,3 +92,43 @@ def test_ci_refuses_a_tree_with_untracked_or_modified_files(tmp_path, change):
                          timeout=60, check=False)
     assert out.returncode == 1
     assert "refusing to run" in out.stderr and ("model.zip" in out.stderr or "tracked.txt" in out.stderr)
+
+
+RL = ROOT / "results" / "rl"
+#: The pairs of docs/rl.md's ``python -m train.compare`` command (results/rl/paired.md).
+RL_PAIRS = [("iPDSMC (tuned) + residual PPO", "iPDSMC (tuned)"), ("iPDSMC + residual PPO", "iPDSMC (paper)"),
+            ("iPDSMC + residual SAC", "iPDSMC (paper)"), ("iPDSMC (tuned) + constant gain", "iPDSMC (tuned)"),
+            ("iPDSMC + constant gain", "iPDSMC (paper)")]
+
+
+def test_results_rl_rows_are_those_of_results_benchmark():
+    """results/rl/benchmark.csv (the RL benchmark of docs/rl.md) and results/benchmark.csv run the same
+    episodes with the same code: every row of a policy that both hold is the same, field for field, so
+    the golden check of results/benchmark.csv holds for results/rl as well. Its provenance is clean."""
+    import json
+
+    rl = {(r["policy"], r["suite"], r["scenario"], r["seed"]): r for r in read_csv(RL / "benchmark.csv")}
+    main = {(r["policy"], r["suite"], r["scenario"], r["seed"]): r for r in read_csv(CSV)}
+    common = set(rl) & set(main)
+    assert {k[0] for k in common} >= {"iPDSMC (paper)", "iPDSMC (tuned)", "iPDSMC + residual PPO",
+                                      "iPDSMC (tuned) + residual PPO"}
+    assert all(rl[k] == main[k] for k in common)
+    prov = json.loads((RL / "benchmark.provenance.json").read_text(encoding="utf-8"))
+    assert prov["git_dirty"] is False
+
+
+def test_results_rl_paired_md_is_train_compare_of_the_committed_csv(tmp_path, monkeypatch, capsys):
+    """results/rl/paired.md is what ``python -m train.compare`` (docs/rl.md's command) writes from
+    results/rl/benchmark.csv."""
+    from train.compare import main
+
+    src = tmp_path / "runs" / "bench-rl" / "shipped"
+    src.mkdir(parents=True)
+    (src / "benchmark.csv").write_bytes((RL / "benchmark.csv").read_bytes())
+    monkeypatch.chdir(tmp_path)
+    argv = ["runs/bench-rl/shipped/benchmark.csv", "--out", "paired.md"]
+    for cand, base in RL_PAIRS:
+        argv += ["--pair", cand, base]
+    assert main(argv) == 0
+    capsys.readouterr()
+    assert (tmp_path / "paired.md").read_text(encoding="utf-8") == (RL / "paired.md").read_text(encoding="utf-8")
