@@ -1,6 +1,6 @@
 """``mecanum-bench``: the benchmark's command line.
 
-    mecanum-bench                         # all policies, all suites, 32 seeds, 20 s, into runs/bench
+    mecanum-bench                         # all policies, all suites, 40 seeds, 20 s, into runs/bench
     mecanum-bench --policies ipdsmc ipd --suites paper randomized --seeds 8 --duration 10
     mecanum-bench --out results           # the documented reproduction (make bench)
     mecanum-bench --sweep                 # the one-factor-at-a-time robustness sweeps as well
@@ -60,7 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--policies", nargs="+", default=None,
                     help="labels or controller names to run (default: all available)")
     ap.add_argument("--suites", nargs="+", default=list(SUITES), choices=list(SUITES), help="scenario suites")
-    ap.add_argument("--seeds", type=_positive_int, default=32,
+    ap.add_argument("--seeds", type=_positive_int, default=40,
                     help="episodes per randomised suite (split across its scenarios)")
     ap.add_argument("--duration", type=_duration, default=20.0, help="episode length [s]")
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder")
