@@ -119,7 +119,7 @@ def test_results_rl_rows_are_those_of_results_benchmark():
 
 def test_results_rl_paired_md_is_train_compare_of_the_committed_csv(tmp_path, monkeypatch, capsys):
     """results/rl/paired.md is what ``python -m train.compare`` (docs/rl.md's command) writes from
-    results/rl/benchmark.csv."""
+    results/rl/benchmark.csv, and docs/rl.md's tables are that file's."""
     from train.compare import main
 
     src = tmp_path / "runs" / "bench-rl" / "shipped"
@@ -132,3 +132,6 @@ def test_results_rl_paired_md_is_train_compare_of_the_committed_csv(tmp_path, mo
     assert main(argv) == 0
     capsys.readouterr()
     assert (tmp_path / "paired.md").read_text(encoding="utf-8") == (RL / "paired.md").read_text(encoding="utf-8")
+    # and docs/rl.md quotes it as it is (everything after the "Source:" line)
+    body = (RL / "paired.md").read_text(encoding="utf-8").split("\n", 2)[2].strip()
+    assert body in (ROOT / "docs" / "rl.md").read_text(encoding="utf-8")
