@@ -56,7 +56,6 @@ optimised it on its own first, which keeps numba's way (:data:`STAGE_OPTIMISED`)
 from __future__ import annotations
 
 import functools
-import weakref
 from collections.abc import Callable
 from typing import Any
 
@@ -99,14 +98,13 @@ class _StageLibrary(_LinkedLibrary):
         except RuntimeError:  # a global that refers to a function: compile it all, as numba does
             super()._finalize_final_module()
             return
-        self._finalize_dynamic_globals()
         self._verify_declare_only_symbols()
-        stub._CPUCodeLibrary__library = weakref.proxy(self)  # numba's object-cache hook finds it so
-        cleanup = self._codegen._add_module(stub)
-        if cleanup:
-            weakref.finalize(self, cleanup)
-        self._finalize_specific()
-        self._finalized = True
+        # numba's own finalisation, of the stub; the full module stays for linking into kernels
+        self._final_module = stub
+        try:
+            super()._finalize_final_module()
+        finally:
+            self._final_module = full
 
 
 class _StageCompiler(Compiler):
