@@ -121,27 +121,16 @@ def _events_block(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> N
     compiled once for each.
     """
     m = at_most_block(m)
-    steps = False
-    impulses = False
+    on = False
     for j in range(m):
         t = tt[j]
         it = par[_IT * BLOCK + j]
-        steps |= t >= par[_ST * BLOCK + j]
-        impulses |= (t >= it) & (t < it + par[_ID * BLOCK + j])
-    if steps and impulses:
+        on |= (t >= par[_ST * BLOCK + j]) | ((t >= it) & (t < it + par[_ID * BLOCK + j]))
+    if on:
         for w in range(4):
             for j in range(m):
                 out[w * BLOCK + j] = _events(out[w * BLOCK + j], tt[j], par[_ST * BLOCK + j], par[(_SM + w) * BLOCK + j],
                                              par[_IT * BLOCK + j], par[_ID * BLOCK + j], par[(_IM + w) * BLOCK + j])
-    elif steps:
-        for w in range(4):
-            for j in range(m):
-                out[w * BLOCK + j] += par[(_SM + w) * BLOCK + j] if tt[j] >= par[_ST * BLOCK + j] else 0.0
-    elif impulses:
-        for w in range(4):
-            for j in range(m):
-                it = par[_IT * BLOCK + j]
-                out[w * BLOCK + j] += par[(_IM + w) * BLOCK + j] if (tt[j] >= it) & (tt[j] < it + par[_ID * BLOCK + j]) else 0.0
 
 
 @nb.njit(inline="always", cache=True, nogil=True)
