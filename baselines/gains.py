@@ -24,12 +24,16 @@ PAPER_GAINS: dict[str, dict[str, float]] = {
     "smc": {"lam": 3.0, "k": 0.8, "boundary_layer": 0.0},
     "ipdsmc": {"lam": 3.0, "k1": 0.8, "k2": 0.8, "gamma": 2.0, "beta": 0.6, "omega0": 100.0, "alpha": 1.2},
     "computed_torque": {"kp": 9.0, "kd": 6.0},
+    # iPDSMC with the held reaching boost (baselines.boost): no boost, i.e. the paper's iPDSMC bit for
+    # bit; the gate width is the residual's documented 0.05 m/s (docs/rl.md)
+    "ipdsmc_boost": {"lam": 3.0, "k1": 0.8, "k2": 0.8, "gamma": 2.0, "beta": 0.6, "omega0": 100.0, "alpha": 1.2,
+                     "boost_x": 0.0, "boost_y": 0.0, "boost_yaw": 0.0, "boost_gate": 0.05},
 }
 
 #: The tuned gains shipped with the package (written by the documented ``mecanum-tune`` run).
 SHIPPED_TUNED_GAINS = Path(__file__).resolve().parent / "data" / "tuned_gains.json"
 #: The controllers a tuned-gains file may hold.
-TUNED_CONTROLLERS: tuple[str, ...] = ("ipd", "smc", "ipdsmc")
+TUNED_CONTROLLERS: tuple[str, ...] = ("ipd", "smc", "ipdsmc", "ipdsmc_boost")
 
 
 def load_tuned_gains(path: str | os.PathLike[str] | None = None) -> dict[str, dict[str, float]]:

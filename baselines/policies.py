@@ -17,6 +17,7 @@ from mecanum_env.env import MAX_ACTION_BOUND
 from mecanum_env.validation import check_number, show
 
 from .allocation import Geometry
+from .boost import BoostedIPDSMC
 from .controllers import IPD, IPDSMC, Controller
 from .gains import PAPER_GAINS
 from .model_based import ClassicalSMC, ComputedTorque
@@ -24,13 +25,13 @@ from .observer import METHODS
 
 __all__ = ["CONTROLLERS", "PAPER_GAINS", "ControllerPolicy", "make_policy"]
 
-CONTROLLERS: tuple[str, ...] = ("ipd", "smc", "ipdsmc", "computed_torque")
+CONTROLLERS: tuple[str, ...] = ("ipd", "smc", "ipdsmc", "computed_torque", "ipdsmc_boost")
 
 #: Keyword options other than gains that each controller takes.
 _OPTIONS: dict[str, tuple[str, ...]] = {"ipd": ("observer",), "ipdsmc": ("observer",), "smc": ("model",),
-                                        "computed_torque": ("model",)}
+                                        "computed_torque": ("model",), "ipdsmc_boost": ("observer", "boost_hz")}
 _CLASSES: dict[str, type[Controller]] = {"ipd": IPD, "smc": ClassicalSMC, "ipdsmc": IPDSMC,
-                                         "computed_torque": ComputedTorque}
+                                         "computed_torque": ComputedTorque, "ipdsmc_boost": BoostedIPDSMC}
 
 
 class ControllerPolicy:
@@ -120,14 +121,16 @@ def make_policy(name: str, *, dt: float = 1e-3, max_torque: float = 20.0, geomet
     """A scripted policy for one of :data:`CONTROLLERS`, with :data:`PAPER_GAINS` as defaults.
 
     Args:
-        name: ``"ipd"``, ``"smc"``, ``"ipdsmc"`` or ``"computed_torque"``.
+        name: ``"ipd"``, ``"smc"``, ``"ipdsmc"``, ``"computed_torque"`` or ``"ipdsmc_boost"``.
         dt: The controller's sample time [s]; must equal the environment's ``dt``.
         max_torque: Output limit per wheel [N·m].
         geometry: The allocation's geometry (model-free controllers only; default Table 3).
         **gains: ipd: ``kp, kd, omega0, alpha`` (+ ``observer="exact"|"euler"``); ipdsmc:
             ``lam, k1, k2, gamma, beta, omega0, alpha`` (+ ``observer``); smc: ``lam, k,
             boundary_layer`` (+ ``model``, the nominal RobotParams); computed_torque: ``kp, kd``
-            (+ ``model``: the true plant, one RobotParams, a sequence or (N, N_PARAMS) rows).
+            (+ ``model``: the true plant, one RobotParams, a sequence or (N, N_PARAMS) rows);
+            ipdsmc_boost: iPDSMC's plus ``boost_x, boost_y, boost_yaw, boost_gate`` (+ ``observer``,
+            ``boost_hz``; :class:`baselines.boost.BoostedIPDSMC`).
             Each gain is a number, 3 values (x, y, φ) or an (N, 3) array (one row per robot).
 
     Raises:
@@ -152,7 +155,7 @@ def make_policy(name: str, *, dt: float = 1e-3, max_torque: float = 20.0, geomet
     if "observer" in gains and (not isinstance(gains["observer"], str) or gains["observer"] not in METHODS):
         raise ValueError(f"observer must be one of {list(METHODS)}, got {show(gains['observer'])}")
     kwargs: dict[str, Any] = {**PAPER_GAINS[name], **gains}
-    if name in ("ipd", "ipdsmc"):
+    if name in ("ipd", "ipdsmc", "ipdsmc_boost"):
         kwargs["geometry"] = geometry
     controller = _CLASSES[name](dt=dt, max_torque=max_torque, **kwargs)
     controller.per_robot_rows()  # raises if per-robot gains and models disagree

@@ -17,9 +17,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-MODEL_FREE = ("baselines/controllers.py", "baselines/observer.py", "baselines/allocation.py")
+MODEL_FREE = ("baselines/controllers.py", "baselines/observer.py", "baselines/allocation.py", "baselines/boost.py")
 # mecanum_env._jit is the project's numba decorator (how kernels are compiled, no physics)
-ALLOWED_PROJECT = {"mecanum_env.observation", "mecanum_env.kinematics", "mecanum_env._jit", "baselines.controllers",
+ALLOWED_PROJECT = {"mecanum_env.observation", "mecanum_env.kinematics", "mecanum_env._jit", "baselines.controllers", "baselines.boost",
                    "baselines.observer", "baselines.allocation"}
 # numba is a compiler, not physics: the control laws are compiled kernels of their own
 ALLOWED_THIRD_PARTY = {"numpy", "numba"}

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from .policy import ALGOS
-from .residual import GATE_MODES, MODES
+from .residual import BASES, GATE_MODES, MODES
 from .run import DEFAULT_OUT, DEFAULT_STEPS, TRAIN_REWARD_WEIGHTS, TrainSettings, train
 
 __all__ = ["DEFAULT_OUT", "DEFAULT_STEPS", "TrainSettings", "build_parser", "main", "settings_from_args", "train"]
@@ -99,8 +99,11 @@ def build_parser() -> argparse.ArgumentParser:
     a("--torque-scale", type=_POS, default=d.torque_scale, help="direct mode: torque of a=±1 [N·m]")
     a("--duration", type=_number(float, 0, 600, low_open=True), default=d.duration,
       help="training episode length [s]")
+    a("--base", choices=list(BASES), default=d.base,
+      help="the base controller of the residual: ipdsmc, or ipdsmc_boost (iPDSMC with the held reaching boost, "
+           "the residual's no-learning row; use it with --gate-mode boost)")
     a("--base-gains", default=d.base_gains,
-      help="iPDSMC gains of the base (residual mode): auto (the shipped tuned gains if present), paper, tuned, "
+      help="gains of the base (residual mode): auto (the shipped tuned gains if present), paper, tuned, "
            "or a tuned-gains file; direct mode always uses the paper's observer")
     a("--net-arch", type=_number(int, 1, 4096), nargs="+", default=list(d.net_arch), help="hidden layers")
     a("--init-std", type=_number(float, 0, 1, low_open=True), default=d.init_std,
@@ -122,7 +125,8 @@ def build_parser() -> argparse.ArgumentParser:
       help="fade: the gate above; signed: the residual times clip(s/gate, -1, 1), s held at the agent's decision "
            "(the action is a gain on the sliding variable; zero error => zero residual); reaching: signed with "
            "the action clipped to [0, 1] (a nonnegative gain: the residual only pushes toward the surface); "
-           "signed and reaching need --gate > 0")
+           "signed and reaching need --gate > 0; boost (with --base ipdsmc_boost): the action scales the base's "
+           "own boost by 1 + a (a = 0 is the fixed row bit for bit; --budget, --budget-yaw and --gate unused)")
     a("--heading-weight", type=_NONNEG, default=TRAIN_REWARD_WEIGHTS["heading"],
       help="the env reward's heading weight during training [1/rad²] (env default 10)")
     a("--lr", type=_number(float, 0, 1, low_open=True), default=None, help="learning rate")
@@ -167,7 +171,7 @@ def settings_from_args(args: argparse.Namespace) -> TrainSettings:
     else:
         hp = {k: v for k, v in hp.items() if k not in ("n_steps", "n_epochs")}
     return TrainSettings(algo=args.algo, mode=args.mode, steps=args.steps, seed=args.seed, n_envs=args.n_envs,
-                         agent_hz=args.agent_hz, budget_xy=args.budget, budget_yaw=args.budget_yaw,
+                         base=args.base, agent_hz=args.agent_hz, budget_xy=args.budget, budget_yaw=args.budget_yaw,
                          torque_scale=args.torque_scale, duration=args.duration, base_gains=args.base_gains,
                          net_arch=tuple(args.net_arch), init_std=args.init_std, warmup=args.warmup,
                          actor_delay=args.actor_delay, reward_scale=args.reward_scale, reward_floor=args.reward_floor,

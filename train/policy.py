@@ -51,11 +51,14 @@ def algo_class(name: str) -> type:
 
 
 def default_label(config: AgentConfig, algo: str, gains_source: str = "paper") -> str:
-    """The benchmark label of a model: "iPDSMC + residual SAC" or "SAC (from scratch)"."""
+    """The benchmark label of a model: "iPDSMC + residual SAC", "iPDSMC (tuned) + tuned constant + residual
+    PPO" (on the boosted base) or "SAC (from scratch)"."""
     name = algo.upper()
     if config.mode == "direct":
         return f"{name} (from scratch)"
     base = "iPDSMC" if gains_source == "paper" else "iPDSMC (tuned)"
+    if config.base == "ipdsmc_boost":
+        base = "iPDSMC (tuned) + tuned constant" if gains_source != "paper" else "iPDSMC + boost"
     return f"{base} + residual {name}"
 
 

@@ -65,10 +65,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from mecanum_env.dynamics import wheel_jacobian, wrap_angle
+from baselines.boost import BODY_WHEEL_MAP, body_frame
+from mecanum_env.dynamics import wrap_angle
 from mecanum_env.observation import OBS_DIM, unpack
 
 __all__ = [
+    "BASES",
     "ERROR_FEATURES",
     "GATE_MODES",
     "HELD_GATE_MODES",
@@ -89,16 +91,17 @@ __all__ = [
 ]
 
 MODES = ("residual", "direct")
+#: The base controllers a residual sits on (:attr:`AgentConfig.base`, names of :func:`baselines.make_policy`).
+BASES = ("ipdsmc", "ipdsmc_boost")
 #: How the gate acts (:attr:`AgentConfig.gate_mode`).
-GATE_MODES = ("fade", "signed", "reaching")
+GATE_MODES = ("fade", "signed", "reaching", "boost")
 #: The gate modes that hold the sliding variable of the agent's decision with its action.
-HELD_GATE_MODES = ("signed", "reaching")
+HELD_GATE_MODES = ("signed", "reaching", "boost")
 
-#: Wheel torques of a body-frame three-axis correction (lateral, forward, lever·yaw) [N·m each]:
-#: τ = ζ(φ) u with u = R(φ) (b_x, b_y) and u_φ = b_φ/(a+b) is J b, independent of φ. The yaw column
-#: already carries the lever, so this is :func:`mecanum_env.dynamics.wheel_jacobian` at a unit lever
-#: (wheel order of eq. 1: 1 rear-right, 2 rear-left, 3 front-left, 4 front-right).
-WHEEL_MAP = wheel_jacobian(1.0)
+#: Wheel torques of a body-frame three-axis correction (lateral, forward, lever·yaw) [N·m each]
+#: (:data:`baselines.boost.BODY_WHEEL_MAP`; wheel order of eq. 1: 1 rear-right, 2 rear-left,
+#: 3 front-left, 4 front-right).
+WHEEL_MAP = BODY_WHEEL_MAP
 #: The error features of the agent observation (position, heading and velocity errors): with the
 #: vanishing residual (:mod:`train.algos`) the residual is the actor's output minus its output with
 #: these zeroed, so it is exactly zero at zero tracking error.
@@ -116,30 +119,33 @@ PREVIEW_HORIZONS: tuple[float, ...] = (0.1, 0.3)
 OBS_CLIP = 10.0
 
 
-def base_gains(source: str | None = "auto") -> tuple[dict[str, float], str]:
-    """iPDSMC's gains for the base controller, and where they came from.
+def base_gains(source: str | None = "auto", base: str = "ipdsmc") -> tuple[dict[str, float], str]:
+    """The gains of the base controller ``base`` (:data:`BASES`), and where they came from.
 
     Args:
         source: ``"paper"`` (:data:`baselines.PAPER_GAINS`), ``"tuned"`` (the shipped
-            :data:`baselines.gains.SHIPPED_TUNED_GAINS`, error if it has no iPDSMC gains), ``"auto"``
-            (tuned if the shipped file has iPDSMC gains, else paper) or a path to a tuned-gains JSON file.
+            :data:`baselines.gains.SHIPPED_TUNED_GAINS`, error if it has no gains of ``base``), ``"auto"``
+            (tuned if the shipped file has gains of ``base``, else paper) or a path to a tuned-gains JSON file.
+        base: ``"ipdsmc"`` or ``"ipdsmc_boost"``.
 
     Raises:
-        ValueError: One line if the file named is missing or invalid, or holds no iPDSMC gains.
+        ValueError: One line if the file named is missing or invalid, or holds no gains of ``base``.
     """
     from baselines.gains import PAPER_GAINS, SHIPPED_TUNED_GAINS, load_tuned_gains
 
-    paper = dict(PAPER_GAINS["ipdsmc"])
+    if base not in BASES:
+        raise ValueError(f"base must be one of {BASES}, got {base!r}")
+    paper = dict(PAPER_GAINS[base])
     if source in (None, "paper"):
         return paper, "paper"
     path = SHIPPED_TUNED_GAINS if source in ("auto", "tuned") else Path(source)
     if source == "auto" and not path.is_file():
         return paper, "paper"
-    gains = load_tuned_gains(path).get("ipdsmc")
+    gains = load_tuned_gains(path).get(base)
     if gains is None:
         if source == "auto":
             return paper, "paper"
-        raise ValueError(f"no iPDSMC gains in {path} (expected controllers.ipdsmc.gains)")
+        raise ValueError(f"no {base} gains in {path} (expected controllers.{base}.gains)")
     label = "tuned" if path == SHIPPED_TUNED_GAINS else f"tuned ({path})"
     return {**paper, **gains}, label
 
@@ -150,6 +156,8 @@ class AgentConfig:
 
     Attributes:
         mode: ``"residual"`` (on top of iPDSMC) or ``"direct"`` (wheel torques, no base).
+        base: The base controller of residual mode: ``"ipdsmc"``, or ``"ipdsmc_boost"`` (iPDSMC with
+            the held reaching boost of :mod:`baselines.boost`, whose gains ``base_gains`` then holds).
         dt: The plant's control period [s] (the base controller's sample time).
         agent_hz: Decision rate [Hz]; ``1/(agent_hz·dt)`` must be an integer (:attr:`period`).
         budget_xy: Residual budget of the lateral and forward body-frame axes [N·m per wheel].
@@ -177,9 +185,15 @@ class AgentConfig:
             residual is a *nonnegative* gain on the held s: each axis' residual has the sign of s_i (or
             is 0), an extra saturated-linear reaching term that can only push toward the sliding
             surface, never against the base's own reaching law.
+            ``"boost"`` (base ``"ipdsmc_boost"``): the residual scales the base's own boost, per axis
+            boost_i·a_i·clip(s_i/boost_gate, −1, 1) on the sliding variable the base holds (the same
+            samples), so the total reaching term is (1 + a_i)·boost_i·gate_i with a ∈ [−1, 1]: between
+            zero and twice the fixed row's, never negative, and exactly the fixed row at a = 0. The
+            budgets and ``gate`` are unused (the base's boost gains set the scale).
     """
 
     mode: str = "residual"
+    base: str = "ipdsmc"
     dt: float = 1e-3
     agent_hz: float = 50.0
     budget_xy: float = 0.5
@@ -206,7 +220,12 @@ class AgentConfig:
             raise ValueError(f"gate must be a finite number >= 0, got {self.gate!r}")
         if self.gate_mode not in GATE_MODES:
             raise ValueError(f"gate_mode must be one of {GATE_MODES}, got {self.gate_mode!r}")
-        if self.gate_mode in HELD_GATE_MODES and not (self.mode == "residual" and self.gate > 0):
+        if self.base not in BASES:
+            raise ValueError(f"base must be one of {BASES}, got {self.base!r}")
+        if (self.gate_mode == "boost") != (self.base == "ipdsmc_boost" and self.mode == "residual"):
+            raise ValueError(f"gate_mode 'boost' goes with residual mode on base 'ipdsmc_boost' and only with it; "
+                             f"got mode={self.mode!r}, base={self.base!r}, gate_mode={self.gate_mode!r}")
+        if self.gate_mode in ("signed", "reaching") and not (self.mode == "residual" and self.gate > 0):
             raise ValueError(f"gate_mode {self.gate_mode!r} needs residual mode and a gate > 0, got "
                              f"mode={self.mode!r}, gate={self.gate!r}")
         for name in ("reward_floor", "termination_penalty", "residual_penalty"):
@@ -322,7 +341,8 @@ class AgentCore:
         if unknown:
             raise ValueError(f"base_overrides must be gains of the base controller {sorted(config.base_gains)}, "
                              f"got {sorted(unknown)}")
-        self.policy = make_policy("ipdsmc", dt=config.dt, max_torque=config.max_torque, **gains)
+        base = config.base if config.mode == "residual" else "ipdsmc"
+        self.policy = make_policy(base, dt=config.dt, max_torque=config.max_torque, **gains)
         self.controller = self.policy.controller
         self.last_action = np.zeros((0, config.action_dim))
         self.s = np.zeros((0, 3))
@@ -351,19 +371,19 @@ class AgentCore:
 
         Also keeps the base's sliding variable in the body frame (:attr:`s`, for the gate)."""
         tau = self.controller(obs)
-        if self.config.gate > 0:
-            s = self.controller.components["s"]
-            phi = np.asarray(obs, dtype=np.float64)[:, 2]
-            sx, sy = _body(np.cos(phi), np.sin(phi), s[:, 0], s[:, 1])
-            self.s = np.stack([sx, sy, s[:, 2]], axis=-1)
+        if self.config.gate_mode == "boost":
+            self.s = self.controller.components["s_held"]
+        elif self.config.gate > 0:
+            self.s = body_frame(obs, self.controller.components["s"])
         return tau
 
     def decide(self, rows: np.ndarray | None = None) -> None:
         """Mark an agent decision on the last :meth:`base` call's sample (all rows, or the rows flagged).
 
         Call it when the rows take a new action: the signed gate holds the sliding variable of this
-        sample with the action (a no-op for the other gate modes)."""
-        if self.config.gate_mode in HELD_GATE_MODES:
+        sample with the action (a no-op for the other gate modes; the boost gate reads the base's own
+        held sample, taken on the same calls)."""
+        if self.config.gate_mode in ("signed", "reaching"):
             if rows is None:
                 self.s_held = self.s.copy()
             else:
@@ -373,8 +393,11 @@ class AgentCore:
         """The residual's per-axis scale (N, 3) for the last :meth:`base` call (ones without a gate).
 
         In [0, 1] for the fading gate; in [-1, 1] for the signed gate (of the sliding variable held
-        at the last :meth:`decide`)."""
+        at the last :meth:`decide`; for the boost gate, the base's boost_i·clip(s_i/boost_gate, −1, 1)
+        in N·m per unit action)."""
         cfg = self.config
+        if cfg.gate_mode == "boost":
+            return self.controller.components["gate"] * self.controller.magnitude
         if cfg.gate > 0 and cfg.gate_mode in HELD_GATE_MODES:
             return np.clip(self.s_held / cfg.gate, -1.0, 1.0)
         if cfg.gate > 0:
@@ -390,6 +413,8 @@ class AgentCore:
     def residual_torque(self, action: np.ndarray) -> np.ndarray:
         """Wheel torques (N, 4) [N·m] of residual actions (N, 3) in [-1, 1] (gated, if configured)."""
         a = np.asarray(action, dtype=np.float64)
+        if self.config.gate_mode == "boost":
+            return (a * self.gate()) @ WHEEL_MAP.T
         if self.config.gate_mode == "reaching":
             a = np.maximum(a, 0.0)
         b = a * self._res_scale

@@ -44,6 +44,7 @@ class TrainSettings:
 
     algo: str = "sac"
     mode: str = "residual"
+    base: str = "ipdsmc"
     steps: int = DEFAULT_STEPS
     seed: int = 0
     n_envs: int = 8
@@ -89,11 +90,12 @@ def agent_config(s: TrainSettings) -> tuple[Any, str]:
     from .residual import AgentConfig, base_gains
 
     # direct mode runs only iPDSMC's observer (for the F̂ feature): the paper's, whatever the tuning
-    gains, source = base_gains(s.base_gains if s.mode == "residual" else "paper")
+    base = s.base if s.mode == "residual" else "ipdsmc"
+    gains, source = base_gains(s.base_gains if s.mode == "residual" else "paper", base)
     gamma = float({**DEFAULT_HYPERPARAMS[s.algo], **s.hyperparams}.get("gamma", 0.98))
     if not 0.0 < gamma < 1.0:
         raise ValueError(f"gamma must be in (0, 1), got {gamma}")
-    cfg = AgentConfig(mode=s.mode, agent_hz=s.agent_hz, budget_xy=s.budget_xy, budget_yaw=s.budget_yaw,
+    cfg = AgentConfig(mode=s.mode, base=base, agent_hz=s.agent_hz, budget_xy=s.budget_xy, budget_yaw=s.budget_yaw,
                       torque_scale=s.torque_scale, base_gains=gains, reward_scale=s.reward_scale,
                       reward_floor=s.reward_floor, termination_penalty=s.reward_floor / (1.0 - gamma),
                       residual_penalty=s.residual_penalty, log_weight=s.log_weight,

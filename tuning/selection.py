@@ -70,7 +70,7 @@ def select_winner(study: optuna.Study, cfg: TuneConfig,
         raise TuneError(f"study {cfg.name!r} has no complete trial to select from")
     ctrl = cfg.controller
     gains = [spaces.full_gains(ctrl, t.params) for t in cands]
-    paper = dict(spaces.PAPER_GAINS[ctrl])
+    paper = spaces.reference_gains(ctrl)
     hold_spec = cfg.holdout_spec
     hold = evaluate_fn(ctrl, gains + [paper], spec=hold_spec, cost=cfg.cost)
     paper_train = _paper_trial_summary(study, ctrl, paper)

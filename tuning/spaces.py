@@ -18,6 +18,7 @@ study so that a resumed study with another space is refused (:func:`check_signat
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -36,20 +37,22 @@ __all__ = [
     "derived",
     "full_gains",
     "paper_params",
+    "reference_gains",
     "search_space",
     "space_signature",
     "suggest",
     "suggest_ipd",
     "suggest_ipdsmc",
+    "suggest_ipdsmc_boost",
     "suggest_smc",
 ]
 
 #: The controllers this package tunes, in the order ``--controller all`` runs them.
-CONTROLLERS: tuple[str, ...] = ("ipdsmc", "ipd", "smc")
+CONTROLLERS: tuple[str, ...] = ("ipdsmc", "ipd", "smc", "ipdsmc_boost")
 
 #: Parameters of the "slice" plot per controller (cost against each).
 SLICE_PARAMS: dict[str, tuple[str, ...]] = {"ipdsmc": ("omega0", "k2"), "ipd": ("omega0", "kd"),
-                                            "smc": ("lam", "k")}
+                                            "smc": ("lam", "k"), "ipdsmc_boost": ("boost_y", "boost_gate")}
 
 # LESO bandwidth ω0 [rad/s]: below ~5 rad/s the observer cannot follow the disturbance (0.3-2 Hz in
 # the training scenarios); at 1 kHz sampling, ω0·dt stays <= 0.4 (the exact discretisation is
@@ -119,8 +122,57 @@ def suggest_smc(trial: optuna.Trial, *, tune_alpha: bool = False) -> dict[str, f
     return gains
 
 
+#: Where the boost study starts (trial 0): the residual's earlier constant action a = (1, 1, 1) of
+#: docs/rl.md (budgets 1, 1, 0.3 N·m, gate 0.05 m/s) on the shipped tuned iPDSMC.
+BOOST_START: dict[str, float] = {"boost_x": 1.0, "boost_y": 1.0, "boost_yaw": 0.3, "boost_gate": 0.05}
+
+
+def boost_base_gains() -> dict[str, float]:
+    """The base of the boost study: the shipped tuned iPDSMC gains (the paper's where the file has none).
+
+    The boost is tuned on a fixed base, so that its row is the no-learning ablation of the residual
+    that ``train`` puts on the same base; the base's gains are part of the study's signature."""
+    from baselines.gains import SHIPPED_TUNED_GAINS, load_tuned_gains
+
+    base = dict(PAPER_GAINS["ipdsmc"])
+    if SHIPPED_TUNED_GAINS.is_file():
+        base.update(load_tuned_gains(SHIPPED_TUNED_GAINS).get("ipdsmc", {}))
+    return base
+
+
+def suggest_ipdsmc_boost(trial: optuna.Trial, *, tune_alpha: bool = False) -> dict[str, float]:
+    """The held reaching boost on the shipped tuned iPDSMC (:class:`baselines.boost.BoostedIPDSMC`).
+
+    boost_x, boost_y [N·m per wheel] ∈ [0.05, 20] log (0.05 N·m is well below the disturbance, 20 N·m
+    the actuator limit); boost_yaw ∈ [0.01, 10] log; boost_gate [m/s, rad/s] ∈ [1e-3, 1] log, from a
+    gate inside the sensor noise of ė to one wider than any tracking transient. The base's gains stay
+    at :func:`boost_base_gains`; ``tune_alpha`` is ignored.
+    """
+    del tune_alpha
+    gains = {
+        **boost_base_gains(),
+        "boost_x": trial.suggest_float("boost_x", 0.05, 20.0, log=True),
+        "boost_y": trial.suggest_float("boost_y", 0.05, 20.0, log=True),
+        "boost_yaw": trial.suggest_float("boost_yaw", 0.01, 10.0, log=True),
+        "boost_gate": trial.suggest_float("boost_gate", 1e-3, 1.0, log=True),
+    }
+    _record(trial, derived("ipdsmc_boost", gains))
+    return gains
+
+
+def reference_gains(controller: str) -> dict[str, float]:
+    """What a study of ``controller`` starts from and its selection compares with ("paper" in the files).
+
+    The paper's gains (:data:`PAPER_GAINS`), except for ``ipdsmc_boost``: :data:`BOOST_START` on
+    :func:`boost_base_gains`."""
+    _check_controller(controller)
+    if controller == "ipdsmc_boost":
+        return {**boost_base_gains(), **BOOST_START}
+    return dict(PAPER_GAINS[controller])
+
+
 _SUGGEST: dict[str, Callable[..., dict[str, float]]] = {"ipdsmc": suggest_ipdsmc, "ipd": suggest_ipd,
-                                                        "smc": suggest_smc}
+                                                        "smc": suggest_smc, "ipdsmc_boost": suggest_ipdsmc_boost}
 
 
 def _check_controller(controller: str) -> None:
@@ -140,7 +192,8 @@ def derived(controller: str, gains: Mapping[str, float]) -> dict[str, float]:
     ipdsmc: the LESO gains β1 = 2ω0, β2 = ω0² (eq. 34), the observer-to-surface bandwidth ratio
     ω0/λ, and the double-power law's crossover |s| = (k2/k1)^(1/(γ−β)) where the two terms are equal.
     ipd: ω_n = √Kp, ζ = Kd/(2√Kp), ω0/ω_n, β1, β2. smc: the reaching time bound 1/k of a unit
-    sliding variable and the steady error band Φ/λ inside the boundary layer.
+    sliding variable and the steady error band Φ/λ inside the boundary layer. ipdsmc_boost: the
+    boost's slope inside the gate, boost_i/boost_gate [N·m per m/s or per rad/s].
     """
     g = {k: float(v) for k, v in gains.items()}
     if controller == "ipdsmc":
@@ -152,6 +205,8 @@ def derived(controller: str, gains: Mapping[str, float]) -> dict[str, float]:
                 "leso_beta1": 2 * g["omega0"], "leso_beta2": g["omega0"] ** 2}
     if controller == "smc":
         return {"reach_time_unit_s": 1.0 / g["k"], "error_band": g["boundary_layer"] / g["lam"]}
+    if controller == "ipdsmc_boost":
+        return {f"boost_gain_{ax}": g[f"boost_{ax}"] / g["boost_gate"] for ax in ("x", "y", "yaw")}
     _check_controller(controller)
     return {}
 
@@ -183,16 +238,22 @@ class _Recorder:
 
 
 def space_signature(controller: str, *, tune_alpha: bool = False) -> dict[str, Any]:
-    """JSON-able form of the search space (parameter name → Optuna's distribution JSON)."""
-    return {name: distribution_to_json(d) for name, d in sorted(search_space(controller, tune_alpha=tune_alpha).items())}
+    """JSON-able form of the search space (parameter name → Optuna's distribution JSON); for
+    ``ipdsmc_boost`` also the fixed base gains under ``"base"`` (a study on another base is refused)."""
+    sig: dict[str, Any] = {name: distribution_to_json(d)
+                           for name, d in sorted(search_space(controller, tune_alpha=tune_alpha).items())}
+    if controller == "ipdsmc_boost":
+        sig["base"] = json.dumps(boost_base_gains(), sort_keys=True)
+    return sig
 
 
 def paper_params(controller: str, *, tune_alpha: bool = False) -> dict[str, float]:
-    """The paper's gains as the study's parameters (to enqueue as trial 0), clipped into the space."""
+    """:func:`reference_gains` as the study's parameters (to enqueue as trial 0), clipped into the space."""
     space = search_space(controller, tune_alpha=tune_alpha)
+    ref = reference_gains(controller)
     out = {}
     for name, dist in space.items():
-        val = PAPER_GAINS[controller][name]
+        val = ref[name]
         out[name] = min(max(val, dist.low), dist.high)  # type: ignore[attr-defined]
     return out
 
@@ -201,6 +262,8 @@ def full_gains(controller: str, params: Mapping[str, float]) -> dict[str, float]
     """The complete gains of :func:`baselines.make_policy` for a trial's parameters."""
     _check_controller(controller)
     gains = dict(PAPER_GAINS[controller])
+    if controller == "ipdsmc_boost":
+        gains.update(boost_base_gains())
     unknown = set(params) - set(gains)
     if unknown:
         raise ValueError(f"unknown parameter(s) {sorted(unknown)} for {controller!r}; valid: {list(gains)}")

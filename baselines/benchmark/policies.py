@@ -30,7 +30,8 @@ REFERENCE_CT_GAINS = {"kp": 100.0, "kd": 20.0}
 #: Labels of the paper-gain rows, by controller.
 PAPER_LABELS = {"ipd": "iPD (paper)", "smc": "SMC (paper)", "ipdsmc": REFERENCE_POLICY}
 #: Labels of the tuned rows, by controller.
-TUNED_LABELS = {"ipd": "iPD (tuned)", "smc": "SMC (tuned)", "ipdsmc": "iPDSMC (tuned)"}
+TUNED_LABELS = {"ipd": "iPD (tuned)", "smc": "SMC (tuned)", "ipdsmc": "iPDSMC (tuned)",
+                "ipdsmc_boost": "iPDSMC (tuned) + tuned constant"}
 
 
 class _TrueModelPolicy:

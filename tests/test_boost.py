@@ -1,0 +1,139 @@
+"""iPDSMC with the held reaching boost (baselines.boost) and the residual that sits on it (gate mode "boost")."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import mecanum_env  # noqa: F401
+from baselines import make_policy
+from baselines.boost import BODY_WHEEL_MAP
+from baselines.gains import PAPER_GAINS, load_tuned_gains
+from baselines.rollout import rollout
+from baselines.suites import SEED_BASE, TRAIN_OPTIONS
+
+BOOST = {"boost_x": 1.5, "boost_y": 0.8, "boost_yaw": 0.3, "boost_gate": 0.02}
+
+
+def _loop(policy, steps=600, n=4, preset="randomized", seed=3):
+    env = gym.make_vec("MecanumTrack-v0", num_envs=n, vectorization_mode="vector_entry_point", preset=preset)
+    obs, _ = env.reset(seed=seed)
+    out = []
+    for _ in range(steps):
+        act, _ = policy.predict(obs)
+        out.append((act.copy(), {k: np.array(v, copy=True) for k, v in policy.controller.components.items()}))
+        obs, *_ = env.step(act)
+    env.close()
+    return out
+
+
+def test_zero_boost_is_ipdsmc_bit_for_bit():
+    gains = PAPER_GAINS["ipdsmc"]
+    a = _loop(make_policy("ipdsmc", **gains))
+    b = _loop(make_policy("ipdsmc_boost", **gains, boost_x=0.0, boost_y=0.0, boost_yaw=0.0, boost_gate=0.05))
+    for (ta, _), (tb, _) in zip(a, b):
+        np.testing.assert_array_equal(ta, tb)
+
+
+def test_boost_is_held_and_pushes_toward_the_sliding_surface():
+    pol = make_policy("ipdsmc_boost", **BOOST)
+    period = pol.controller.period
+    assert period == 20  # 50 Hz at 1 kHz
+    body = np.linalg.pinv(BODY_WHEEL_MAP)
+    prev = None
+    for k, (_, comp) in enumerate(_loop(pol, steps=200)):
+        boost = (comp["tau"] - comp["tau_base"]) @ body.T  # body-frame boost (unsaturated rows)
+        unsat = np.all(np.abs(comp["tau"]) < pol.controller.max_torque, axis=1)
+        s = comp["s_held"][unsat]
+        assert np.all(boost[unsat] * s >= -1e-12)  # the sign of s, or zero: toward the surface only
+        mag = np.array([BOOST["boost_x"], BOOST["boost_y"], BOOST["boost_yaw"]])
+        np.testing.assert_allclose(boost[unsat], mag * np.clip(s / BOOST["boost_gate"], -1, 1), atol=1e-12)
+        if prev is not None and k % period != 0:
+            np.testing.assert_array_equal(comp["s_held"], prev)
+        prev = comp["s_held"]
+
+
+def test_boost_gains_are_checked():
+    with pytest.raises(ValueError, match="boost_x"):
+        make_policy("ipdsmc_boost", **{**BOOST, "boost_x": -1.0})
+    with pytest.raises(ValueError, match="boost_gate"):
+        make_policy("ipdsmc_boost", **{**BOOST, "boost_gate": 0.0})
+    with pytest.raises(ValueError, match="boost_hz"):
+        make_policy("ipdsmc_boost", **BOOST, boost_hz=30.0)
+
+
+def test_per_robot_boost_rows():
+    rows = np.array([[1.0] * 3, [0.5] * 3, [0.0] * 3, [2.0] * 3])
+    pol = make_policy("ipdsmc_boost", **{**BOOST, "boost_y": rows})
+    np.testing.assert_array_equal(pol.controller.magnitude[:, 1], rows[:, 1])
+    np.testing.assert_array_equal(pol.controller.magnitude[:, 0], BOOST["boost_x"])
+    with pytest.raises(ValueError, match="batch"):
+        pol.predict(np.zeros((3, 19)))
+
+
+# -- the residual on the boosted base --------------------------------------------------------------
+
+def _boost_config(**kw):
+    from train.residual import AgentConfig
+
+    gains = {**PAPER_GAINS["ipdsmc"], **BOOST}
+    return AgentConfig(base="ipdsmc_boost", gate_mode="boost", base_gains=gains, **kw)
+
+
+def test_agent_config_refuses_a_boost_gate_without_the_boosted_base():
+    pytest.importorskip("stable_baselines3")
+    from train.residual import AgentConfig
+
+    with pytest.raises(ValueError, match="boost"):
+        AgentConfig(gate_mode="boost")
+    with pytest.raises(ValueError, match="boost"):
+        AgentConfig(base="ipdsmc_boost", base_gains={**PAPER_GAINS["ipdsmc"], **BOOST})
+
+
+def test_untrained_residual_commands_the_fixed_row_bit_for_bit():
+    """A zero-initialised PPO on the boosted base, behind the benchmark adapter, gives the torques of the
+    boosted controller alone, bit for bit, with episode resets inside the batch."""
+    pytest.importorskip("stable_baselines3")
+    from train.algos import make_model
+    from train.policy import AgentPolicy
+    from train.vec_env import AgentVecEnv
+
+    cfg = _boost_config()
+    venv = AgentVecEnv(2, cfg, dict(TRAIN_OPTIONS, duration=1.0), seed=0)
+    model = make_model("ppo", venv, seed=0, residual=True, net_arch=(16, 16), init_std=0.4,
+                       overrides={"n_steps": 32, "batch_size": 32})
+    seeds = [SEED_BASE["train_eval"] + i for i in range(3)]
+    kw = dict(seeds=seeds, options=TRAIN_OPTIONS, duration=0.6, record=("state", "tau"))
+    a = rollout(AgentPolicy(model, cfg, label="untrained"), **kw)
+    b = rollout(make_policy("ipdsmc_boost", **cfg.base_gains), **kw)
+    for key in ("state", "tau"):
+        np.testing.assert_array_equal(a[key], b[key])
+
+
+def test_boost_residual_scales_the_fixed_boost_by_one_plus_a():
+    pytest.importorskip("stable_baselines3")
+    from train.residual import AgentCore
+
+    cfg = _boost_config()
+    core = AgentCore(cfg)
+    env = gym.make_vec("MecanumTrack-v0", num_envs=3, vectorization_mode="vector_entry_point", preset="randomized")
+    obs, _ = env.reset(seed=1)
+    core.reset(3)
+    a = np.array([[0.5, -1.0, 0.2], [-0.3, 0.0, 1.0], [1.0, 1.0, -1.0]])
+    for _ in range(45):
+        tau_base = core.base(obs)
+        core.decide()
+        comp = core.controller.components
+        fixed = (core.controller.magnitude * comp["gate"]) @ BODY_WHEEL_MAP.T
+        np.testing.assert_allclose(core.residual_torque(a), (a * core.controller.magnitude * comp["gate"]) @ BODY_WHEEL_MAP.T)
+        np.testing.assert_allclose(comp["tau"] - comp["tau_base"], fixed, atol=1e-12)
+        obs, *_ = env.step(core.command(tau_base, a))
+    env.close()
+
+
+def test_shipped_tuned_constant_sits_on_the_shipped_tuned_base():
+    """The shipped boost was tuned on the shipped tuned iPDSMC (the study's fixed base)."""
+    tuned = load_tuned_gains()
+    if "ipdsmc_boost" not in tuned:
+        pytest.skip("no tuned boost in the shipped file")
+    base = {k: v for k, v in tuned["ipdsmc_boost"].items() if k in PAPER_GAINS["ipdsmc"]}
+    assert base == tuned["ipdsmc"]
