@@ -14,7 +14,7 @@ from pathlib import Path
 
 from .io import read_json
 
-__all__ = ["PAPER_GAINS", "SHIPPED_TUNED_GAINS", "TUNED_CONTROLLERS", "load_tuned_gains"]
+__all__ = ["PAPER_GAINS", "SHIPPED_TUNED_GAINS", "TUNED_CONTROLLERS", "load_tuned_gains", "tuned_budgets"]
 
 #: The paper's gains (Table 3) and, where it gives none, the documented choices (docs/controllers.md):
 #: Kp = λ², Kd = 2λ (the iPD's error dynamics are the iPDSMC's surface with a linear reaching law),
@@ -71,4 +71,31 @@ def load_tuned_gains(path: str | os.PathLike[str] | None = None) -> dict[str, di
                 raise ValueError(f"tuned-gains file {path}: controllers.{name}.gains.{key} must be a finite "
                                  f"number, got {value!r}")
         out[name] = {k: float(v) for k, v in gains.items()}
+    return out
+
+
+def tuned_budgets(path: str | os.PathLike[str] | None = None) -> dict[str, dict[str, object]]:
+    """What each controller's tuned gains cost to obtain, from the study records of a tuned-gains file.
+
+    Returns:
+        ``{controller: {"method", "evaluations", "robot_s", "wall_s"}}``: the trials × training episodes
+        and the held-out re-evaluation (top trials and the reference), the simulated robot-seconds of
+        both (every trial counted whole: pruned ones included) and the study's wall time [s] (None
+        where the file does not record it). Controllers whose entry lacks the records are left out.
+    """
+    path = SHIPPED_TUNED_GAINS if path is None else Path(path)
+    data = read_json(path, what="tuned-gains file")
+    out: dict[str, dict[str, object]] = {}
+    for name, entry in (data.get("controllers", {}) if isinstance(data, dict) else {}).items():
+        try:
+            study, ev = entry["study"], entry["evaluation"]
+            n, tr, ho = int(study["n_trials"]), ev["train"], ev["holdout"]
+            top = len(entry.get("candidates", [])) + 1
+            robot_s = n * tr["episodes"] * tr["duration"] + top * ho["episodes"] * ho["duration"]
+        except (KeyError, TypeError, ValueError):
+            continue
+        out[name] = {"method": f"mecanum-tune ({study.get('sampler', 'TPE')})",
+                     "evaluations": (f"{n} trials × {tr['episodes']} episodes × {tr['duration']:g} s + "
+                                     f"{top} × {ho['episodes']} held-out"),
+                     "robot_s": float(robot_s), "wall_s": study.get("wall_s")}
     return out

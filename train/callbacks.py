@@ -72,7 +72,7 @@ class TrackingEvalCallback(BaseCallback):
         t0 = time.perf_counter()
         from baselines import make_policy
 
-        base = make_policy("ipdsmc", dt=self.config.dt, max_torque=self.config.max_torque, **self.config.base_gains)
+        base = make_policy(self.config.base_controller, dt=self.config.dt, max_torque=self.config.max_torque, **self.config.base_gains)
         self.base_rmse = self._score(base)["rmse_pos"]
         self.eval_time += time.perf_counter() - t0
         self._next = self.num_timesteps + self.eval_freq

@@ -240,6 +240,11 @@ class AgentConfig:
         object.__setattr__(self, "base_gains", {k: float(v) for k, v in dict(self.base_gains).items()})
 
     @property
+    def base_controller(self) -> str:
+        """The :func:`baselines.make_policy` name of the base (direct mode runs iPDSMC's observer only)."""
+        return self.base if self.mode == "residual" else "ipdsmc"
+
+    @property
     def period(self) -> int:
         """Control steps per agent decision."""
         return round(1.0 / (self.agent_hz * self.dt))
@@ -341,8 +346,7 @@ class AgentCore:
         if unknown:
             raise ValueError(f"base_overrides must be gains of the base controller {sorted(config.base_gains)}, "
                              f"got {sorted(unknown)}")
-        base = config.base if config.mode == "residual" else "ipdsmc"
-        self.policy = make_policy(base, dt=config.dt, max_torque=config.max_torque, **gains)
+        self.policy = make_policy(config.base_controller, dt=config.dt, max_torque=config.max_torque, **gains)
         self.controller = self.policy.controller
         self.last_action = np.zeros((0, config.action_dim))
         self.s = np.zeros((0, 3))

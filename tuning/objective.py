@@ -47,6 +47,7 @@ import numpy as np
 
 import mecanum_env  # noqa: F401  (registers MecanumTrack-v0)
 from baselines import metrics as M
+from baselines.cost import CHATTER_SCALE, CHATTER_WEIGHT, HEADING_SCALE, POSITION_SCALE, cost_parts
 from mecanum_env import ENV_ID
 
 __all__ = [
@@ -65,10 +66,10 @@ __all__ = [
 class CostSpec:
     """Weights of the cost (see the module docstring)."""
 
-    position_scale: float = 0.01  #: m of position RMS worth one cost unit
-    heading_scale: float = math.radians(1.0)  #: rad of heading RMS worth one cost unit
-    chatter_scale: float = 1000.0  #: N·m/s of chattering index worth one cost unit (times the weight)
-    chatter_weight: float = 1.0  #: w_chat
+    position_scale: float = POSITION_SCALE  #: m of position RMS worth one cost unit
+    heading_scale: float = HEADING_SCALE  #: rad of heading RMS worth one cost unit
+    chatter_scale: float = CHATTER_SCALE  #: N·m/s of chattering index worth one cost unit (times the weight)
+    chatter_weight: float = CHATTER_WEIGHT  #: w_chat
     fail_penalty: float = 1000.0  #: J of a failed episode is fail_penalty·(2 − t_f/T)
     cvar_alpha: float = 0.25  #: CVaR over the worst α·E episodes (baselines.metrics.cvar)
     cvar_weight: float = 0.5  #: ρ
@@ -214,8 +215,9 @@ def robust_mean(x: np.ndarray, cost: CostSpec) -> np.ndarray:
 def episode_costs(rmse_pos: np.ndarray, rmse_phi: np.ndarray, chattering: np.ndarray, failed: np.ndarray,
                   fail_time: np.ndarray, horizon: float, cost: CostSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-episode (J, tracking part, chattering part), with the failure penalty applied to all three."""
-    track = rmse_pos / cost.position_scale + rmse_phi / cost.heading_scale
-    chat = cost.chatter_weight * chattering / cost.chatter_scale
+    track, chat = cost_parts(rmse_pos, rmse_phi, chattering, position_scale=cost.position_scale,
+                             heading_scale=cost.heading_scale, chatter_scale=cost.chatter_scale,
+                             chatter_weight=cost.chatter_weight)
     total = track + chat
     bad = np.asarray(failed, dtype=bool) | ~np.isfinite(total)
     frac = np.clip(np.nan_to_num(np.asarray(fail_time, dtype=np.float64) / horizon, nan=0.0), 0.0, 1.0)

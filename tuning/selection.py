@@ -116,9 +116,19 @@ def _paper_trial_summary(study: optuna.Study, controller: str, paper: dict[str, 
 
 def _study_record(study: optuna.Study, cfg: TuneConfig) -> dict[str, Any]:
     counts = study_counts(study)
-    return {"name": cfg.name, "storage": display_url(resolve_storage_url(cfg.storage)),
+    return {"name": cfg.name, "wall_s": _wall_span(study), "storage": display_url(resolve_storage_url(cfg.storage)),
             "objectives": cfg.objective_names, "directions": cfg.directions, "n_trials": len(study.trials),
             "n_complete": counts["COMPLETE"], "n_pruned": counts["PRUNED"], "n_failed": counts["FAIL"],
             "sampler": "TPESampler(multivariate, constant_liar)",
             "pruner": "none" if cfg.multi_objective else cfg.pruner, "seed": cfg.seed, "batch": cfg.batch,
             "trials_target": cfg.trials}
+
+
+def _wall_span(study: optuna.Study) -> float | None:
+    """Seconds from the first trial's start to the last trial's end (the study's wall time when it ran in
+    one go; idle time between resumed runs counts too), or None without finished trials."""
+    trials = [t for t in study.get_trials(deepcopy=False) if t.datetime_start and t.datetime_complete]
+    if not trials:
+        return None
+    span = max(t.datetime_complete for t in trials) - min(t.datetime_start for t in trials)
+    return round(span.total_seconds(), 1)

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from ..gains import PAPER_GAINS, SHIPPED_TUNED_GAINS, load_tuned_gains
+from ..gains import PAPER_GAINS, SHIPPED_TUNED_GAINS, load_tuned_gains, tuned_budgets
 from ..io import file_sha256
 from ..registry import PolicyEntry, discovered_policies, entry_for_file
 
@@ -92,9 +92,11 @@ def default_policies(*, tuned_file: str | os.PathLike[str] | None = SHIPPED_TUNE
     entries.append(controller_entry("computed torque (true model)", "computed_torque", REFERENCE_CT_GAINS))
     if tuned_file is not None:
         tuned = load_tuned_gains(tuned_file)
+        budgets = tuned_budgets(tuned_file)
         for name, label in TUNED_LABELS.items():
             if name in tuned:
-                entries.append(controller_entry(label, name, tuned[name], source=str(tuned_file)))
+                extra = {"budget": budgets[name]} if name in budgets else {}
+                entries.append(controller_entry(label, name, tuned[name], source=str(tuned_file), **extra))
     if discover:
         entries.extend(discovered_policies())
     for path in models or ():
