@@ -2,6 +2,7 @@
 
 import csv
 import json
+import math
 
 import numpy as np
 import pytest
@@ -79,7 +80,37 @@ def test_table_paired_differences_and_win_rates():
             row.update(policy=pol, suite="s", scenario="x", seed=seed, rmse_pos=v, failed=False)
             rows.append(row)
     text = make_table(rows, policies=["A", "iPDSMC (paper)"], suites=["s"])
-    assert "| A | -1e+03 [-1e+03, -1e+03] | 100% | 4 |" in text
+    # 1 m less position RMSE is 1e3 mm and 100 cost units of J
+    assert "| A | -1e+03 [-1e+03, -1e+03] | -100 [-100, -100] | 100% | 4 |" in text
+
+
+def test_tables_show_j_and_every_rows_budget():
+    """Each suite table has J (the tuner's cost, default weights) beside the RMSE; the budget table names
+    what each row cost, and a fixed-gain row costs nothing."""
+    rows = []
+    for seed in range(3):
+        row = {k: 0.0 for k in M.EPISODE_KEYS}
+        row.update(policy="A", suite="s", scenario="x", seed=seed, rmse_pos=0.002, rmse_phi=math.radians(0.5),
+                   chattering=300.0, failed=False)
+        rows.append(row)
+    budgets = {"A": {"method": "mecanum-tune", "evaluations": "10 trials", "robot_s": 4800.0, "wall_s": 12.0}}
+    text = make_table(rows, policies=["A"], suites=["s"], budgets=budgets)
+    assert "| A | 2 [2, 2] | 1 [1, 1] |" in text  # J = 0.2 + 0.5 + 0.3
+    assert "| A | mecanum-tune | 10 trials | 4,800 | 12 |" in text
+    text = make_table(rows, policies=["A"], suites=["s"], budgets={})
+    assert "| A | fixed gains (nothing tuned or learned) | – | 0 | 0 |" in text
+    assert "cost to obtain" not in make_table(rows, policies=["A"], suites=["s"])
+
+
+def test_default_rows_state_their_budgets():
+    from baselines.benchmark.policies import TUNED_LABELS
+
+    entries = {e.label: e for e in default_policies()}
+    for label in TUNED_LABELS.values():
+        if label in entries:
+            b = entries[label].info["budget"]
+            assert b["robot_s"] > 0 and "trials" in b["evaluations"]
+    assert "budget" not in entries["iPDSMC (paper)"].info
 
 
 def test_cli_rejects_bad_arguments(capsys):

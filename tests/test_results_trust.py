@@ -63,11 +63,14 @@ def test_the_readme_speed_tables_are_results_bench_env_md():
 
 
 def test_results_table_means_and_failures():
-    rows = [{"policy": "A", "suite": "paper", "rmse_pos": 0.001, "failed": False},
-            {"policy": "A", "suite": "paper", "rmse_pos": 0.003, "failed": True},
-            {"policy": "B", "suite": "ood", "rmse_pos": float("nan"), "failed": True}]
+    rows = [{"policy": "A", "suite": "paper", "rmse_pos": 0.001, "rmse_phi": 0.0, "chattering": 0.0, "failed": False},
+            {"policy": "A", "suite": "paper", "rmse_pos": 0.003, "rmse_phi": math.radians(1), "chattering": 500.0,
+             "failed": True},
+            {"policy": "B", "suite": "ood", "rmse_pos": float("nan"), "rmse_phi": 0.0, "chattering": 0.0, "failed": True}]
+    # J: 0.1 and 0.3 + 1 + 0.5 -> mean 0.95
     assert results_table(rows).splitlines() == [
-        "| policy | paper | ood |", "|---|---:|---:|", "| A | 2.00 (50% failed) | – |", "| B | – | – (100% failed) |"]
+        "| policy | paper | ood |", "|---|---:|---:|", "| A | 2.00 / 0.950 (50% failed) | – |",
+        "| B | – | – (100% failed) |"]
     with pytest.raises(ValueError, match="markers"):
         replace_table("no table here", "x")
     assert replace_table(f"a\n{BEGIN}\nold\n{END}\nb", "NEW") == "a\nNEW\nb"

@@ -32,7 +32,7 @@ from mecanum_env.observation import OBS_DIM
 from .residual import AgentConfig, AgentCore
 
 __all__ = ["ALGOS", "FORMAT", "AgentPolicy", "algo_class", "config_path", "default_label", "load_policy",
-           "model_entry", "read_model_config", "shipped_models", "shipped_policies"]
+           "model_budget", "model_entry", "read_model_config", "shipped_models", "shipped_policies"]
 
 #: The format tag of the JSON sidecar ``mecanum-train`` writes.
 FORMAT = "mecanum-train/1"
@@ -251,7 +251,28 @@ def model_entry(path: str | Path) -> Any:
         known = {k: v for k, v in dict(overrides).items() if k in gains}
         return load_policy(path, dt=dt, base_overrides=known or None)
 
-    return PolicyEntry(label, make, {"model": str(path), "gains": gains, "sha256": meta.get("sha256")})
+    return PolicyEntry(label, make, {"model": str(path), "gains": gains, "sha256": meta.get("sha256"),
+                                     "budget": model_budget(meta)})
+
+
+def model_budget(meta: Mapping[str, Any]) -> dict[str, Any] | None:
+    """What a model cost to obtain, from its sidecar (the benchmark's budget table), or None if unrecorded.
+
+    ``evaluations`` names the agent steps and robots; a residual on a tuned base says so (the base's own
+    tuning is its row's budget)."""
+    cost, training = meta.get("cost"), meta.get("training")
+    if not isinstance(cost, Mapping) or not isinstance(training, Mapping):
+        return None
+    agent = meta.get("agent", {})
+    algo = str(meta.get("algo", "?")).upper()
+    if agent.get("mode") == "direct":
+        how = f"{algo} from scratch"
+    else:
+        base = "the tuned constant" if agent.get("base") == "ipdsmc_boost" else "iPDSMC"
+        how = f"{algo} residual on {base}" + (" (plus that row's tuning)" if meta.get("base_gains_source") != "paper" else "")
+    steps, robots = training.get("steps"), training.get("n_envs")
+    return {"method": how, "evaluations": f"{int(steps):,} agent steps, {robots} robots" if steps else "–",
+            "robot_s": cost.get("simulated_robot_s"), "wall_s": cost.get("wall_s")}
 
 
 def shipped_models() -> list[Path]:

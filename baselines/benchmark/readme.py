@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from ..cost import episode_cost
 from ..io import atomic_write_text
 from ..suites import SUITES
 from .report import read_csv
@@ -29,7 +30,9 @@ END = "<!-- /results-table -->"
 
 
 def results_table(rows: Sequence[Mapping[str, Any]], *, suites: Sequence[str] | None = None) -> str:
-    """Mean position RMSE [mm] per policy (CSV order) and suite, with the share of failed episodes.
+    """Mean position RMSE [mm] / mean J per policy (CSV order) and suite, with the share of failed episodes.
+
+    J is the tuner's per-episode cost (:func:`baselines.cost.episode_cost`, default weights).
 
     Args:
         rows: Benchmark CSV rows (:func:`baselines.benchmark.read_csv`).
@@ -44,8 +47,9 @@ def results_table(rows: Sequence[Mapping[str, Any]], *, suites: Sequence[str] | 
         for s in suites:
             pr = [r for r in rows if r["policy"] == pol and r["suite"] == s]
             v = np.array([float(r["rmse_pos"]) for r in pr], dtype=np.float64)
-            v = v[np.isfinite(v)]
-            cell = f"{v.mean() * 1e3:.2f}" if v.size else "–"
+            j = episode_cost(v, [float(r["rmse_phi"]) for r in pr], [float(r["chattering"]) for r in pr])
+            ok = np.isfinite(v) & np.isfinite(j)
+            cell = f"{v[ok].mean() * 1e3:.2f} / {j[ok].mean():.3f}" if ok.any() else "–"
             failed = float(np.mean([bool(r["failed"]) for r in pr])) if pr else 0.0
             cells.append(cell + (f" ({failed:.0%} failed)" if failed > 0 else ""))
         lines.append(f"| {pol} | " + " | ".join(cells) + " |")

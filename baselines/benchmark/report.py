@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from .. import metrics as M
+from ..cost import episode_cost, legend
 from ..io import atomic_write_text
 from .policies import REFERENCE_POLICY
 
@@ -84,20 +85,27 @@ _LEGEND = ("Position errors in mm, heading errors in mrad; mean over episodes wi
            "CVaR₂₀ = mean of the worst 20% of episodes; chattering = total variation of the wheel torques, "
            "summed over the four wheels, per second [N·m/s]; effort = mean Σ τ² [(N·m)²]; sat = share of "
            "samples at the torque limit; F̂ err = RMS observer error on x [m/s²]. Failed episodes (diverged) "
-           "count in 'fail' and are scored on the part before divergence.")
+           "count in 'fail' and are scored on the part before divergence. " + legend() + "; mean over "
+           "episodes with its bootstrap 95% interval.")
+
+
+def _cost(rows: Sequence[Mapping[str, Any]]) -> np.ndarray:
+    """J of each row (:func:`baselines.cost.episode_cost`, default weights)."""
+    return episode_cost(_col(rows, "rmse_pos"), _col(rows, "rmse_phi"), _col(rows, "chattering"))
 
 
 def _suite_table(srows: Sequence[Mapping[str, Any]], policies: Sequence[str], rng: np.random.Generator) -> list[str]:
-    out = [("| policy | RMSE pos [mm] | CVaR₂₀ pos [mm] | late RMSE pos [mm] | RMSE φ [mrad] | max pos [mm] "
+    out = [("| policy | RMSE pos [mm] | J | CVaR₂₀ pos [mm] | late RMSE pos [mm] | RMSE φ [mrad] | max pos [mm] "
             "| chattering | effort | sat | fail | F̂ err x |"),
-           "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+           "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for pol in policies:
         pr = [r for r in srows if r["policy"] == pol]
         if not pr:
             continue
         rp = _col(pr, "rmse_pos")
         out.append(
-            f"| {pol} | {_ci(rp, rng, 1e3)} | {fmt(M.cvar(rp * 1e3, alpha=0.2, nan_policy='omit'))} "
+            f"| {pol} | {_ci(rp, rng, 1e3)} | {_ci(_cost(pr), rng)} "
+            f"| {fmt(M.cvar(rp * 1e3, alpha=0.2, nan_policy='omit'))} "
             f"| {fmt(_nanmean(_col(pr, 'late_rmse_pos')) * 1e3)} | {fmt(_nanmean(_col(pr, 'rmse_phi')) * 1e3)} "
             f"| {fmt(_nanmean(_col(pr, 'max_pos')) * 1e3)} | {fmt(_nanmean(_col(pr, 'chattering')))} "
             f"| {fmt(_nanmean(_col(pr, 'effort')))} | {fmt(_nanmean(_col(pr, 'saturation')), 2)} "
@@ -110,9 +118,10 @@ def _paired_table(srows: Sequence[Mapping[str, Any]], policies: Sequence[str], r
     ref = {(r["scenario"], r["seed"]): r for r in srows if r["policy"] == reference}
     if not ref:
         return []
-    out = [(f"Paired against {reference} (RMSE pos, mm; negative = better than {reference}; "
+    out = [(f"Paired against {reference} (RMSE pos in mm and J; negative = better than {reference}; "
             "win rate = share of episodes where the policy's RMSE is lower):"), "",
-           "| policy | mean difference [95% CI] | win rate | pairs |", "|---|---|---:|---:|"]
+           "| policy | RMSE pos difference [95% CI] | J difference [95% CI] | win rate | pairs |",
+           "|---|---|---|---:|---:|"]
     for pol in policies:
         if pol == reference:
             continue
@@ -123,7 +132,10 @@ def _paired_table(srows: Sequence[Mapping[str, Any]], policies: Sequence[str], r
         a = np.array([pr[k]["rmse_pos"] for k in keys]) * 1e3
         b = np.array([ref[k]["rmse_pos"] for k in keys]) * 1e3
         d = M.paired_difference(a, b, n_boot=2000, rng=rng, nan_policy="omit")
-        out.append(f"| {pol} | {fmt(d.mean)} [{fmt(d.low)}, {fmt(d.high)}] | {d.win_rate:.0%} | {d.n} |")
+        dj = M.paired_difference(_cost([pr[k] for k in keys]), _cost([ref[k] for k in keys]), n_boot=2000,
+                                 rng=rng, nan_policy="omit")
+        out.append(f"| {pol} | {fmt(d.mean)} [{fmt(d.low)}, {fmt(d.high)}] "
+                   f"| {fmt(dj.mean)} [{fmt(dj.low)}, {fmt(dj.high)}] | {d.win_rate:.0%} | {d.n} |")
     return out + [""]
 
 
@@ -145,8 +157,28 @@ def _per_scenario_table(srows: Sequence[Mapping[str, Any]], policies: Sequence[s
     return out + [""]
 
 
+def _budget_table(policies: Sequence[str], budgets: Mapping[str, Mapping[str, Any] | None]) -> list[str]:
+    out = ["## What each row cost to obtain", "",
+           ("Tuned rows: the study (trials × training episodes, then the held-out re-evaluation); learned rows: "
+            "the training run (agent steps; evaluation episodes during training not counted) on top of what their "
+            "base cost; simulated robot-seconds of the plant at 1 kHz; wall time on the machine that ran it "
+            "('–': not recorded)."), "",
+           "| policy | how | evaluations or agent steps | simulated robot-s | wall [s] |", "|---|---|---|---:|---:|"]
+    for pol in policies:
+        b = budgets.get(pol)
+        if not b:
+            out.append(f"| {pol} | fixed gains (nothing tuned or learned) | – | 0 | 0 |")
+            continue
+        robot_s, wall = b.get("robot_s"), b.get("wall_s")
+        out.append(f"| {pol} | {b.get('method', '–')} | {b.get('evaluations', '–')} "
+                   f"| {'–' if robot_s is None else f'{float(robot_s):,.0f}'} "
+                   f"| {'–' if wall is None else f'{float(wall):,.0f}'} |")
+    return out + [""]
+
+
 def make_table(rows: Sequence[Mapping[str, Any]], *, policies: Sequence[str], suites: Sequence[str],
-               reference: str = REFERENCE_POLICY, meta: Mapping[str, Any] | None = None) -> str:
+               reference: str = REFERENCE_POLICY, meta: Mapping[str, Any] | None = None,
+               budgets: Mapping[str, Mapping[str, Any] | None] | None = None) -> str:
     """The Markdown report: per-suite tables (mean [95% CI], CVaR, ...) and paired differences.
 
     Args:
@@ -155,6 +187,8 @@ def make_table(rows: Sequence[Mapping[str, Any]], *, policies: Sequence[str], su
         suites: Suite names, in table order (suites without rows are skipped).
         reference: The policy of the paired comparisons.
         meta: ``key: value`` lines under the title (command, provenance, wall time).
+        budgets: What each policy cost to obtain, by label (``method``, ``evaluations``, ``robot_s``,
+            ``wall_s``; a policy without one is a fixed-gain row); None: no budget table.
     """
     rng = np.random.default_rng(0)
     out = ["# mecanum-track benchmark", ""]
@@ -173,4 +207,6 @@ def make_table(rows: Sequence[Mapping[str, Any]], *, policies: Sequence[str], su
             out += _paired_table(srows, policies, reference, rng)
         if len(scen) > 1:
             out += _per_scenario_table(srows, policies, scen)
+    if budgets is not None:
+        out += _budget_table(policies, budgets)
     return "\n".join(out)

@@ -246,10 +246,11 @@ def _plot(rows: list[dict[str, Any]], traces: Mapping[str, dict[str, Any]], *, l
 
 def _write_outputs(rows: list[dict[str, Any]], traces: Mapping[str, dict[str, Any]], *, labels: Sequence[str],
                    suites: Sequence[str], out: Path, plots: bool, meta: dict[str, Any],
-                   prov: Mapping[str, Any], jobs: int = 1) -> str:
+                   prov: Mapping[str, Any], jobs: int = 1,
+                   budgets: Mapping[str, Mapping[str, Any] | None] | None = None) -> str:
     meta = dict(meta)
     config = {"n_seeds": meta.pop("n_seeds"), "duration": meta.pop("duration")}
-    text = make_table(rows, policies=labels, suites=suites, meta=meta)
+    text = make_table(rows, policies=labels, suites=suites, meta=meta, budgets=budgets)
     write_csv(rows, out / "benchmark.csv")
     atomic_write_text(out / "benchmark.md", text + "\n")
     written = ["benchmark.csv", "benchmark.md"]
@@ -331,6 +332,6 @@ def run_benchmark(entries: Sequence[PolicyEntry], *, suites: Sequence[str], n_se
                 "simulated robot-seconds per wall-second": f"{sum(x['duration'] for x in rows) / max(wall, 1e-9):,.0f}",
                 "n_seeds": n_seeds, "duration": float(duration)}
         text = _write_outputs(rows, traces, labels=labels, suites=suites, out=out, plots=plots, meta=meta, prov=prov,
-                              jobs=jobs)
+                              jobs=jobs, budgets={e.label: e.info.get("budget") for e in entries})
         store.clear()
     return rows, text
