@@ -127,6 +127,9 @@ def build_parser() -> argparse.ArgumentParser:
            "the action clipped to [0, 1] (a nonnegative gain: the residual only pushes toward the surface); "
            "signed and reaching need --gate > 0; boost (with --base ipdsmc_boost): the action scales the base's "
            "own boost by 1 + a (a = 0 is the fixed row bit for bit; --budget, --budget-yaw and --gate unused)")
+    a("--effort-weight", type=_NONNEG, default=None,
+      help="the env reward's effort weight during training (env default 0.01; 0: no effort penalty, which "
+           "otherwise prices the extra torque of a reaching boost in the transient)")
     a("--heading-weight", type=_NONNEG, default=TRAIN_REWARD_WEIGHTS["heading"],
       help="the env reward's heading weight during training [1/rad²] (env default 10)")
     a("--lr", type=_number(float, 0, 1, low_open=True), default=None, help="learning rate")
@@ -156,6 +159,14 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _reward_weights(args: argparse.Namespace) -> dict[str, float]:
+    """The env reward's weights of a run: the heading weight, and the effort weight where given."""
+    weights = {"heading": args.heading_weight}
+    if args.effort_weight is not None:
+        weights["effort"] = args.effort_weight
+    return weights
+
+
 def settings_from_args(args: argparse.Namespace) -> TrainSettings:
     """The :class:`~train.run.TrainSettings` of parsed arguments."""
     hp: dict[str, Any] = {}
@@ -176,7 +187,7 @@ def settings_from_args(args: argparse.Namespace) -> TrainSettings:
                          net_arch=tuple(args.net_arch), init_std=args.init_std, warmup=args.warmup,
                          actor_delay=args.actor_delay, reward_scale=args.reward_scale, reward_floor=args.reward_floor,
                          residual_penalty=args.residual_penalty, log_weight=args.log_weight, vanishing=args.vanishing,
-                         gate=args.gate, gate_mode=args.gate_mode, reward_weights={"heading": args.heading_weight}, hyperparams=hp,
+                         gate=args.gate, gate_mode=args.gate_mode, reward_weights=_reward_weights(args), hyperparams=hp,
                          eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, eval_duration=args.eval_duration,
                          checkpoint_freq=args.checkpoint_freq, name=args.name, out=args.out, log_dir=args.log_dir,
                          tensorboard=not args.no_tensorboard, progress_bar=not args.no_progress, print_eval=True,

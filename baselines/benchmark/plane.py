@@ -1,0 +1,121 @@
+"""Every benchmark row on the tracking-vs-chattering plane, beside iPDSMC's Pareto front.
+
+    python -m baselines.benchmark.plane --csv results/benchmark.csv \\
+        --pareto results/tuning/ipdsmc_pareto/pareto.json --out results/plots/tracking_vs_chattering.png
+
+J's two parts (:func:`baselines.cost.cost_parts`, default weights): the tracking part
+RMSE pos/1 cm + RMSE φ/1° and the chattering part chattering/1000 N·m/s, mean over each suite's
+benchmark episodes. The front is the Pareto-optimal iPDSMC gains of a multi-objective study
+(``mecanum-tune --controller ipdsmc --multi-objective``, its ``pareto.json``), re-run here on the
+*same* benchmark episodes as the rows (so the points are comparable; the study's own values are on
+its training episodes). A row below or left of the front does better than any iPDSMC gains on that
+suite; a row on it has traded one part for the other.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..cost import cost_parts
+from ..gains import PAPER_GAINS
+from ..io import atomic_write_text, read_json
+from ..suites import SUITES, suite_specs
+from .evaluate import evaluate_policy_on
+from .policies import controller_entry
+from .report import csv_text, read_csv
+
+__all__ = ["DEFAULT_SUITES", "front_rows", "main", "plot_plane", "suite_means"]
+
+#: The suites of the figure: the noise the tuner trains on, and the randomised plant.
+DEFAULT_SUITES: tuple[str, ...] = ("noisy", "randomized")
+
+
+def front_rows(pareto: Mapping[str, Any], *, suites: Sequence[str], n_seeds: int, duration: float) -> list[dict[str, Any]]:
+    """Benchmark rows of every Pareto-optimal iPDSMC of ``pareto`` (a ``pareto.json``) on ``suites``."""
+    rows: list[dict[str, Any]] = []
+    specs = suite_specs(suites)
+    for trial in pareto.get("trials", []):
+        params = {k[len("param_"):]: float(v) for k, v in trial.items() if k.startswith("param_")}
+        gains = {**PAPER_GAINS["ipdsmc"], **params}
+        entry = controller_entry(f"front trial {trial['trial']}", "ipdsmc", gains)
+        rows.extend(evaluate_policy_on(entry, specs, n_seeds=n_seeds, duration=duration, keep_traces=False)[0])
+    return rows
+
+
+def suite_means(rows: Sequence[Mapping[str, Any]], suite: str) -> dict[str, tuple[float, float]]:
+    """(mean tracking part, mean chattering part) of J per policy on ``suite``, in row order."""
+    out: dict[str, tuple[float, float]] = {}
+    for pol in dict.fromkeys(r["policy"] for r in rows if r["suite"] == suite):
+        pr = [r for r in rows if r["suite"] == suite and r["policy"] == pol]
+        track, chat = cost_parts([float(r["rmse_pos"]) for r in pr], [float(r["rmse_phi"]) for r in pr],
+                                 [float(r["chattering"]) for r in pr])
+        ok = np.isfinite(track) & np.isfinite(chat)
+        if ok.any():
+            out[pol] = (float(track[ok].mean()), float(chat[ok].mean()))
+    return out
+
+
+def plot_plane(rows: Sequence[Mapping[str, Any]], front: Sequence[Mapping[str, Any]], path: str | Path, *,
+               suites: Sequence[str]) -> Path:
+    """One panel per suite: the rows as labelled points, the front as a line (PNG at ``path``)."""
+    from ..plots import new_figure, save_figure
+
+    fig = new_figure(figsize=(6.5 * len(suites), 5.5), dpi=110, layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(suites)))
+    for ax, suite in zip(axes, suites):
+        pts = sorted(suite_means(front, suite).values(), key=lambda p: p[1])
+        if pts:
+            ax.plot([p[1] for p in pts], [p[0] for p in pts], "-", color="0.6", lw=1.5, marker=".",
+                    label="iPDSMC Pareto front (re-run on these episodes)")
+        for i, (pol, (track, chat)) in enumerate(suite_means(rows, suite).items()):
+            ax.scatter([chat], [track], s=30, color=f"C{i % 10}", zorder=3, label=pol)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("chattering part of J (chattering / 1000 N·m/s)")
+        ax.set_ylabel("tracking part of J (RMSE pos/1 cm + RMSE φ/1°)")
+        ax.set_title(f"suite {suite}", fontsize=10)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[-1].legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
+    return save_figure(fig, path)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m baselines.benchmark.plane --csv CSV --pareto PARETO.json --out PNG``."""
+    ap = argparse.ArgumentParser(prog="python -m baselines.benchmark.plane", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--csv", type=Path, default=Path("results/benchmark.csv"), help="benchmark CSV (the rows)")
+    ap.add_argument("--pareto", type=Path, required=True, help="pareto.json of a multi-objective iPDSMC study")
+    ap.add_argument("--out", type=Path, default=Path("runs") / "plane.png", help="the PNG")
+    ap.add_argument("--front-csv", type=Path, default=None,
+                    help="also write the front's benchmark rows here (default: next to the PNG, <out>.front.csv)")
+    ap.add_argument("--suites", nargs="+", default=list(DEFAULT_SUITES), choices=list(SUITES))
+    ap.add_argument("--seeds", type=int, default=40, choices=range(1, 257), metavar="1..256",
+                    help="episodes per randomised suite (the benchmark's)")
+    ap.add_argument("--duration", type=float, default=20.0, help="episode length [s] (the benchmark's)")
+    args = ap.parse_args(argv)
+    suites = list(dict.fromkeys(args.suites))
+    if not 0 < args.duration <= 600:
+        ap.error(f"argument --duration: must be in (0, 600] s, got {args.duration!r}")
+    try:
+        rows = read_csv(args.csv) if args.csv.is_file() else None
+        if rows is None:
+            raise ValueError(f"--csv {args.csv} does not exist")
+        pareto = read_json(args.pareto, what="Pareto file")
+        if not isinstance(pareto, dict) or not isinstance(pareto.get("trials"), list) or not pareto["trials"]:
+            raise ValueError(f"--pareto {args.pareto} must be a pareto.json with a non-empty 'trials' list")
+    except ValueError as exc:
+        ap.error(str(exc))
+    front = front_rows(pareto, suites=suites, n_seeds=args.seeds, duration=args.duration)
+    path = plot_plane(rows, front, args.out, suites=suites)
+    front_csv = args.front_csv or args.out.with_suffix(".front.csv")
+    atomic_write_text(front_csv, csv_text(front))
+    print(f"wrote {path} and {front_csv} ({len(pareto['trials'])} front points on {', '.join(suites)})")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
