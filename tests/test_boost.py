@@ -137,3 +137,36 @@ def test_shipped_tuned_constant_sits_on_the_shipped_tuned_base():
         pytest.skip("no tuned boost in the shipped file")
     base = {k: v for k, v in tuned["ipdsmc_boost"].items() if k in PAPER_GAINS["ipdsmc"]}
     assert base == tuned["ipdsmc"]
+
+
+# -- the figures of the one-objective comparison ----------------------------------------------------
+
+def test_plane_front_is_rerun_on_the_rows_episodes(tmp_path):
+    pytest.importorskip("matplotlib")
+    from baselines.benchmark import default_policies, evaluate_policy_on
+    from baselines.benchmark.plane import front_rows, plot_plane, suite_means
+    from baselines.suites import suite_specs
+
+    pareto = {"trials": [{"trial": i, "param_lam": lam, "param_omega0": 60.0} for i, lam in enumerate((2.0, 3.0, 5.0))]}
+    front = front_rows(pareto, suites=["noisy"], n_seeds=2, duration=0.3, points=2)
+    assert sorted({r["policy"] for r in front}) == ["front trial 0", "front trial 2"]  # the two ends
+    entry = [e for e in default_policies(tuned_file=None) if e.label == "iPDSMC (paper)"][0]
+    rows = evaluate_policy_on(entry, suite_specs(["noisy"]), n_seeds=2, duration=0.3, keep_traces=False)[0]
+    assert [(r["scenario"], r["seed"]) for r in rows] == [(r["scenario"], r["seed"]) for r in front[:2]]
+    # the paper's gains at lam = 3: the same episodes give the same point
+    same = front_rows({"trials": [{"trial": 9, "param_lam": 3.0}]}, suites=["noisy"], n_seeds=2, duration=0.3)
+    assert suite_means(same, "noisy")["front trial 9"] == suite_means(rows, "noisy")["iPDSMC (paper)"]
+    assert plot_plane(rows, front, tmp_path / "p.png", suites=["noisy"]).stat().st_size > 1000
+
+
+def test_inspect_records_every_decision(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    pytest.importorskip("matplotlib")
+    from train.inspect import decisions, plot_decisions
+
+    model = sorted((__import__("pathlib").Path(__file__).resolve().parent.parent / "train" / "models").glob("*.zip"))[0]
+    d = decisions(model, n_episodes=2, duration=0.2)
+    assert d["action"].shape == (2 * 10, 3) and np.all(np.abs(d["action"]) <= 1)
+    assert np.all(d["mass"] > 0) and np.all(d["s"] >= 0) and d["t"].max() == pytest.approx(0.18)
+    path, table = plot_decisions(d, tmp_path / "a.png", title="t")
+    assert path.stat().st_size > 1000 and table.startswith("| quantity |")

@@ -35,11 +35,18 @@ __all__ = ["DEFAULT_SUITES", "front_rows", "main", "plot_plane", "suite_means"]
 DEFAULT_SUITES: tuple[str, ...] = ("noisy", "randomized")
 
 
-def front_rows(pareto: Mapping[str, Any], *, suites: Sequence[str], n_seeds: int, duration: float) -> list[dict[str, Any]]:
-    """Benchmark rows of every Pareto-optimal iPDSMC of ``pareto`` (a ``pareto.json``) on ``suites``."""
+def front_rows(pareto: Mapping[str, Any], *, suites: Sequence[str], n_seeds: int, duration: float,
+               points: int = 12) -> list[dict[str, Any]]:
+    """Benchmark rows of Pareto-optimal iPDSMC gains of ``pareto`` (a ``pareto.json``) on ``suites``.
+
+    ``points`` trials evenly spaced along the front (sorted by its first objective) are run, the
+    front's two ends included; all of them when the front is shorter."""
     rows: list[dict[str, Any]] = []
     specs = suite_specs(suites)
-    for trial in pareto.get("trials", []):
+    trials = list(pareto.get("trials", []))
+    if len(trials) > points:
+        trials = [trials[i] for i in sorted({round(x) for x in np.linspace(0, len(trials) - 1, points)})]
+    for trial in trials:
         params = {k[len("param_"):]: float(v) for k, v in trial.items() if k.startswith("param_")}
         gains = {**PAPER_GAINS["ipdsmc"], **params}
         entry = controller_entry(f"front trial {trial['trial']}", "ipdsmc", gains)
@@ -96,6 +103,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=40, choices=range(1, 257), metavar="1..256",
                     help="episodes per randomised suite (the benchmark's)")
     ap.add_argument("--duration", type=float, default=20.0, help="episode length [s] (the benchmark's)")
+    ap.add_argument("--points", type=int, default=12, choices=range(2, 201), metavar="2..200",
+                    help="front trials re-run (evenly spaced along the front)")
     args = ap.parse_args(argv)
     suites = list(dict.fromkeys(args.suites))
     if not 0 < args.duration <= 600:
@@ -109,11 +118,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ValueError(f"--pareto {args.pareto} must be a pareto.json with a non-empty 'trials' list")
     except ValueError as exc:
         ap.error(str(exc))
-    front = front_rows(pareto, suites=suites, n_seeds=args.seeds, duration=args.duration)
+    front = front_rows(pareto, suites=suites, n_seeds=args.seeds, duration=args.duration, points=args.points)
     path = plot_plane(rows, front, args.out, suites=suites)
     front_csv = args.front_csv or args.out.with_suffix(".front.csv")
     atomic_write_text(front_csv, csv_text(front))
-    print(f"wrote {path} and {front_csv} ({len(pareto['trials'])} front points on {', '.join(suites)})")
+    n = len({r["policy"] for r in front})
+    print(f"wrote {path} and {front_csv} ({n} of the front's {len(pareto['trials'])} points, on {', '.join(suites)})")
     return 0
 
 
