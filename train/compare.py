@@ -5,7 +5,8 @@
         --pair "iPDSMC (tuned) + residual PPO" "iPDSMC (tuned)" --out results/rl/paired.md
 
 For each pair and suite: the paired mean difference of position RMSE with its 95% bootstrap interval
-(:func:`baselines.metrics.paired_difference`, episodes matched by scenario and seed), the win rate,
+(:func:`baselines.metrics.paired_difference`, episodes matched by scenario and seed), the same for
+J (:func:`baselines.cost.episode_cost`, the tuner's per-episode cost, default weights), the win rate,
 and the ratios (candidate ÷ base, means over the suite's episodes) of the late-window RMSE, the
 chattering index and the effort, with the verdicts of the goals in docs/rl.md: *better* (CI below 0),
 *worse* (CI above 0), late ≤ 1.5×, chattering and effort ≤ 1.5×.
@@ -50,6 +51,7 @@ def compare(rows: Sequence[dict[str, Any]], candidate: str, base: str, *, seed: 
         ValueError: A label with no rows.
     """
     from baselines import metrics as M
+    from baselines.cost import episode_cost
 
     for label in (candidate, base):
         if not any(r["policy"] == label for r in rows):
@@ -68,6 +70,8 @@ def compare(rows: Sequence[dict[str, Any]], candidate: str, base: str, *, seed: 
 
         d = M.paired_difference(col(c, "rmse_pos", 1e3), col(b, "rmse_pos", 1e3), n_boot=2000, rng=rng,
                                 nan_policy="omit")
+        jc, jb = (episode_cost(col(x, "rmse_pos"), col(x, "rmse_phi"), col(x, "chattering")) for x in (c, b))
+        dj = M.paired_difference(jc, jb, n_boot=2000, rng=rng, nan_policy="omit")
         ratio = {m: float(np.nanmean(col(c, m)) / np.nanmean(col(b, m))) for m in ("late_rmse_pos", "chattering",
                                                                                    "effort")}
         out.append({"suite": suite, "n": d.n, "base_mm": float(np.nanmean(col(b, "rmse_pos", 1e3))),
@@ -75,28 +79,40 @@ def compare(rows: Sequence[dict[str, Any]], candidate: str, base: str, *, seed: 
                     "high": d.high, "win": d.win_rate, "late_base_mm": float(np.nanmean(col(b, "late_rmse_pos", 1e3))),
                     "late_cand_mm": float(np.nanmean(col(c, "late_rmse_pos", 1e3))),
                     "late_ratio": ratio["late_rmse_pos"], "chatter_ratio": ratio["chattering"],
-                    "effort_ratio": ratio["effort"], "failed": int(np.nansum(col(c, "failed")))})
+                    "effort_ratio": ratio["effort"], "failed": int(np.nansum(col(c, "failed"))),
+                    "base_J": float(np.nanmean(jb)), "cand_J": float(np.nanmean(jc)), "diff_J": dj.mean,
+                    "low_J": dj.low, "high_J": dj.high})
     return out
+
+
+def _verdict(low: float, high: float) -> str:
+    return "better" if high < 0 else "worse" if low > 0 else "not significant"
 
 
 def _table(stats: list[dict[str, Any]], candidate: str, base: str) -> list[str]:
     lines = [f"**{candidate}** against **{base}** (same episodes; position RMSE in mm, negative = better):", "",
-             "| suite | n | base | residual | paired difference [95% CI] | verdict | wins | late base → residual (×) "
+             "| suite | n | base | residual | paired difference [95% CI] | verdict | J base → residual "
+             "| J paired difference [95% CI] | J verdict | wins | late base → residual (×) "
              "| chattering × | effort × | over 1.5× |",
-             "|---|---:|---:|---:|---|---|---:|---|---:|---:|---|"]
+             "|---|---:|---:|---:|---|---|---|---|---|---:|---|---:|---:|---|"]
     for s in stats:
-        verdict = "better" if s["high"] < 0 else "worse" if s["low"] > 0 else "not significant"
+        verdict = _verdict(s["low"], s["high"])
         flags = [("late", s["late_ratio"]), ("chattering", s["chatter_ratio"]), ("effort", s["effort_ratio"])]
         over = [n for n, v in flags if not v <= RATIO_LIMIT]
         lines.append(f"| {s['suite']} | {s['n']} | {s['base_mm']:.2f} | {s['cand_mm']:.2f} | {s['diff']:+.2f} "
-                     f"[{s['low']:+.2f}, {s['high']:+.2f}] | {verdict} | {s['win']:.0%} | {s['late_base_mm']:.2f} → "
+                     f"[{s['low']:+.2f}, {s['high']:+.2f}] | {verdict} | {s['base_J']:.3f} → {s['cand_J']:.3f} "
+                     f"| {s['diff_J']:+.3f} [{s['low_J']:+.3f}, {s['high_J']:+.3f}] | {_verdict(s['low_J'], s['high_J'])} "
+                     f"| {s['win']:.0%} | {s['late_base_mm']:.2f} → "
                      f"{s['late_cand_mm']:.2f} ({s['late_ratio']:.2f}) | {s['chatter_ratio']:.2f} | "
                      f"{s['effort_ratio']:.2f} | {', '.join(over) or '–'} |")
     better = sum(s["high"] < 0 for s in stats)
     worse = sum(s["low"] > 0 for s in stats)
+    better_j = sum(s["high_J"] < 0 for s in stats)
+    worse_j = sum(s["low_J"] > 0 for s in stats)
     within = all(s["chatter_ratio"] <= RATIO_LIMIT and s["effort_ratio"] <= RATIO_LIMIT for s in stats)
     late_ok = all(s["late_ratio"] <= RATIO_LIMIT for s in stats)
-    summary = (f"Better on {better} of {len(stats)} suites, worse on {worse}; late-window RMSE within 1.5× on "
+    summary = (f"Better on {better} of {len(stats)} suites, worse on {worse} (in J: better on {better_j}, worse on "
+               f"{worse_j}); late-window RMSE within 1.5× on "
                f"every suite: {'yes' if late_ok else 'no'}; chattering and effort within 1.5× everywhere: "
                f"{'yes' if within else 'no'}.")
     lines += ["", summary, ""]
