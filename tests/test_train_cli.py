@@ -194,7 +194,7 @@ def test_compare_pairs_episodes_and_checks_the_ratios():
     rows = []
     for seed in range(8):
         base = {"suite": "noisy", "scenario": "noisy", "seed": str(seed), "rmse_pos": 0.004 + 1e-4 * seed,
-                "late_rmse_pos": 0.001, "chattering": 2.0, "effort": 4.0, "failed": 0.0}
+                "rmse_phi": 0.0, "late_rmse_pos": 0.001, "chattering": 2.0, "effort": 4.0, "failed": 0.0}
         rows.append({**base, "policy": "base"})
         rows.append({**base, "policy": "cand", "rmse_pos": base["rmse_pos"] - 1e-3, "late_rmse_pos": 0.002,
                      "chattering": 1.0})
@@ -202,6 +202,8 @@ def test_compare_pairs_episodes_and_checks_the_ratios():
     assert s["n"] == 8 and s["diff"] == pytest.approx(-1.0) and s["high"] < 0 and s["win"] == 1.0
     assert s["late_ratio"] == pytest.approx(2.0) and s["chatter_ratio"] == pytest.approx(0.5)
     assert s["effort_ratio"] == pytest.approx(1.0)
+    # J: 1 mm less is 0.1, 1 N·m/s less chattering 0.001
+    assert s["diff_J"] == pytest.approx(-0.101) and s["high_J"] < 0
     with pytest.raises(ValueError, match="no rows of policy 'other'"):
         compare(rows, "other", "base")
 

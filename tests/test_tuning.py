@@ -72,11 +72,16 @@ def test_space_builds_in_constraints_and_every_draw_is_a_valid_policy(ctrl):
         assert space["gamma"].low > 1 and 0 < space["beta"].low and space["beta"].high < 1
         assert {"lam", "k1", "k2", "gamma", "beta", "omega0", "alpha"} == set(space)
         assert "alpha" not in spaces.search_space(ctrl)  # optional
-    # the paper's gains are inside (except the SMC's Φ = 0, clipped to the log range's floor)
+    # the starting point is inside: the paper's gains (except the SMC's Φ = 0, clipped to the log range's
+    # floor), and for the boost the residual's earlier constant on the shipped tuned base
     paper = spaces.paper_params(ctrl, tune_alpha=True)
     for name, v in paper.items():
         if not (ctrl == "smc" and name == "boundary_layer"):
-            assert v == spaces.PAPER_GAINS[ctrl][name]
+            assert v == spaces.reference_gains(ctrl)[name]
+    if ctrl == "ipdsmc_boost":
+        assert set(space) == {"boost_x", "boost_y", "boost_yaw", "boost_gate"}
+        assert spaces.reference_gains(ctrl) == {**spaces.boost_base_gains(), **spaces.BOOST_START}
+        assert "base" in spaces.space_signature(ctrl)  # another base is another study
     study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=1))
     for _ in range(30):
         trial = study.ask()
@@ -486,9 +491,13 @@ def test_committed_tuned_gains_load_in_the_benchmark():
         make_policy(name, **entry["gains"])
         assert entry["objective"]["holdout"]["cost"] > 0 and entry["paper"]["holdout"]["cost"] > 0
         assert entry["objective"]["holdout"]["n_episodes"] == len(entry["seeds"]["holdout"])
-        assert entry["study"]["trials_target"] == data["controllers"]["ipdsmc"]["study"]["trials_target"]  # same budget
+        if name != "ipdsmc_boost":  # the three controllers' gains: the same budget
+            assert entry["study"]["trials_target"] == data["controllers"]["ipdsmc"]["study"]["trials_target"]
+    # the boost's own budget (300 trials of 4 parameters) is stated in the benchmark's budget table
+    assert data["controllers"]["ipdsmc_boost"]["study"]["trials_target"] >= data["controllers"]["ipdsmc"]["study"][
+        "trials_target"]
     labels = [e.label for e in default_policies()]
-    assert {"iPD (tuned)", "SMC (tuned)", "iPDSMC (tuned)"} <= set(labels)
+    assert {"iPD (tuned)", "SMC (tuned)", "iPDSMC (tuned)", "iPDSMC (tuned) + tuned constant"} <= set(labels)
 
 
 def test_open_storage_accepts_a_path_but_creates_no_folder(tmp_path):
