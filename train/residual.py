@@ -190,6 +190,8 @@ class AgentConfig:
             samples), so the total reaching term is (1 + a_i)·boost_i·gate_i with a ∈ [−1, 1]: between
             zero and twice the fixed row's, never negative, and exactly the fixed row at a = 0. The
             budgets and ``gate`` are unused (the base's boost gains set the scale).
+        boost_range: Gate mode ``"boost"``: the total factor is max(0, 1 + boost_range·a), so the action
+            spans the factors 0 … 1 + boost_range (1: 0 … 2; 3: 0 … 4, the fixed row at a = 0 either way).
     """
 
     mode: str = "residual"
@@ -208,6 +210,7 @@ class AgentConfig:
     log_weight: float = 0.0
     gate: float = 0.0
     gate_mode: str = "fade"
+    boost_range: float = 1.0
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -220,6 +223,9 @@ class AgentConfig:
             raise ValueError(f"gate must be a finite number >= 0, got {self.gate!r}")
         if self.gate_mode not in GATE_MODES:
             raise ValueError(f"gate_mode must be one of {GATE_MODES}, got {self.gate_mode!r}")
+        if not (isinstance(self.boost_range, (int, float)) and math.isfinite(self.boost_range)
+                and 0 < self.boost_range <= 100):
+            raise ValueError(f"boost_range must be a number in (0, 100], got {self.boost_range!r}")
         if self.base not in BASES:
             raise ValueError(f"base must be one of {BASES}, got {self.base!r}")
         if (self.gate_mode == "boost") != (self.base == "ipdsmc_boost" and self.mode == "residual"):
@@ -418,7 +424,9 @@ class AgentCore:
         """Wheel torques (N, 4) [N·m] of residual actions (N, 3) in [-1, 1] (gated, if configured)."""
         a = np.asarray(action, dtype=np.float64)
         if self.config.gate_mode == "boost":
-            return (a * self.gate()) @ WHEEL_MAP.T
+            r = self.config.boost_range
+            extra = a if r == 1.0 else np.maximum(r * a, -1.0)  # the total factor 1 + extra stays >= 0
+            return (extra * self.gate()) @ WHEEL_MAP.T
         if self.config.gate_mode == "reaching":
             a = np.maximum(a, 0.0)
         b = a * self._res_scale

@@ -65,6 +65,7 @@ class TrainSettings:
     vanishing: bool = False
     gate: float = 0.0
     gate_mode: str = "fade"
+    boost_range: float = 1.0
     reward_weights: dict[str, float] = field(default_factory=lambda: dict(TRAIN_REWARD_WEIGHTS))
     hyperparams: dict[str, Any] = field(default_factory=dict)
     eval_freq: int = 20_000
@@ -100,7 +101,7 @@ def agent_config(s: TrainSettings) -> tuple[Any, str]:
                       reward_floor=s.reward_floor, termination_penalty=s.reward_floor / (1.0 - gamma),
                       residual_penalty=s.residual_penalty, log_weight=s.log_weight,
                       gate=s.gate if s.mode == "residual" else 0.0,
-                      gate_mode=s.gate_mode if s.mode == "residual" else "fade")
+                      gate_mode=s.gate_mode if s.mode == "residual" else "fade", boost_range=s.boost_range)
     return cfg, source
 
 

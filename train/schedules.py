@@ -39,6 +39,7 @@ SCHEDULES: dict[str, Callable[[np.ndarray], np.ndarray]] = {
     "a = -0.3": lambda o: np.full((o.shape[0], 3), -0.3),
     "a = +1 where |e| > 5 mm": _where_error(5e-3, np.inf, 1.0),
     "a = +1 where |e| > 2 mm": _where_error(2e-3, np.inf, 1.0),
+    "a = +0.33 where |e| > 5 mm": _where_error(5e-3, np.inf, 1.0 / 3.0),
     "a = -0.5 where |e| < 1 mm": _where_error(-1.0, 1e-3, -0.5),
     "a = +0.5 where |e| < 1 mm": _where_error(-1.0, 1e-3, 0.5),
 }
@@ -56,6 +57,7 @@ class _Scripted:
 
 
 def evaluate_schedules(base_gains: str = "tuned", *, episodes: int = 16, duration: float = 10.0,
+                       boost_range: float = 1.0,
                        schedules: dict[str, Callable[[np.ndarray], np.ndarray]] | None = None
                        ) -> dict[str, dict[str, float]]:
     """Mean position RMSE [mm] and J of each schedule and their paired differences to a = 0.
@@ -64,6 +66,7 @@ def evaluate_schedules(base_gains: str = "tuned", *, episodes: int = 16, duratio
         base_gains: Where the boosted base's gains come from (:func:`train.residual.base_gains`).
         episodes: ``train_eval`` episodes of the training distribution, >= 1.
         duration: Episode length [s].
+        boost_range: :attr:`train.residual.AgentConfig.boost_range` (the factor is max(0, 1 + range·a)).
         schedules: name -> action function (default :data:`SCHEDULES`; the first is the reference).
     """
     from baselines.cost import episode_cost
@@ -77,7 +80,7 @@ def evaluate_schedules(base_gains: str = "tuned", *, episodes: int = 16, duratio
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     gains, _ = gains_of(base_gains, "ipdsmc_boost")
-    cfg = AgentConfig(base="ipdsmc_boost", gate_mode="boost", base_gains=gains)
+    cfg = AgentConfig(base="ipdsmc_boost", gate_mode="boost", base_gains=gains, boost_range=boost_range)
     seeds = [SEED_BASE["train_eval"] + i for i in range(episodes)]
     out: dict[str, dict[str, float]] = {}
     ref: tuple[np.ndarray, np.ndarray] | None = None
@@ -97,11 +100,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--base-gains", default="tuned", help="paper, tuned or a tuned-gains file (its ipdsmc_boost)")
     ap.add_argument("--episodes", type=int, default=16, choices=range(1, 257), metavar="1..256")
     ap.add_argument("--duration", type=float, default=10.0, help="episode length [s], in (0, 60]")
+    ap.add_argument("--boost-range", type=float, default=1.0, help="the factor's range: max(0, 1 + range·a), in (0, 100]")
     args = ap.parse_args(argv)
     if not 0 < args.duration <= 60:
         ap.error(f"argument --duration: must be in (0, 60] s, got {args.duration!r}")
     try:
-        res = evaluate_schedules(args.base_gains, episodes=args.episodes, duration=args.duration)
+        res = evaluate_schedules(args.base_gains, episodes=args.episodes, duration=args.duration,
+                                 boost_range=args.boost_range)
     except ValueError as exc:
         ap.error(str(exc))
     print("| schedule | RMSE pos [mm] | paired Δ [mm] | J | paired Δ J |\n|---|---:|---:|---:|---:|")
