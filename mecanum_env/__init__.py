@@ -8,13 +8,9 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from . import _numba_cache
-
-_numba_cache.configure()  # before any kernel is compiled: see the module
-
-from .observation import OBS_DIM, OBS_SLICES, Observation, unpack  # noqa: E402
-from .params import RobotParams  # noqa: E402
-from .scenarios import PRESETS, Scenario, ScenarioConfig, make_config, sample_scenario  # noqa: E402
+from .observation import OBS_DIM, OBS_SLICES, Observation, unpack
+from .params import RobotParams
+from .scenarios import PRESETS, Scenario, ScenarioConfig, make_config, sample_scenario
 
 __all__ = ["RobotParams", "ScenarioConfig", "Scenario", "PRESETS", "make_config", "sample_scenario",
            "OBS_DIM", "OBS_SLICES", "Observation", "unpack", "register_envs", "ENV_ID"]

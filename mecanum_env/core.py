@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 
 from ._jit import STAGE, kernel
@@ -50,14 +49,14 @@ _U64 = np.uint64
 N_TRIG, _TG_T, _TG_D = 8, 3, 4
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _mix(z):
     z = (z ^ (z >> _U64(30))) * _U64(0xBF58476D1CE4E5B9)
     z = (z ^ (z >> _U64(27))) * _U64(0x94D049BB133111EB)
     return z ^ (z >> _U64(31))
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _gaussian_pair(key, k, pair):
     """Two independent standard-normal samples, those of channels 2 pair and 2 pair + 1 (Box-Muller)."""
     base = _mix(key ^ _mix(_U64(k) * _U64(0x9E3779B97F4A7C15) + _U64(pair) * _U64(0xD1B54A32D192ED03)))
@@ -79,7 +78,7 @@ def gaussian(key: np.uint64, k: np.int64, ch: np.int64) -> float:
     return z1 if ch & 1 else z0
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _wrap(a):
     if -math.pi <= a < math.pi:
         return a
@@ -180,7 +179,7 @@ def slots(n: int) -> tuple[np.ndarray, np.ndarray]:
     return np.zeros((nb_, _CROWS * _B)), np.full((nb_, _SL_GEN + _B), -1, np.int64)
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@kernel(inline="always", cache=True, nogil=True)
 def _scratch(fw, iw):
     """The named views of the workspace (:func:`workspace`): the block, its references, τ_d, the
     block's constants, the last stage's times and τ_d, times, noise scratch, the robot indices,
@@ -192,14 +191,14 @@ def _scratch(fw, iw):
             fw[_W_TTM * _B:(_W_TTM + 1) * _B], fw[_W_TDM * _B:(_W_TDM + 4) * _B])
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@kernel(inline="always", cache=True, nogil=True)
 def _no_times(tt):
     """Set the cached stage times ``tt`` to NaN: no time equals them (see :func:`_stage_torques`)."""
     for j in range(tt.shape[0]):
         tt[j] = np.nan
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@kernel(inline="always", cache=True, nogil=True)
 def _next_block(active, order, i0, idx):
     """The next up to _B active robots from position ``i0`` of ``order`` into ``idx``: (position to
     continue from, count)."""
@@ -214,7 +213,7 @@ def _next_block(active, order, i0, idx):
     return i0, m
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@kernel(inline="always", cache=True, nogil=True)
 def _coeffs_at(cb: np.ndarray, j: int) -> Coeffs:
     return Coeffs(cb[_CK * _B + j], cb[(_CK + 1) * _B + j], cb[(_CK + 2) * _B + j], cb[(_CK + 3) * _B + j], cb[(_CK + 4) * _B + j], cb[(_CK + 5) * _B + j],
                   cb[(_CK + 6) * _B + j], cb[(_CK + 7) * _B + j], cb[(_CK + 8) * _B + j], cb[(_CK + 9) * _B + j], cb[(_CK + 10) * _B + j])
@@ -248,7 +247,7 @@ def _fill_obs(idx, m, ref, nstd, cb):
     load_rows(nstd, idx, m, cb[_CN * _B:])
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@kernel(inline="always", cache=True, nogil=True)
 def _refs_now(idx, m, ref, nstd, t, cb, tt, refblk):
     """The references of robots ``idx[:m]`` at their times ``t`` into ``refblk``, their observation
     constants loaded into ``cb`` and their times into ``tt`` (where no step has loaded them)."""
@@ -258,7 +257,7 @@ def _refs_now(idx, m, ref, nstd, t, cb, tt, refblk):
     ref_eval(cb[_CR * _B:], m, tt, refblk)
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@kernel(inline="always", cache=True, nogil=True)
 def _slot(bn, idx, m, plant, dist, ref, nstd, gen, hh, sres, sint):
     """The constants of the block ``idx[:m]``, the ``bn``-th of the step, from its slot (filled
     again unless it holds exactly these robots and episodes, for the half RK4 step ``hh``): (the
@@ -306,7 +305,7 @@ def _gather(idx, m, action, state, plant, tau_prev, w, trig, blk):
             blk[_C * _B + j], blk[_S * _B + j] = c, s
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@kernel(inline="always", cache=True, nogil=True)
 def _rk4_block(m, h, last, blk, cb, big):
     """One RK4 substep of the robots of the block under the stage torques in rows _TA, _TB, _TC,
     vectorised across robots."""
@@ -327,7 +326,7 @@ def _rk4_block(m, h, last, blk, cb, big):
         big[j] |= bg
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@kernel(inline="always", cache=True, nogil=True)
 def _stage_torques(idx, m, dpar, rot, t, k, sub, substeps, h, dt, blk, tt, td, ttm, tdm, ttc, tdc, trig):
     """τ + τ_d at the three stage times of substep ``sub`` into rows _TA, _TB, _TC (as
     integrator.stage_torques, in rk4_point's stage times).
@@ -364,7 +363,7 @@ def _stage_torques(idx, m, dpar, rot, t, k, sub, substeps, h, dt, blk, tt, td, t
     _add_rows(m, blk, _TC, tdc)
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@kernel(inline="always", cache=True, nogil=True)
 def _add_rows(m, blk, row, vals):
     """The total torques τ + τ_d into rows ``row`` to ``row + 3`` of the block, τ_d from ``vals`` (4 rows)."""
     for c in range(4):
@@ -415,7 +414,7 @@ def _integrate(idx, m, t, k, cb, dt, substeps, blk, anydist, tt, td, ttm, tdm, t
     return flagged
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@kernel(inline="always", cache=True, nogil=True)
 def _set_aside(idx, m, blk, cb, big, exact):
     """Drop the flagged robots from the block (columns of ``blk`` and of its constants ``cb`` moved up),
     marking them in ``exact``; returns the new m."""
@@ -478,7 +477,7 @@ def _finish(idx, m, state, t, k, cb, dt, w, trig, blk, anydist, tt, td, ttc, tdc
     _reward(idx, m, w, blk, refblk, qdd, tau_prev, err, terms, reward, diverged)
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@kernel(inline="always", cache=True, nogil=True)
 def _end_block(m, inv_ts, blk, cb):
     """q̈ under the total torque in rows _TA, and the effort sums; vectorised across robots."""
     for j in range(m):
@@ -488,7 +487,7 @@ def _end_block(m, inv_ts, blk, cb):
     _effort_sums(m, inv_ts, blk)
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@kernel(inline="always", cache=True, nogil=True)
 def _effort_sums(m, inv_ts, blk):
     """The reward's effort and smoothness sums of the applied (rows _TAU) and previous (_TP) torques."""
     for j in range(m):
@@ -503,7 +502,7 @@ def _effort_sums(m, inv_ts, blk):
         blk[_SMO * _B + j] = smo
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@kernel(inline="always", cache=True, nogil=True)
 def _reward(idx, m, w, blk, refblk, qdd, tau_prev, err, terms, reward, diverged):
     """Per-robot outputs of the block: q̈, the applied torque, the errors, the reward terms, divergence."""
     for j in range(m):
@@ -515,7 +514,7 @@ def _reward(idx, m, w, blk, refblk, qdd, tau_prev, err, terms, reward, diverged)
     _score_block(idx, m, w, blk, refblk, err, terms, reward, diverged)
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@kernel(inline="always", cache=True, nogil=True)
 def _score_block(idx, m, w, blk, refblk, err, terms, reward, diverged):
     """Errors, reward terms, their sum and the divergence flag of the block's robots (the one formula)."""
     for j in range(m):

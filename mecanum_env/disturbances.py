@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 
 from ._jit import LIGHT, STAGE, kernel
@@ -34,7 +33,7 @@ _AMP, _OM, _PH, _ST, _SM, _IT, _ID, _IM = (AMPLITUDE, OMEGA, PHASE, STEP_TIME, S
 N_ROT = 16
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@kernel(inline="always", cache=True, nogil=True)
 def _events(v: float, t: float, st: float, sm: float, it: float, idur: float, im: float) -> float:
     """``v`` plus one wheel's step load (start st, magnitude sm) and impulse (start it, duration
     idur, magnitude im) at time ``t``: the one formula of the events (branch-free)."""
@@ -42,13 +41,13 @@ def _events(v: float, t: float, st: float, sm: float, it: float, idur: float, im
     return v + (im if (t >= it) & (t < it + idur) else 0.0)
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@kernel(inline="always", cache=True, nogil=True)
 def _back(s: float, c: float, cq: float, sq: float) -> float:
     """sin(θ - δ) from s, c = sin θ, cos θ and cq, sq = cos δ, sin δ (angle subtraction)."""
     return s * cq - c * sq
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@kernel(inline="always", cache=True, nogil=True)
 def _wheel(rows: np.ndarray, i: int, t: float, wheel: int) -> float:
     # The arithmetic of dist_eval_pair's end, branch-free. A zero amplitude adds a zero, so it does
     # not matter whether a sinusoid is evaluated or skipped (dist_eval_pair skips those unused in a block).
@@ -58,7 +57,7 @@ def _wheel(rows: np.ndarray, i: int, t: float, wheel: int) -> float:
     return _events(v, t, rows[i, _ST], rows[i, _SM + wheel], rows[i, _IT], rows[i, _ID], rows[i, _IM + wheel])
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@kernel(inline="always", cache=True, nogil=True)
 def _wheel_pair(rows: np.ndarray, i: int, te: float, tm: float, hh: float, wheel: int) -> tuple[float, float]:
     # The arithmetic of dist_eval_pair: each sinusoid at the end te, and at the midpoint rotated
     # back from there by ω·hh; the events at their own times.
@@ -102,7 +101,7 @@ def dist_pair_point(rows: np.ndarray, i: int, te: float, tm: float, hh: float
     return (w0[0], w1[0], w2[0], w3[0]), (w0[1], w1[1], w2[1], w3[1])
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@kernel(inline="always", cache=True, nogil=True)
 def dist_load(rows: np.ndarray, idx: np.ndarray, m: int, par: np.ndarray) -> None:
     """Copy the disturbance rows ``idx[:m]`` into the flat structure-of-arrays ``par`` (N_DIST rows of BLOCK).
 
@@ -133,7 +132,7 @@ def _events_block(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> N
                                              par[_IT * BLOCK + j], par[_ID * BLOCK + j], par[(_IM + w) * BLOCK + j])
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@kernel(inline="always", cache=True, nogil=True)
 def dist_rot(par: np.ndarray, m: int, hh: float, rot: np.ndarray) -> None:
     """The rotation constants of :func:`dist_eval_pair` for the robots loaded in ``par``
     (:func:`dist_load`) and a half RK4 step ``hh`` [s]: cos(ω·hh) of sinusoid c of robot j at

@@ -20,7 +20,6 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-import numba as nb
 import numpy as np
 
 from ._jit import kernel
@@ -64,14 +63,14 @@ class Coeffs(NamedTuple):
 N_COEFFS = len(Coeffs._fields)
 
 
-@nb.njit(inline="always", **_JIT)
+@kernel(inline="always", **_JIT)
 def coeffs(p: np.ndarray, i: int) -> Coeffs:
     """The :class:`Coeffs` of the packed parameter row ``p[i]`` (rows and index: no per-robot view)."""
     return Coeffs(p[i, _INV_R], p[i, _LEV], p[i, _D], p[i, _EPS] * p[i, _EPS], p[i, _FR1], p[i, _FR1 + 1],
                   p[i, _FR1 + 2], p[i, _FR1 + 3], p[i, _KW], p[i, _INV_ME], p[i, _INV_IZE])
 
 
-@nb.njit(**_JIT)
+@kernel(**_JIT)
 def accel_cs(c: float, s: float, xd: float, yd: float, phid: float,
              t1: float, t2: float, t3: float, t4: float, k: Coeffs) -> tuple[float, float, float]:
     """q̈ of one robot given c = cos φ, s = sin φ (q̈ does not depend on x, y).
@@ -108,7 +107,7 @@ def accel_cs(c: float, s: float, xd: float, yd: float, phid: float,
     return fx * k.inv_me, fy * k.inv_me, mz * k.inv_ize
 
 
-@nb.njit(inline="always", **_JIT)
+@kernel(inline="always", **_JIT)
 def accel_point(x: float, y: float, phi: float, xd: float, yd: float, phid: float,
                 t1: float, t2: float, t3: float, t4: float, p: np.ndarray, i: int) -> tuple[float, float, float]:
     """q̈ of one robot. ``t1..t4`` are the total wheel torques τ + τ_d [N·m]; ``p[i]`` a packed parameter row."""

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 
 from ._jit import kernel
@@ -26,7 +25,7 @@ __all__ = ["rk4_point", "rk4_substep", "rk4_step", "simulate", "has_disturbance"
            "rotate_taylor", "TAYLOR_MAX"]
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@kernel(inline="always", cache=True, nogil=True)
 def has_disturbance(d: np.ndarray, i: int) -> bool:
     """Whether the disturbance row ``d[i]`` is ever non-zero."""
     # branch-free, so that the reference-count updates of ``d`` around an inlined call cancel
@@ -39,7 +38,7 @@ def has_disturbance(d: np.ndarray, i: int) -> bool:
 TAYLOR_MAX = 0.01
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def rotate_taylor(c0: float, s0: float, delta: float) -> tuple[float, float]:
     """(cos, sin) of φ0 + δ from those of φ0 by a Taylor series of cos δ, sin δ; for |δ| <= TAYLOR_MAX."""
     d2 = delta * delta
@@ -60,7 +59,7 @@ def rotate(c0: float, s0: float, delta: float) -> tuple[float, float]:
     return rotate_taylor(c0, s0, delta)
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def rk4_substep(x0: float, x1: float, x2: float, x3: float, x4: float, x5: float, c0: float, s0: float,
                 ta: tuple[float, float, float, float], tb: tuple[float, float, float, float],
                 tc: tuple[float, float, float, float], k: Coeffs, h: float, taylor_only: bool
@@ -108,7 +107,7 @@ def rk4_substep(x0: float, x1: float, x2: float, x3: float, x4: float, x5: float
     return x0, x1, x2, x3, x4, x5, dphi, big
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@kernel(inline="always", cache=True, nogil=True)
 def stage_torques(tau: tuple[float, float, float, float], d: np.ndarray, i: int, t: float, te: float, h: float
                   ) -> tuple[tuple[float, float, float, float], tuple[float, float, float, float],
                              tuple[float, float, float, float]]:

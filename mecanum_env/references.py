@@ -18,7 +18,6 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-import numba as nb
 import numpy as np
 
 from ._jit import LIGHT, STAGE_OPTIMISED, kernel
@@ -33,7 +32,7 @@ _C, _V, _KT, _KV, _AMP, _OM, _PH, _LA, _LW = 0, 3, 6, 8, 14, 26, 38, 50, 51
 _NS = 4  # sinusoids per axis
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@kernel(inline="always", cache=True, nogil=True)
 def ref_load(rows: np.ndarray, idx: np.ndarray, m: int, par: np.ndarray) -> None:
     """Copy the reference rows ``idx[:m]`` into the flat structure-of-arrays ``par`` (N_REF rows of BLOCK),
     column c of robot j at ``par[c * BLOCK + j]`` (:func:`~mecanum_env.vmath.load_rows`): the layout
@@ -107,7 +106,7 @@ def ref_eval(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
             _lemniscate(par, m, tt, out)
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@kernel(inline="always", cache=True, nogil=True)
 def _lemniscate(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
     """Add the lemniscate terms of the robots ``j < m`` of ``par`` at times ``tt`` to ``out`` (ref_eval's layout)."""
     for jj in range(m):

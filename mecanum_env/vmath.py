@@ -16,11 +16,12 @@ take logarithms of numbers in (0, 1]).
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
+
+from ._jit import kernel
 
 __all__ = ["BLOCK", "SIN_COS_MAX", "at_most_block", "load_rows", "log_pos", "sin_cos"]
 
@@ -40,7 +41,7 @@ _C0, _C1, _C2 = -1.13585365213876817300e-11, 2.08757008419747316778e-9, -2.75573
 _C3, _C4, _C5 = 2.48015872888517045348e-5, -1.38888888888730564116e-3, 4.16666666666665929218e-2
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@kernel(inline="always", cache=True, nogil=True)
 def at_most_block(m: int) -> int:
     """``m`` (a count of robots, 0 <= m <= BLOCK), in a form that tells the compiler it is at most BLOCK.
 
@@ -53,7 +54,7 @@ def at_most_block(m: int) -> int:
     return m if m < BLOCK else BLOCK  # noqa: FURB136 (min() compiles an overload)
 
 
-@nb.njit(inline="always", cache=True, nogil=True)
+@kernel(inline="always", cache=True, nogil=True)
 def load_rows(rows: np.ndarray, idx: np.ndarray, m: int, out: np.ndarray) -> None:
     """Copy the rows ``idx[:m]`` of ``rows`` (N, C) into the block layout ``out`` (C rows of BLOCK):
     column c of robot j goes to ``out[c * BLOCK + j]``."""
@@ -78,7 +79,7 @@ def _floor(typingctx, x):
     return types.float64(types.float64), codegen
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def sin_cos(x: float) -> tuple[float, float]:
     """(sin x, cos x) [-], x in rad (Cephes sin.c / cos.c, with the octant selection as selects)."""
     ax = abs(x)
@@ -128,7 +129,7 @@ _LN2_HI, _LN2_LO = 6.93147180369123816490e-01, 1.90821492927058770002e-10
 _MANT = 0x000FFFFFFFFFFFFF
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def log_pos(x: float) -> float:
     """ln x for a normal, finite x > 0 (fdlibm e_log.c, with its branches as selects)."""
     hx = _bits(x)
