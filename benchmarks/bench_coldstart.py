@@ -7,8 +7,10 @@ Each measurement runs in a fresh Python process with a private, initially empty 
    then the first step of a native vector env (N = 8) in the same process;
 2. warm: the same, in a new process that finds the cache the first one filled.
 
-Wall-clock and CPU seconds of the process are reported (CPU time is what compilation costs; on a
-shared machine the wall clock also counts the time other jobs hold the core). The load average is
+Wall-clock and CPU seconds of the process are reported, its child processes' included (CPU time is
+what compilation costs; on a shared machine the wall clock also counts the time other jobs hold the
+core). The environment is passed on: ``MECANUM_JIT=stock python benchmarks/bench_coldstart.py``
+measures numba's stock pipeline (mecanum_env._jit). The load average is
 printed beside the figures.
 
     python benchmarks/bench_coldstart.py [--out results/bench_coldstart.md]
@@ -29,20 +31,23 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from baselines.io import atomic_write_text
 
 _CHILD = r"""
-import json, time
-t0, c0 = time.perf_counter(), time.process_time()
+import json, resource, time
+def cpu():  # this process's, and its children's (the one that lists LLVM's options at the first compilation)
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + r.ru_utime + r.ru_stime
+t0, c0 = time.perf_counter(), cpu()
 import gymnasium as gym
 import numpy as np
 import mecanum_env
-t1, c1 = time.perf_counter(), time.process_time()
+t1, c1 = time.perf_counter(), cpu()
 env = gym.make("MecanumTrack-v0")
 env.reset(seed=0)
 env.step(env.action_space.sample())
-t2, c2 = time.perf_counter(), time.process_time()
+t2, c2 = time.perf_counter(), cpu()
 venv = gym.make_vec("MecanumTrack-v0", num_envs=8, vectorization_mode="vector_entry_point")
 venv.reset(seed=0)
 venv.step(venv.action_space.sample())
-t3, c3 = time.perf_counter(), time.process_time()
+t3, c3 = time.perf_counter(), cpu()
 print(json.dumps({"import": [t1 - t0, c1 - c0], "single": [t2 - t1, c2 - c1], "vector": [t3 - t2, c3 - c2]}))
 """
 

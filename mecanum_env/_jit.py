@@ -40,7 +40,7 @@ ROLES: tuple[str | None, ...] = (None, "stage", "stage_optimised", "light")
 #: Options of :func:`kernel` for a stage of the step (cached, no GIL, numpy error model).
 STAGE: dict[str, object] = {"cache": True, "nogil": True, "error_model": "numpy", "role": "stage"}
 #: :data:`STAGE`, for a stage whose loops LLVM vectorises only when it optimises it on its own (the
-#: references' evaluation: optimised only where linked, ideal's step took 45 % longer).
+#: references' evaluation, docs/speed.md).
 STAGE_OPTIMISED: dict[str, object] = {**STAGE, "role": "stage_optimised"}
 #: Options of :func:`kernel` for a kernel run once per reset, not per step (no LLVM module optimisation).
 LIGHT: dict[str, object] = {"cache": True, "nogil": True, "role": "light"}
@@ -58,8 +58,8 @@ STOCK_REASON: str | None = "MECANUM_JIT=stock" if _asked() == "stock" else untes
 if STOCK_REASON is None:
     try:  # a module-level import: its source is part of every kernel's cache key
         from . import _jit_tuned
-    except (ImportError, AttributeError) as e:
-        STOCK_REASON = f"numba's internals are not those this project was tested with ({e})"
+    except Exception as e:  # internals of another shape may fail in any way: fall back
+        STOCK_REASON = f"numba's internals are not those this project was tested with ({type(e).__name__}: {e})"
     else:
         STOCK_REASON = _jit_tuned.unsupported()
 #: The pipeline of this process: "tuned" or "stock".

@@ -66,7 +66,7 @@ def _module_level(tree: ast.AST) -> list[ast.AST]:
 
 @functools.lru_cache(maxsize=None)
 def _imported(path: Path, packages: frozenset[str]) -> tuple[Path, ...]:
-    """The files of the top-level ``packages`` (beside ``path``'s own) that ``path`` imports at module level
+    """The files of the top-level ``packages`` (under ``path``'s root) that ``path`` imports at module level
     (``from pkg import name`` imports the submodule ``pkg.name`` where that is a file, else ``pkg``)."""
     root, package = _package_root(path)
     found: set[Path | None] = set()

@@ -6,7 +6,8 @@ evaluate several of them per robot and RK4 stage. These versions are branch-free
 branches are selects), so that a loop over a block of robots vectorises, and they give the same
 bits in a vectorised loop as in a scalar one (no fused multiply-adds: numba compiles without
 fastmath), so a batch of N and N single environments stay bit-identical. Each is compiled once,
-as a function of its own; LLVM inlines it into the loops that call it (:mod:`mecanum_env._jit`).
+as a function of its own; LLVM inlines it into the loops that call it (the tuned pipeline,
+:mod:`mecanum_env._jit_tuned`).
 
 Accuracy (tested against ``math``): sin/cos within 2 ulp for |x| < 2^30 (Cephes' Cody-Waite
 reduction; beyond, the reduction loses precision, as Cephes' ``lossth``), log within 1 ulp for
