@@ -15,11 +15,11 @@ no floating-point operation, so the machine code computes the same bits as numba
   at every call site by numba); loops are not unrolled for their upper bound alone, nor their
   remainders vectorised a second time. They are LLVM's process-wide command-line options: each is
   set only if this LLVM knows it, with a value of its kind (:func:`known_options`: an unknown one can
-  exit the process),
-  only while a kernel compiles (under numba's compiler lock, so no other compilation sees them) and
-  then put back to LLVM's default, so that code users compile with numba is left to LLVM's choice (a
-  value a user set for one of these options is reset to the default: LLVM offers no way to read it).
-* A stage of the step (:data:`STAGE`) keeps its code in a :class:`_StageLibrary`: LLVM optimises it only
+  exit the process), only while a kernel compiles (under numba's compiler lock, so that no other
+  compilation sees them), and then put back to LLVM's default, so that code users compile with numba
+  is left to LLVM's choice (a value a user set for one of these options is reset to the default: LLVM
+  offers no way to read it).
+* A stage of the step (:data:`mecanum_env._jit.STAGE`) keeps its code in a :class:`_StageLibrary`: LLVM optimises it only
   where it is linked into the kernel that calls it, where it is not inlined (optimised once however
   many places call it), and only its global variables get machine code (nothing runs its own).
 * A light kernel (run once per reset) skips LLVM's module optimisation (:class:`_LinkedLibrary`).

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -173,3 +174,14 @@ def test_outside_the_tested_numba_the_functions_compile_uncached(tmp_path: Path)
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert not (tmp_path / "c").exists() or not any((tmp_path / "c").rglob("*.nbi"))
+
+
+def test_every_compiled_function_of_the_project_goes_through_its_decorator() -> None:
+    """A function compiled by ``numba.njit`` directly would be cached under numba's own key (its file only),
+    where a change of another file goes unseen: the project compiles through ``mecanum_env._jit.kernel``."""
+    layer = {ROOT / "mecanum_env" / "_jit.py", ROOT / "mecanum_env" / "_jit_tuned.py"}
+    direct = [f"{p.relative_to(ROOT)}:{i}" for pkg in ("mecanum_env", "baselines", "tuning", "train")
+              for p in sorted((ROOT / pkg).rglob("*.py")) if p not in layer
+              for i, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1)
+              if re.search(r"\b(njit|jit|generated_jit)\(", line) and not line.lstrip().startswith("#")]
+    assert not direct, f"compiled with numba directly: {direct}"
