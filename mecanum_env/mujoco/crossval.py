@@ -81,7 +81,8 @@ class Trajectories:
 
 def open_loop(torque: Callable[[np.ndarray], np.ndarray], *, duration: float,
               mujoco: Mapping[str, Any] | None = None, params: Mapping[str, Any] | None = None,
-              initial_state: np.ndarray | None = None, dt: float = 1e-3) -> Trajectories:
+              initial_state: np.ndarray | None = None, dt: float = 1e-3, substeps: int | None = None,
+              seed: int = 0) -> Trajectories:
     """Drive both plants with ``torque(t)`` held over each control period, from the same state.
 
     Args:
@@ -91,6 +92,8 @@ def open_loop(torque: Callable[[np.ndarray], np.ndarray], *, duration: float,
         params: :class:`~mecanum_env.RobotParams` fields (nominal Table 3 otherwise).
         initial_state: (x, y, φ) or (x, y, φ, ẋ, ẏ, φ̇); at rest at the origin by default.
         dt: Control period [s].
+        substeps: MuJoCo physics steps per control period (None: the env's default, 1 ms steps).
+        seed: The episodes' seed (MuJoCo's roller phases are drawn from it).
     """
     if not (math.isfinite(duration) and duration > 0):
         raise ValueError(f"duration must be a finite number > 0 s, got {duration!r}")
@@ -104,10 +107,11 @@ def open_loop(torque: Callable[[np.ndarray], np.ndarray], *, duration: float,
     out = {}
     for env_id in (ENV_ID, MUJOCO_ENV_ID):
         extra = {"mujoco": dict(mujoco or {})} if env_id == MUJOCO_ENV_ID else {}
+        steps = {"substeps": substeps} if env_id == MUJOCO_ENV_ID and substeps is not None else {}
         env = gym.make(env_id, preset="ideal", dt=dt, duration=n * dt, max_torque=max(20.0, float(np.abs(tau).max())),
-                       max_position_error=1e6, max_heading_error=1e6)
+                       max_position_error=1e6, max_heading_error=1e6, **steps)
         try:
-            env.reset(seed=0, options={**opts, **extra})
+            env.reset(seed=seed, options={**opts, **extra})
             base = env.unwrapped
             states, heave, wheels = np.empty((n, 6)), np.empty(n), np.empty((n, 4))
             for k in range(n):

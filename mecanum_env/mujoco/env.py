@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from typing import Any
@@ -18,23 +19,123 @@ from ..integrator import has_disturbance
 from ..params import P, RobotParams
 from ..scenarios import ScenarioConfig
 from ..single import RENDER_MODES, SingleRobotEnv
-from .model import MUJOCO_FIELDS, MuJoCoOptions, compile_model, set_params
+from .model import MUJOCO_FIELDS, MuJoCoOptions, compile_model, model_index, roller_geometry, set_params
 
 with try_import("mujoco", extra="mujoco") as _mujoco:
     import mujoco
 
-__all__ = ["SETTLE_TIME", "MecanumTrackMuJoCoEnv"]
+__all__ = ["RESETTLE_TIME", "SETTLE_TIME", "MecanumTrackMuJoCoEnv"]
 
-#: Time the robot settles on its rollers at every reset, before the episode starts [s].
+#: Time the robot settles on its rollers once per compiled model, at rest with every wheel at angle 0 [s].
 SETTLE_TIME = 0.2
+#: Time it settles again at every reset, from that stored state with this episode's roller phases [s].
+RESETTLE_TIME = 0.015
 _IDX0 = np.zeros(1, dtype=np.int64)
 _MODEL_CACHE_SIZE = 4
 
 
 @kernel(cache=True, nogil=True)
-def _disturbance(rows: np.ndarray, t: float, out: np.ndarray) -> None:
-    """τ_d of the four wheels of disturbance row ``rows[0]`` at time ``t`` [s] into ``out`` [N·m]."""
-    out[0], out[1], out[2], out[3] = dist_point(rows, 0, t)
+def _drive(a: np.ndarray, limit: float, has_dist: bool, dist: np.ndarray, t: float, tau: np.ndarray,
+           ctrl: np.ndarray) -> bool:
+    """Clip the action ``a`` (4,) to ±``limit`` into ``tau[0]`` and set the motors' ``ctrl`` to τ + τ_d(t).
+
+    Returns False (and changes nothing) if ``a`` is not finite.
+    """
+    for c in range(4):
+        if not math.isfinite(a[c]):
+            return False
+    for c in range(4):
+        tau[0, c] = min(max(a[c], -limit), limit)
+    _motors(has_dist, dist, t, tau, ctrl)
+    return True
+
+
+@kernel(cache=True, nogil=True)
+def _motors(has_dist: bool, dist: np.ndarray, t: float, tau: np.ndarray, ctrl: np.ndarray) -> None:
+    """The motors' ``ctrl`` (4,) = τ (``tau[0]``) + τ_d of disturbance row 0 at time ``t`` [s] [N·m]."""
+    if has_dist:
+        d = dist_point(dist, 0, t)
+        for c in range(4):
+            ctrl[c] = tau[0, c] + d[c]
+    else:
+        for c in range(4):
+            ctrl[c] = tau[0, c]
+
+
+@kernel(cache=True, nogil=True, error_model="numpy")
+def _finish(qpos: np.ndarray, qvel: np.ndarray, phi: np.ndarray, dt: float, has_dist: bool, dist: np.ndarray,
+            tau: np.ndarray, state: np.ndarray, t: np.ndarray, k: np.ndarray, qdd: np.ndarray, tau_dist: np.ndarray,
+            ref: np.ndarray, nstd: np.ndarray, key: np.ndarray, tau_prev: np.ndarray, w: np.ndarray,
+            obs: np.ndarray, terms: np.ndarray, err: np.ndarray, diverged: np.ndarray, reward: np.ndarray) -> None:
+    """The end of a period: robot 0's planar state from MuJoCo's ``qpos``/``qvel``, its mean acceleration,
+    τ_d at the new time and :func:`~mecanum_env.core.score_external`'s bookkeeping.
+
+    ``phi`` (1,) holds the continuous heading [rad], carried from step to step.
+    """
+    k[0] += 1
+    t[0] = k[0] * dt
+    s = state[0]
+    v0, v1, v2 = s[3], s[4], s[5]
+    w_, qx, qy, qz = qpos[3], qpos[4], qpos[5], qpos[6]
+    yaw = math.atan2(2.0 * (w_ * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    phi[0] += (yaw - phi[0] + math.pi) % (2.0 * math.pi) - math.pi
+    s[0], s[1], s[2] = qpos[0], qpos[1], phi[0]
+    s[3], s[4] = qvel[0], qvel[1]
+    # world yaw rate: the third row of the chassis' rotation applied to its body-frame angular velocity
+    s[5] = (2.0 * (qx * qz - w_ * qy) * qvel[3] + 2.0 * (qy * qz + w_ * qx) * qvel[4]
+            + (1.0 - 2.0 * (qx * qx + qy * qy)) * qvel[5])
+    qdd[0, 0] = (s[3] - v0) / dt
+    qdd[0, 1] = (s[4] - v1) / dt
+    qdd[0, 2] = (s[5] - v2) / dt
+    if has_dist:
+        d = dist_point(dist, 0, t[0])
+        for c in range(4):
+            tau_dist[0, c] = d[c]
+    else:
+        for c in range(4):
+            tau_dist[0, c] = 0.0
+    score_external(_IDX0, tau, state, t, k, ref, nstd, key, tau_prev, w, obs, terms, err, diverged, reward)
+
+
+class _Plant:
+    """One compiled model with its data, index arrays, the settled state it resets from and the params
+    last written into it."""
+
+    def __init__(self, params: RobotParams, opts: MuJoCoOptions, timestep: float) -> None:
+        self.model = compile_model(params, opts, timestep=timestep)
+        self.data = mujoco.MjData(self.model)
+        self.index = model_index(self.model, opts.n_rollers)
+        self.params = params
+        geo = roller_geometry(params.wheel_radius, opts.n_rollers, opts.roller_angle, opts.roller_shape)
+        self._envelope = functools.partial(geo.envelope, opts.n_rollers, opts.roller_angle)
+        self.pitch = 2 * math.pi / opts.n_rollers
+        # the views MuJoCo's arrays give stay valid with the data: fetched once, not per step
+        self.qpos, self.qvel, self.ctrl = self.data.qpos, self.data.qvel, self.data.ctrl
+        self.settled = self._settle(SETTLE_TIME, self.model.qpos0.copy())
+
+    def set_params(self, params: RobotParams, opts: MuJoCoOptions) -> None:
+        if params != self.params:
+            set_params(self.model, params, opts, index=self.index)
+            self.params = params
+
+    def _settle(self, duration: float, qpos: np.ndarray) -> np.ndarray:
+        """Let the robot settle at rest from ``qpos`` for ``duration`` s; the settled ``qpos``."""
+        model, data = self.model, self.data
+        mujoco.mj_resetData(model, data)
+        data.qpos[:] = qpos
+        for _ in range(max(1, round(duration / model.opt.timestep))):
+            mujoco.mj_step(model, data)
+        return data.qpos.copy()
+
+    def start(self, phases: np.ndarray) -> None:
+        """Settle the robot with the wheels at the angles ``phases`` (4,) [rad]: from the stored settled
+        state, raised by the change of the rolling envelope, for :data:`RESETTLE_TIME`."""
+        q = self.settled.copy()
+        idx = self.index
+        q[idx.wheel_qpos] = phases
+        q[idx.roller_qpos] = 0.0
+        q[2] += float(np.mean(self._envelope(phases) - self._envelope(np.zeros(4))))
+        self._settle(RESETTLE_TIME, q)
 
 
 class MecanumTrackMuJoCoEnv(SingleRobotEnv):
@@ -52,9 +153,11 @@ class MecanumTrackMuJoCoEnv(SingleRobotEnv):
     - the state is the chassis' planar pose (x, y, φ; φ continuous, not wrapped) and velocity; the
       chassis also heaves, pitches and rolls, which the observation does not show;
     - ``info["qdd"]`` is the mean acceleration over the period, (q̇(t) − q̇(t − dt))/dt;
-    - at every reset the robot first settles on its rollers for :data:`SETTLE_TIME` s (not part of
-      the episode), then is placed at the initial pose; the initial velocity sets the chassis and the
-      wheels (by eq. 1), the rollers start at rest.
+    - at every reset the wheels are turned to their roller phases (``MuJoCoOptions.roller_phases``:
+      drawn from the seed by default), the robot settles on its rollers (not part of the episode:
+      :data:`SETTLE_TIME` s once per compiled model, then :data:`RESETTLE_TIME` s from that state),
+      then is placed at the initial pose; the initial velocity sets the chassis and the wheels (by
+      eq. 1), the rollers start at rest.
 
     Extra argument: ``mujoco``, a :class:`~mecanum_env.mujoco.model.MuJoCoOptions` or a mapping of
     its fields (ground friction, contact softness, rollers, ...); ``reset(options={"mujoco": {...}})``
@@ -75,15 +178,19 @@ class MecanumTrackMuJoCoEnv(SingleRobotEnv):
         self._setup(preset=preset, overrides=overrides, dt=dt, substeps=substeps, max_torque=max_torque,
                     reward_weights=reward_weights, max_position_error=max_position_error,
                     max_heading_error=max_heading_error, render_mode=render_mode)
+        mujoco_options.check_timestep(self.timestep)
         self.mujoco_options = mujoco_options
         self._tau = np.zeros((1, 4))
-        self._td = np.zeros(4)
-        self._models: dict[tuple[Any, ...], Any] = {}
-        self._model = None
-        self._data = None
+        self._phi = np.zeros(1)
+        self._plants: dict[tuple[Any, ...], _Plant] = {}
+        self._plant: _Plant | None = None
         self._episode_options = self.mujoco_options
-        self._wheel_dofs = np.zeros(4, dtype=np.int64)
         self._has_dist = False
+
+    @property
+    def timestep(self) -> float:
+        """MuJoCo's physics step, dt/substeps [s]."""
+        return self.dt / self.substeps
 
     # -- Gymnasium API ----------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -92,6 +199,7 @@ class MecanumTrackMuJoCoEnv(SingleRobotEnv):
         mj_opts = self.mujoco_options
         if isinstance(options, Mapping) and "mujoco" in options:
             mj_opts = _options(self.mujoco_options, options["mujoco"])
+            mj_opts.check_timestep(self.timestep)
             options = {k: v for k, v in options.items() if k != "mujoco"}
         episode = self._episode(seed, options)
         self._episode_options = mj_opts
@@ -99,54 +207,52 @@ class MecanumTrackMuJoCoEnv(SingleRobotEnv):
 
     def _on_reset(self) -> None:
         b = self._b
-        self._load_plant(RobotParams.from_array(b.plant[0]), self._episode_options, b.state[0])
+        opts = self._episode_options
+        if opts.roller_phases == "random":
+            # from a jumped copy of the episode's generator: deterministic per seed, and the generator
+            # itself goes on as on MecanumTrack-v0 (unseeded resets draw the same scenarios on both)
+            bits = self.np_random.bit_generator
+            rng = np.random.Generator(bits.jumped()) if hasattr(bits, "jumped") else self.np_random
+            phases = rng.uniform(0.0, 2.0 * math.pi / opts.n_rollers, 4)
+        else:
+            phases = np.zeros(4)
+        self._load_plant(RobotParams.from_array(b.plant[0]), opts, b.state[0], phases)
         self._has_dist = bool(has_disturbance(b.dist, 0))
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         a = self._action(action)
-        if not np.all(np.isfinite(a)):
+        b, plant = self._b, self._plant
+        limit = min(b.plant.item(0, P.TMAX), self.max_torque)
+        t0 = b.t.item(0)
+        if not _drive(a, limit, self._has_dist, b.dist, t0, self._tau, plant.ctrl):
             raise ValueError(f"action must be finite wheel torques [N·m]; robot 0 got {a.tolist()}")
-        b, model, data = self._b, self._model, self._data
-        limit = min(float(b.plant[0, P.TMAX]), self.max_torque)
-        tau = self._tau
-        np.clip(a, -limit, limit, out=tau[0])
-        qd_start = b.state[0, 3:].copy()
-        h = self.dt / self.substeps
-        t0 = float(b.t[0])
-        for j in range(self.substeps):
-            if self._has_dist:
-                _disturbance(b.dist, t0 + j * h, self._td)
-                data.ctrl[:] = tau[0] + self._td
-            else:
-                data.ctrl[:] = tau[0]
-            mujoco.mj_step(model, data)
-        b.k[0] += 1
-        b.t[0] = b.k[0] * self.dt
-        self._read_state(b.state[0])
-        b.qdd[0] = (b.state[0, 3:] - qd_start) / self.dt
-        if self._has_dist:
-            _disturbance(b.dist, float(b.t[0]), b.tau_dist[0])
-        else:
-            b.tau_dist[0] = 0.0
-        score_external(_IDX0, tau, b.state, b.t, b.k, b.ref, b.nstd, b.key, b.tau_prev, b.w, b.obs, b.terms,
-                       b.err, b.diverged, b.reward)
+        model, data = plant.model, plant.data
+        mujoco.mj_step(model, data)
+        if self.substeps > 1:
+            h = self.dt / self.substeps
+            for j in range(1, self.substeps):
+                _motors(self._has_dist, b.dist, t0 + j * h, self._tau, plant.ctrl)
+                mujoco.mj_step(model, data)
+        _finish(plant.qpos, plant.qvel, self._phi, self.dt, self._has_dist, b.dist, self._tau, b.state, b.t, b.k,
+                b.qdd, b.tau_dist, b.ref, b.nstd, b.key, b.tau_prev, b.w, b.obs, b.terms, b.err, b.diverged,
+                b.reward)
         return self._outcome()
 
     # -- conveniences ----------------------------------------------------------------------------
     @property
     def model(self) -> Any:
         """The current episode's ``mujoco.MjModel`` (None before the first reset)."""
-        return self._model
+        return None if self._plant is None else self._plant.model
 
     @property
     def data(self) -> Any:
         """The current episode's ``mujoco.MjData`` (None before the first reset)."""
-        return self._data
+        return None if self._plant is None else self._plant.data
 
     @property
     def wheel_dofs(self) -> np.ndarray:
         """Indices of the four wheel joints in ``data.qvel`` (wheel order of eq. 1), a copy."""
-        return self._wheel_dofs.copy()
+        return np.zeros(4, dtype=np.int64) if self._plant is None else self._plant.index.wheel_dofs.copy()
 
     @property
     def episode_options(self) -> MuJoCoOptions:
@@ -154,24 +260,18 @@ class MecanumTrackMuJoCoEnv(SingleRobotEnv):
         return self._episode_options
 
     # -- internals -------------------------------------------------------------------------------
-    def _load_plant(self, params: RobotParams, opts: MuJoCoOptions, state0: np.ndarray) -> None:
-        """Model of this episode's plant, settled on its rollers, placed at ``state0``."""
-        key = (params.wheel_radius, params.half_width, params.half_length, opts)
-        entry = self._models.get(key)
-        if entry is None:
-            if len(self._models) >= _MODEL_CACHE_SIZE:
-                self._models.pop(next(iter(self._models)))
-            model = compile_model(params, opts, timestep=self.dt / self.substeps)
-            entry = (model, mujoco.MjData(model))
-            self._models[key] = entry
-        model, data = entry
-        set_params(model, params, opts)
-        self._model, self._data = model, data
-        self._wheel_dofs = np.array([model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"wheel{i}")]
-                                     for i in range(1, 5)])
-        mujoco.mj_resetData(model, data)
-        for _ in range(max(1, round(SETTLE_TIME / model.opt.timestep))):
-            mujoco.mj_step(model, data)
+    def _load_plant(self, params: RobotParams, opts: MuJoCoOptions, state0: np.ndarray, phases: np.ndarray) -> None:
+        """Model of this episode's plant, settled on its rollers with the wheels at ``phases``, placed at ``state0``."""
+        key = (params.wheel_radius, params.half_width, params.half_length, opts.geometry_key)
+        plant = self._plants.get(key)
+        if plant is None:
+            if len(self._plants) >= _MODEL_CACHE_SIZE:
+                self._plants.pop(next(iter(self._plants)))
+            plant = self._plants[key] = _Plant(params, opts, self.timestep)
+        plant.set_params(params, opts)
+        self._plant = plant
+        plant.start(phases)
+        model, data = plant.model, plant.data
         x, y, phi, xd, yd, phid = (float(v) for v in state0)
         q = data.qpos
         # the settled chassis, turned to φ about the vertical and moved to (x, y)
@@ -183,24 +283,11 @@ class MecanumTrackMuJoCoEnv(SingleRobotEnv):
         data.qvel[:] = 0.0
         data.qvel[0], data.qvel[1] = xd, yd
         data.qvel[5] = phid
-        data.qvel[self._wheel_dofs] = wheel_speeds(state0[:3], state0[3:], params)
+        data.qvel[plant.index.wheel_dofs] = wheel_speeds(state0[:3], state0[3:], params)
         data.time = 0.0
         data.qacc_warmstart[:] = 0.0
         mujoco.mj_forward(model, data)
-        self._phi = phi
-
-    def _read_state(self, out: np.ndarray) -> None:
-        """The chassis' planar state into ``out`` (φ continued from the last step's)."""
-        q, v = self._data.qpos, self._data.qvel
-        w, qx, qy, qz = q[3], q[4], q[5], q[6]
-        yaw = math.atan2(2.0 * (w * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-        d = (yaw - self._phi + math.pi) % (2.0 * math.pi) - math.pi
-        self._phi += d
-        out[0], out[1], out[2] = q[0], q[1], self._phi
-        out[3], out[4] = v[0], v[1]
-        # world yaw rate: the third row of the chassis' rotation applied to its body-frame angular velocity
-        out[5] = (2.0 * (qx * qz - w * qy) * v[3] + 2.0 * (qy * qz + w * qx) * v[4]
-                  + (1.0 - 2.0 * (qx * qx + qy * qy)) * v[5])
+        self._phi[0] = phi
 
 
 def _options(base: MuJoCoOptions, given: MuJoCoOptions | Mapping[str, Any] | None) -> MuJoCoOptions:

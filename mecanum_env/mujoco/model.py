@@ -30,6 +30,7 @@ import dataclasses
 import functools
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -41,13 +42,16 @@ with try_import("mujoco", extra="mujoco") as _mujoco:
 
 __all__ = [
     "MUJOCO_FIELDS",
+    "ROLLER_PHASES",
     "ROLLER_SHAPES",
     "WHEEL_LAYOUT",
+    "ModelIndex",
     "MuJoCoOptions",
     "RollerGeometry",
     "build_mjcf",
     "compile_model",
     "roller_geometry",
+    "model_index",
     "set_params",
 ]
 
@@ -61,6 +65,8 @@ _ROLLER_SHARE = 0.25
 #: Roller shapes: a barrel-like ellipsoid (envelope within 0.04 mm of a circle) or a capsule (fast,
 #: with a ripple of about 0.6 mm peak to peak: the roller bumps), see docs/mujoco.md.
 ROLLER_SHAPES = ("ellipsoid", "capsule")
+#: How the wheels' roller phases are set at a reset (:attr:`MuJoCoOptions.roller_phases`).
+ROLLER_PHASES = ("random", "aligned")
 _ROLLER_RADIUS_RATIO = {"ellipsoid": 0.4, "capsule": 1.0 / 3.0}  # roller radius / R
 _CAPSULE_HALF_LENGTH = 0.225  # half-length / roller-centre radius: the capsule's smallest ripple
 _CHASSIS_HALF_HEIGHT = 0.04  # [m], for the roll and pitch inertia only
@@ -79,10 +85,13 @@ class MuJoCoOptions:
         contact_dampratio: ``solref`` damping ratio of the contacts (> 0).
         roller_damping: Viscous friction of each roller's bearing [N·m·s/rad] (>= 0), the friction
             eq. 13 lumps into the wheels.
-        cone: MuJoCo's friction cone, ``"pyramidal"`` or ``"elliptic"``. The pyramidal one is the
-            default: with the elliptic cone the rollers' soft friction dissipates up to 20 % of the
-            drive power when strafing (docs/mujoco.md).
+        cone: MuJoCo's friction cone, ``"elliptic"`` (the default: the same traction in every
+            direction of the contact plane) or ``"pyramidal"`` (its four sides bound |f_x| + |f_y|,
+            so a roller's traction depends on the robot's heading, docs/mujoco.md).
         impratio: MuJoCo's friction-to-normal impedance ratio (>= 1).
+        roller_phases: ``"random"`` (the default: each wheel's angle, hence which of its rollers
+            touches the floor, drawn uniformly over one roller pitch at every reset, from the
+            episode's seed) or ``"aligned"`` (every wheel at angle 0, all four in phase).
     """
 
     n_rollers: int = 10
@@ -92,8 +101,9 @@ class MuJoCoOptions:
     contact_timeconst: float = 0.005
     contact_dampratio: float = 1.0
     roller_damping: float = 1e-4
-    cone: str = "pyramidal"
+    cone: str = "elliptic"
     impratio: float = 1.0
+    roller_phases: str = "random"
 
     def __post_init__(self) -> None:
         if int(self.n_rollers) != self.n_rollers or not 6 <= self.n_rollers <= 32:
@@ -103,6 +113,9 @@ class MuJoCoOptions:
             raise ValueError(f"MuJoCoOptions.roller_shape must be one of {list(ROLLER_SHAPES)}, got {self.roller_shape!r}")
         if self.cone not in ("pyramidal", "elliptic"):
             raise ValueError(f"MuJoCoOptions.cone must be 'pyramidal' or 'elliptic', got {self.cone!r}")
+        if self.roller_phases not in ROLLER_PHASES:
+            raise ValueError(f"MuJoCoOptions.roller_phases must be one of {list(ROLLER_PHASES)}, "
+                             f"got {self.roller_phases!r}")
         checks = (("roller_angle", 0.1, math.pi / 2 - 0.1), ("ground_friction", 1e-3, 10.0),
                   ("contact_timeconst", 1e-4, 1.0), ("contact_dampratio", 1e-3, 10.0),
                   ("roller_damping", 0.0, 1.0), ("impratio", 1.0, 1000.0))
@@ -112,7 +125,21 @@ class MuJoCoOptions:
                 raise ValueError(f"MuJoCoOptions.{name} must be in [{lo:g}, {hi:g}], got {v!r}")
             object.__setattr__(self, name, v)
 
-    def replace(self, **changes: float) -> MuJoCoOptions:
+    def check_timestep(self, timestep: float) -> None:
+        """Raise ValueError unless ``contact_timeconst`` spans at least two physics steps of ``timestep`` [s].
+
+        MuJoCo would silently stiffen a shorter time constant to two steps.
+        """
+        if self.contact_timeconst < 2 * timestep * (1 - 1e-9):
+            raise ValueError(f"MuJoCoOptions.contact_timeconst must be >= 2 physics steps "
+                             f"({2 * timestep:g} s at dt/substeps = {timestep:g} s), got {self.contact_timeconst!r}")
+
+    @property
+    def geometry_key(self) -> MuJoCoOptions:
+        """These options with the per-reset ones at their defaults: equal keys compile to the same model."""
+        return dataclasses.replace(self, roller_phases="random")
+
+    def replace(self, **changes: Any) -> MuJoCoOptions:
         """A copy with some fields changed (validated again); unknown names raise ValueError."""
         unknown = set(changes) - set(MUJOCO_FIELDS)
         if unknown:
@@ -192,11 +219,15 @@ def build_mjcf(params: RobotParams, options: MuJoCoOptions, *, timestep: float =
     """
     if not (math.isfinite(timestep) and 1e-5 <= timestep <= 1e-2):
         raise ValueError(f"timestep must be in [1e-5, 1e-2] s, got {timestep!r}")
+    options.check_timestep(timestep)
     n, alpha = options.n_rollers, options.roller_angle
     geo = roller_geometry(params.wheel_radius, n, alpha, options.roller_shape)
     a, b, r = params.half_width, params.half_length, params.wheel_radius
     width = 2 * geo.half_length * math.cos(alpha) + 2 * geo.radius  # axial extent of a wheel
     friction = f"{_f(options.ground_friction)} 0.005 0.0001"
+    # on both geoms of every roller-floor pair: MuJoCo mixes the two geoms' solref (a roller left at the
+    # default 0.02 s would make the pair's time constant 12.5 ms instead of contact_timeconst)
+    solref = f"{_f(options.contact_timeconst)} {_f(options.contact_dampratio)}"
     size = (f"{_f(geo.radius)} {_f(geo.half_length)}" if geo.shape == "capsule"
             else f"{_f(geo.radius)} {_f(geo.radius)} {_f(geo.half_length)}")
     lines = [
@@ -208,7 +239,7 @@ def build_mjcf(params: RobotParams, options: MuJoCoOptions, *, timestep: float =
         '  <worldbody>',
         f'    <geom name="floor" type="plane" size="0 0 0.1" contype="0" conaffinity="1" '
         f'friction="{friction}" '
-        f'solref="{_f(options.contact_timeconst)} {_f(options.contact_dampratio)}" rgba="0.9 0.9 0.9 1"/>',
+        f'solref="{solref}" rgba="0.9 0.9 0.9 1"/>',
         f'    <body name="chassis" pos="0 0 {_f(r)}">',
         '      <freejoint name="root"/>',
         '      <inertial pos="0 0 0" mass="1" diaginertia="1 1 1"/>',
@@ -235,7 +266,7 @@ def build_mjcf(params: RobotParams, options: MuJoCoOptions, *, timestep: float =
                 '          <inertial pos="0 0 0" mass="1" diaginertia="1 1 1"/>',
                 # MuJoCo takes the larger of two geoms' friction: the rollers carry the floor's
                 f'          <geom type="{geo.shape}" size="{size}" contype="1" friction="{friction}" '
-                'rgba="0.8 0.5 0.1 1"/>',
+                f'solref="{solref}" rgba="0.8 0.5 0.1 1"/>',
                 '        </body>',
             ]
         lines.append('      </body>')
@@ -253,25 +284,63 @@ def compile_model(params: RobotParams, options: MuJoCoOptions, *, timestep: floa
     return model
 
 
-def set_params(model: mujoco.MjModel, params: RobotParams, options: MuJoCoOptions) -> None:
+@dataclass(frozen=True)
+class ModelIndex:
+    """Where the parts of a model of :func:`build_mjcf` are, looked up once (index arrays, no names per reset).
+
+    Attributes:
+        chassis: Body id of the chassis.
+        wheels: Body ids of the hubs, (4,), wheel order of eq. 1.
+        rollers: Body ids of the rollers, (4, n_rollers).
+        wheel_dofs: The wheel joints' indices in ``qvel``, (4,).
+        wheel_qpos: The wheel joints' indices in ``qpos``, (4,).
+        roller_qpos: The roller joints' indices in ``qpos``, (4 · n_rollers,).
+    """
+
+    chassis: int
+    wheels: np.ndarray
+    rollers: np.ndarray
+    wheel_dofs: np.ndarray
+    wheel_qpos: np.ndarray
+    roller_qpos: np.ndarray
+
+
+def model_index(model: mujoco.MjModel, n_rollers: int) -> ModelIndex:
+    """The :class:`ModelIndex` of a model of :func:`build_mjcf` with ``n_rollers`` rollers per wheel."""
+    _mujoco.check()
+
+    def body(name: str) -> int:
+        return int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name))
+
+    joints = [int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"wheel{i}")) for i in range(1, 5)]
+    rollers = np.array([[body(f"roller{i}_{j}") for j in range(n_rollers)] for i in range(1, 5)], dtype=np.int64)
+    roller_qpos = model.jnt_qposadr[model.body_jntadr[rollers.ravel()]].astype(np.int64)
+    for arr in (rollers, roller_qpos):
+        arr.setflags(write=False)
+    idx = ModelIndex(chassis=body("chassis"), wheels=np.array([body(f"wheel{i}") for i in range(1, 5)]),
+                     rollers=rollers, wheel_dofs=model.jnt_dofadr[joints].astype(np.int64),
+                     wheel_qpos=model.jnt_qposadr[joints].astype(np.int64), roller_qpos=roller_qpos)
+    for arr in (idx.wheels, idx.wheel_dofs, idx.wheel_qpos):
+        arr.setflags(write=False)
+    return idx
+
+
+def set_params(model: mujoco.MjModel, params: RobotParams, options: MuJoCoOptions, *,
+               index: ModelIndex | None = None) -> None:
     """Write the masses, inertias and wheel friction of ``params`` into a model of :func:`build_mjcf`.
 
-    The geometry (R, a, b, rollers) must be the one the model was built with. Raises ValueError if
-    I_w is too small for the rollers' own share, or I_z for the wheels' share.
+    The geometry (R, a, b, rollers) must be the one the model was built with; ``index`` (its
+    :func:`model_index`) saves the name look-ups. Raises ValueError if I_w is too small for the
+    rollers' own share, or I_z for the wheels' share.
     """
     _mujoco.check()
     n, alpha = options.n_rollers, options.roller_angle
+    idx = model_index(model, n) if index is None else index
     geo = roller_geometry(params.wheel_radius, n, alpha, options.roller_shape)
     a, b = params.half_width, params.half_length
     m_roller = _WHEEL_MASS * _ROLLER_SHARE / n
     m_hub = _WHEEL_MASS * (1 - _ROLLER_SHARE)
-    # rollers: solid ellipsoids, or cylinders of the capsule's radius and length
-    if geo.shape == "capsule":
-        i_ax = 0.5 * m_roller * geo.radius**2
-        i_perp = m_roller * (3 * geo.radius**2 + (2 * geo.half_length) ** 2) / 12
-    else:
-        i_ax = 0.4 * m_roller * geo.radius**2
-        i_perp = 0.2 * m_roller * (geo.radius**2 + geo.half_length**2)
+    i_ax, i_perp = _roller_inertia(geo, m_roller, n, alpha)
     # a roller's inertia about the axle: its centre at geo.centre, its axis at alpha to the axle
     ca2 = math.cos(alpha) ** 2
     per_roller_axle = m_roller * geo.centre**2 + ca2 * i_ax + (1 - ca2) * i_perp
@@ -283,28 +352,20 @@ def set_params(model: mujoco.MjModel, params: RobotParams, options: MuJoCoOption
     if m_chassis <= 0.1 * params.mass:
         raise ValueError(f"RobotParams.mass must exceed {4 * _WHEEL_MASS / 0.9:.3g} kg in the MuJoCo model, "
                          f"got {params.mass!r}")
-    bid = {name: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name) for name in ("chassis",)}
     h = _CHASSIS_HALF_HEIGHT
-    for i in range(1, 5):
-        w = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"wheel{i}")
-        model.body_mass[w] = m_hub
-        model.body_inertia[w] = (hub_axle, 0.5 * hub_axle, 0.5 * hub_axle)
-        for j in range(n):
-            rid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"roller{i}_{j}")
-            model.body_mass[rid] = m_roller
-            model.body_inertia[rid] = (i_perp, i_perp, i_ax)
-        jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"wheel{i}")
-        dof = model.jnt_dofadr[jid]
-        model.dof_damping[dof] = params.viscous_friction
-        model.dof_frictionloss[dof] = params.coulomb_friction[i - 1] * params.wheel_radius
-    c = bid["chassis"]
+    model.body_mass[idx.wheels] = m_hub
+    model.body_inertia[idx.wheels] = (hub_axle, 0.5 * hub_axle, 0.5 * hub_axle)
+    model.body_mass[idx.rollers.ravel()] = m_roller
+    model.body_inertia[idx.rollers.ravel()] = (i_perp, i_perp, i_ax)
+    model.dof_damping[idx.wheel_dofs] = params.viscous_friction
+    model.dof_frictionloss[idx.wheel_dofs] = np.asarray(params.coulomb_friction, dtype=np.float64) * params.wheel_radius
+    c = idx.chassis
     model.body_mass[c] = m_chassis
     model.body_inertia[c] = (m_chassis * ((2 * b) ** 2 + (2 * h) ** 2) / 12,
                              m_chassis * ((2 * a) ** 2 + (2 * h) ** 2) / 12, 1.0)
     # the chassis' yaw inertia: whatever makes the whole robot's yaw inertia I_z (the mass matrix is
     # linear in it, so one measurement at a unit value gives it exactly)
     data = mujoco.MjData(model)
-    mujoco.mj_setConst(model, data)
     mujoco.mj_forward(model, data)
     yaw = _yaw_inertia(model, data)
     izz = 1.0 + params.yaw_inertia - yaw
@@ -313,6 +374,14 @@ def set_params(model: mujoco.MjModel, params: RobotParams, options: MuJoCoOption
                          f"MuJoCo model, got {params.yaw_inertia!r}")
     model.body_inertia[c, 2] = izz
     mujoco.mj_setConst(model, data)
+
+
+def _roller_inertia(geo: RollerGeometry, mass: float, n_rollers: int, roller_angle: float) -> tuple[float, float]:
+    """A roller's moments of inertia about its axis and across it [kg·m²]: solid ellipsoids, or cylinders
+    of the capsule's radius and length."""
+    if geo.shape == "capsule":
+        return 0.5 * mass * geo.radius**2, mass * (3 * geo.radius**2 + (2 * geo.half_length) ** 2) / 12
+    return 0.4 * mass * geo.radius**2, 0.2 * mass * (geo.radius**2 + geo.half_length**2)
 
 
 def _yaw_inertia(model: mujoco.MjModel, data: mujoco.MjData) -> float:
