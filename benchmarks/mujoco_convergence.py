@@ -10,7 +10,8 @@ wheel speed under a torque τ is τ/D_θ exactly), seed 0 (the roller phases):
   patterns for 4 s; over the last 2 s: the mean wheel speed over eq. 13's 1.25 rad/s (*ω ratio*),
   the chassis speed over eq. 13's (*v ratio*; strafing, this is the ω ratio times the strafing
   gain), the peak-to-peak wheel-speed ripple over its mean, the largest roller penetration, the
-  fraction of time a wheel stands on two rollers, and the chassis' heave peak to peak;
+  fraction of time a wheel stands on two rollers, the fraction of time one of the four wheels has no
+  contact at all (the rigid chassis rocking on three wheels), and the chassis' heave peak to peak;
 * *static*: the mean penetration of the settled robot at rest;
 * *mixed*: the cross-validation profile of ``mecanum_env.mujoco.crossval.PROFILES`` (μ = 1, 10 s):
   the largest position deviation from eq. 13 over the path, the largest heading deviation and the
@@ -45,8 +46,9 @@ from mecanum_env.mujoco.model import MuJoCoOptions
 
 FORWARD = np.array([1.0, 1.0, 1.0, 1.0])
 STRAFE = np.array([1.0, -1.0, 1.0, -1.0])
-#: The grid: contact time constant [s], physics step [s] (1 ms control period, 1 or 2 substeps), rollers.
-TIMECONSTS = (0.002, 0.005, 0.01)
+#: The grid: contact time constant [s], physics step [s] (1 ms control period, 1 or 2 substeps), rollers;
+#: a time constant shorter than two physics steps is left out (MuJoCo would stiffen it to two).
+TIMECONSTS = (0.001, 0.002, 0.005, 0.01)
 TIMESTEPS = (1e-3, 5e-4)
 ROLLERS = (10, 20, 32)
 _NO_COULOMB = {"coulomb_friction": (0.0, 0.0, 0.0, 0.0)}
@@ -61,6 +63,7 @@ class Drive:
     ripple: float
     penetration: float
     two_rollers: float
+    off_floor: float
     heave_p2p: float
     ripple_hz: float
     static_penetration: float
@@ -83,7 +86,7 @@ def drive(pattern: np.ndarray, torque: float, opts: dict, *, substeps: int, dura
     n = round(duration / env.dt)
     half = n // 2
     w, v, z = np.empty((n, 4)), np.empty(n), np.empty(n)
-    pen, two = np.zeros(n), np.zeros(n)
+    pen, two, off = np.zeros(n), np.zeros(n), np.ones(n)
     dofs = env.wheel_dofs
     act = (torque * pattern).astype(np.float32)
     for k in range(n):
@@ -94,7 +97,9 @@ def drive(pattern: np.ndarray, torque: float, opts: dict, *, substeps: int, dura
         if data.ncon:
             pen[k] = -float(data.contact.dist[: data.ncon].min())
             wheels = wheel_of_geom[data.contact.geom[: data.ncon]].max(axis=1)
-            two[k] = float(np.mean(np.bincount(wheels, minlength=4) >= 2))
+            per_wheel = np.bincount(wheels, minlength=4)
+            two[k] = float(np.mean(per_wheel >= 2))
+            off[k] = float(np.any(per_wheel == 0))
     env.close()
     ws = np.abs(w[half:])
     mean_w = float(ws.mean())
@@ -103,7 +108,7 @@ def drive(pattern: np.ndarray, torque: float, opts: dict, *, substeps: int, dura
     freq = np.fft.rfftfreq(trace.size, env.dt)
     return Drive(wheel_speed=mean_w, chassis_speed=float(v[half:].mean()),
                  ripple=float(np.ptp(trace) / mean_w), penetration=float(pen[half:].max()),
-                 two_rollers=float(two[half:].mean()), heave_p2p=float(np.ptp(z[half:])),
+                 two_rollers=float(two[half:].mean()), off_floor=float(off[half:].mean()), heave_p2p=float(np.ptp(z[half:])),
                  ripple_hz=float(freq[1 + np.argmax(spec[1:])]), static_penetration=static)
 
 
@@ -124,7 +129,7 @@ def setting_row(timeconst: float, timestep: float, n_rollers: int, seed: int) ->
             "st_w": st.wheel_speed / eq13_w, "st_v": st.chassis_speed / eq13_v,
             "fwd_ripple": fwd.ripple, "st_ripple": st.ripple, "st_ripple_hz": st.ripple_hz,
             "static_pen": fwd.static_penetration, "pen": max(fwd.penetration, st.penetration),
-            "two": st.two_rollers, "heave": max(fwd.heave_p2p, st.heave_p2p),
+            "two": st.two_rollers, "off": max(fwd.off_floor, st.off_floor), "heave": max(fwd.heave_p2p, st.heave_p2p),
             "dev": ag["position_dev_per_path"], "head": ag["max_heading_dev"], "ratio": ag["speed_ratio"],
             "seconds": time.perf_counter() - t0}
 
@@ -146,15 +151,15 @@ def explain_rows(seed: int) -> list[dict]:
 
 def _table(rows: list[dict]) -> list[str]:
     lines = ["| τ_c [ms] | step [ms] | rollers | ω ratio fwd / strafe | v ratio fwd / strafe | ripple fwd / strafe "
-             "[%] | strafe ripple [Hz] | penetration static / max [mm] | two rollers [%] | heave p2p [µm] "
-             "| mixed: dev./path | heading dev. [mrad] | speed ratio | run [s] |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "[%] | strafe ripple [Hz] | penetration static / max [mm] | two rollers [%] | a wheel off the floor [%] "
+             "| heave p2p [µm] | mixed: dev./path | heading dev. [mrad] | speed ratio | run [s] |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(
             f"| {1e3 * r['timeconst']:g} | {1e3 * r['timestep']:g} | {r['n_rollers']} "
             f"| {r['fwd_w']:.4f} / {r['st_w']:.4f} | {r['fwd_v']:.4f} / {r['st_v']:.4f} "
             f"| {100 * r['fwd_ripple']:.2f} / {100 * r['st_ripple']:.2f} | {r['st_ripple_hz']:.1f} "
-            f"| {1e3 * r['static_pen']:.3f} / {1e3 * r['pen']:.3f} | {100 * r['two']:.0f} | {1e6 * r['heave']:.1f} "
+            f"| {1e3 * r['static_pen']:.3f} / {1e3 * r['pen']:.3f} | {100 * r['two']:.0f} | {100 * r['off']:.1f} | {1e6 * r['heave']:.1f} "
             f"| {r['dev']:.4f} | {1e3 * r['head']:.2f} | {r['ratio']:.4f} | {r['seconds']:.1f} |")
     return lines
 
@@ -182,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--seed must be >= 0, got {args.seed}")
     d = MuJoCoOptions()
     grid = ([(d.contact_timeconst, 1e-3, d.n_rollers)] if args.quick
-            else list(itertools.product(TIMECONSTS, TIMESTEPS, ROLLERS)))
+            else [(tc, h, n) for tc, h, n in itertools.product(TIMECONSTS, TIMESTEPS, ROLLERS) if tc >= 2 * h])
     rows = []
     for i, (tc, h, n) in enumerate(grid, start=1):
         rows.append(setting_row(tc, h, n, args.seed))

@@ -2,7 +2,8 @@
 
     python benchmarks/mujoco_crossval.py --out results/mujoco
 
-Runs every profile of :data:`mecanum_env.mujoco.crossval.PROFILES` open loop on both plants and
+Runs every profile of :data:`mecanum_env.mujoco.crossval.PROFILES` open loop on both plants, and the
+*mixed* profile on every documented setting (:data:`~mecanum_env.mujoco.crossval.SETTINGS`), and
 writes ``<out>/crossval.md`` (the agreement numbers, with provenance) and one PNG per profile.
 Needs the ``mujoco`` and ``plot`` extras. The default ``--out`` is the git-ignored ``runs/mujoco``.
 """
@@ -18,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from baselines.io import atomic_write_bytes, atomic_write_text, check_writable_dir, provenance
-from mecanum_env.mujoco.crossval import PROFILES, Trajectories, agreement, open_loop
+from mecanum_env.mujoco.crossval import PROFILES, SETTINGS, Trajectories, agreement, open_loop
 
 _LABELS = {"eq13": "eq. 13 (MecanumTrack-v0)", "mujoco": "MuJoCo (MecanumTrackMuJoCo-v0)"}
 
@@ -73,6 +74,30 @@ def _plot(name: str, tr: Trajectories, extra: Trajectories | None, out: Path) ->
     plt.close(fig)
 
 
+HEADER = ("| profile | MuJoCo options | duration [s] | eq. 13 path [m] | max position dev. [mm] | dev. / path "
+          "| max heading dev. [mrad] | speed ratio | velocity RMS dev. [m/s] | heave p2p [mm] |")
+
+
+def profile_row(name: str, options: dict, duration: float, *, seed: int = 0) -> str:
+    """One row of the table: ``name`` run open loop with MuJoCo ``options`` (a profile of PROFILES)."""
+    return table_row(name, options, duration, _agreement(open_loop(PROFILES[name]["torque"], duration=duration,
+                                                                   mujoco=options, seed=seed)))
+
+
+def table_row(label: str, options: dict, duration: float, ag: dict) -> str:
+    """The Markdown row of one run's :func:`agreement` (with ``heave_p2p``)."""
+    return (f"| {label} | {json.dumps(options)} | {duration:g} | {ag['path_length']:.3f} "
+            f"| {1e3 * ag['max_position_dev']:.1f} | {ag['position_dev_per_path']:.3f} "
+            f"| {1e3 * ag['max_heading_dev']:.1f} | {ag['speed_ratio']:.3f} | {ag['velocity_rms_dev']:.4f} "
+            f"| {1e3 * ag['heave_p2p']:.3f} |")
+
+
+def _agreement(tr: Trajectories) -> dict:
+    ag = agreement(tr)
+    ag["heave_p2p"] = float(np.ptp(tr.heave[tr.heave.size // 2:]))
+    return ag
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=Path("runs/mujoco"), help="output folder (default runs/mujoco)")
@@ -89,24 +114,25 @@ def main(argv: list[str] | None = None) -> int:
         if pr["mujoco"].get("roller_shape") == "capsule":  # the same run on the default rollers, for contrast
             extra = open_loop(pr["torque"], duration=pr["duration"],
                               mujoco={k: v for k, v in pr["mujoco"].items() if k != "roller_shape"})
-        ag = agreement(tr)
-        ag["heave_p2p"] = float(np.ptp(tr.heave[tr.heave.size // 2:]))
-        rows.append((name, pr["mujoco"], pr["duration"], ag))
+        rows.append(table_row(name, pr["mujoco"], pr["duration"], _agreement(tr)))
         _plot(name, tr, extra, out)
+    mixed = PROFILES["mixed"]
+    settings = []
+    for label, opts in SETTINGS.items():
+        print(f"[crossval] mixed, {label}", file=sys.stderr, flush=True)
+        settings.append(profile_row("mixed", {**mixed["mujoco"], **opts}, mixed["duration"]).replace(
+            "| mixed |", f"| mixed, {label} |", 1))
     lines = ["# Cross-validation: the same wheel torques on eq. 13 and on MuJoCo", "",
-             "Open loop, from rest at the origin, nominal Table 3 plant; profiles in "
-             "`mecanum_env/mujoco/crossval.py` (`PROFILES`). Deviations are MuJoCo − eq. 13 over the run; "
+             "Open loop, from rest at the origin, nominal Table 3 plant, seed 0 (MuJoCo's roller phases); profiles "
+             "in `mecanum_env/mujoco/crossval.py` (`PROFILES`). Deviations are MuJoCo − eq. 13 over the run; "
              "*speed ratio* is MuJoCo's mean planar speed over eq. 13's; heave p2p is the chassis' vertical "
-             "peak-to-peak over the second half.", "",
-             "| profile | MuJoCo options | duration [s] | eq. 13 path [m] | max position dev. [mm] | dev. / path "
-             "| max heading dev. [mrad] | speed ratio | velocity RMS dev. [m/s] | heave p2p [mm] |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
-    for name, opts, dur, ag in rows:
-        lines.append(f"| {name} | {json.dumps(opts)} | {dur:g} | {ag['path_length']:.3f} "
-                     f"| {1e3 * ag['max_position_dev']:.1f} | {ag['position_dev_per_path']:.3f} "
-                     f"| {1e3 * ag['max_heading_dev']:.1f} | {ag['speed_ratio']:.3f} | {ag['velocity_rms_dev']:.4f} "
-                     f"| {1e3 * ag['heave_p2p']:.3f} |")
-    lines += ["", "Provenance:", "", "```json", json.dumps(provenance(), indent=2), "```", ""]
+             "peak-to-peak over the second half.", "", HEADER, "|---|---|---|---|---|---|---|---|---|---|"]
+    lines += rows
+    lines += ["", "The *mixed* profile on every documented setting (`SETTINGS`):", "", HEADER,
+              "|---|---|---|---|---|---|---|---|---|---|"]
+    lines += settings
+    lines += ["", "Command: `python benchmarks/mujoco_crossval.py --out " + str(args.out) + "`", "",
+              "Provenance:", "", "```json", json.dumps(provenance(), indent=2), "```", ""]
     atomic_write_text(out / "crossval.md", "\n".join(lines))
     print(f"wrote {out / 'crossval.md'} and {len(rows)} plots", file=sys.stderr)
     return 0

@@ -165,33 +165,132 @@ def test_reward_and_info_follow_the_eq13_env_definitions():
     env.close()
 
 
+def _body_velocity(states: np.ndarray) -> np.ndarray:
+    """(v_x_b, v_y_b, φ̇) of world-frame states (T, 6)."""
+    c, s = np.cos(states[:, 2]), np.sin(states[:, 2])
+    return np.stack([c * states[:, 3] + s * states[:, 4], -s * states[:, 3] + c * states[:, 4], states[:, 5]], 1)
+
+
 @needs_mujoco
-def test_wheel_patterns_move_along_eq1_axes():
-    """Forward, strafe and turn torque patterns move the robot along +y_b, +x_b and +φ (docs/model.md §1)."""
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_wheel_patterns_move_along_eq1_axes(seed):
+    """Forward, strafe and turn torque patterns move the robot along +y_b, +x_b and +φ (docs/model.md §1),
+    with random roller phases: the cross-talk that the in-phase wheels cancel by symmetry stays small
+    (measured: mean off-axis speed <= 0.2 % of the on-axis one, instantaneous <= 1.5 %) but is there."""
     from mecanum_env.mujoco.crossval import open_loop
 
     for pattern, axis in (([1, 1, 1, 1], 1), ([1, -1, 1, -1], 0), ([1, -1, -1, 1], 2)):
-        tr = open_loop(lambda t, p=pattern: 1.5 * np.tile(p, (t.size, 1)), duration=0.6)
-        end = tr.mujoco[-1]
-        assert end[3 + axis] > 0.05
-        others = [c for c in range(3) if c != axis]
-        assert np.all(np.abs(end[[3 + c for c in others]]) < 0.02 * abs(end[3 + axis]))
+        tr = open_loop(lambda t, p=pattern: 1.5 * np.tile(p, (t.size, 1)), duration=1.0, seed=seed)
+        vb = _body_velocity(tr.mujoco)[500:]
+        on = vb[:, axis].mean()
+        assert on > 0.05
+        off = vb[:, [c for c in range(3) if c != axis]]
+        assert np.all(np.abs(off.mean(axis=0)) < 0.005 * on)
+        assert np.abs(off).max() < 0.03 * on
+        if axis != 2:  # the phases break the four wheels' symmetry
+            assert np.abs(off).max() > 1e-4 * on
 
 
 @needs_mujoco
-def test_follows_eq13_in_the_no_slip_regime():
-    """The documented bound (docs/mujoco.md): slow mixed motion, μ = 1, 10 s, 1.15 m of path.
+def test_roller_phases_are_drawn_per_wheel_from_the_seed():
+    """Random phases: per wheel, within one roller pitch, the same for the same seed, others for another seed
+    or an unseeded reset; the generator itself goes on as MecanumTrack-v0's (same scenarios unseeded)."""
+    from mecanum_env.mujoco.env import MecanumTrackMuJoCoEnv
 
-    Measured: position 65 mm (5.6 % of the path), heading 6.6 mrad, mean speed 0.94 of eq. 13's.
-    """
-    from mecanum_env.mujoco.crossval import PROFILES, agreement, open_loop
+    env = MecanumTrackMuJoCoEnv(preset="randomized")
+    ref = gym.make("MecanumTrack-v0", preset="randomized")
+
+    def phases(**kw):
+        obs, info = env.reset(**kw)
+        return env.initial_phases, obs, info
+
+    a, oa, _ = phases(seed=4)
+    assert np.all((a >= 0) & (a < 2 * np.pi / 10)) and np.unique(a).size == 4
+    b, _, _ = phases(seed=4)
+    np.testing.assert_array_equal(a, b)
+    c, _, _ = phases(seed=5)
+    assert not np.allclose(a, c)
+    phases(seed=4)
+    ref.reset(seed=4)
+    for _ in range(3):  # unseeded: new phases each time, the scenarios still those of the eq. 13 env
+        d, od, info = phases()
+        ro, rinfo = ref.reset()
+        assert not np.allclose(d, a)
+        np.testing.assert_array_equal(od, ro)
+        assert info["params"] == rinfo["params"]
+    aligned = MecanumTrackMuJoCoEnv(mujoco={"roller_phases": "aligned"})
+    aligned.reset(seed=4)
+    np.testing.assert_array_equal(aligned.initial_phases, np.zeros(4))
+
+
+@needs_mujoco
+@pytest.mark.parametrize("mujoco_options", [{}, {"contact_timeconst": 0.008, "contact_dampratio": 0.7,
+                                                 "ground_friction": 0.6, "n_rollers": 16}])
+def test_every_roller_floor_contact_has_the_documented_contact(mujoco_options):
+    """Each contact MuJoCo makes is roller-floor, with the options' solref and μ (not a mix with MuJoCo's defaults)."""
+    from mecanum_env.mujoco.env import MecanumTrackMuJoCoEnv
+    from mecanum_env.mujoco.model import MuJoCoOptions
+
+    opts = MuJoCoOptions(**mujoco_options)
+    env = MecanumTrackMuJoCoEnv(mujoco=mujoco_options)
+    env.reset(seed=2)
+    model, data = env.model, env.data
+    floor = model.geom("floor").id
+    seen = 0
+    for _ in range(300):
+        env.step(np.array([1.5, -1.0, 1.5, -1.0], np.float32))
+        con = data.contact
+        n = data.ncon
+        assert n >= 4
+        assert np.all((con.geom[:n] == floor).sum(axis=1) == 1)
+        rollers = con.geom[:n].max(axis=1)
+        assert all(model.body(model.geom_bodyid[g]).name.startswith("roller") for g in rollers)
+        np.testing.assert_array_equal(con.solref[:n], np.tile([opts.contact_timeconst, opts.contact_dampratio], (n, 1)))
+        np.testing.assert_array_equal(con.friction[:n, 0], opts.ground_friction)
+        seen += n
+    assert seen > 1200
+
+
+@needs_mujoco
+def test_traction_does_not_depend_on_heading():
+    """10 N·m per wheel on μ = 0.5 slips: the robot accelerates at μg/√2 (a roller pushes along its axis, at
+    45° to the motion) whatever its heading, on the default elliptic cone. The pyramidal cone's four sides
+    make it depend on the heading (measured 2.47 m/s² at 0°, 3.44 at 45°)."""
+    from mecanum_env.mujoco.crossval import PROFILES, open_loop
+
+    def acceleration(heading: float, **mujoco) -> float:
+        tr = open_loop(PROFILES["slip"]["torque"], duration=0.5, initial_state=np.array([0.0, 0.0, heading]),
+                       mujoco={**PROFILES["slip"]["mujoco"], **mujoco})
+        t, v = tr.t[100:], np.hypot(tr.mujoco[100:, 3], tr.mujoco[100:, 4])
+        return float(np.polyfit(t, v, 1)[0])
+
+    a0, a45 = acceleration(0.0), acceleration(np.pi / 4)
+    assert a45 == pytest.approx(a0, rel=0.02)
+    assert a0 == pytest.approx(0.5 * 9.81 / np.sqrt(2), rel=0.03)
+    p0, p45 = acceleration(0.0, cone="pyramidal"), acceleration(np.pi / 4, cone="pyramidal")
+    assert p45 > 1.2 * p0
+
+
+def _settings():
+    from mecanum_env.mujoco.crossval import SETTINGS
+
+    return [pytest.param(label, marks=() if label == "default" else pytest.mark.slow) for label in SETTINGS]
+
+
+@needs_mujoco
+@pytest.mark.parametrize("setting", _settings() if available() else ["default"])
+def test_follows_eq13_in_the_no_slip_regime(setting):
+    """The documented bounds (docs/mujoco.md §2, NO_SLIP_BOUNDS) on every documented setting: slow mixed
+    motion, μ = 1, 10 s, 1.15 m of path. What each setting gives is results/mujoco/crossval.md's."""
+    from mecanum_env.mujoco.crossval import NO_SLIP_BOUNDS, PROFILES, SETTINGS, agreement, open_loop
 
     pr = PROFILES["mixed"]
-    ag = agreement(open_loop(pr["torque"], duration=pr["duration"], mujoco=pr["mujoco"]))
+    ag = agreement(open_loop(pr["torque"], duration=pr["duration"], mujoco={**pr["mujoco"], **SETTINGS[setting]}))
     assert ag["path_length"] == pytest.approx(1.15, abs=0.01)
-    assert ag["position_dev_per_path"] < 0.07
-    assert ag["max_heading_dev"] < 0.01
-    assert 0.92 < ag["speed_ratio"] < 1.0
+    assert ag["position_dev_per_path"] < NO_SLIP_BOUNDS["position_dev_per_path"]
+    assert ag["max_heading_dev"] < NO_SLIP_BOUNDS["max_heading_dev"]
+    low, high = NO_SLIP_BOUNDS["speed_ratio"]
+    assert low < ag["speed_ratio"] < high
 
 
 @needs_mujoco
@@ -202,11 +301,25 @@ def test_slip_at_high_torque_and_stiction_below_breakaway():
     acc13 = slip.eq13[-1, 4] / 0.1
     acc_mj = slip.mujoco[-1, 4] / 0.1
     assert acc13 > 9.0  # 4 (τ − f R)/(R m') = 11.2 m/s² at rest: eq. 13 has no traction limit
-    # a Mecanum wheel pushes only along its roller's axis, at 45° to the motion: at most μ g / √2 on μ = 0.5
-    assert 1.0 < acc_mj < 0.5 * 9.81 / np.sqrt(2)
+    assert 1.0 < acc_mj < 0.4 * acc13  # MuJoCo's rollers slip (μg/√2, test_traction_does_not_depend_on_heading)
     st = open_loop(PROFILES["stiction"]["torque"], duration=1.0, mujoco=PROFILES["stiction"]["mujoco"])
     assert st.eq13[-1, 1] > 1e-3  # eq. 13's smooth Coulomb term creeps
     assert abs(st.mujoco[-1, 1]) < 2e-4  # MuJoCo's friction loss holds
+
+
+@needs_mujoco
+@pytest.mark.parametrize("profile", ["slip", "stiction", "mixed"])
+def test_results_mujoco_crossval_reruns_to_the_committed_rows(profile):
+    """results/mujoco/crossval.md is this code's: a profile's row, rerun, is the committed row verbatim."""
+    from pathlib import Path
+
+    from benchmarks.mujoco_crossval import profile_row
+    from mecanum_env.mujoco.crossval import PROFILES
+
+    committed = (Path(__file__).resolve().parents[1] / "results" / "mujoco" / "crossval.md").read_text("utf-8")
+    pr = PROFILES[profile]
+    row = profile_row(profile, pr["mujoco"], pr["duration"])
+    assert row in committed.splitlines(), f"rerun `python benchmarks/mujoco_crossval.py --out results/mujoco`: {row}"
 
 
 @needs_mujoco

@@ -20,11 +20,25 @@ import numpy as np
 from .. import ENV_ID
 from . import ENV_ID as MUJOCO_ENV_ID
 
-__all__ = ["NO_SLIP", "PROFILES", "Trajectories", "agreement", "open_loop"]
+__all__ = ["NO_SLIP", "NO_SLIP_BOUNDS", "PROFILES", "SETTINGS", "Trajectories", "agreement", "open_loop"]
 
-#: MuJoCo options of the no-slip regime: dry rubber on concrete (μ = 1; a higher μ makes MuJoCo's
-#: pyramidal friction cone dissipate more when the rollers spin, see docs/mujoco.md).
+#: MuJoCo options of the no-slip regime: dry rubber on concrete (μ = 1).
 NO_SLIP: dict[str, float] = {"ground_friction": 1.0}
+
+#: The documented MuJoCo settings (docs/mujoco.md §2): the defaults, and the roller counts and contact
+#: time constants of the convergence study around them.
+SETTINGS: dict[str, dict[str, Any]] = {
+    "default": {},
+    "20 rollers": {"n_rollers": 20},
+    "32 rollers": {"n_rollers": 32},
+    "stiff contact (2 ms)": {"contact_timeconst": 0.002},
+    "soft contact (10 ms)": {"contact_timeconst": 0.01},
+}
+
+#: What the *mixed* profile keeps to on every one of :data:`SETTINGS` (seed 0): largest position
+#: deviation over the eq. 13 path, largest heading deviation [rad], range of the speed ratio.
+NO_SLIP_BOUNDS: dict[str, Any] = {"position_dev_per_path": 0.05, "max_heading_dev": 0.02,
+                                  "speed_ratio": (0.94, 1.0)}
 
 # body-frame torque patterns of eq. 1 (docs/model.md §1): forward, strafe right, turn left
 _FWD = np.array([1.0, 1.0, 1.0, 1.0])
@@ -42,9 +56,9 @@ def _mixed(t: np.ndarray) -> np.ndarray:
 PROFILES: dict[str, dict[str, Any]] = {
     # the no-slip regime: μ = 1, slow motion (<= 0.15 m/s), all four wheels turning
     "mixed": {"torque": _mixed, "mujoco": NO_SLIP, "duration": 10.0},
-    # the same with μ = 2: MuJoCo's pyramidal cone dissipates more as the rollers spin
+    # the same with μ = 2
     "mixed-mu2": {"torque": _mixed, "mujoco": {"ground_friction": 2.0}, "duration": 10.0},
-    # 10 N·m forward on μ = 0.5: eq. 13 knows no traction limit (12 m/s²), the rollers slip at ≈ μg
+    # 10 N·m forward on μ = 0.5: eq. 13 knows no traction limit (11 m/s²), the rollers slip at μg/√2
     "slip": {"torque": lambda t: 10.0 * _FWD + 0.0 * t[..., None], "mujoco": {"ground_friction": 0.5},
              "duration": 1.0},
     # 0.5 N·m forward, 2/3 of the Coulomb breakaway: eq. 13's smooth friction creeps, MuJoCo's sticks

@@ -29,7 +29,7 @@ __all__ = ["RESETTLE_TIME", "SETTLE_TIME", "MecanumTrackMuJoCoEnv"]
 #: Time the robot settles on its rollers once per compiled model, at rest with every wheel at angle 0 [s].
 SETTLE_TIME = 0.2
 #: Time it settles again at every reset, from that stored state with this episode's roller phases [s].
-RESETTLE_TIME = 0.015
+RESETTLE_TIME = 0.01
 _IDX0 = np.zeros(1, dtype=np.int64)
 _MODEL_CACHE_SIZE = 4
 
@@ -105,18 +105,21 @@ class _Plant:
         self.model = compile_model(params, opts, timestep=timestep)
         self.data = mujoco.MjData(self.model)
         self.index = model_index(self.model, opts.n_rollers)
-        self.params = params
+        self.params = params.to_array()
         geo = roller_geometry(params.wheel_radius, opts.n_rollers, opts.roller_angle, opts.roller_shape)
         self._envelope = functools.partial(geo.envelope, opts.n_rollers, opts.roller_angle)
-        self.pitch = 2 * math.pi / opts.n_rollers
+        self._envelope0 = float(np.mean(self._envelope(np.zeros(4))))
         # the views MuJoCo's arrays give stay valid with the data: fetched once, not per step
         self.qpos, self.qvel, self.ctrl = self.data.qpos, self.data.qvel, self.data.ctrl
         self.settled = self._settle(SETTLE_TIME, self.model.qpos0.copy())
 
-    def set_params(self, params: RobotParams, opts: MuJoCoOptions) -> None:
-        if params != self.params:
-            set_params(self.model, params, opts, index=self.index)
-            self.params = params
+    def set_params(self, row: np.ndarray, opts: MuJoCoOptions) -> RobotParams:
+        """Write the plant's parameter row (``RobotBatch.plant[i]``) into the model unless it is there already."""
+        params = RobotParams.from_array(row)
+        if not np.array_equal(row, self.params):
+            set_params(self.model, params, opts, index=self.index, scratch=self.data)
+            self.params = row.copy()
+        return params
 
     def _settle(self, duration: float, qpos: np.ndarray) -> np.ndarray:
         """Let the robot settle at rest from ``qpos`` for ``duration`` s; the settled ``qpos``."""
@@ -134,7 +137,7 @@ class _Plant:
         idx = self.index
         q[idx.wheel_qpos] = phases
         q[idx.roller_qpos] = 0.0
-        q[2] += float(np.mean(self._envelope(phases) - self._envelope(np.zeros(4))))
+        q[2] += float(np.mean(self._envelope(phases))) - self._envelope0
         self._settle(RESETTLE_TIME, q)
 
 
@@ -186,6 +189,7 @@ class MecanumTrackMuJoCoEnv(SingleRobotEnv):
         self._plant: _Plant | None = None
         self._episode_options = self.mujoco_options
         self._has_dist = False
+        self._phases = np.zeros(4)
 
     @property
     def timestep(self) -> float:
@@ -216,7 +220,8 @@ class MecanumTrackMuJoCoEnv(SingleRobotEnv):
             phases = rng.uniform(0.0, 2.0 * math.pi / opts.n_rollers, 4)
         else:
             phases = np.zeros(4)
-        self._load_plant(RobotParams.from_array(b.plant[0]), opts, b.state[0], phases)
+        self._phases = phases
+        self._load_plant(b.plant[0], opts, b.state[0], phases)
         self._has_dist = bool(has_disturbance(b.dist, 0))
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -255,20 +260,26 @@ class MecanumTrackMuJoCoEnv(SingleRobotEnv):
         return np.zeros(4, dtype=np.int64) if self._plant is None else self._plant.index.wheel_dofs.copy()
 
     @property
+    def initial_phases(self) -> np.ndarray:
+        """The wheels' angles the current episode started from (its roller phases) [rad], (4,), a copy."""
+        return self._phases.copy()
+
+    @property
     def episode_options(self) -> MuJoCoOptions:
         """The MuJoCo options of the current episode."""
         return self._episode_options
 
     # -- internals -------------------------------------------------------------------------------
-    def _load_plant(self, params: RobotParams, opts: MuJoCoOptions, state0: np.ndarray, phases: np.ndarray) -> None:
-        """Model of this episode's plant, settled on its rollers with the wheels at ``phases``, placed at ``state0``."""
-        key = (params.wheel_radius, params.half_width, params.half_length, opts.geometry_key)
+    def _load_plant(self, row: np.ndarray, opts: MuJoCoOptions, state0: np.ndarray, phases: np.ndarray) -> None:
+        """Model of the plant of parameter row ``row``, settled on its rollers with the wheels at ``phases``,
+        placed at ``state0``."""
+        key = (float(row[P.R]), float(row[P.A]), float(row[P.B]), opts.geometry_key)
         plant = self._plants.get(key)
         if plant is None:
             if len(self._plants) >= _MODEL_CACHE_SIZE:
                 self._plants.pop(next(iter(self._plants)))
-            plant = self._plants[key] = _Plant(params, opts, self.timestep)
-        plant.set_params(params, opts)
+            plant = self._plants[key] = _Plant(RobotParams.from_array(row), opts, self.timestep)
+        params = plant.set_params(row, opts)
         self._plant = plant
         plant.start(phases)
         model, data = plant.model, plant.data

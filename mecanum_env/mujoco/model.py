@@ -70,6 +70,9 @@ ROLLER_PHASES = ("random", "aligned")
 _ROLLER_RADIUS_RATIO = {"ellipsoid": 0.4, "capsule": 1.0 / 3.0}  # roller radius / R
 _CAPSULE_HALF_LENGTH = 0.225  # half-length / roller-centre radius: the capsule's smallest ripple
 _CHASSIS_HALF_HEIGHT = 0.04  # [m], for the roll and pitch inertia only
+# a real roller's radius at its middle / R: 30 mm rollers on a 150 mm wheel (AndyMark's 8 in wheel has
+# 1.25 in centre rollers, 0.16 of its diameter)
+_REAL_ROLLER_RADIUS = 0.2
 
 
 @dataclass(frozen=True)
@@ -326,12 +329,13 @@ def model_index(model: mujoco.MjModel, n_rollers: int) -> ModelIndex:
 
 
 def set_params(model: mujoco.MjModel, params: RobotParams, options: MuJoCoOptions, *,
-               index: ModelIndex | None = None) -> None:
+               index: ModelIndex | None = None, scratch: mujoco.MjData | None = None) -> None:
     """Write the masses, inertias and wheel friction of ``params`` into a model of :func:`build_mjcf`.
 
     The geometry (R, a, b, rollers) must be the one the model was built with; ``index`` (its
-    :func:`model_index`) saves the name look-ups. Raises ValueError if I_w is too small for the
-    rollers' own share, or I_z for the wheels' share.
+    :func:`model_index`) saves the name look-ups, ``scratch`` (an ``MjData`` of the model whose state
+    may be overwritten) an allocation. Raises ValueError if I_w is too small for the rollers' own
+    share, or I_z for the wheels' share.
     """
     _mujoco.check()
     n, alpha = options.n_rollers, options.roller_angle
@@ -340,7 +344,7 @@ def set_params(model: mujoco.MjModel, params: RobotParams, options: MuJoCoOption
     a, b = params.half_width, params.half_length
     m_roller = _WHEEL_MASS * _ROLLER_SHARE / n
     m_hub = _WHEEL_MASS * (1 - _ROLLER_SHARE)
-    i_ax, i_perp = _roller_inertia(geo, m_roller, n, alpha)
+    i_ax, i_perp = _roller_inertia(params.wheel_radius, m_roller, n, alpha)
     # a roller's inertia about the axle: its centre at geo.centre, its axis at alpha to the axle
     ca2 = math.cos(alpha) ** 2
     per_roller_axle = m_roller * geo.centre**2 + ca2 * i_ax + (1 - ca2) * i_perp
@@ -365,7 +369,7 @@ def set_params(model: mujoco.MjModel, params: RobotParams, options: MuJoCoOption
                              m_chassis * ((2 * a) ** 2 + (2 * h) ** 2) / 12, 1.0)
     # the chassis' yaw inertia: whatever makes the whole robot's yaw inertia I_z (the mass matrix is
     # linear in it, so one measurement at a unit value gives it exactly)
-    data = mujoco.MjData(model)
+    data = mujoco.MjData(model) if scratch is None else scratch
     mujoco.mj_forward(model, data)
     yaw = _yaw_inertia(model, data)
     izz = 1.0 + params.yaw_inertia - yaw
@@ -376,12 +380,16 @@ def set_params(model: mujoco.MjModel, params: RobotParams, options: MuJoCoOption
     mujoco.mj_setConst(model, data)
 
 
-def _roller_inertia(geo: RollerGeometry, mass: float, n_rollers: int, roller_angle: float) -> tuple[float, float]:
-    """A roller's moments of inertia about its axis and across it [kg·m²]: solid ellipsoids, or cylinders
-    of the capsule's radius and length."""
-    if geo.shape == "capsule":
-        return 0.5 * mass * geo.radius**2, mass * (3 * geo.radius**2 + (2 * geo.half_length) ** 2) / 12
-    return 0.4 * mass * geo.radius**2, 0.2 * mass * (geo.radius**2 + geo.half_length**2)
+def _roller_inertia(wheel_radius: float, mass: float, n_rollers: int, roller_angle: float) -> tuple[float, float]:
+    """A roller's moments of inertia about its axis and across it [kg·m²]: those of a real Mecanum roller.
+
+    A solid cylinder of radius :data:`_REAL_ROLLER_RADIUS` · R and of the length a roller must span so that
+    its neighbours take over, 2 R tan(π/n)/sin α, whatever the collision shape: the ellipsoid that keeps
+    the envelope round is fatter and longer than a real roller (docs/mujoco.md §1).
+    """
+    r = _REAL_ROLLER_RADIUS * wheel_radius
+    length = 2 * wheel_radius * math.tan(math.pi / n_rollers) / math.sin(roller_angle)
+    return 0.5 * mass * r**2, mass * (3 * r**2 + length**2) / 12
 
 
 def _yaw_inertia(model: mujoco.MjModel, data: mujoco.MjData) -> float:
