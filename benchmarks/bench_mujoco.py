@@ -3,7 +3,9 @@
 Single envs (``gym.make``, default wrappers), 1 ms control period, the ``ideal`` preset, pre-sampled
 actions uniform in ±3 N·m (within traction, so that no episode diverges), reset on episode end
 (30 s episodes). Also: MuJoCo's bare ``mj_step`` on the same model (no environment around it), the
-capsule rollers, and the time of a reset (which settles the robot on its rollers).
+capsule rollers, the time of a reset (which settles the robot on its rollers), and the ratio of an
+env step to a bare ``mj_step`` (the same actions on the env's own model, in alternating rounds, the
+median round: the Python around ``mj_step`` that the environment costs).
 
     python benchmarks/bench_mujoco.py [--seconds 2] [--out results/mujoco/bench.md]
 """
@@ -58,13 +60,49 @@ def _time_mj_step(seconds: float, **options) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def _time_reset(env_id: str, n: int = 20) -> float:
-    env = gym.make(env_id, preset="randomized")
+def _time_reset(env_id: str, preset: str = "randomized", n: int = 50, rounds: int = 5) -> float:
+    """Median over ``rounds`` of the mean time of ``n`` seeded resets [s]."""
+    env = gym.make(env_id, preset=preset)
     env.reset(seed=0)
-    t0 = time.perf_counter()
-    for s in range(n):
-        env.reset(seed=s)
-    return (time.perf_counter() - t0) / n
+    times = []
+    for r in range(rounds):
+        t0 = time.perf_counter()
+        for s in range(n):
+            env.reset(seed=r * n + s)
+        times.append((time.perf_counter() - t0) / n)
+    return float(np.median(times))
+
+
+def _step_ratio(seconds: float, rounds: int = 9) -> tuple[float, float, float]:
+    """(env step [s], bare ``mj_step`` [s], their ratio), medians of alternating rounds on the env's own model."""
+    import mujoco
+
+    env = gym.make("MecanumTrackMuJoCo-v0", preset="ideal")
+    acts = np.random.default_rng(0).uniform(-3, 3, size=(1024, 4)).astype(np.float32)
+    env.reset(seed=0)
+    model = env.unwrapped.model
+    data = mujoco.MjData(model)
+    mujoco.mj_copyData(data, model, env.unwrapped.data)
+    for a in acts[:256]:
+        env.step(a)
+    n = max(1, round(seconds / rounds / 1e-4 / len(acts)))  # about ``seconds`` in all at 100 µs a step
+    env_t, raw_t = [], []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            for a in acts:
+                data.ctrl[:] = a
+                mujoco.mj_step(model, data)
+        raw_t.append((time.perf_counter() - t0) / (n * len(acts)))
+        t0 = time.perf_counter()
+        for _ in range(n):
+            for a in acts:
+                _, _, te, tr, _ = env.step(a)
+                if te or tr:
+                    env.reset()
+        env_t.append((time.perf_counter() - t0) / (n * len(acts)))
+    ratios = np.array(env_t) / np.array(raw_t)
+    return float(np.median(env_t)), float(np.median(raw_t)), float(np.median(ratios))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -82,12 +120,17 @@ def main(argv: list[str] | None = None) -> int:
         ("bare mujoco.mj_step, ellipsoid rollers", _time_mj_step(args.seconds)),
         ("bare mujoco.mj_step, capsule rollers", _time_mj_step(args.seconds, roller_shape="capsule")),
     ]
-    reset_eq13, reset_mj = _time_reset("MecanumTrack-v0"), _time_reset(mj_id)
+    env_t, raw_t, ratio = _step_ratio(args.seconds * 2)
+    resets = {p: (_time_reset("MecanumTrack-v0", p), _time_reset(mj_id, p)) for p in ("ideal", "randomized")}
     lines = [f"# MuJoCo plant speed ({platform.processor() or platform.machine()}, one thread)", "",
              "| what | steps/s |", "|---|---|"]
     lines += [f"| {name} | {v:,.0f} |" for name, v in rows]
-    lines += ["", f"reset (`randomized`): MecanumTrack-v0 {1e3 * reset_eq13:.2f} ms, {mj_id} "
-              f"{1e3 * reset_mj:.1f} ms (includes settling on the rollers)", "",
+    lines += ["", f"env step / bare `mj_step` (alternating rounds, median): {1e6 * env_t:.1f} µs / "
+              f"{1e6 * raw_t:.1f} µs = **{ratio:.2f}×**", ""]
+    lines += [f"reset (`{p}`): MecanumTrack-v0 {1e3 * a:.2f} ms, {mj_id} **{1e3 * b:.2f} ms** "
+              "(includes settling on the rollers)" for p, (a, b) in resets.items()]
+    lines += ["", f"load average at the end: {', '.join(f'{x:.1f}' for x in os.getloadavg())} "
+              f"({os.cpu_count()} cores)", "",
               "Command: `python benchmarks/bench_mujoco.py" + (f" --out {args.out}`" if args.out else "`"), "",
               "Provenance:", "", "```", str(provenance()), "```", ""]
     text = "\n".join(lines)

@@ -16,7 +16,8 @@ wheel speed under a torque τ is τ/D_θ exactly), seed 0 (the roller phases):
 * *mixed*: the cross-validation profile of ``mecanum_env.mujoco.crossval.PROFILES`` (μ = 1, 10 s):
   the largest position deviation from eq. 13 over the path, the largest heading deviation and the
   speed ratio (docs/mujoco.md §2);
-* the second table, at the default setting: the resisting torque beyond D_θ·ω at 1, 2 and 4 rad/s
+* the second table: the default setting with thinner collision rollers (``roller_radius``);
+* the third table, at the default setting: the resisting torque beyond D_θ·ω at 1, 2 and 4 rad/s
   (τ = 0.2, 0.4, 0.8 N·m), forward and strafing, and the strafing gain v_x/(R ω) against the mean
   of cos ψ over a roller's contact arc ±π/n, sin(π/n)/(π/n).
 
@@ -51,6 +52,8 @@ STRAFE = np.array([1.0, -1.0, 1.0, -1.0])
 TIMECONSTS = (0.001, 0.002, 0.005, 0.01)
 TIMESTEPS = (1e-3, 5e-4)
 ROLLERS = (10, 20, 32)
+#: Collision roller radii / R of the proportions table (the default ellipsoid's is 0.4).
+ROLLER_RADII = (0.4, 0.3, 0.2)
 _NO_COULOMB = {"coulomb_friction": (0.0, 0.0, 0.0, 0.0)}
 
 
@@ -112,10 +115,10 @@ def drive(pattern: np.ndarray, torque: float, opts: dict, *, substeps: int, dura
                  ripple_hz=float(freq[1 + np.argmax(spec[1:])]), static_penetration=static)
 
 
-def setting_row(timeconst: float, timestep: float, n_rollers: int, seed: int) -> dict:
-    """Every measurement of one setting (see the module docstring)."""
+def setting_row(timeconst: float, timestep: float, n_rollers: int, seed: int, **extra: float) -> dict:
+    """Every measurement of one setting (see the module docstring); ``extra``: more MuJoCo options."""
     substeps = round(1e-3 / timestep)
-    opts = {"contact_timeconst": timeconst, "n_rollers": n_rollers}
+    opts = {"contact_timeconst": timeconst, "n_rollers": n_rollers, **extra}
     t0 = time.perf_counter()
     fwd = drive(FORWARD, 0.25, opts, substeps=substeps, seed=seed)
     st = drive(STRAFE, 0.25, opts, substeps=substeps, seed=seed)
@@ -124,7 +127,7 @@ def setting_row(timeconst: float, timestep: float, n_rollers: int, seed: int) ->
                              substeps=substeps, seed=seed))
     eq13_w = 0.25 / RobotParams().viscous_friction
     eq13_v = eq13_w * RobotParams().wheel_radius
-    return {"timeconst": timeconst, "timestep": timestep, "n_rollers": n_rollers,
+    return {"timeconst": timeconst, "timestep": timestep, "n_rollers": n_rollers, "extra": extra,
             "fwd_w": fwd.wheel_speed / eq13_w, "fwd_v": fwd.chassis_speed / eq13_v,
             "st_w": st.wheel_speed / eq13_w, "st_v": st.chassis_speed / eq13_v,
             "fwd_ripple": fwd.ripple, "st_ripple": st.ripple, "st_ripple_hz": st.ripple_hz,
@@ -147,6 +150,12 @@ def explain_rows(seed: int) -> list[dict]:
                          "ripple": d.ripple, "ripple_hz": d.ripple_hz,
                          "roller_hz": MuJoCoOptions().n_rollers * d.wheel_speed / (2 * math.pi)})
     return rows
+
+
+def _ripple(roller_radius: float) -> float:
+    """The default wheel's envelope ripple with collision rollers of ``roller_radius`` · R [m]."""
+    opts = MuJoCoOptions(roller_radius=roller_radius)
+    return opts.geometry(RobotParams().wheel_radius).ripple(opts.n_rollers, opts.roller_angle)
 
 
 def _table(rows: list[dict]) -> list[str]:
@@ -193,6 +202,10 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(setting_row(tc, h, n, args.seed))
         print(f"[convergence] {i}/{len(grid)} τ_c {1e3 * tc:g} ms, step {1e3 * h:g} ms, {n} rollers "
               f"({rows[-1]['seconds']:.0f} s)", file=sys.stderr, flush=True)
+    proportions = []
+    for ratio in ROLLER_RADII:
+        proportions.append(setting_row(d.contact_timeconst, 1e-3, d.n_rollers, args.seed, roller_radius=ratio))
+        print(f"[convergence] roller radius {ratio:g} R", file=sys.stderr, flush=True)
     explain = explain_rows(args.seed)
     command = "python benchmarks/mujoco_convergence.py" + (" --quick" if args.quick else "") + \
         (f" --seed {args.seed}" if args.seed else "") + (f" --out {args.out}" if args.out else "")
@@ -200,6 +213,12 @@ def main(argv: list[str] | None = None) -> int:
              f"Seed {args.seed} (roller phases); defaults: τ_c = {1e3 * d.contact_timeconst:g} ms, "
              f"{d.n_rollers} rollers, 1 ms steps, {d.cone} cone. Columns: see the script's docstring.", ""]
     lines += _table(rows)
+    lines += ["", "Collision rollers thinner than the default 0.4 R (a real wheel's are about 0.2 R; the inertia is "
+              "a real roller's in every row), at the default setting:", "",
+              "| roller radius / R | envelope ripple [mm] |" + _table(proportions)[0].split("|", 4)[4],
+              "|---|---|" + "---|" * 12]
+    lines += [f"| {r['extra']['roller_radius']:g} | {1e3 * _ripple(r['extra']['roller_radius']):.3f} |"
+              + line.split("|", 4)[4] for r, line in zip(proportions, _table(proportions)[2:])]
     lines += ["", f"At the default setting ({d.n_rollers} rollers, τ_c = {1e3 * d.contact_timeconst:g} ms, 1 ms "
               "steps), Coulomb friction off, steady state over the last 2 s of 4 s:", ""]
     lines += _explain_table(explain)

@@ -328,6 +328,15 @@ def test_bad_mujoco_options_raise():
         gym.make(ENV_ID, mujoco={"n_rollers": 3})
     with pytest.raises(ValueError, match="unknown MuJoCo option"):
         gym.make(ENV_ID, mujoco={"rollers": 3})
+    with pytest.raises(ValueError, match="roller_radius"):
+        gym.make(ENV_ID, mujoco={"roller_radius": 0.9})
+    with pytest.raises(ValueError, match="roller_phases"):
+        gym.make(ENV_ID, mujoco={"roller_phases": "even"})
+    # MuJoCo would silently stiffen a time constant shorter than two physics steps
+    with pytest.raises(ValueError, match="contact_timeconst must be >= 2 physics steps"):
+        gym.make(ENV_ID, dt=0.004, substeps=1)
+    with pytest.raises(ValueError, match="contact_timeconst must be >= 2 physics steps"):
+        gym.make(ENV_ID).reset(seed=0, options={"mujoco": {"contact_timeconst": 0.0015}})
     env = gym.make(ENV_ID)
     with pytest.raises(ValueError, match="ground_friction"):
         env.reset(seed=0, options={"mujoco": {"ground_friction": -1.0}})

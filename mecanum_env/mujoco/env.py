@@ -19,7 +19,7 @@ from ..integrator import has_disturbance
 from ..params import P, RobotParams
 from ..scenarios import ScenarioConfig
 from ..single import RENDER_MODES, SingleRobotEnv
-from .model import MUJOCO_FIELDS, MuJoCoOptions, compile_model, model_index, roller_geometry, set_params
+from .model import MUJOCO_FIELDS, MuJoCoOptions, compile_model, model_index, set_params
 
 with try_import("mujoco", extra="mujoco") as _mujoco:
     import mujoco
@@ -106,7 +106,7 @@ class _Plant:
         self.data = mujoco.MjData(self.model)
         self.index = model_index(self.model, opts.n_rollers)
         self.params = params.to_array()
-        geo = roller_geometry(params.wheel_radius, opts.n_rollers, opts.roller_angle, opts.roller_shape)
+        geo = opts.geometry(params.wheel_radius)
         self._envelope = functools.partial(geo.envelope, opts.n_rollers, opts.roller_angle)
         self._envelope0 = float(np.mean(self._envelope(np.zeros(4))))
         # the views MuJoCo's arrays give stay valid with the data: fetched once, not per step
@@ -189,6 +189,7 @@ class MecanumTrackMuJoCoEnv(SingleRobotEnv):
         self._plant: _Plant | None = None
         self._episode_options = self.mujoco_options
         self._has_dist = False
+        self._limit = max_torque
         self._phases = np.zeros(4)
 
     @property
@@ -223,13 +224,13 @@ class MecanumTrackMuJoCoEnv(SingleRobotEnv):
         self._phases = phases
         self._load_plant(b.plant[0], opts, b.state[0], phases)
         self._has_dist = bool(has_disturbance(b.dist, 0))
+        self._limit = min(b.plant.item(0, P.TMAX), self.max_torque)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         a = self._action(action)
         b, plant = self._b, self._plant
-        limit = min(b.plant.item(0, P.TMAX), self.max_torque)
         t0 = b.t.item(0)
-        if not _drive(a, limit, self._has_dist, b.dist, t0, self._tau, plant.ctrl):
+        if not _drive(a, self._limit, self._has_dist, b.dist, t0, self._tau, plant.ctrl):
             raise ValueError(f"action must be finite wheel torques [N·m]; robot 0 got {a.tolist()}")
         model, data = plant.model, plant.data
         mujoco.mj_step(model, data)

@@ -43,6 +43,7 @@ with try_import("mujoco", extra="mujoco") as _mujoco:
 __all__ = [
     "MUJOCO_FIELDS",
     "ROLLER_PHASES",
+    "ROLLER_RADIUS",
     "ROLLER_SHAPES",
     "WHEEL_LAYOUT",
     "ModelIndex",
@@ -67,7 +68,8 @@ _ROLLER_SHARE = 0.25
 ROLLER_SHAPES = ("ellipsoid", "capsule")
 #: How the wheels' roller phases are set at a reset (:attr:`MuJoCoOptions.roller_phases`).
 ROLLER_PHASES = ("random", "aligned")
-_ROLLER_RADIUS_RATIO = {"ellipsoid": 0.4, "capsule": 1.0 / 3.0}  # roller radius / R
+#: Default collision roller radius at its middle / R per shape (:attr:`MuJoCoOptions.roller_radius`).
+ROLLER_RADIUS = {"ellipsoid": 0.4, "capsule": 1.0 / 3.0}
 _CAPSULE_HALF_LENGTH = 0.225  # half-length / roller-centre radius: the capsule's smallest ripple
 _CHASSIS_HALF_HEIGHT = 0.04  # [m], for the roll and pitch inertia only
 # a real roller's radius at its middle / R: 30 mm rollers on a 150 mm wheel (AndyMark's 8 in wheel has
@@ -83,6 +85,8 @@ class MuJoCoOptions:
         n_rollers: Passive rollers per wheel (6 to 32).
         roller_shape: ``"ellipsoid"`` (barrel-like, the default) or ``"capsule"`` (see :data:`ROLLER_SHAPES`).
         roller_angle: Angle between a roller's axis and the wheel axle [rad] (π/4 for eq. 1's J).
+        roller_radius: The collision rollers' radius at their middle over R (0.1 to 0.5; None: the
+            shape's default of :data:`ROLLER_RADIUS`). The inertia is a real roller's whatever it is.
         ground_friction: Coulomb friction coefficient μ of the roller-floor contacts (> 0).
         contact_timeconst: MuJoCo ``solref`` time constant of the contacts [s] (>= 2 physics steps).
         contact_dampratio: ``solref`` damping ratio of the contacts (> 0).
@@ -104,6 +108,7 @@ class MuJoCoOptions:
     contact_timeconst: float = 0.005
     contact_dampratio: float = 1.0
     roller_damping: float = 1e-4
+    roller_radius: float | None = None
     cone: str = "elliptic"
     impratio: float = 1.0
     roller_phases: str = "random"
@@ -122,6 +127,8 @@ class MuJoCoOptions:
         checks = (("roller_angle", 0.1, math.pi / 2 - 0.1), ("ground_friction", 1e-3, 10.0),
                   ("contact_timeconst", 1e-4, 1.0), ("contact_dampratio", 1e-3, 10.0),
                   ("roller_damping", 0.0, 1.0), ("impratio", 1.0, 1000.0))
+        if self.roller_radius is not None:
+            checks += (("roller_radius", 0.1, 0.5),)
         for name, lo, hi in checks:
             v = float(getattr(self, name))
             if not (math.isfinite(v) and lo <= v <= hi):
@@ -136,6 +143,10 @@ class MuJoCoOptions:
         if self.contact_timeconst < 2 * timestep * (1 - 1e-9):
             raise ValueError(f"MuJoCoOptions.contact_timeconst must be >= 2 physics steps "
                              f"({2 * timestep:g} s at dt/substeps = {timestep:g} s), got {self.contact_timeconst!r}")
+
+    def geometry(self, wheel_radius: float) -> RollerGeometry:
+        """The rollers of a wheel of radius ``wheel_radius`` [m] with these options (:func:`roller_geometry`)."""
+        return roller_geometry(wheel_radius, self.n_rollers, self.roller_angle, self.roller_shape, self.roller_radius)
 
     @property
     def geometry_key(self) -> MuJoCoOptions:
@@ -189,9 +200,14 @@ class RollerGeometry:
 
 
 @functools.lru_cache(maxsize=32)
-def roller_geometry(radius: float, n_rollers: int, roller_angle: float, shape: str = "ellipsoid") -> RollerGeometry:
-    """Rollers of ``shape`` whose envelope is as round as the shape allows, with mean rolling radius ``radius`` [m]."""
-    rr = _ROLLER_RADIUS_RATIO[shape] * radius
+def roller_geometry(radius: float, n_rollers: int, roller_angle: float, shape: str = "ellipsoid",
+                    roller_radius: float | None = None) -> RollerGeometry:
+    """Rollers of ``shape`` whose envelope is as round as the shape allows, with mean rolling radius ``radius`` [m].
+
+    ``roller_radius`` is the rollers' radius at their middle over ``radius`` (None: the shape's default,
+    :data:`ROLLER_RADIUS`).
+    """
+    rr = (ROLLER_RADIUS[shape] if roller_radius is None else roller_radius) * radius
     turn = np.linspace(0, 2 * np.pi / n_rollers, 721)[:-1]
 
     def make(rc: float, f: float) -> RollerGeometry:
@@ -224,7 +240,7 @@ def build_mjcf(params: RobotParams, options: MuJoCoOptions, *, timestep: float =
         raise ValueError(f"timestep must be in [1e-5, 1e-2] s, got {timestep!r}")
     options.check_timestep(timestep)
     n, alpha = options.n_rollers, options.roller_angle
-    geo = roller_geometry(params.wheel_radius, n, alpha, options.roller_shape)
+    geo = options.geometry(params.wheel_radius)
     a, b, r = params.half_width, params.half_length, params.wheel_radius
     width = 2 * geo.half_length * math.cos(alpha) + 2 * geo.radius  # axial extent of a wheel
     friction = f"{_f(options.ground_friction)} 0.005 0.0001"
@@ -340,7 +356,7 @@ def set_params(model: mujoco.MjModel, params: RobotParams, options: MuJoCoOption
     _mujoco.check()
     n, alpha = options.n_rollers, options.roller_angle
     idx = model_index(model, n) if index is None else index
-    geo = roller_geometry(params.wheel_radius, n, alpha, options.roller_shape)
+    geo = options.geometry(params.wheel_radius)
     a, b = params.half_width, params.half_length
     m_roller = _WHEEL_MASS * _ROLLER_SHARE / n
     m_hub = _WHEEL_MASS * (1 - _ROLLER_SHARE)
