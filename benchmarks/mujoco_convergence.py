@@ -16,7 +16,8 @@ wheel speed under a torque τ is τ/D_θ exactly), seed 0 (the roller phases):
 * *mixed*: the cross-validation profile of ``mecanum_env.mujoco.crossval.PROFILES`` (μ = 1, 10 s):
   the largest position deviation from eq. 13 over the path, the largest heading deviation and the
   speed ratio (docs/mujoco.md §2);
-* the second table: the default setting with thinner collision rollers (``roller_radius``);
+* the second table: the default setting with one option changed (:data:`VARIANTS`: thinner collision
+  rollers, the pyramidal cone, ``impratio`` 10, all wheels in phase);
 * the third table, at the default setting: the resisting torque beyond D_θ·ω at 1, 2 and 4 rad/s
   (τ = 0.2, 0.4, 0.8 N·m), forward and strafing, and the strafing gain v_x/(R ω) against the mean
   of cos ψ over a roller's contact arc ±π/n, sin(π/n)/(π/n).
@@ -52,8 +53,16 @@ STRAFE = np.array([1.0, -1.0, 1.0, -1.0])
 TIMECONSTS = (0.001, 0.002, 0.005, 0.01)
 TIMESTEPS = (1e-3, 5e-4)
 ROLLERS = (10, 20, 32)
-#: Collision roller radii / R of the proportions table (the default ellipsoid's is 0.4).
-ROLLER_RADII = (0.4, 0.3, 0.2)
+#: The variants of the second table, each the default setting with these options changed: collision
+#: rollers thinner than the default 0.4 R (a real wheel's are about 0.2 R), the other friction cone,
+#: a stiffer friction impedance, all wheels in phase.
+VARIANTS: dict[str, dict] = {
+    "roller_radius 0.3": {"roller_radius": 0.3},
+    "roller_radius 0.2": {"roller_radius": 0.2},
+    "pyramidal cone": {"cone": "pyramidal"},
+    "impratio 10": {"impratio": 10.0},
+    "aligned phases": {"roller_phases": "aligned"},
+}
 _NO_COULOMB = {"coulomb_friction": (0.0, 0.0, 0.0, 0.0)}
 
 
@@ -152,9 +161,8 @@ def explain_rows(seed: int) -> list[dict]:
     return rows
 
 
-def _ripple(roller_radius: float) -> float:
-    """The default wheel's envelope ripple with collision rollers of ``roller_radius`` · R [m]."""
-    opts = MuJoCoOptions(roller_radius=roller_radius)
+def _ripple(opts: MuJoCoOptions) -> float:
+    """The envelope ripple of the nominal wheel with ``opts``' rollers [m]."""
     return opts.geometry(RobotParams().wheel_radius).ripple(opts.n_rollers, opts.roller_angle)
 
 
@@ -202,10 +210,10 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(setting_row(tc, h, n, args.seed))
         print(f"[convergence] {i}/{len(grid)} τ_c {1e3 * tc:g} ms, step {1e3 * h:g} ms, {n} rollers "
               f"({rows[-1]['seconds']:.0f} s)", file=sys.stderr, flush=True)
-    proportions = []
-    for ratio in ROLLER_RADII:
-        proportions.append(setting_row(d.contact_timeconst, 1e-3, d.n_rollers, args.seed, roller_radius=ratio))
-        print(f"[convergence] roller radius {ratio:g} R", file=sys.stderr, flush=True)
+    variants = []
+    for label, extra in VARIANTS.items():
+        variants.append(setting_row(d.contact_timeconst, 1e-3, d.n_rollers, args.seed, **extra))
+        print(f"[convergence] {label}", file=sys.stderr, flush=True)
     explain = explain_rows(args.seed)
     command = "python benchmarks/mujoco_convergence.py" + (" --quick" if args.quick else "") + \
         (f" --seed {args.seed}" if args.seed else "") + (f" --out {args.out}" if args.out else "")
@@ -213,12 +221,12 @@ def main(argv: list[str] | None = None) -> int:
              f"Seed {args.seed} (roller phases); defaults: τ_c = {1e3 * d.contact_timeconst:g} ms, "
              f"{d.n_rollers} rollers, 1 ms steps, {d.cone} cone. Columns: see the script's docstring.", ""]
     lines += _table(rows)
-    lines += ["", "Collision rollers thinner than the default 0.4 R (a real wheel's are about 0.2 R; the inertia is "
-              "a real roller's in every row), at the default setting:", "",
-              "| roller radius / R | envelope ripple [mm] |" + _table(proportions)[0].split("|", 4)[4],
+    lines += ["", "The default setting with one option changed (`VARIANTS`; the rollers' inertia is a real "
+              "roller's in every row):", "",
+              "| variant | envelope ripple [mm] |" + _table(variants)[0].split("|", 4)[4],
               "|---|---|" + "---|" * 12]
-    lines += [f"| {r['extra']['roller_radius']:g} | {1e3 * _ripple(r['extra']['roller_radius']):.3f} |"
-              + line.split("|", 4)[4] for r, line in zip(proportions, _table(proportions)[2:])]
+    lines += [f"| {label} | {1e3 * _ripple(MuJoCoOptions(**VARIANTS[label])):.3f} |" + line.split("|", 4)[4]
+              for label, line in zip(VARIANTS, _table(variants)[2:])]
     lines += ["", f"At the default setting ({d.n_rollers} rollers, τ_c = {1e3 * d.contact_timeconst:g} ms, 1 ms "
               "steps), Coulomb friction off, steady state over the last 2 s of 4 s:", ""]
     lines += _explain_table(explain)
