@@ -63,6 +63,9 @@ PROFILES: dict[str, dict[str, Any]] = {
              "duration": 1.0},
     # 0.5 N·m forward, 2/3 of the Coulomb breakaway: eq. 13's smooth friction creeps, MuJoCo's sticks
     "stiction": {"torque": lambda t: 0.5 * _FWD + 0.0 * t[..., None], "mujoco": NO_SLIP, "duration": 3.0},
+    # 1.5 N·m forward and strafing on the defaults: the references of the next two
+    "forward": {"torque": lambda t: 1.5 * _FWD + 0.0 * t[..., None], "mujoco": NO_SLIP, "duration": 3.0},
+    "strafe": {"torque": lambda t: 1.5 * _STRAFE + 0.0 * t[..., None], "mujoco": NO_SLIP, "duration": 3.0},
     # strafing at 1.5 N·m with roller bearings of 0.002 N·m·s/rad, friction that eq. 13 has no place for
     "roller-friction": {"torque": lambda t: 1.5 * _STRAFE + 0.0 * t[..., None],
                         "mujoco": {**NO_SLIP, "roller_damping": 0.002}, "duration": 3.0},
