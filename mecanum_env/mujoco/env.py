@@ -117,6 +117,7 @@ class _Plant:
         """Write the plant's parameter row (``RobotBatch.plant[i]``) into the model unless it is there already."""
         params = RobotParams.from_array(row)
         if not np.array_equal(row, self.params):
+            self.params = np.full_like(row, np.nan)  # a write that raises leaves a model to rewrite
             set_params(self.model, params, opts, index=self.index, scratch=self.data)
             self.params = row.copy()
         return params
