@@ -126,9 +126,12 @@ def test_same_seed_same_episode_and_paired_with_eq13():
     """Same seed: bit-identical episodes (after another episode too); the scenario is eq. 13's."""
     env = gym.make(ENV_ID, preset="realistic")
     a, ia = _run(env, 3, 200)
+    inertia = env.unwrapped.model.body_inertia.copy()
     _run(env, 4, 50)
     b, ib = _run(env, 3, 200)
     np.testing.assert_array_equal(a, b)
+    # the model written for seed 3 does not depend on what the env ran before (I_z's share included)
+    np.testing.assert_array_equal(env.unwrapped.model.body_inertia, inertia)
     assert [sorted(i) for i in ia] == [sorted(i) for i in ib]
     ref = gym.make("MecanumTrack-v0", preset="realistic")
     c, ic = _run(ref, 3, 200)
@@ -411,3 +414,17 @@ def test_run_sim2sim_pairs_the_episodes_and_resumes(tmp_path):
         run_sim2sim(entries, n_seeds=0)
     with pytest.raises(ValueError, match="workers"):
         run_sim2sim(entries, workers=0)
+
+
+@pytest.mark.parametrize("result", ["mujoco/crossval.md", "mujoco/convergence.md", "sim2sim.md",
+                                    "mujoco/sim2sim-mu0.3/sim2sim.md", "mujoco/sim2sim-models/sim2sim.md"])
+def test_docs_mujoco_tables_are_the_results(result):
+    """Every table row of a committed MuJoCo result is in docs/mujoco.md verbatim (the docs quote the results)."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    doc = set((root / "docs" / "mujoco.md").read_text("utf-8").splitlines())
+    rows = [line for line in (root / "results" / result).read_text("utf-8").splitlines() if line.startswith("| ")]
+    assert rows
+    missing = [row for row in rows if row not in doc]
+    assert not missing, f"docs/mujoco.md lacks rows of results/{result}: {missing[:2]}"

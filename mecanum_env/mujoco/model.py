@@ -349,8 +349,8 @@ def set_params(model: mujoco.MjModel, params: RobotParams, options: MuJoCoOption
     """Write the masses, inertias and wheel friction of ``params`` into a model of :func:`build_mjcf`.
 
     The geometry (R, a, b, rollers) must be the one the model was built with; ``index`` (its
-    :func:`model_index`) saves the name look-ups, ``scratch`` (an ``MjData`` of the model whose state
-    may be overwritten) an allocation. Raises ValueError if I_w is too small for the rollers' own
+    :func:`model_index`) saves the name look-ups, ``scratch`` (an ``MjData`` of the model, which is
+    reset) an allocation. Raises ValueError if I_w is too small for the rollers' own
     share, or I_z for the wheels' share.
     """
     _mujoco.check()
@@ -385,7 +385,11 @@ def set_params(model: mujoco.MjModel, params: RobotParams, options: MuJoCoOption
                              m_chassis * ((2 * a) ** 2 + (2 * h) ** 2) / 12, 1.0)
     # the chassis' yaw inertia: whatever makes the whole robot's yaw inertia I_z (the mass matrix is
     # linear in it, so one measurement at a unit value gives it exactly)
-    data = mujoco.MjData(model) if scratch is None else scratch
+    if scratch is None:
+        data = mujoco.MjData(model)
+    else:  # at qpos0 like a new MjData: the mass matrix, and so I_z's share, depends on the state in its last bits
+        data = scratch
+        mujoco.mj_resetData(model, data)
     mujoco.mj_forward(model, data)
     yaw = _yaw_inertia(model, data)
     izz = 1.0 + params.yaw_inertia - yaw
