@@ -80,8 +80,14 @@ HEADER = ("| profile | MuJoCo options | duration [s] | eq. 13 path [m] | max pos
 
 def profile_row(name: str, options: dict, duration: float, *, seed: int = 0) -> str:
     """One row of the table: ``name`` run open loop with MuJoCo ``options`` (a profile of PROFILES)."""
-    return table_row(name, options, duration, _agreement(open_loop(PROFILES[name]["torque"], duration=duration,
-                                                                   mujoco=options, seed=seed)))
+    tr = open_loop(PROFILES[name]["torque"], duration=duration, mujoco=options, seed=seed,
+                   initial_state=_initial(PROFILES[name]))
+    return table_row(name, options, duration, _agreement(tr))
+
+
+def _initial(profile: dict) -> np.ndarray | None:
+    state = profile.get("initial_state")
+    return None if state is None else np.asarray(state, dtype=np.float64)
 
 
 def table_row(label: str, options: dict, duration: float, ag: dict) -> str:
@@ -109,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for name, pr in PROFILES.items():
         print(f"[crossval] {name}", file=sys.stderr, flush=True)
-        tr = open_loop(pr["torque"], duration=pr["duration"], mujoco=pr["mujoco"])
+        tr = open_loop(pr["torque"], duration=pr["duration"], mujoco=pr["mujoco"], initial_state=_initial(pr))
         extra = None
         if pr["mujoco"].get("roller_shape") == "capsule":  # the same run on the default rollers, for contrast
             extra = open_loop(pr["torque"], duration=pr["duration"],

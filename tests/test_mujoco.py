@@ -258,7 +258,7 @@ def test_every_roller_floor_contact_has_the_documented_contact(mujoco_options):
 def test_traction_does_not_depend_on_heading():
     """10 N·m per wheel on μ = 0.5 slips: the robot accelerates at μg/√2 (a roller pushes along its axis, at
     45° to the motion) whatever its heading, on the default elliptic cone. The pyramidal cone's four sides
-    make it depend on the heading (measured 2.47 m/s² at 0°, 3.44 at 45°)."""
+    make it depend on the heading (about 2.5 m/s² at 0°, 3.4 at 45°; results/mujoco/crossval.md's slip rows)."""
     from mecanum_env.mujoco.crossval import PROFILES, open_loop
 
     def acceleration(heading: float, **mujoco) -> float:

@@ -52,15 +52,27 @@ def _mixed(t: np.ndarray) -> np.ndarray:
             + 0.2 * np.sin(0.35 * t + 1.0)[..., None] * _TURN)
 
 
-#: Torque profiles τ(t) [N·m], (T,) → (T, 4), with the MuJoCo options and duration each is run with.
+def _slip(t: np.ndarray) -> np.ndarray:
+    """10 N·m forward on every wheel."""
+    return 10.0 * _FWD + 0.0 * t[..., None]
+
+
+#: Torque profiles τ(t) [N·m], (T,) → (T, 4), with the MuJoCo options, duration and (optional) initial
+#: (x, y, φ) each is run with.
 PROFILES: dict[str, dict[str, Any]] = {
     # the no-slip regime: μ = 1, slow motion (<= 0.15 m/s), all four wheels turning
     "mixed": {"torque": _mixed, "mujoco": NO_SLIP, "duration": 10.0},
     # the same with μ = 2
     "mixed-mu2": {"torque": _mixed, "mujoco": {"ground_friction": 2.0}, "duration": 10.0},
     # 10 N·m forward on μ = 0.5: eq. 13 knows no traction limit (11 m/s²), the rollers slip at μg/√2
-    "slip": {"torque": lambda t: 10.0 * _FWD + 0.0 * t[..., None], "mujoco": {"ground_friction": 0.5},
+    "slip": {"torque": _slip, "mujoco": {"ground_friction": 0.5},
              "duration": 1.0},
+    # the same at heading 45°, and both on the pyramidal cone, whose traction depends on the heading
+    "slip-45": {"torque": _slip, "mujoco": {"ground_friction": 0.5}, "duration": 1.0,
+                "initial_state": (0.0, 0.0, math.pi / 4)},
+    "slip-pyramidal": {"torque": _slip, "mujoco": {"ground_friction": 0.5, "cone": "pyramidal"}, "duration": 1.0},
+    "slip-pyramidal-45": {"torque": _slip, "mujoco": {"ground_friction": 0.5, "cone": "pyramidal"},
+                          "duration": 1.0, "initial_state": (0.0, 0.0, math.pi / 4)},
     # 0.5 N·m forward, 2/3 of the Coulomb breakaway: eq. 13's smooth friction creeps, MuJoCo's sticks
     "stiction": {"torque": lambda t: 0.5 * _FWD + 0.0 * t[..., None], "mujoco": NO_SLIP, "duration": 3.0},
     # 1.5 N·m forward and strafing on the defaults: the references of the next two
