@@ -20,11 +20,25 @@ import numpy as np
 from .. import ENV_ID
 from . import ENV_ID as MUJOCO_ENV_ID
 
-__all__ = ["NO_SLIP", "PROFILES", "Trajectories", "agreement", "open_loop"]
+__all__ = ["NO_SLIP", "NO_SLIP_BOUNDS", "PROFILES", "SETTINGS", "Trajectories", "agreement", "open_loop"]
 
-#: MuJoCo options of the no-slip regime: dry rubber on concrete (μ = 1; a higher μ makes MuJoCo's
-#: pyramidal friction cone dissipate more when the rollers spin, see docs/mujoco.md).
+#: MuJoCo options of the no-slip regime: dry rubber on concrete (μ = 1).
 NO_SLIP: dict[str, float] = {"ground_friction": 1.0}
+
+#: The documented MuJoCo settings (docs/mujoco.md §2): the defaults, and the roller counts and contact
+#: time constants of the convergence study around them.
+SETTINGS: dict[str, dict[str, Any]] = {
+    "default": {},
+    "20 rollers": {"n_rollers": 20},
+    "32 rollers": {"n_rollers": 32},
+    "stiff contact (2 ms)": {"contact_timeconst": 0.002},
+    "soft contact (10 ms)": {"contact_timeconst": 0.01},
+}
+
+#: What the *mixed* profile keeps to on every one of :data:`SETTINGS` (seed 0): largest position
+#: deviation over the eq. 13 path, largest heading deviation [rad], range of the speed ratio.
+NO_SLIP_BOUNDS: dict[str, Any] = {"position_dev_per_path": 0.05, "max_heading_dev": 0.02,
+                                  "speed_ratio": (0.94, 1.0)}
 
 # body-frame torque patterns of eq. 1 (docs/model.md §1): forward, strafe right, turn left
 _FWD = np.array([1.0, 1.0, 1.0, 1.0])
@@ -38,17 +52,32 @@ def _mixed(t: np.ndarray) -> np.ndarray:
             + 0.2 * np.sin(0.35 * t + 1.0)[..., None] * _TURN)
 
 
-#: Torque profiles τ(t) [N·m], (T,) → (T, 4), with the MuJoCo options and duration each is run with.
+def _slip(t: np.ndarray) -> np.ndarray:
+    """10 N·m forward on every wheel."""
+    return 10.0 * _FWD + 0.0 * t[..., None]
+
+
+#: Torque profiles τ(t) [N·m], (T,) → (T, 4), with the MuJoCo options, duration and (optional) initial
+#: (x, y, φ) each is run with.
 PROFILES: dict[str, dict[str, Any]] = {
     # the no-slip regime: μ = 1, slow motion (<= 0.15 m/s), all four wheels turning
     "mixed": {"torque": _mixed, "mujoco": NO_SLIP, "duration": 10.0},
-    # the same with μ = 2: MuJoCo's pyramidal cone dissipates more as the rollers spin
+    # the same with μ = 2
     "mixed-mu2": {"torque": _mixed, "mujoco": {"ground_friction": 2.0}, "duration": 10.0},
-    # 10 N·m forward on μ = 0.5: eq. 13 knows no traction limit (12 m/s²), the rollers slip at ≈ μg
-    "slip": {"torque": lambda t: 10.0 * _FWD + 0.0 * t[..., None], "mujoco": {"ground_friction": 0.5},
+    # 10 N·m forward on μ = 0.5: eq. 13 knows no traction limit (11 m/s²), the rollers slip at μg/√2
+    "slip": {"torque": _slip, "mujoco": {"ground_friction": 0.5},
              "duration": 1.0},
+    # the same at heading 45°, and both on the pyramidal cone, whose traction depends on the heading
+    "slip-45": {"torque": _slip, "mujoco": {"ground_friction": 0.5}, "duration": 1.0,
+                "initial_state": (0.0, 0.0, math.pi / 4)},
+    "slip-pyramidal": {"torque": _slip, "mujoco": {"ground_friction": 0.5, "cone": "pyramidal"}, "duration": 1.0},
+    "slip-pyramidal-45": {"torque": _slip, "mujoco": {"ground_friction": 0.5, "cone": "pyramidal"},
+                          "duration": 1.0, "initial_state": (0.0, 0.0, math.pi / 4)},
     # 0.5 N·m forward, 2/3 of the Coulomb breakaway: eq. 13's smooth friction creeps, MuJoCo's sticks
     "stiction": {"torque": lambda t: 0.5 * _FWD + 0.0 * t[..., None], "mujoco": NO_SLIP, "duration": 3.0},
+    # 1.5 N·m forward and strafing on the defaults: the references of the next two
+    "forward": {"torque": lambda t: 1.5 * _FWD + 0.0 * t[..., None], "mujoco": NO_SLIP, "duration": 3.0},
+    "strafe": {"torque": lambda t: 1.5 * _STRAFE + 0.0 * t[..., None], "mujoco": NO_SLIP, "duration": 3.0},
     # strafing at 1.5 N·m with roller bearings of 0.002 N·m·s/rad, friction that eq. 13 has no place for
     "roller-friction": {"torque": lambda t: 1.5 * _STRAFE + 0.0 * t[..., None],
                         "mujoco": {**NO_SLIP, "roller_damping": 0.002}, "duration": 3.0},
@@ -81,7 +110,8 @@ class Trajectories:
 
 def open_loop(torque: Callable[[np.ndarray], np.ndarray], *, duration: float,
               mujoco: Mapping[str, Any] | None = None, params: Mapping[str, Any] | None = None,
-              initial_state: np.ndarray | None = None, dt: float = 1e-3) -> Trajectories:
+              initial_state: np.ndarray | None = None, dt: float = 1e-3, substeps: int | None = None,
+              seed: int = 0) -> Trajectories:
     """Drive both plants with ``torque(t)`` held over each control period, from the same state.
 
     Args:
@@ -91,6 +121,8 @@ def open_loop(torque: Callable[[np.ndarray], np.ndarray], *, duration: float,
         params: :class:`~mecanum_env.RobotParams` fields (nominal Table 3 otherwise).
         initial_state: (x, y, φ) or (x, y, φ, ẋ, ẏ, φ̇); at rest at the origin by default.
         dt: Control period [s].
+        substeps: MuJoCo physics steps per control period (None: the env's default, 1 ms steps).
+        seed: The episodes' seed (MuJoCo's roller phases are drawn from it).
     """
     if not (math.isfinite(duration) and duration > 0):
         raise ValueError(f"duration must be a finite number > 0 s, got {duration!r}")
@@ -104,10 +136,11 @@ def open_loop(torque: Callable[[np.ndarray], np.ndarray], *, duration: float,
     out = {}
     for env_id in (ENV_ID, MUJOCO_ENV_ID):
         extra = {"mujoco": dict(mujoco or {})} if env_id == MUJOCO_ENV_ID else {}
+        steps = {"substeps": substeps} if env_id == MUJOCO_ENV_ID and substeps is not None else {}
         env = gym.make(env_id, preset="ideal", dt=dt, duration=n * dt, max_torque=max(20.0, float(np.abs(tau).max())),
-                       max_position_error=1e6, max_heading_error=1e6)
+                       max_position_error=1e6, max_heading_error=1e6, **steps)
         try:
-            env.reset(seed=0, options={**opts, **extra})
+            env.reset(seed=seed, options={**opts, **extra})
             base = env.unwrapped
             states, heave, wheels = np.empty((n, 6)), np.empty(n), np.empty((n, 4))
             for k in range(n):
