@@ -15,6 +15,7 @@ suite; a row on it has traded one part for the other.
 from __future__ import annotations
 
 import argparse
+import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -23,7 +24,7 @@ import numpy as np
 
 from ..cost import cost_parts
 from ..gains import PAPER_GAINS
-from ..io import atomic_write_text, read_json
+from ..io import atomic_write_json, atomic_write_text, file_sha256, provenance, read_json
 from ..suites import SUITES, suite_specs
 from .evaluate import evaluate_policy_on
 from .policies import controller_entry
@@ -122,6 +123,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     path = plot_plane(rows, front, args.out, suites=suites)
     front_csv = args.front_csv or args.out.with_suffix(".front.csv")
     atomic_write_text(front_csv, csv_text(front))
+    prov_path = args.out.with_suffix(".provenance.json")
+    atomic_write_json(prov_path, {**provenance(["python -m baselines.benchmark.plane", *(argv or sys.argv[1:])]),
+                                  "csv": str(args.csv), "csv_sha256": file_sha256(args.csv),
+                                  "pareto": str(args.pareto), "pareto_sha256": file_sha256(args.pareto),
+                                  "files": {p.name: file_sha256(p) for p in (path, front_csv)}})
     n = len({r["policy"] for r in front})
     print(f"wrote {path} and {front_csv} ({n} of the front's {len(pareto['trials'])} points, on {', '.join(suites)})")
     return 0
