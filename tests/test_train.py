@@ -219,8 +219,9 @@ def test_adapter_with_zero_residual_is_ipdsmc_on_the_vector_env():
 def test_adapter_and_wrapper_take_the_same_actions(tmp_path):
     from train.cli import train
 
-    model, _, path = train(_tiny_settings(tmp_path))
+    _, _, path = train(_tiny_settings(tmp_path))
     policy = load_policy(path)
+    model = policy.model  # the loaded float64 actor drives the wrapper too: the same actions, bit for bit
     cfg = policy.config
     seed = SEED_BASE["train_eval"] + 7
     env = ResidualEnv(config=cfg, **OPTS)
@@ -249,6 +250,7 @@ def test_short_training_saves_loads_predicts(tmp_path):
     assert saved["format"] == "mecanum-train/1" and saved["training"]["steps"] >= 320
     assert saved["cost"]["steps_per_s"] > 0 and 0 < saved["cost"]["env_share"] < 1
     assert len(saved["eval"]["history"]) >= 2 and "rmse_pos_mm" in saved["eval"]["history"][0]
+    assert saved["network"] == {"activation": "relu", "net_arch": [16, 16], "zero_features": None}
     pol = load_policy(path)
     assert pol.label == "iPDSMC + residual SAC"
     obs, _ = gym.make_vec("MecanumTrack-v0", num_envs=4, vectorization_mode="vector_entry_point",

@@ -82,7 +82,7 @@ def test_defaults_write_only_into_the_ignored_runs_folder(monkeypatch):
             shutil.rmtree(p) if p.is_dir() else p.unlink()
 
 
-def test_model_hash_is_checked_before_unpickling(tmp_path):
+def test_model_hash_is_checked_before_reading(tmp_path):
     from train.cli import main
     from train.policy import load_policy, model_entry
 

@@ -5,8 +5,8 @@
 With the signed or reaching gate (:attr:`train.residual.AgentConfig.gate_mode`) a constant action
 a is a fixed extra reaching term budget·a·clip(s/gate, −1, 1) on the base's held sliding
 variable: what the structure buys before any learning. This writes a copy of a trained PPO model
-whose actor outputs exactly ``a`` whatever it observes (output layer zeroed, bias = a), with a
-sidecar of its own (label "<base> + constant gain"), so the benchmark runs it like any model
+whose actor outputs exactly ``a`` whatever it observes (output layer zeroed, bias = a; only the
+weights are read and rewritten, nothing is unpickled), with a sidecar of its own (label "<base> + constant gain"), so the benchmark runs it like any model
 (``mecanum-bench --model``). Nothing is trained.
 """
 
@@ -36,8 +36,9 @@ def constant_model(model_path: str | Path, action: Sequence[float], *, name: str
     import numpy as np
     import torch as th
 
+    from .actor import read_weights, with_weights
     from .policy import load_policy, read_model_config
-    from .run import save_model
+    from .run import write_model
 
     meta = read_model_config(model_path)
     if meta.get("algo") != "ppo" or meta["agent"]["mode"] != "residual":
@@ -45,15 +46,15 @@ def constant_model(model_path: str | Path, action: Sequence[float], *, name: str
     a = np.asarray(action, dtype=np.float64)
     if a.shape != (3,) or not np.all(np.isfinite(a)) or np.any(np.abs(a) > 1):
         raise ValueError(f"action must be 3 numbers in [-1, 1], got {list(action)}")
-    model = load_policy(model_path).model  # hash-checked before unpickling
-    with th.no_grad():
-        model.policy.action_net.weight.zero_()
-        model.policy.action_net.bias.copy_(th.as_tensor(a, dtype=model.policy.action_net.bias.dtype))
+    load_policy(model_path)  # hash-checked, and its weights fit the sidecar
+    state = read_weights(model_path)  # weights only: the zip's pickled entries are copied unread
+    state["action_net.weight"] = th.zeros_like(state["action_net.weight"])
+    state["action_net.bias"] = th.as_tensor(a, dtype=state["action_net.bias"].dtype)
     base = meta["label"].split(" + ")[0]
     new: dict[str, Any] = {k: v for k, v in meta.items() if k != "sha256"}
     new.update(label=f"{base} + constant gain", eval={**meta["eval"], "history": []},
                constant={"action": a.tolist(), "from": str(model_path), "from_sha256": meta.get("sha256")})
-    return save_model(model, new, Path(out), name)
+    return write_model(with_weights(model_path, state), new, Path(out), name)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,18 +1,21 @@
 """Trained agents as policies on the raw MecanumTrack-v0 observation: what the benchmark loads.
 
 :func:`load_policy` reads a model saved by ``mecanum-train`` (``<name>.zip`` plus its config
-``<name>.json``) and returns an :class:`AgentPolicy`: SB3's ``predict`` on the env's observation
+``<name>.json``) and returns an :class:`AgentPolicy`: the deterministic actor on the env's observation
 batch (N, 19) → wheel torques (N, 4). Inside, it runs exactly what the training wrapper runs
 (:class:`train.residual.AgentCore`): iPDSMC on every call (1 kHz) and the agent every ``period``
 calls, on the agent observation of :func:`train.residual.agent_observation`, the action held in
 between.
 
-Trust model: an SB3 ``.zip`` holds pickles, and unpickling runs code. A model is loaded only when
-its benchmark row is built (:meth:`PolicyEntry.make <baselines.registry.PolicyEntry>`), and only
-after the SHA-256 of the ``.zip`` matches the one its JSON sidecar records (``mecanum-train`` writes
-it); a mismatch, a missing hash or a truncated file is refused with a one-line ``ValueError``. The
-check ties the zip to its sidecar, it does not make a file from someone else safe: load models you
-or this repository made, as SB3's own documentation warns.
+Trust model: nothing executable is read from a model file. An SB3 ``.zip`` holds pickles (its
+``data`` entry), and unpickling runs code; the loader never opens ``data``. It reads the sidecar
+JSON (format, algorithm, network structure, :class:`~train.residual.AgentConfig`) and the zip's
+``policy.pth`` through ``torch.load(weights_only=True)``, and rebuilds the actor in float64
+(:mod:`train.actor`), bit-identical across machines. A model is opened only when its benchmark row
+is built (:meth:`PolicyEntry.make <baselines.registry.PolicyEntry>`), and only after the SHA-256 of
+the ``.zip`` matches the one its sidecar records (``mecanum-train`` writes it); a mismatch, a missing
+hash or a truncated file is refused with a one-line ``ValueError``. SB3's own ``load`` (which
+unpickles) is for files you made, such as your own training runs.
 
 The benchmark finds these policies without importing ``train``: :func:`shipped_policies` and
 :func:`model_entry` are registered in ``pyproject.toml`` under the entry-point groups of
@@ -31,23 +34,13 @@ from mecanum_env.observation import OBS_DIM
 
 from .residual import AgentConfig, AgentCore
 
-__all__ = ["ALGOS", "FORMAT", "AgentPolicy", "algo_class", "config_path", "default_label", "load_policy",
-           "model_budget", "model_entry", "read_model_config", "shipped_models", "shipped_policies"]
+__all__ = ["ALGOS", "FORMAT", "AgentPolicy", "agent_config_of", "config_path", "default_label",
+           "load_policy", "model_budget", "model_entry", "read_model_config", "shipped_models", "shipped_policies"]
 
 #: The format tag of the JSON sidecar ``mecanum-train`` writes.
 FORMAT = "mecanum-train/1"
 
 ALGOS: tuple[str, ...] = ("sac", "td3", "ppo")
-
-
-def algo_class(name: str) -> type:
-    """The SB3 class of an algorithm name."""
-    from stable_baselines3 import PPO, SAC, TD3
-
-    classes = {"sac": SAC, "td3": TD3, "ppo": PPO}
-    if name not in classes:
-        raise ValueError(f"unknown algorithm {name!r}; valid: {list(classes)}")
-    return classes[name]
 
 
 def default_label(config: AgentConfig, algo: str, gains_source: str = "paper") -> str:
@@ -69,10 +62,11 @@ def config_path(model_path: str | Path) -> Path:
 
 
 class AgentPolicy:
-    """A trained agent (residual on iPDSMC, or plain) behind SB3's ``predict``, batched over N robots.
+    """A trained agent (residual on iPDSMC, or plain) behind an actor's ``predict``, batched over N robots.
 
     Args:
-        model: The SB3 model (anything with ``predict(obs, deterministic=...)`` on agent observations).
+        model: The actor: a :class:`train.actor.Actor` as :func:`load_policy` rebuilds it, or a live SB3
+            model during training (anything with ``predict(obs, deterministic=...)`` on agent observations).
         config: Its :class:`~train.residual.AgentConfig`.
         label: Benchmark label.
         meta: The saved config (for reports).
@@ -182,53 +176,66 @@ def _verify(path: Path, meta: Mapping[str, Any]) -> None:
 
     want = meta.get("sha256")
     if not isinstance(want, str):
-        raise ValueError(f"model config {config_path(path)} records no sha256 of {path.name}; refusing to unpickle it")
+        raise ValueError(f"model config {config_path(path)} records no sha256 of {path.name}; refusing to read it")
     got = file_sha256(path)
     if got != want:
         raise ValueError(f"model file {path} does not match the sha256 recorded in {config_path(path).name} "
-                         f"({got[:12]}… != {want[:12]}…); refusing to unpickle it")
+                         f"({got[:12]}… != {want[:12]}…); refusing to read it")
 
 
-def load_policy(path: str | Path, dt: float = 1e-3, *, device: str = "cpu",
-                base_overrides: Mapping[str, Any] | None = None) -> AgentPolicy:
-    """Load a model saved by ``mecanum-train`` as a benchmark policy.
+def load_policy(path: str | Path, dt: float = 1e-3, *, base_overrides: Mapping[str, Any] | None = None) -> AgentPolicy:
+    """Load a model saved by ``mecanum-train`` as a benchmark policy, reading only weights and JSON.
 
-    The zip is unpickled only after its SHA-256 matches the one recorded in its JSON sidecar
-    (module docstring: trust model).
+    The zip's ``policy.pth`` is read (weights-only) after its SHA-256 matches the one recorded in its
+    JSON sidecar, and the actor is rebuilt from the sidecar (module docstring: trust model).
 
     Args:
         path: ``<name>.zip``; its config ``<name>.json`` must sit next to it.
         dt: The env's control period [s]; the agent keeps its decision rate (``agent_hz``), so
             ``1/(agent_hz·dt)`` must be an integer.
-        device: Torch device of the model.
         base_overrides: Gains of the base controller to replace (residual mode), e.g. the
             benchmark's per-robot ω0 rows of the paper's ω0 = 50 rad/s scenarios.
 
     Raises:
-        ValueError: Missing files, a hash mismatch, a config this version cannot read, or a zip
-            SB3 cannot read (e.g. truncated).
+        ValueError: One line for missing files, a hash mismatch, a config this version cannot read,
+            or weights that are damaged or do not fit the config.
     """
+    from .actor import network_spec, read_actor
+
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"model file {path} does not exist")
     meta = read_model_config(path)
+    config = agent_config_of(meta, config_path(path))
+    spec = network_spec(meta, where=str(config_path(path)))
     _verify(path, meta)
-    config = AgentConfig.from_dict(meta["agent"])
     if abs(dt - config.dt) > 1e-15:
         config = config.replace(dt=float(dt))
-    try:
-        model = algo_class(meta["algo"]).load(str(path), device=device)
-    except Exception as exc:  # a damaged zip is one line, not a traceback
-        raise ValueError(f"cannot load model {path}: {type(exc).__name__}: {exc}") from exc
+    actor = read_actor(path, spec, obs_dim=config.obs_dim, action_dim=config.action_dim)
     label = meta.get("label") or default_label(config, meta["algo"], meta.get("base_gains_source", "paper"))
-    return AgentPolicy(model, config, label=label, meta=meta, base_overrides=base_overrides)
+    return AgentPolicy(actor, config, label=label, meta=meta, base_overrides=base_overrides)
+
+
+def agent_config_of(meta: Mapping[str, Any], where: str | Path) -> AgentConfig:
+    """The :class:`~train.residual.AgentConfig` of a sidecar's ``agent`` entry, every field as recorded.
+
+    Raises:
+        ValueError: One line naming ``where`` and the key ``agent``.
+    """
+    agent = meta.get("agent")
+    if not isinstance(agent, Mapping):
+        raise ValueError(f"{where}: key 'agent' must be an object of AgentConfig fields, got {type(agent).__name__}")
+    try:
+        return AgentConfig.from_dict(agent)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{where}: key 'agent': {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
 
 
 def model_entry(path: str | Path) -> Any:
     """The benchmark row (:class:`baselines.registry.PolicyEntry`) of a ``mecanum-train`` model, or None.
 
     The ``mecanum_track.model_loaders`` entry point. Reads only the JSON sidecar; the zip is
-    verified and unpickled when the row's ``make(dt, overrides)`` is called, with the scenario's
+    verified and its weights read when the row's ``make(dt, overrides)`` is called, with the scenario's
     gain overrides (ω0 = 50 rad/s) passed to the model's base controller.
 
     Returns:
@@ -243,7 +250,7 @@ def model_entry(path: str | Path) -> Any:
         meta = read_model_config(path)
     except ValueError:
         return None
-    config = AgentConfig.from_dict(meta["agent"])
+    config = agent_config_of(meta, config_path(path))
     label = meta.get("label") or default_label(config, meta["algo"], meta.get("base_gains_source", "paper"))
     gains = dict(config.base_gains) if config.mode == "residual" else {}
 
@@ -286,7 +293,7 @@ def shipped_models() -> list[Path]:
 def shipped_policies() -> list[Any]:
     """The benchmark rows of the shipped models (the ``mecanum_track.policies`` entry point).
 
-    Cheap: reads the JSON sidecars only; nothing is unpickled until a row's ``make`` is called.
+    Cheap: reads the JSON sidecars only; no zip is opened until a row's ``make`` is called.
     """
     entries = []
     for p in shipped_models():

@@ -4,7 +4,8 @@
 training distribution (:data:`baselines.suites.TRAIN_OPTIONS`, training seeds), the SB3 model
 (:func:`train.algos.make_model`), the held-out evaluation (:class:`train.callbacks.TrackingEvalCallback`)
 and writes ``<out>/<name>.zip`` and its JSON sidecar ``<out>/<name>.json`` atomically; the sidecar
-records the zip's SHA-256 (which :func:`train.policy.load_policy` checks before unpickling), the
+records the zip's SHA-256 (which :func:`train.policy.load_policy` checks before it reads the weights),
+the network structure the loader rebuilds the actor from (:func:`train.actor.network_record`), the
 agent config, the evaluation curve, the cost and the provenance (:func:`baselines.io.provenance`).
 Library code: it sets no global state (the CLI sets torch's thread count).
 """
@@ -20,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["DEFAULT_OUT", "DEFAULT_STEPS", "TRAIN_REWARD_WEIGHTS", "TrainSettings", "agent_config", "save_model",
-           "train"]
+           "train", "write_model"]
 
 #: Where a run writes by default: git-ignored, never the shipped models (train/models is written only
 #: by the documented reproduction commands, which name ``--out train/models``).
@@ -106,7 +107,14 @@ def agent_config(s: TrainSettings) -> tuple[Any, str]:
 
 
 def save_model(model: Any, meta: dict[str, Any], out: Path, name: str) -> Path:
-    """Write ``<out>/<name>.zip`` and its sidecar ``<out>/<name>.json`` (with the zip's SHA-256), atomically.
+    """Write ``<out>/<name>.zip`` (SB3's ``save``) and its sidecar ``<out>/<name>.json``, atomically."""
+    buf = io.BytesIO()
+    model.save(buf)
+    return write_model(buf.getvalue(), meta, out, name)
+
+
+def write_model(data: bytes, meta: dict[str, Any], out: Path, name: str) -> Path:
+    """Write the zip bytes ``data`` as ``<out>/<name>.zip`` and ``meta`` plus their SHA-256 as the sidecar.
 
     The zip is written first and the sidecar last, so a reader never finds a sidecar whose hash
     names a zip that is not there yet.
@@ -117,9 +125,6 @@ def save_model(model: Any, meta: dict[str, Any], out: Path, name: str) -> Path:
 
     from .policy import config_path
 
-    buf = io.BytesIO()
-    model.save(buf)
-    data = buf.getvalue()
     path = Path(out) / f"{name}.zip"
     atomic_write_bytes(path, data)
     atomic_write_json(config_path(path), {**meta, "sha256": hashlib.sha256(data).hexdigest()})
@@ -171,6 +176,7 @@ def _run_metadata(s: TrainSettings, *, model: Any, venv: Any, config: Any, sourc
 
     from baselines.suites import SEED_BASE
 
+    from .actor import network_record
     from .algos import DEFAULT_HYPERPARAMS
     from .residual import observation_names
     from .vec_env import row_seeds
@@ -185,6 +191,7 @@ def _run_metadata(s: TrainSettings, *, model: Any, venv: Any, config: Any, sourc
         "agent": config.to_dict(),
         "base_gains_source": source,
         "observation": observation_names(s.mode),
+        "network": network_record(model),
         "env": {"id": "MecanumTrack-v0", "options": {k: (list(v) if isinstance(v, tuple) else v)
                                                      for k, v in env_options.items()},
                 "reward_weights": dict(venv.reward_weights),
