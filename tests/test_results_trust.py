@@ -23,9 +23,13 @@ CSV = ROOT / "results" / "benchmark.csv"
 RTOL = 1e-7
 
 
-@pytest.mark.parametrize("controller", ["ipd", "smc", "ipdsmc"])
-def test_the_committed_paper_suite_rows_rerun_to_the_same_numbers(controller):
-    label = PAPER_LABELS[controller]
+#: The rows the golden test reruns: the paper-gain controllers and a shipped RL model (its float64
+#: actor, train.actor, sums in a fixed order, so it reruns to the same bits on any machine).
+GOLDEN = [*(PAPER_LABELS[c] for c in ("ipd", "smc", "ipdsmc")), "iPDSMC + residual PPO"]
+
+
+@pytest.mark.parametrize("label", GOLDEN)
+def test_the_committed_paper_suite_rows_rerun_to_the_same_numbers(label):
     committed = [r for r in read_csv(CSV) if r["policy"] == label and r["suite"] == "paper"]
     assert len(committed) == len(SUITES["paper"])
     assert not any(r["failed"] for r in committed)  # so each row's duration is the run's episode length
@@ -33,7 +37,8 @@ def test_the_committed_paper_suite_rows_rerun_to_the_same_numbers(controller):
     assert len(durations) == 1
     specs = [s for s in SUITES["paper"] if s.name in {r["scenario"] for r in committed}]
     assert len(specs) == len(committed)
-    entry = select_policies(default_policies(tuned_file=None), [label])[0]
+    entry = select_policies(default_policies(tuned_file=None, discover=label not in PAPER_LABELS.values()),
+                            [label])[0]
     rows, _ = evaluate_policy_on(entry, specs, n_seeds=1, duration=durations.pop(), keep_traces=False)
     by_key = {(r["scenario"], r["seed"]): r for r in committed}
     for row in rows:
