@@ -3,7 +3,8 @@
 The one home for writing results: every module that writes a file a user keeps (CSV, Markdown,
 JSON, PNG, model configs) writes it through :func:`atomic_write_bytes` (or its text and JSON
 forms), so that a reader never sees a half-written file and an interrupted writer leaves no partial
-one. :func:`provenance` is what every results file records about the code that produced it.
+one. :func:`provenance` is what every results file records about the code that produced it, with the
+password of any URL on its command line masked (:func:`mask_secrets`, the one home of that masking).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import contextlib
 import hashlib
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -21,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "read_json", "check_writable_dir",
-           "file_sha256", "provenance", "git_state", "library_versions", "REPO_ROOT", "VERSIONED_PACKAGES"]
+           "file_sha256", "mask_secrets", "provenance", "git_state", "library_versions", "REPO_ROOT", "VERSIONED_PACKAGES"]
 
 #: The checkout this package was imported from (meaningful for an editable install only).
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -143,13 +145,30 @@ def git_state(root: str | os.PathLike[str] = REPO_ROOT) -> dict[str, Any]:
         return {"git_revision": None, "git_dirty": None}
 
 
+#: ``scheme://user:password@``: the password runs to the last ``@`` before the host's ``/`` (so an
+#: unencoded ``@`` in it is masked too), never across whitespace.
+_URL_PASSWORD = re.compile(r"(?P<head>\b[A-Za-z][A-Za-z0-9+.\-]*://[^\s:/@]*):[^\s/]*@")
+#: ``?password=...`` (libpq and SQLAlchemy accept credentials as query parameters as well).
+_QUERY_PASSWORD = re.compile(r"(?i)(?P<head>[?&;](?:password|passwd|pwd)=)[^&;\s]*")
+
+
+def mask_secrets(text: str) -> str:
+    """``text`` with the password of every URL in it replaced by ``***`` (for files, messages and logs).
+
+    ``postgresql://tuner:pw@db/x`` becomes ``postgresql://tuner:***@db/x``; a ``password=`` query
+    parameter is masked the same way. Text without credentials is returned unchanged.
+    """
+    return _QUERY_PASSWORD.sub(r"\g<head>***", _URL_PASSWORD.sub(r"\g<head>:***@", text))
+
+
 def provenance(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """What a results file records about its origin: command line, git revision and dirty flag, versions.
 
     Args:
-        argv: The command's arguments (default ``sys.argv``); the program name is reduced to its base name.
+        argv: The command's arguments (default ``sys.argv``); the program name is reduced to its base name,
+            and passwords in URLs are masked (:func:`mask_secrets`), so that no results file holds one.
     """
-    args = list(sys.argv if argv is None else argv)
+    args = [mask_secrets(str(a)) for a in (sys.argv if argv is None else argv)]
     if args:
         args[0] = Path(args[0]).name
     return {"command": " ".join(args), **git_state(), "versions": library_versions()}

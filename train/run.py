@@ -224,7 +224,7 @@ def train(s: TrainSettings, *, command: str | None = None) -> tuple[Any, dict[st
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecMonitor
 
-    from baselines.io import check_writable_dir, provenance
+    from baselines.io import check_writable_dir, mask_secrets, provenance
     from baselines.suites import TRAIN_OPTIONS
 
     from .algos import make_model
@@ -250,7 +250,7 @@ def train(s: TrainSettings, *, command: str | None = None) -> tuple[Any, dict[st
     callbacks, eval_cb = _callbacks(s, config, label, run_dir, name)
     prov = provenance()  # of the code as it starts, not as it is when the run ends
     if command is not None:
-        prov["command"] = command
+        prov["command"] = mask_secrets(command)
     t0, c0 = time.perf_counter(), time.process_time()
     model.learn(total_timesteps=int(s.steps), callback=CallbackList(callbacks), progress_bar=s.progress_bar,
                 tb_log_name=name)

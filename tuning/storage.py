@@ -57,7 +57,7 @@ def resolve_storage_url(url: str | None) -> str:
     if "://" not in url:
         if url.endswith((".db", ".sqlite", ".sqlite3")):
             return "sqlite:///" + str(Path(url).expanduser().resolve())
-        raise TuneError(f"bad --storage {url!r}: not a URL. {ACCEPTED}")
+        raise TuneError(f"bad --storage {safe_url(url)!r}: not a URL. {ACCEPTED}")
     if url.startswith("sqlite:///") and len(url) > len("sqlite:///") and not url.startswith("sqlite:////"):
         rel = url[len("sqlite:///"):]
         if rel != ":memory:" and "?" not in rel:
@@ -66,13 +66,19 @@ def resolve_storage_url(url: str | None) -> str:
 
 
 def safe_url(url: str) -> str:
-    """``url`` with any password masked (for messages and the tuned-gains file)."""
+    """``url`` with any password masked (for messages, progress lines and the tuned-gains file).
+
+    SQLAlchemy's rendering, then :func:`baselines.io.mask_secrets` over it (query parameters, and
+    what SQLAlchemy parses differently); an unparsable URL keeps only what follows its last ``@``.
+    """
+    from baselines.io import mask_secrets
+
     try:
         from sqlalchemy.engine import make_url
 
-        return make_url(url).render_as_string(hide_password=True)
+        return mask_secrets(make_url(url).render_as_string(hide_password=True))
     except Exception:  # noqa: BLE001 - unparsable: nothing to hide reliably
-        return url.split("@")[-1] if "@" in url else url
+        return mask_secrets(url.split("@")[-1] if "@" in url else url)
 
 
 def display_url(url: str) -> str:
