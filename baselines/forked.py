@@ -3,7 +3,7 @@
 The benchmark draws part of its plots this way, and ``mecanum-tune`` its study plots beside the
 held-out selection. Fork, not spawn: the child inherits the caller's arguments (closures, large
 arrays) and imported modules without pickling them. The child ignores Ctrl-C (the parent handles it
-and stops the child); an exception in the child comes back as a ``RuntimeError`` naming it.
+and stops the child) and dies with the parent (:func:`baselines.lifeline.die_with_parent`); an exception in the child comes back as a ``RuntimeError`` naming it.
 """
 
 from __future__ import annotations
@@ -15,11 +15,15 @@ import signal
 from collections.abc import Callable
 from typing import Any
 
+from .lifeline import die_with_parent, fork_parent
+
 __all__ = ["ForkedCall"]
 
 
-def _run(done: Any, fn: Callable[..., Any], args: tuple[Any, ...]) -> None:
+def _run(done: Any, fn: Callable[..., Any], args: tuple[Any, ...], parent: tuple[int, bool]) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's handler: a stopped child just ends
+    die_with_parent(parent[0], signum=signal.SIGKILL, kernel=parent[1], name="forked-parent-watchdog")
     try:
         # pickled here, not by the queue's feeder thread, where a failure would go unreported
         done.put(("ok", pickle.dumps(fn(*args))))
@@ -41,7 +45,7 @@ class ForkedCall:
         self.what = what
         self._done = ctx.Queue()
         self._stopped = False
-        self._proc = ctx.Process(target=_run, args=(self._done, fn, args), daemon=True)
+        self._proc = ctx.Process(target=_run, args=(self._done, fn, args, fork_parent()), daemon=True)
         self._proc.start()
 
     def result(self, *, poll: float = 0.5) -> Any:

@@ -48,7 +48,8 @@ def load_tuned_gains(path: str | os.PathLike[str] | None = None) -> dict[str, di
 
     Raises:
         ValueError: One line naming the file if it is missing, not JSON, not of the expected
-            structure, or holds an unknown controller, a missing or unknown gain or a non-finite value.
+            structure, or holds an unknown controller, a missing or unknown gain or a non-finite value
+            (:func:`baselines.policies.load_checked_gains` checks the controllers' ranges as well).
     """
     path = SHIPPED_TUNED_GAINS if path is None else Path(path)
     data = read_json(path, what="tuned-gains file")

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "read_json", "check_writable_dir",
-           "file_sha256", "mask_secrets", "provenance", "git_state", "library_versions", "REPO_ROOT", "VERSIONED_PACKAGES"]
+           "file_sha256", "mask_secrets", "provenance", "MAX_JSON_BYTES", "git_state", "library_versions", "REPO_ROOT", "VERSIONED_PACKAGES"]
 
 #: The checkout this package was imported from (meaningful for an editable install only).
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -68,8 +68,29 @@ def atomic_write_json(path: str | os.PathLike[str], data: Any) -> Path:
     return atomic_write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
 
 
+#: The largest JSON file :func:`read_json` reads (the shipped ones are below 100 kB).
+MAX_JSON_BYTES = 64 * 2**20
+#: The most digits of an integer in a JSON file (a float holds ~1.8e308: 309 digits).
+MAX_JSON_INT_DIGITS = 309
+
+
+def _json_int(text: str) -> int:
+    digits = len(text.lstrip("-"))
+    if digits > MAX_JSON_INT_DIGITS:
+        raise ValueError(f"an integer of {digits} digits (at most {MAX_JSON_INT_DIGITS})")
+    return int(text)
+
+
+def _json_constant(name: str) -> float:
+    raise ValueError(f"the non-finite number {name} (not JSON)")
+
+
 def read_json(path: str | os.PathLike[str], *, what: str = "file") -> Any:
     """Parse a JSON file; every failure is a one-line ``ValueError`` that names the file.
+
+    Refused as well, before they can become a traceback later: a file over :data:`MAX_JSON_BYTES`,
+    integers of more than :data:`MAX_JSON_INT_DIGITS` digits, ``NaN``/``Infinity``, and nesting deeper
+    than the parser's recursion limit.
 
     Args:
         path: The file.
@@ -77,15 +98,22 @@ def read_json(path: str | os.PathLike[str], *, what: str = "file") -> Any:
     """
     path = Path(path)
     try:
+        size = path.stat().st_size
+        if size > MAX_JSON_BYTES:
+            raise ValueError(f"{what} {path} is {size} bytes, more than {MAX_JSON_BYTES}")
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ValueError(f"{what} {path} does not exist") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ValueError(f"{what} {path} cannot be read: {exc}") from None
     try:
-        return json.loads(text)
+        return json.loads(text, parse_int=_json_int, parse_constant=_json_constant)
     except json.JSONDecodeError as exc:
         raise ValueError(f"{what} {path} is not valid JSON ({exc}); fix or delete it") from None
+    except RecursionError:
+        raise ValueError(f"{what} {path} is nested too deeply to be read; fix or delete it") from None
+    except ValueError as exc:
+        raise ValueError(f"{what} {path} holds {exc}; fix or delete it") from None
 
 
 def check_writable_dir(path: str | os.PathLike[str], *, name: str) -> Path:

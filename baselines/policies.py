@@ -9,6 +9,7 @@ Gymnasium loop can run it.
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import numpy as np
@@ -19,11 +20,11 @@ from mecanum_env.validation import check_number, show
 from .allocation import Geometry
 from .boost import BoostedIPDSMC
 from .controllers import IPD, IPDSMC, Controller
-from .gains import PAPER_GAINS
+from .gains import PAPER_GAINS, load_tuned_gains
 from .model_based import ClassicalSMC, ComputedTorque
 from .observer import METHODS
 
-__all__ = ["CONTROLLERS", "PAPER_GAINS", "ControllerPolicy", "make_policy"]
+__all__ = ["CONTROLLERS", "PAPER_GAINS", "ControllerPolicy", "load_checked_gains", "make_policy"]
 
 CONTROLLERS: tuple[str, ...] = ("ipd", "smc", "ipdsmc", "computed_torque", "ipdsmc_boost")
 
@@ -161,3 +162,21 @@ def make_policy(name: str, *, dt: float = 1e-3, max_torque: float = 20.0, geomet
     controller.per_robot_rows()  # raises if per-robot gains and models disagree
     return ControllerPolicy(controller, name=name)
 
+
+def load_checked_gains(path: str | os.PathLike[str] | None = None) -> dict[str, dict[str, float]]:
+    """:func:`baselines.gains.load_tuned_gains`, and every controller built with its gains once.
+
+    So a gain out of its controller's range is refused when the file is read, before a benchmark or
+    a training has created anything, with the file and the key named.
+
+    Raises:
+        ValueError: One line naming the file (and ``controllers.<name>.gains`` with the gain).
+    """
+    tuned = load_tuned_gains(path)
+    for name, gains in tuned.items():
+        try:
+            make_policy(name, **gains)
+        except ValueError as exc:
+            shown = path if path is not None else "(shipped)"
+            raise ValueError(f"tuned-gains file {shown}: controllers.{name}.gains: {exc}") from None
+    return tuned

@@ -23,10 +23,28 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-__all__ = ["PolicyEntry", "ENTRY_POINT_GROUP", "LOADER_GROUP", "discovered_policies", "entry_for_file"]
+__all__ = ["PolicyEntry", "ENTRY_POINT_GROUP", "LOADER_GROUP", "MAX_LABEL", "check_label", "discovered_policies",
+           "entry_for_file"]
 
 ENTRY_POINT_GROUP = "mecanum_track.policies"
 LOADER_GROUP = "mecanum_track.model_loaders"
+#: The longest benchmark label [characters].
+MAX_LABEL = 100
+
+
+def check_label(label: Any, *, where: str = "label") -> str:
+    """``label`` if it can head a row of the benchmark's CSV and Markdown tables, else a one-line error.
+
+    A label is a string of 1 to :data:`MAX_LABEL` printable characters without ``|``: a newline
+    would inject lines into benchmark.md, a ``|`` a column.
+
+    Raises:
+        ValueError: Naming ``where`` (e.g. a model sidecar and its key).
+    """
+    if not isinstance(label, str) or not 1 <= len(label) <= MAX_LABEL or not label.isprintable() or "|" in label:
+        shown = repr(label) if not isinstance(label, str) else repr(label[:MAX_LABEL + 1])
+        raise ValueError(f"{where} must be 1 to {MAX_LABEL} printable characters without '|', got {shown}")
+    return label
 
 
 @dataclass
@@ -41,6 +59,9 @@ class PolicyEntry:
     label: str
     make: Callable[[float, Mapping[str, Any]], Any]
     info: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        check_label(self.label)
 
 
 def discovered_policies(group: str = ENTRY_POINT_GROUP) -> list[PolicyEntry]:

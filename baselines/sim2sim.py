@@ -36,7 +36,7 @@ import mecanum_env  # noqa: F401  (registers the environments)
 from mecanum_env import ENV_ID
 
 from . import metrics as M
-from .gains import PAPER_GAINS, SHIPPED_TUNED_GAINS, load_tuned_gains
+from .gains import PAPER_GAINS, SHIPPED_TUNED_GAINS
 from .io import atomic_write_json, atomic_write_text, check_writable_dir, provenance, read_json
 from .registry import PolicyEntry
 from .suites import SUITES, TRAIN_OPTIONS, ScenarioSpec
@@ -63,6 +63,7 @@ def scripted_entries(*, tuned_file: str | Path | None = SHIPPED_TUNED_GAINS) -> 
         tuned_file: A tuned-gains file (``mecanum-tune``); None for the paper's gains only.
     """
     from . import make_policy
+    from .policies import load_checked_gains
 
     def entry(label: str, name: str, gains: Mapping[str, float], **info: Any) -> PolicyEntry:
         g = dict(gains)
@@ -75,7 +76,7 @@ def scripted_entries(*, tuned_file: str | Path | None = SHIPPED_TUNED_GAINS) -> 
     entries = [entry("iPD (paper)", "ipd", PAPER_GAINS["ipd"]), entry("SMC (paper)", "smc", PAPER_GAINS["smc"]),
                entry("iPDSMC (paper)", "ipdsmc", PAPER_GAINS["ipdsmc"])]
     if tuned_file is not None:
-        tuned = load_tuned_gains(tuned_file)
+        tuned = load_checked_gains(tuned_file)
         for name, label in (("ipd", "iPD (tuned)"), ("smc", "SMC (tuned)"), ("ipdsmc", "iPDSMC (tuned)")):
             if name in tuned:
                 entries.append(entry(label, name, tuned[name], source=str(tuned_file)))

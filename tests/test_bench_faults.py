@@ -3,6 +3,7 @@ stale or damaged resume state, a broken model file, Ctrl-C, and the provenance o
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -51,6 +52,8 @@ def no_compute(monkeypatch):
     (["--duration", "inf"], "--duration"), (["--duration", "601"], "--duration"), (["--suites", "nope"], "--suites"),
     (["--out", "/proc/x"], "--out"), (["--tuned", "/typo.json"], "/typo.json"),
     (["--model", "/no/such/model.zip"], "/no/such/model.zip"), (["--policies", "nope"], "--policies"),
+    (["--seeds", "1000000000"], "--seeds"), (["--seeds", "9" * 400], "--seeds"), (["--sweep-seeds", "10001"], "--sweep-seeds"),
+    (["--jobs", "100000"], "--jobs"), (["--out", ""], "--out"),
 ])
 def test_every_bad_argument_is_one_line_naming_it_before_any_work(capsys, no_compute, tmp_path, argv, names):
     out = ["--out", str(tmp_path / "out")] if "--out" not in argv else []
@@ -58,11 +61,45 @@ def test_every_bad_argument_is_one_line_naming_it_before_any_work(capsys, no_com
     assert not (tmp_path / "out").exists()  # a refused run creates nothing
 
 
-def test_a_damaged_tuned_gains_file_is_an_error_naming_it(capsys, no_compute, tmp_path):
+IPD = '{"controllers": {"ipd": {"gains": {"kp": %s, "kd": 6.0, "omega0": 100.0, "alpha": 1.2}}}}'
+
+
+@pytest.mark.parametrize("text, key", [
+    ("{not json", "not valid JSON"), ('{"controllers": {"ipd": {"gains": {"kp": 1}}}}', "controllers.ipd.gains"),
+    ("[]", "'controllers'"), (IPD % ("9" * 401), "401 digits"), ("[" * 100_000 + "]" * 100_000, "nested too deeply"),
+    (IPD % "NaN", "NaN"), (IPD % "-9.0", "controllers.ipd.gains: kp"), (IPD % "1e300", "controllers.ipd.gains"),
+])
+def test_a_damaged_tuned_gains_file_is_an_error_naming_it(capsys, no_compute, tmp_path, text, key):
+    """Tampered files: before any folder or lock exists, one line naming the file and the key."""
     bad = tmp_path / "gains.json"
-    for text in ("{not json", '{"controllers": {"ipd": {"gains": {"kp": 1}}}}', "[]"):
-        bad.write_text(text)
-        assert str(bad) in _cli_error(capsys, ["--tuned", str(bad)])
+    bad.write_text(text)
+    err = _cli_error(capsys, ["--tuned", str(bad), "--out", str(tmp_path / "out")])
+    assert str(bad) in err and key in err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("label", ["evil\n| injected | row |", "a|b", "x" * 101, 5])
+def test_a_model_label_that_would_break_the_tables_is_refused(capsys, tmp_path, label):
+    import shutil
+
+    from train.policy import read_model_config, shipped_models
+
+    src = shipped_models()[0]
+    model = tmp_path / "m.zip"
+    shutil.copyfile(src, model)
+    meta = read_model_config(src)
+    meta["label"] = label
+    (tmp_path / "m.json").write_text(json.dumps(meta))
+    err = _cli_error(capsys, ["--model", str(model), "--out", str(tmp_path / "out"), *FAST])
+    assert "m.json: key 'label'" in err and "printable" in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_suite_named_twice_runs_once(tmp_path):
+    rows, _ = run_benchmark(_entries("ipd"), suites=["paper", "paper"], n_seeds=1, duration=0.1, out=tmp_path,
+                            plots=False, show_progress=False)
+    assert len(rows) == 6
+    assert (tmp_path / "benchmark.md").read_text().count("## Suite `paper`") == 1
 
 
 def test_a_second_run_on_the_same_folder_is_refused(tmp_path, capsys):
@@ -173,19 +210,25 @@ def test_every_output_records_its_provenance(tmp_path):
     assert "- command: probe" in md and "git abc (modified)" in md
 
 
-@pytest.mark.parametrize("target", ["parent", "group"])
-def test_ctrl_c_keeps_finished_work_and_says_how_to_resume(tmp_path, target):
-    """A real SIGINT to the parent process only, or to its process group as a terminal's Ctrl-C sends it."""
+def _bench_until_a_policy_is_kept(out: Path, duration: str) -> tuple[subprocess.Popen, list[str], dict[str, str]]:
+    """A real ``python -m baselines.benchmark`` of 4 controllers with 2 jobs, once its first policy is kept."""
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     cmd = [sys.executable, "-m", "baselines.benchmark", "--policies", "ipd", "smc", "ipdsmc", "computed_torque",
-           "--suites", "paper", "--duration", "15", "--jobs", "2", "--no-plots", "--no-progress", "--no-tuned",
-           "--model", "--out", str(tmp_path)]
+           "--suites", "paper", "--duration", duration, "--jobs", "2", "--no-plots", "--no-progress", "--no-tuned",
+           "--model", "--out", str(out)]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
     deadline = time.monotonic() + 240
-    while not list((tmp_path / ".partial").glob("*.json")) and proc.poll() is None and time.monotonic() < deadline:
+    while not list((out / ".partial").glob("*.json")) and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.05)
     assert proc.poll() is None, proc.communicate()
+    return proc, cmd, env
+
+
+@pytest.mark.parametrize("target", ["parent", "group"])
+def test_ctrl_c_keeps_finished_work_and_says_how_to_resume(tmp_path, target):
+    """A real SIGINT to the parent process only, or to its process group as a terminal's Ctrl-C sends it."""
+    proc, _, _ = _bench_until_a_policy_is_kept(tmp_path, "15")
     if target == "parent":
         os.kill(proc.pid, signal.SIGINT)
     else:
@@ -197,3 +240,88 @@ def test_ctrl_c_keeps_finished_work_and_says_how_to_resume(tmp_path, target):
     kept = list((tmp_path / ".partial").glob("*.json"))
     assert 1 <= len(kept) < 4
     assert not (tmp_path / "benchmark.csv").exists()
+
+
+def _descendants(pid: int) -> list[int]:
+    """Every live (not zombie) process whose parent chain leads to ``pid``."""
+    parents: dict[int, int] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if fields[0] != "Z":
+            parents[int(stat.parent.name)] = int(fields[1])
+    found, frontier = [], [pid]
+    while frontier:
+        kids = [c for c, p in parents.items() if p in frontier]
+        found += kids
+        frontier = kids
+    return found
+
+
+def _alive(pids: list[int]) -> list[int]:
+    alive = []
+    for p in pids:
+        try:
+            state = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if state != "Z":
+            alive.append(p)
+    return alive
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
+def test_a_killed_benchmark_leaves_no_worker_and_its_rerun_resumes(tmp_path, sig):
+    """A real process tree (2 jobs): SIGKILL or SIGTERM of the parent after a policy finished. The
+    workers are gone within seconds (before the fix they were re-parented and ran on, holding
+    ``.bench.lock``), the lock is free, and the same command again finishes from the kept policies."""
+    proc, cmd, env = _bench_until_a_policy_is_kept(tmp_path, "8")
+    workers = _descendants(proc.pid)
+    assert workers, "the benchmark started no worker process"
+    os.kill(proc.pid, sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == (-signal.SIGKILL if sig == signal.SIGKILL else 128 + signal.SIGTERM), err
+    deadline = time.monotonic() + 10
+    while _alive(workers) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not _alive(workers), f"workers {_alive(workers)} outlived their parent"
+    kept = sorted(p.name for p in (tmp_path / ".partial").glob("*.json"))
+    assert 1 <= len(kept) < 4
+    with resume.OutputLock(tmp_path):  # free: nobody holds it
+        pass
+    again = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300, check=False)
+    assert again.returncode == 0, again.stderr
+    rows = (tmp_path / "benchmark.csv").read_text().splitlines()
+    assert len(rows) == 1 + 4 * 6
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_the_watchdog_alone_ends_a_child_whose_parent_was_killed(tmp_path):
+    """The portable fallback of die_with_parent (no PR_SET_PDEATHSIG): a parent killed by SIGKILL; its
+    child notices the new parent pid and ends within a second."""
+    child = ("import os, sys, time; from baselines.lifeline import die_with_parent; "
+             "die_with_parent(int(sys.argv[1]), kernel=False, interval=0.05); "
+             "open(sys.argv[2], 'w').write(str(os.getpid())); time.sleep(60)")
+    parent = ("import subprocess, sys, os, time; "
+              f"subprocess.Popen([sys.executable, '-c', {child!r}, str(os.getpid()), sys.argv[1]]); time.sleep(60)")
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    marker = tmp_path / "child.pid"
+    proc = subprocess.Popen([sys.executable, "-c", parent, str(marker)], env=env, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not (marker.exists() and marker.read_text()) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        pid = int(marker.read_text())
+        assert _alive([pid])
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        deadline = time.monotonic() + 5
+        while _alive([pid]) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not _alive([pid])
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)

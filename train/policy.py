@@ -212,8 +212,18 @@ def load_policy(path: str | Path, dt: float = 1e-3, *, base_overrides: Mapping[s
     if abs(dt - config.dt) > 1e-15:
         config = config.replace(dt=float(dt))
     actor = read_actor(path, spec, obs_dim=config.obs_dim, action_dim=config.action_dim)
-    label = meta.get("label") or default_label(config, meta["algo"], meta.get("base_gains_source", "paper"))
+    label = _label(meta, config, config_path(path))
     return AgentPolicy(actor, config, label=label, meta=meta, base_overrides=base_overrides)
+
+
+def _label(meta: Mapping[str, Any], config: AgentConfig, where: Path) -> str:
+    """The sidecar's ``label`` (checked: one printable line) or the default one."""
+    from baselines.registry import check_label
+
+    label = meta.get("label")
+    if label is None or label == "":
+        return default_label(config, str(meta.get("algo")), meta.get("base_gains_source", "paper"))
+    return check_label(label, where=f"{where}: key 'label'")
 
 
 def agent_config_of(meta: Mapping[str, Any], where: str | Path) -> AgentConfig:
@@ -251,7 +261,7 @@ def model_entry(path: str | Path) -> Any:
     except ValueError:
         return None
     config = agent_config_of(meta, config_path(path))
-    label = meta.get("label") or default_label(config, meta["algo"], meta.get("base_gains_source", "paper"))
+    label = _label(meta, config, config_path(path))
     gains = dict(config.base_gains) if config.mode == "residual" else {}
 
     def make(dt: float, overrides: Mapping[str, Any]) -> AgentPolicy:

@@ -131,7 +131,8 @@ def base_gains(source: str | None = "auto", base: str = "ipdsmc") -> tuple[dict[
     Raises:
         ValueError: One line if the file named is missing or invalid, or holds no gains of ``base``.
     """
-    from baselines.gains import PAPER_GAINS, SHIPPED_TUNED_GAINS, load_tuned_gains
+    from baselines.gains import PAPER_GAINS, SHIPPED_TUNED_GAINS
+    from baselines.policies import load_checked_gains
 
     if base not in BASES:
         raise ValueError(f"base must be one of {BASES}, got {base!r}")
@@ -141,7 +142,7 @@ def base_gains(source: str | None = "auto", base: str = "ipdsmc") -> tuple[dict[
     path = SHIPPED_TUNED_GAINS if source in ("auto", "tuned") else Path(source)
     if source == "auto" and not path.is_file():
         return paper, "paper"
-    gains = load_tuned_gains(path).get(base)
+    gains = load_checked_gains(path).get(base)
     if gains is None:
         if source == "auto":
             return paper, "paper"

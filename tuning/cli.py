@@ -20,13 +20,13 @@ import math
 import os
 import signal
 import sys
-import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
 from baselines.forked import ForkedCall
+from baselines.lifeline import stop_signals_interrupt
 
 from . import spaces
 from .config import DEFAULT_OUTPUT, DEFAULT_PLOTS_DIR, DEFAULT_STORAGE, LIMITS, TuneConfig, TuneError
@@ -365,22 +365,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     args.command = [_PROG, *argv]
 
-    stopping = []
-
-    def _terminate(signum: int, frame: Any) -> None:  # kill, a batch system, a closed terminal: like Ctrl-C
-        if not stopping:  # once: a second signal must not cut the cleanup (telling trials FAIL) short
-            stopping.append(signum)
-            raise KeyboardInterrupt
-
-    previous = {}
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-            previous[sig] = signal.signal(sig, _terminate)
-    try:
+    # kill, a batch system, a closed terminal: like Ctrl-C, once (a second signal must not cut the
+    # cleanup, telling trials FAIL, short)
+    with stop_signals_interrupt((signal.SIGINT, signal.SIGTERM, signal.SIGHUP)):
         return _main(args)
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
 
 
 def _main(args: argparse.Namespace) -> int:

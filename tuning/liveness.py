@@ -22,45 +22,26 @@ from __future__ import annotations
 import contextlib
 import datetime as _dt
 import os
-import signal
 import socket
 import threading
 import warnings
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Self
+from typing import TYPE_CHECKING, Any
 
 import optuna
 from optuna.trial import FrozenTrial, TrialState
+
+from baselines.lifeline import STOP_SIGNALS, quiet_thread
+
+if TYPE_CHECKING:  # typing.Self is Python 3.11+; the annotations are strings (postponed evaluation)
+    from typing import Self
 
 __all__ = ["OWNER_KEY", "STOP_SIGNALS", "Heartbeat", "fail_running", "owner", "owner_alive", "quiet_thread",
            "recover_stale"]
 
 OWNER_KEY = "owner"
-#: The signals that stop a run (as KeyboardInterrupt in the main thread).
-STOP_SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM, signal.SIGHUP})
-
-
-def quiet_thread(target: Callable[[], None], name: str) -> threading.Thread:
-    """A started daemon thread that never receives :data:`STOP_SIGNALS`.
-
-    Python runs signal handlers in the main thread, but the kernel may deliver a signal to any
-    thread that does not block it; a helper thread that blocks them leaves the main thread's own
-    mask in charge (it defers them while a trial is asked or told).
-    """
-    thread = threading.Thread(target=target, name=name, daemon=True)
-    if hasattr(signal, "pthread_sigmask"):
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)  # the new thread inherits the mask
-        try:
-            thread.start()
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old)
-    else:
-        thread.start()
-    return thread
-
-
 @lru_cache(maxsize=1)
 def _machine() -> str:
     boot = ""

@@ -14,7 +14,6 @@
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import os
 import signal
 import subprocess
@@ -25,10 +24,10 @@ from pathlib import Path
 
 import optuna
 
+from baselines.lifeline import die_with_parent
 from baselines.threads import one_thread_env
 
 from .config import TuneConfig, TuneError
-from .liveness import quiet_thread
 from .storage import STORAGE_ENV, open_storage, resolve_storage_url
 from .study import finished_count, open_study
 
@@ -36,7 +35,6 @@ __all__ = ["PARENT_ENV", "WorkerError", "bind_to_parent", "run_local_workers", "
 
 #: Environment variable with the parent's pid, set for local workers.
 PARENT_ENV = "MECANUM_TUNE_PARENT"
-_PR_SET_PDEATHSIG = 1
 _PACKAGE_ROOT = Path(__file__).resolve().parent.parent  # the folder that holds the tuning package
 
 
@@ -167,25 +165,14 @@ def _stop(procs: list[subprocess.Popen[bytes]], sig: signal.Signals, *, wait: fl
 def bind_to_parent(parent: int, *, interval: float = 0.5, grace: float = 60.0) -> None:
     """Make this process receive SIGTERM when process ``parent`` dies (a local worker calls it first).
 
-    Linux's ``prctl(PR_SET_PDEATHSIG, SIGTERM)`` plus a daemon thread that checks ``os.getppid()``
-    every ``interval`` s; if the worker has not exited ``grace`` s after its SIGTERM, the thread ends
-    it. A parent that already died is caught by the first check.
+    :func:`baselines.lifeline.die_with_parent`: Linux's ``prctl(PR_SET_PDEATHSIG, SIGTERM)`` plus a
+    daemon thread that checks ``os.getppid()`` every ``interval`` s; if the worker has not exited
+    ``grace`` s after its SIGTERM, the thread ends it. A parent that already died is caught by the
+    first check.
 
     Raises:
         TuneError: ``parent`` is not a pid.
     """
     if parent < 1:
         raise TuneError(f"{PARENT_ENV} must be a process id >= 1, got {parent}")
-    if sys.platform.startswith("linux"):
-        with contextlib.suppress(OSError, AttributeError):
-            libc = ctypes.CDLL(None, use_errno=True)
-            libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
-
-    def watch() -> None:
-        while os.getppid() == parent:
-            time.sleep(interval)
-        os.kill(os.getpid(), signal.SIGTERM)
-        time.sleep(grace)
-        os._exit(143)  # the SIGTERM handler did not end the process (e.g. stuck on a lock)
-
-    quiet_thread(watch, "mecanum-tune-parent-watchdog")
+    die_with_parent(parent, signum=signal.SIGTERM, interval=interval, grace=grace, name="mecanum-tune-parent-watchdog")

@@ -7,7 +7,8 @@
 
 Every argument is checked, and the output folder tried for writing, before any episode runs; a bad
 one is a one-line error naming it (exit status 2). Ctrl-C keeps the finished policies: the same
-command resumes (exit status 130).
+command resumes (exit status 130); SIGTERM and SIGHUP do the same (143, 129). The workers die with
+the process even when it is killed (SIGKILL), and the rerun resumes.
 """
 
 from __future__ import annotations
@@ -15,16 +16,20 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from ..gains import SHIPPED_TUNED_GAINS
 from ..io import check_writable_dir, provenance
+from ..lifeline import stop_signals_interrupt
+from ..registry import PolicyEntry
 from ..suites import SUITES
 from .policies import default_policies, select_policies
 from .resume import PartialStore
-from .run import MAX_DURATION, run_benchmark
+from .run import MAX_DURATION, MAX_JOBS, MAX_SEEDS, run_benchmark
 from .sweeps import run_sweeps
 
 __all__ = ["DEFAULT_OUT", "build_parser", "main"]
@@ -33,14 +38,25 @@ __all__ = ["DEFAULT_OUT", "build_parser", "main"]
 DEFAULT_OUT = Path("runs/bench")
 
 
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an int >= 1, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be an int >= 1, got {text!r}")
-    return v
+def _int_in(high: int) -> Callable[[str], int]:
+    """An argparse type: an int in [1, ``high``] (checked on the text's length first: no huge ints parsed)."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text) if len(text) <= 20 else high + 1
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an int in [1, {high}], got {text[:40]!r}") from None
+        if not 1 <= v <= high:
+            raise argparse.ArgumentTypeError(f"must be an int in [1, {high}], got {text[:40]!r}")
+        return v
+
+    return parse
+
+
+def _out(text: str) -> Path:
+    if not text.strip() or "\x00" in text:
+        raise argparse.ArgumentTypeError(f"must name a folder, got {text!r}")
+    return Path(text)
 
 
 def _duration(text: str) -> float:
@@ -60,10 +76,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--policies", nargs="+", default=None,
                     help="labels or controller names to run (default: all available)")
     ap.add_argument("--suites", nargs="+", default=list(SUITES), choices=list(SUITES), help="scenario suites")
-    ap.add_argument("--seeds", type=_positive_int, default=40,
+    ap.add_argument("--seeds", type=_int_in(MAX_SEEDS), default=40,
                     help="episodes per randomised suite (split across its scenarios)")
     ap.add_argument("--duration", type=_duration, default=20.0, help="episode length [s]")
-    ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder")
+    ap.add_argument("--out", type=_out, default=DEFAULT_OUT, help="output folder")
     ap.add_argument("--tuned", type=Path, default=SHIPPED_TUNED_GAINS,
                     help="tuned-gains file written by mecanum-tune (default: the shipped one)")
     ap.add_argument("--no-tuned", action="store_true", help="no tuned-gain rows")
@@ -72,8 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "--model with no file: none)")
     ap.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     ap.add_argument("--sweep", action="store_true", help="also run the one-factor-at-a-time robustness sweeps")
-    ap.add_argument("--sweep-seeds", type=_positive_int, default=8, help="episodes per sweep point")
-    ap.add_argument("--jobs", type=_positive_int, default=min(2, os.cpu_count() or 1),
+    ap.add_argument("--sweep-seeds", type=_int_in(MAX_SEEDS), default=8, help="episodes per sweep point")
+    ap.add_argument("--jobs", type=_int_in(MAX_JOBS), default=min(2, os.cpu_count() or 1),
                     help="worker processes (one policy each; results do not depend on it)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
@@ -91,6 +107,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         ap.error(str(exc))
     origin = provenance(["mecanum-bench", *(sys.argv[1:] if argv is None else argv)])
+    with stop_signals_interrupt() as stopped:
+        return _run(args, ap, entries, out, origin, stopped)
+
+
+def _run(args: argparse.Namespace, ap: argparse.ArgumentParser, entries: list[PolicyEntry], out: Path,
+         origin: dict[str, Any], stopped: list[int]) -> int:
+    """The run of a checked command line; ``stopped`` receives a SIGTERM's or SIGHUP's number."""
     try:
         _, text = run_benchmark(entries, suites=args.suites, n_seeds=args.seeds, duration=args.duration, out=out,
                                    plots=not args.no_plots, show_progress=not args.no_progress, jobs=args.jobs,
@@ -105,6 +128,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         kept = PartialStore(out / ".partial").count()
         print(f"mecanum-bench: interrupted; {kept} of {len(entries)} policies finished and are kept in "
               f"{out / '.partial'}; rerun the same command to resume", file=sys.stderr)
-        return 130
+        return 128 + int(stopped[0] if stopped else signal.SIGINT)
     print(f"\nwrote {out / 'benchmark.md'} and {out / 'benchmark.csv'}", file=sys.stderr)
     return 0

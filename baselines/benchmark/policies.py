@@ -9,8 +9,9 @@ from typing import Any
 
 import numpy as np
 
-from ..gains import PAPER_GAINS, SHIPPED_TUNED_GAINS, load_tuned_gains, tuned_budgets
+from ..gains import PAPER_GAINS, SHIPPED_TUNED_GAINS, tuned_budgets
 from ..io import file_sha256
+from ..policies import load_checked_gains
 from ..registry import PolicyEntry, discovered_policies, entry_for_file
 
 __all__ = [
@@ -79,7 +80,7 @@ def default_policies(*, tuned_file: str | os.PathLike[str] | None = SHIPPED_TUNE
     """Paper-gain controllers, the computed-torque reference, tuned gains, and trained models.
 
     Args:
-        tuned_file: A tuned-gains file (read and validated by :func:`baselines.gains.load_tuned_gains`;
+        tuned_file: A tuned-gains file (read and validated by :func:`baselines.policies.load_checked_gains`;
             a missing or bad file is an error); None for no tuned rows.
         models: Model files the user names (each through :func:`baselines.registry.entry_for_file`).
         discover: Also add the entries installed packages register (:func:`discovered_policies`:
@@ -91,7 +92,7 @@ def default_policies(*, tuned_file: str | os.PathLike[str] | None = SHIPPED_TUNE
     entries = [controller_entry(PAPER_LABELS[n], n, PAPER_GAINS[n]) for n in ("ipd", "smc", "ipdsmc")]
     entries.append(controller_entry("computed torque (true model)", "computed_torque", REFERENCE_CT_GAINS))
     if tuned_file is not None:
-        tuned = load_tuned_gains(tuned_file)
+        tuned = load_checked_gains(tuned_file)
         budgets = tuned_budgets(tuned_file)
         for name, label in TUNED_LABELS.items():
             if name in tuned:

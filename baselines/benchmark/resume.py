@@ -21,6 +21,7 @@ import io
 import json
 import os
 import warnings
+import weakref
 import zipfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -154,8 +155,30 @@ class PartialStore:
             self.folder.rmdir()
 
 
+#: The locks this process holds; a forked child closes its copies of their files (:func:`_drop_in_child`).
+_HELD: weakref.WeakSet[OutputLock] = weakref.WeakSet()
+
+
+def _drop_in_child() -> None:
+    """In a forked child: close the inherited lock files without unlocking them.
+
+    ``flock`` belongs to the open file, which parent and child share: a child that kept its copy
+    (a benchmark worker, a plotting process) would hold the lock after the parent died, and a
+    rerun would find the folder "in use". Closing the child's descriptor leaves the parent's lock.
+    """
+    for lock in list(_HELD):
+        lock._forget()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_drop_in_child)
+
+
 class OutputLock:
     """An exclusive lock on an output folder (``<out>/.bench.lock``, released when the process ends).
+
+    Held by this process alone: forked children do not inherit it (:func:`_drop_in_child`), so a
+    worker that outlives its parent cannot keep the folder locked.
 
     Raises:
         ValueError: On entry, if another benchmark holds the folder (one line naming it).
@@ -175,12 +198,20 @@ class OutputLock:
             raise ValueError(f"--out {self.path.parent} is in use by another running benchmark "
                              f"(lock {self.path}); wait for it or choose another --out") from None
         self._fh = fh
+        _HELD.add(self)
         return self
 
     def __exit__(self, *exc: object) -> None:
+        _HELD.discard(self)
         if self._fh is not None:
             fcntl.flock(self._fh.fileno(), fcntl.LOCK_UN)
             self._fh.close()
             self._fh = None
 
-
+    def _forget(self) -> None:
+        """Close this copy of the lock file without unlocking (a forked child's copy)."""
+        _HELD.discard(self)
+        if self._fh is not None:
+            with contextlib.suppress(OSError):
+                self._fh.close()
+            self._fh = None

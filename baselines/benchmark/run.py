@@ -3,7 +3,9 @@
 Each policy's results are kept under ``<out>/.partial/`` as soon as it finishes
 (:mod:`baselines.benchmark.resume`), so an interrupted run loses at most the policies in progress;
 the same call again resumes. Workers are forked processes that receive their job as an argument
-(no module state) and ignore SIGINT: the parent alone decides, on Ctrl-C, to stop them.
+(no module state) and ignore SIGINT: the parent alone decides, on Ctrl-C, to stop them. They die
+with the parent however it ends (:func:`baselines.lifeline.die_with_parent`: SIGKILL from the kernel
+on Linux, a watchdog elsewhere), and do not hold the output folder's lock (:class:`OutputLock`).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from mecanum_env._imports import try_import
 
 from ..forked import ForkedCall
 from ..io import atomic_write_json, atomic_write_text, check_writable_dir, file_sha256, provenance
+from ..lifeline import die_with_parent, fork_parent
 from ..registry import PolicyEntry
 from ..suites import ScenarioSpec, suite_specs
 from ..threads import one_thread_meanwhile, use_one_thread
@@ -35,10 +38,15 @@ from .resume import OutputLock, PartialStore, entry_key
 with try_import("tqdm", extra="dev") as _tqdm:
     from tqdm import tqdm
 
-__all__ = ["MAX_DURATION", "BenchJob", "run_benchmark"]
+__all__ = ["MAX_DURATION", "MAX_JOBS", "MAX_SEEDS", "BenchJob", "run_benchmark"]
 
 #: Longest episode the benchmark accepts [s].
 MAX_DURATION = 600.0
+#: Most episodes per randomised suite (and per sweep point): 10 000 × 20 s is a day of one core, and
+#: the episode list, metrics and traces of a run stay within a few GB.
+MAX_SEEDS = 10_000
+#: Most worker processes.
+MAX_JOBS = 256
 Result = tuple[list[dict[str, Any]], dict[str, Any]]
 
 
@@ -57,8 +65,10 @@ class BenchJob:
                                   duration=self.duration, progress=progress)
 
 
-def _worker(job: BenchJob, tasks: Any, results: Any) -> None:
+def _worker(job: BenchJob, tasks: Any, results: Any, parent: tuple[int, bool]) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the workers
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's handler: a stopped worker just ends
+    die_with_parent(parent[0], signum=signal.SIGKILL, kernel=parent[1], name="bench-parent-watchdog")
     use_one_thread()  # the workers share the cores with each other and with this process's parent
     while (index := tasks.get()) is not None:
         try:
@@ -84,7 +94,8 @@ def _run_pooled(job: BenchJob, indices: Sequence[int], n_workers: int,
         tasks.put(i)
     for _ in range(n_workers + (evaluate_here is not None)):  # a stop mark for each worker and this process
         tasks.put(None)
-    procs = [ctx.Process(target=_worker, args=(job, tasks, results), daemon=True) for _ in range(n_workers)]
+    parent = fork_parent()
+    procs = [ctx.Process(target=_worker, args=(job, tasks, results, parent), daemon=True) for _ in range(n_workers)]
     # the workers are born ignoring SIGINT (no window for a traceback between fork and their own handler)
     main_thread = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main_thread else None
@@ -145,12 +156,12 @@ def _run_pooled(job: BenchJob, indices: Sequence[int], n_workers: int,
 
 
 def _check(n_seeds: int, duration: float, jobs: int) -> None:
-    if isinstance(n_seeds, bool) or not isinstance(n_seeds, int) or n_seeds < 1:
-        raise ValueError(f"n_seeds must be an int >= 1, got {n_seeds!r}")
+    if isinstance(n_seeds, bool) or not isinstance(n_seeds, int) or not 1 <= n_seeds <= MAX_SEEDS:
+        raise ValueError(f"n_seeds must be an int in [1, {MAX_SEEDS}], got {n_seeds!r}")
     if not (isinstance(duration, (int, float)) and math.isfinite(duration) and 0 < duration <= MAX_DURATION):
         raise ValueError(f"duration must be in (0, {MAX_DURATION:g}] s, got {duration!r}")
-    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
-        raise ValueError(f"jobs must be an int >= 1, got {jobs!r}")
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or not 1 <= jobs <= MAX_JOBS:
+        raise ValueError(f"jobs must be an int in [1, {MAX_JOBS}], got {jobs!r}")
 
 
 class _Progress:
@@ -288,6 +299,7 @@ def run_benchmark(entries: Sequence[PolicyEntry], *, suites: Sequence[str], n_se
             and the same call resumes from them.
     """
     _check(n_seeds, duration, jobs)
+    suites = list(dict.fromkeys(suites))  # a suite named twice runs once
     specs = tuple(suite_specs(suites))
     labels = [e.label for e in entries]
     if len(set(labels)) != len(labels):
