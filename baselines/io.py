@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "read_json", "check_writable_dir",
-           "file_sha256", "mask_secrets", "provenance", "MAX_JSON_BYTES", "git_state", "library_versions", "REPO_ROOT", "VERSIONED_PACKAGES"]
+           "file_sha256", "mask_secrets", "os_error_line", "provenance", "MAX_JSON_BYTES", "git_state", "library_versions", "REPO_ROOT", "VERSIONED_PACKAGES"]
 
 #: The checkout this package was imported from (meaningful for an editable install only).
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -51,6 +51,12 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes, *, mode: int =
             os.fsync(fh.fileno())
         os.chmod(tmp, mode)
         os.replace(tmp, path)
+    except OSError as exc:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        if exc.filename is None:  # a write or fsync error (a full disk) names no file: name the target
+            raise OSError(exc.errno, exc.strerror, str(path)) from exc
+        raise
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
@@ -134,6 +140,13 @@ def check_writable_dir(path: str | os.PathLike[str], *, name: str) -> Path:
     except OSError as exc:
         raise ValueError(f"{name} must be a writable folder, got {str(path)!r} ({exc.strerror or exc})") from None
     return path
+
+
+def os_error_line(exc: OSError) -> str:
+    """One line for a failed write or read: what failed, on which path (``No space left on device: <path>``)."""
+    where = exc.filename if exc.filename is not None else "(unknown path)"
+    what = exc.strerror or type(exc).__name__
+    return f"{what}: {where}" + (f" -> {exc.filename2}" if exc.filename2 else "")
 
 
 def file_sha256(path: str | os.PathLike[str]) -> str:

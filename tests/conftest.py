@@ -1,4 +1,5 @@
 import os
+import subprocess
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -65,3 +66,18 @@ def vec_rows_match_single_wrappers():
                 np.testing.assert_array_equal(vo[i], o)
 
     return check
+
+
+@pytest.fixture
+def full_disk(tmp_path):
+    """A real 256 kB tmpfs (needs root and mount; skipped elsewhere), unmounted afterwards."""
+    mnt = tmp_path / "full"
+    mnt.mkdir()
+    res = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(mnt)], capture_output=True,
+                         check=False)
+    if res.returncode != 0:
+        pytest.skip("cannot mount a tmpfs here (needs root)")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], capture_output=True, check=False)

@@ -325,3 +325,15 @@ def test_the_watchdog_alone_ends_a_child_whose_parent_was_killed(tmp_path):
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)
+
+
+def test_a_full_disk_is_one_line_naming_the_path_exit_1(full_disk):
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = full_disk / "bench"
+    cmd = [sys.executable, "-m", "baselines.benchmark", "--policies", "ipd", "--suites", "paper", "--duration", "0.5",
+           "--jobs", "1", "--no-plots", "--no-progress", "--no-tuned", "--model", "--out", str(out)]
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300, check=False)
+    lines = res.stderr.strip().splitlines()
+    assert res.returncode == 1, res.stderr
+    assert len(lines) == 1 and lines[0].startswith("mecanum-bench: error: No space left on device: ")
+    assert str(out) in lines[0]

@@ -47,7 +47,8 @@ def _rewrite_zip(src: Path, dst: Path, replace: dict[str, bytes]) -> None:
 def _copy_with_sidecar(zip_bytes_path: Path, model: Path, name: str, **changes) -> Path:
     """``<name>.json`` next to ``zip_bytes_path``: the shipped sidecar with the sha256 recomputed."""
     meta = read_model_config(model)
-    meta.update(changes, label=name, sha256=hashlib.sha256(zip_bytes_path.read_bytes()).hexdigest())
+    meta.update(label=name, sha256=hashlib.sha256(zip_bytes_path.read_bytes()).hexdigest())
+    meta.update(changes)
     zip_bytes_path.with_suffix(".json").write_text(json.dumps(meta))
     return zip_bytes_path
 
@@ -118,6 +119,8 @@ def test_a_pickle_payload_in_the_weights_is_refused_unrun(tmp_path):
     ({"algo": "dqn"}, "'algo'"),
     ({"agent": "oops"}, "key 'agent' must be an object"),
     ({"agent": {"mode": "residual", "bogus": 1}}, "key 'agent': unknown AgentConfig field"),
+    ({"agent": {"mode": "residual", "agent_hz": 1e-300}}, "key 'agent': 1/\\(agent_hz·dt\\) must be an integer in"),
+    ({"label": "two\nlines"}, "key 'label'"),
 ])
 def test_a_sidecar_that_does_not_fit_its_weights_is_one_line_naming_the_key(tmp_path, change, match):
     model = tmp_path / "m.zip"

@@ -51,6 +51,9 @@ TINY = ["--steps", "160", "--n-envs", "2", "--duration", "1", "--learning-starts
     (["--agent-hz", "30"], "agent_hz"),
     (["--gate-mode", "signed"], "gate_mode"),
     (["--gate-mode", "foo"], "--gate-mode"),
+    (["--name", "x" * 300], "--name"),
+    (["--name", "a\nb"], "--name"),
+    (["--agent-hz", "1e-300"], "agent_hz"),
 ])
 def test_bad_arguments_are_one_line_errors(args, flag, capsys, tmp_path):
     from train.cli import main

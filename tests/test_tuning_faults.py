@@ -297,3 +297,15 @@ def test_workers_on_postgresql_get_the_url_with_its_password_only_through_the_en
             proc.kill()
         with contextlib.suppress(KeyError):
             optuna.delete_study(study_name=name, storage=open_storage(url))
+
+
+def test_a_full_disk_under_the_storage_is_one_line_exit_1(full_disk):
+    """A real full filesystem under the SQLite storage: one line naming the storage and the cause, exit 1
+    (it used to be Optuna's StorageInternalError chain of three tracebacks)."""
+    db = full_disk / "s.db"
+    proc = subprocess.run([*_argv(db, 4, 1), "--output", str(full_disk / "tuned.json")], env=_env(),
+                          capture_output=True, text=True, timeout=300, check=False)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 1, proc.stderr
+    assert len(lines) == 1 and lines[0].startswith(f"mecanum-tune: error: cannot write to --storage sqlite:///{db}")
+    assert "disk is full" in lines[0]

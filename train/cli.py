@@ -204,8 +204,9 @@ def _check(ap: argparse.ArgumentParser, args: argparse.Namespace, s: TrainSettin
 
     if s.vanishing and not (s.algo == "sac" and s.mode == "residual"):
         ap.error(f"argument --vanishing: needs --algo sac and --mode residual, got --algo {s.algo} --mode {s.mode}")
-    if s.name is not None and (not s.name or "/" in s.name or s.name.startswith(".")):
-        ap.error(f"argument --name: must be a plain file name, got {s.name!r}")
+    if s.name is not None and (not s.name or "/" in s.name or s.name.startswith(".") or len(s.name) > 100
+                               or not s.name.isprintable()):
+        ap.error(f"argument --name: must be a plain file name of at most 100 printable characters, got {s.name[:120]!r}")
     if s.mode == "residual" and args.base_gains not in ("auto", "paper", "tuned") and not Path(args.base_gains).is_file():
         ap.error(f"argument --base-gains: must be auto, paper, tuned or an existing file, got {args.base_gains!r}")
     try:

@@ -241,8 +241,8 @@ class AgentConfig:
         if not (math.isfinite(self.log_weight) and self.log_weight >= 0):
             raise ValueError(f"log_weight must be a finite number >= 0, got {self.log_weight!r}")
         ratio = 1.0 / (self.agent_hz * self.dt)
-        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
-            raise ValueError(f"1/(agent_hz·dt) must be an integer >= 1 (control steps per decision); got "
+        if not 1 - 1e-9 <= ratio <= 1e6 or abs(ratio - round(ratio)) > 1e-6:
+            raise ValueError(f"1/(agent_hz·dt) must be an integer in [1, 1e6] (control steps per decision); got "
                              f"agent_hz={self.agent_hz}, dt={self.dt} -> {ratio:g}")
         object.__setattr__(self, "base_gains", {k: float(v) for k, v in dict(self.base_gains).items()})
 

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from baselines.forked import ForkedCall
+from baselines.io import os_error_line
 from baselines.lifeline import stop_signals_interrupt
 
 from . import spaces
@@ -371,6 +372,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _main(args)
 
 
+def _storage_failure(exc: BaseException, args: argparse.Namespace) -> str:
+    """One line for a storage write that failed: the storage (password hidden) and the root cause."""
+    root: BaseException = exc
+    while root.__cause__ is not None:
+        root = root.__cause__
+    cause = (str(root).splitlines() or [type(root).__name__])[0][:200]
+    url = args.storage if args.storage is not None else os.environ.get(STORAGE_ENV) or None
+    try:
+        shown = safe_url(resolve_storage_url(url))
+    except TuneError:
+        shown = "the storage"
+    return f"cannot write to --storage {shown}: {cause} (a full disk?); the finished trials are kept"
+
+
 def _main(args: argparse.Namespace) -> int:
     import optuna
 
@@ -391,6 +406,12 @@ def _main(args: argparse.Namespace) -> int:
         return 2
     except WorkerError as exc:
         print(f"{_PROG}: error: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:  # a full disk, a folder removed under the run
+        print(f"{_PROG}: error: {os_error_line(exc)}", file=sys.stderr)
+        return 1
+    except optuna.exceptions.StorageInternalError as exc:  # the database refused a write (e.g. a full disk)
+        print(f"{_PROG}: error: {_storage_failure(exc, args)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print(f"\n{_PROG}: interrupted; every finished trial is saved, unfinished ones are marked FAIL. "

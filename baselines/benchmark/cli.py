@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from ..gains import SHIPPED_TUNED_GAINS
-from ..io import check_writable_dir, provenance
+from ..io import check_writable_dir, os_error_line, provenance
 from ..lifeline import stop_signals_interrupt
 from ..registry import PolicyEntry
 from ..suites import SUITES
@@ -124,6 +124,9 @@ def _run(args: argparse.Namespace, ap: argparse.ArgumentParser, entries: list[Po
                        origin=origin)
     except ValueError as exc:
         ap.error(str(exc))
+    except OSError as exc:  # a full disk, a folder removed or made read-only under a running benchmark
+        print(f"mecanum-bench: error: {os_error_line(exc)}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         kept = PartialStore(out / ".partial").count()
         print(f"mecanum-bench: interrupted; {kept} of {len(entries)} policies finished and are kept in "
