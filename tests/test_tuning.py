@@ -506,3 +506,41 @@ def test_open_storage_accepts_a_path_but_creates_no_folder(tmp_path):
     with pytest.raises(TuneError, match="does not exist"):
         open_storage(str(tmp_path / "deep" / "x.db"))
     assert not (tmp_path / "deep").exists()
+
+
+def test_a_study_refuses_to_resume_under_other_simulation_or_controller_code(tmp_path, monkeypatch, capsys):
+    """The signature holds the source hash of mecanum_env and baselines: 4 trials under one code version
+    and a resume after an edit (here the hash that an edit of RobotParams.mass gives) are refused, one line."""
+    from baselines.benchmark import resume
+    from tuning.config import SIGNATURE_KEY
+
+    argv = ["--controller", "ipd", "--trials", "2", "--batch", "2", "--study-name", "mine", "--storage",
+            str(tmp_path / "s.db"), "--no-holdout", "--no-plots", *TINY]
+    assert main(argv) == 0
+    cfg = _tiny_cfg(tmp_path, controller="ipd", study_name="mine")
+    assert open_study(cfg).user_attrs[SIGNATURE_KEY]["code"] == resume.code_version()
+    monkeypatch.setattr(resume, "code_version", lambda extra=(): "0123456789abcdef")
+    with pytest.raises(TuneError, match="other simulation or controller code"):
+        open_study(cfg)
+    assert main([*argv[:3], "4", *argv[4:]]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "other simulation or controller code" in err[0] and "--study-name" in err[0]
+    st = optuna.load_study(study_name="mine", storage=_url(tmp_path))
+    assert len([t for t in st.trials if t.state.name == "COMPLETE"]) == 2  # nothing was added
+
+
+def test_the_code_hash_follows_an_edit_of_a_source_file(tmp_path, monkeypatch):
+    """The hash the signature records is over the package's real files: an edit changes it."""
+    from baselines.benchmark import resume
+
+    pkg = tmp_path / "fakesim"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "params.py").write_text("MASS = 2.4\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    before = resume._package_hash("fakesim")
+    resume._package_hash.cache_clear()
+    (pkg / "params.py").write_text("MASS = 2.5\n")
+    after = resume._package_hash("fakesim")
+    resume._package_hash.cache_clear()
+    assert before and after and before != after

@@ -147,11 +147,18 @@ class TuneConfig:
 
 
 def signature(cfg: TuneConfig) -> dict[str, Any]:
-    """What makes two runs the same study: controller, objectives, search space, episodes, cost."""
+    """What makes two runs the same study: controller, objectives, search space, episodes, cost, code.
+
+    ``code`` is :func:`baselines.benchmark.resume.code_version`, a hash of the sources of the
+    simulation (``mecanum_env``) and the controllers (``baselines``): trials scored by other code are
+    not comparable, so a study refuses to resume under it (:func:`tuning.study.open_study`).
+    """
+    from baselines.benchmark.resume import code_version
+
     sig = {"format": FORMAT, "controller": cfg.controller, "objectives": cfg.objective_names,
            "directions": cfg.directions,
            "space": spaces.space_signature(cfg.controller, tune_alpha=cfg.tune_alpha),
-           "evaluation": cfg.eval.to_dict(), "cost": cfg.cost.to_dict()}
+           "evaluation": cfg.eval.to_dict(), "cost": cfg.cost.to_dict(), "code": code_version()}
     return json.loads(json.dumps(sig))
 
 

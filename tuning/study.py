@@ -54,7 +54,8 @@ def open_study(cfg: TuneConfig, storage: optuna.storages.BaseStorage | None = No
 
     Raises:
         TuneError: The study exists with another signature (search space, objectives, episodes,
-            cost weights), or was not made by this tool; or ``create`` is False and it is missing.
+            cost weights, the simulation's and controllers' source hash), or was not made by this
+            tool; or ``create`` is False and it is missing.
     """
     storage = storage if storage is not None else open_storage(cfg.storage)
     expected = signature(cfg)
@@ -86,6 +87,11 @@ def open_study(cfg: TuneConfig, storage: optuna.storages.BaseStorage | None = No
             break
         time.sleep(0.1)
         stored = optuna.load_study(study_name=cfg.name, storage=storage).user_attrs.get(SIGNATURE_KEY)
+    if isinstance(stored, dict) and stored.get("code") != expected["code"]:
+        raise TuneError(f"study {cfg.name!r} was scored with other simulation or controller code (source hash "
+                        f"{stored.get('code')!r} of mecanum_env and baselines, now {expected['code']!r}): its "
+                        "trials and new ones would not be comparable; restore that code, or start a new study "
+                        "with another --study-name")
     try:
         spaces.check_signature(stored, expected, study_name=cfg.name)
     except spaces.SignatureMismatch as exc:
