@@ -28,6 +28,10 @@ def default_substeps(dt: float) -> int:
     return max(1, math.ceil(dt / MAX_RK4_STEP - 1e-9))
 
 
+#: Shortest control period [s] the environments accept.
+MIN_DT = 1e-6
+
+
 def episode_steps(duration: float, dt: float) -> int:
     """Control steps of an episode of ``duration`` s at period ``dt`` s: ``max(1, round(duration/dt))``.
 
@@ -38,7 +42,9 @@ def episode_steps(duration: float, dt: float) -> int:
 
 
 def _check_timing(dt: float, substeps: int | None) -> int:
-    dt = check_number("dt", dt, 0.0, 0.1, low_open=True, unit="s (the control period)")
+    # a 1 MHz control rate at most: an episode's step count (duration ≤ 1e6 s) then stays below 2^40,
+    # far from any integer overflow (dt = 1e-300 overflowed, dt = 1e-13 failed at a long reset)
+    dt = check_number("dt", dt, MIN_DT, 0.1, unit="s (the control period)")
     if substeps is None:
         return default_substeps(dt)
     return check_int("substeps", substeps, 1, 1000)

@@ -83,6 +83,8 @@ class MecanumTrackVectorEnv(VectorEnv):
         """The seed of each sub-env (None: keep the generators), checked; nothing is changed."""
         if seed is None:
             return None
+        if isinstance(seed, np.ndarray) and seed.ndim == 0:  # np.array(4): one seed, like 4
+            seed = seed[()]
         if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
             check_seed("seed", seed)
             return [int(seed) + i for i in range(self.num_envs)]
@@ -90,13 +92,16 @@ class MecanumTrackVectorEnv(VectorEnv):
             raise ValueError(f"seed must be None, an integer >= 0 or {self.num_envs} integers >= 0, got {show(seed)}")
         return [check_seed(f"seed[{i}]", s) for i, s in enumerate(seed)]
 
-    def _seed(self, seeds: list[int] | None) -> None:
+    def _seed(self, seeds: list[int] | None, rows: np.ndarray) -> None:
+        """Seed the generators of ``rows`` (Gymnasium's vector envs: a row that is not reset keeps its stream)."""
+        if self._rngs is None:
+            self._rngs = [seeding.np_random()[0] for _ in range(self.num_envs)]
         if seeds is None:
-            if self._rngs is None:
-                self._rngs = [seeding.np_random()[0] for _ in range(self.num_envs)]
             return
-        self._rngs = [seeding.np_random(s)[0] for s in seeds]
-        self._np_random, self._np_random_seed = self._rngs[0], seeds[0]
+        for i in rows:
+            self._rngs[i] = seeding.np_random(seeds[i])[0]
+        if 0 in rows:
+            self._np_random, self._np_random_seed = self._rngs[0], seeds[0]
 
     def reset(self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
@@ -127,15 +132,17 @@ class MecanumTrackVectorEnv(VectorEnv):
             if len(per_env) != self.num_envs:
                 raise ValueError(f"env_options must hold {self.num_envs} option dicts (one per sub-env), "
                                  f"got {len(per_env)}")
-            rows = []
-            for i in idx:
+            rows, chosen = [], set(idx.tolist())
+            for i in range(self.num_envs):  # every row's options are checked, also those the mask leaves
                 row = check_mapping(f"env_options[{i}]", per_env[i], "a dict of reset options")
                 try:
-                    rows.append(episode_config(self._preset, self._overrides, {**options, **row}))
+                    checked = episode_config(self._preset, self._overrides, {**options, **row})
                 except ValueError as err:
                     raise ValueError(f"env_options[{i}]: {err}") from None
+                if i in chosen:
+                    rows.append(checked)
         self._b.renew_outputs(keep=True)  # the arrays the last step returned stay as they were
-        self._seed(seeds)
+        self._seed(seeds, idx)
         if rows is None:
             self._b.reset_rows(idx, cfg, self._rngs, init)
             self.config = cfg

@@ -315,6 +315,28 @@ def test_vector_env_options_per_sub_env():
     assert venv.unwrapped.reference_names == ["step", "step", "circle"]
 
 
+def test_a_masked_seeded_reset_seeds_only_the_rows_it_resets():
+    """Gymnasium's vector envs: ``reset(seed=..., options={"reset_mask": m})`` seeds and resets the rows
+    of m; the others keep their generators, so their next unseeded reset draws what it would have drawn."""
+    def make():
+        v = gym.make_vec(ENV_ID, num_envs=3, vectorization_mode="vector_entry_point", preset="randomized")
+        v.reset(seed=5)
+        return v
+
+    a, b = make(), make()
+    mask = np.array([False, True, False])
+    a.reset(seed=100, options={"reset_mask": mask})
+    obs_a, _ = a.reset()
+    obs_b, _ = b.reset()
+    np.testing.assert_array_equal(obs_a[[0, 2]], obs_b[[0, 2]])  # rows 0 and 2 kept their streams
+    assert not np.array_equal(obs_a[1], obs_b[1])  # row 1 was re-seeded (seed 100 + 1)
+    c = make()
+    c.reset(seed=100)
+    np.testing.assert_array_equal(c.reset()[0][1], obs_a[1])  # and drew what a full seed-100 reset gives it
+    obs0, _ = make().reset(seed=np.array(4))  # a 0-d array is one seed
+    np.testing.assert_array_equal(obs0, make().reset(seed=4)[0])
+
+
 def test_action_bound_also_clips():
     env = gym.make(ENV_ID, max_torque=10.0)
     env.reset(seed=0)

@@ -95,6 +95,8 @@ MAKE = [
     ("dt-zero", dict(dt=0.0), "dt"),
     ("dt-bool", dict(dt=True), "dt"),
     ("dt-long", dict(dt=1.0), "dt"),
+    ("dt-tiny", dict(dt=1e-300), "dt"),  # overflowed (OverflowError)
+    ("dt-1e-13", dict(dt=1e-13), "dt"),  # a long reset failed after re-seeding
     ("step_load_prob-str", dict(step_load_prob="x"), "step_load_prob"),
     ("step_load_prob-big", dict(step_load_prob=2.0), "step_load_prob"),
     ("impulse_duration-zero", dict(impulse_duration=0.0), "impulse_duration"),
@@ -234,6 +236,8 @@ VRESET = [
     ("env_options-short", dict(options={"env_options": [{}, {}]}), "env_options"),
     ("env_options-row-init", dict(options={"env_options": [{}, {}, {"initial_state": [1e308, 0, 0]}]}),
      "initial_state"),
+    ("env_options-masked-out-row", dict(options={"reset_mask": [True, False, True],
+                                                 "env_options": [{}, {"duration": -1}, {}]}), "env_options[1]"),
     ("options-int", dict(options=5), "options"),
     ("option-unknown", dict(seed=0, options={"colour": 1}), "colour"),
     ("seeded-row-reference", dict(seed=[7, 8, 9], options={"env_options": [{}, {}, {"reference": "spiral"}]}),
