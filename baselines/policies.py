@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from mecanum_env.env import MAX_ACTION_BOUND
+from mecanum_env.observation import OBS_DIM
 from mecanum_env.validation import check_number, show
 
 from .allocation import Geometry
@@ -24,7 +25,8 @@ from .gains import PAPER_GAINS, load_tuned_gains
 from .model_based import ClassicalSMC, ComputedTorque
 from .observer import METHODS
 
-__all__ = ["CONTROLLERS", "PAPER_GAINS", "ControllerPolicy", "load_checked_gains", "make_policy"]
+__all__ = ["CONTROLLERS", "MAX_OBSERVATION", "PAPER_GAINS", "ControllerPolicy", "check_episode_start", "check_observation",
+           "load_checked_gains", "make_policy"]
 
 CONTROLLERS: tuple[str, ...] = ("ipd", "smc", "ipdsmc", "computed_torque", "ipdsmc_boost")
 
@@ -76,25 +78,54 @@ class ControllerPolicy:
         Returns:
             (actions float32 of shape (4,) or (N, 4) [N·m], None).
         """
-        obs = np.asarray(observation)
-        single = obs.ndim == 1
-        batch = obs[None] if single else obs
+        # everything is checked before any state changes: a rejected call resets no row and fixes no
+        # batch size
+        batch, single = check_observation(observation)
         ctrl = self.controller
-        if batch.ndim == 2 and ctrl.batch_size is None:
-            ctrl.reset(batch_size=batch.shape[0])
-        if episode_start is not None and ctrl.batch_size is not None:
-            mask = np.asarray(episode_start, dtype=bool).reshape(-1)
-            if mask.shape != (batch.shape[0],):
-                raise ValueError(f"episode_start must have one flag per observation ({batch.shape[0]}), "
-                                 f"got shape {np.shape(episode_start)}")
-            if mask.shape == (ctrl.batch_size,) and mask.any():
-                ctrl.reset(rows=mask)
+        n = batch.shape[0]
+        if ctrl.batch_size is not None and n != ctrl.batch_size:
+            raise ValueError(f"observation must hold {ctrl.batch_size} rows (the batch size of the first call; "
+                             f"reset() to change it), got {n}")
+        mask = None if episode_start is None else check_episode_start(episode_start, n)
+        if ctrl.batch_size is None:
+            ctrl.reset(batch_size=n)
+        if mask is not None and mask.any():
+            ctrl.reset(rows=mask)
         tau = ctrl(batch)
         act = tau.astype(np.float32)
         return (act[0] if single else act), None
 
     def __repr__(self) -> str:
         return f"ControllerPolicy({self.controller!r})"
+
+
+#: Largest |observation| a controller accepts: the env's float32 observation range. The control laws
+#: stay finite far beyond it (measured: random observations to 1e100), but not to 1e308 (NaN torques).
+MAX_OBSERVATION = float(np.finfo(np.float32).max)
+
+
+def check_observation(observation: Any) -> tuple[np.ndarray, bool]:
+    """Raw observations (19,) or (N, 19) as an (N, 19) batch and whether one was given, or a one-line error.
+
+    Real numbers only (no bool, complex, string or object arrays), finite, |value| <= :data:`MAX_OBSERVATION`.
+    """
+    obs = np.asarray(observation)
+    if obs.dtype.kind not in "fiu":
+        raise ValueError(f"observation must be real numbers, got dtype {obs.dtype}")
+    if obs.ndim not in (1, 2) or obs.shape[-1] != OBS_DIM or (obs.ndim == 2 and obs.shape[0] == 0):
+        raise ValueError(f"observation must have shape ({OBS_DIM},) or (N, {OBS_DIM}) with N >= 1, got {obs.shape}")
+    if not np.all(np.isfinite(obs)) or np.any(np.abs(obs) > MAX_OBSERVATION):
+        raise ValueError(f"observation must be finite with |value| <= {MAX_OBSERVATION:.4g} (the env's float32 "
+                         "range)")
+    return (obs[None] if obs.ndim == 1 else obs), obs.ndim == 1
+
+
+def check_episode_start(episode_start: Any, n: int) -> np.ndarray:
+    """Booleans (or 0/1), one per observation row."""
+    arr = np.asarray(episode_start)
+    if arr.dtype.kind not in "biu" or not np.all((arr == 0) | (arr == 1)) or arr.size != n or arr.ndim > 1:
+        raise ValueError(f"episode_start must be {n} booleans (one per observation), got {show(episode_start)}")
+    return arr.reshape(-1).astype(bool)
 
 
 #: Largest |gain| make_policy accepts: far beyond any tuned value (the search spaces end at 1e3), and
@@ -113,7 +144,7 @@ def _check_gain_magnitude(key: str, value: Any) -> None:
         raise ValueError(msg) from None
     except (TypeError, ValueError):
         return  # not numbers: the controller's check names the expected form
-    if vals is None or np.any(np.abs(vals) > MAX_GAIN):
+    if vals is None or arr.dtype.kind not in "fiu" or np.any(np.abs(vals) > MAX_GAIN):  # "9", b"9": not numbers
         raise ValueError(msg)
 
 
@@ -146,8 +177,9 @@ def make_policy(name: str, *, dt: float = 1e-3, max_torque: float = 20.0, geomet
     if geometry is not None and name in ("smc", "computed_torque"):
         raise ValueError(f"geometry must be None for {name!r} (it uses its model; pass model= instead)")
     # the controllers check these too; here booleans (True is 1 s) and the option names are caught
-    check_number("dt", dt, 0.0, 1.0, low_open=True, unit="s")
-    check_number("max_torque", max_torque, 0.0, MAX_ACTION_BOUND, low_open=True, unit="N·m")
+    # and numpy numbers (np.int64(20)) become the floats the controllers take
+    dt = check_number("dt", dt, 0.0, 1.0, low_open=True, unit="s")
+    max_torque = check_number("max_torque", max_torque, 0.0, MAX_ACTION_BOUND, low_open=True, unit="N·m")
     for key in PAPER_GAINS[name]:
         if key in gains:
             _check_gain_magnitude(key, gains[key])

@@ -541,3 +541,45 @@ def test_each_kernel_is_compiled_for_one_signature():
     assert max(counts.values()) <= 1, counts
     assert len(controllers.ipd_step.signatures) == len(controllers.ipdsmc_step.signatures) == 1
 
+
+
+BAD_PREDICT = [
+    ("huge", lambda o: np.full_like(o, 1e308), None, "observation"),  # finite, but NaN torques before
+    ("nan", lambda o: np.where(np.arange(o.size).reshape(o.shape) == 3, np.nan, o), None, "observation"),
+    ("complex", lambda o: o.astype(complex), None, "observation"),
+    ("bool", lambda o: o > 0, None, "observation"),
+    ("str", lambda o: o.astype(str), None, "observation"),
+    ("shape", lambda o: o[:, :5], None, "observation"),
+    ("episode_start-yes", lambda o: o, "yes", "episode_start"),
+    ("episode_start-short", lambda o: o, np.ones(2, bool), "episode_start"),
+]
+
+
+@pytest.mark.parametrize("name", ["ipd", "smc", "ipdsmc", "computed_torque"])
+@pytest.mark.parametrize("case", BAD_PREDICT, ids=[c[0] for c in BAD_PREDICT])
+def test_a_rejected_predict_changes_no_state(name, case):
+    """A rejected call is one ValueError naming the argument; the controller then goes on exactly like
+    an untouched twin (no row reset, no batch size fixed by a rejected first call)."""
+    _, transform, episode_start, param = case
+    rng = np.random.default_rng(0)
+    obs = [rng.normal(size=(3, 19)) for _ in range(4)]
+    a, b = make_policy(name), make_policy(name)
+    with pytest.raises(ValueError, match=param) as exc:  # a first call: fixes nothing
+        a.predict(transform(obs[0]), episode_start=episode_start)
+    assert "\n" not in str(exc.value) and a.controller.batch_size is None
+    for o in obs[:2]:
+        np.testing.assert_array_equal(a.predict(o)[0], b.predict(o)[0])
+    with pytest.raises(ValueError, match=param):  # a later call: resets nothing
+        a.predict(transform(obs[2]), episode_start=np.array([True, False, False]) if episode_start is None else episode_start)
+    for o in obs[2:]:
+        np.testing.assert_array_equal(a.predict(o)[0], b.predict(o)[0])
+
+
+def test_numpy_numbers_are_numbers_for_make_policy():
+    p = make_policy("ipd", dt=np.float64(1e-3), max_torque=np.int64(20))
+    q = make_policy("ipd")
+    o = np.random.default_rng(1).normal(size=(2, 19))
+    np.testing.assert_array_equal(p.predict(o)[0], q.predict(o)[0])
+    with pytest.raises(ValueError, match="must hold 2 rows"):  # another batch size: refused, nothing changed
+        p.predict(o[:1])
+    np.testing.assert_array_equal(p.predict(o)[0], q.predict(o)[0])

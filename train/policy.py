@@ -30,7 +30,6 @@ from typing import Any
 
 import numpy as np
 
-from mecanum_env.observation import OBS_DIM
 
 from .residual import AgentConfig, AgentCore
 
@@ -115,20 +114,17 @@ class AgentPolicy:
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
                 deterministic: bool = True) -> tuple[np.ndarray, None]:
         """Wheel torques (N, 4) float32 [N·m] for raw MecanumTrack-v0 observations (N, 19) (or (19,))."""
-        obs = np.asarray(observation)
-        single = obs.ndim == 1
-        batch = obs[None] if single else obs
-        if batch.ndim != 2 or batch.shape[1] != OBS_DIM:
-            raise ValueError(f"observation must have shape ({OBS_DIM},) or (N, {OBS_DIM}), got {obs.shape}")
+        from baselines.policies import check_episode_start, check_observation
+
+        # checked before any state changes: a rejected call allocates nothing and resets no row
+        batch, single = check_observation(observation)
         n = batch.shape[0]
+        if self._n is not None and n != self._n:
+            raise ValueError(f"the batch size is fixed at {self._n}, got {n} observations (call reset())")
+        mask = None if episode_start is None else check_episode_start(episode_start, n)
         if self._n is None:
             self._allocate(n)
-        elif n != self._n:
-            raise ValueError(f"the batch size is fixed at {self._n}, got {n} observations (call reset())")
-        if episode_start is not None:
-            mask = np.asarray(episode_start, dtype=bool).reshape(-1)
-            if mask.shape != (n,):
-                raise ValueError(f"episode_start must have one flag per observation ({n}), got {mask.shape}")
+        if mask is not None:
             if mask.any():
                 self.core.reset_rows(mask)
                 self._phase[mask] = 0
