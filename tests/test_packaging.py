@@ -74,3 +74,14 @@ def test_installed_wheel_run_elsewhere_gives_the_repository_rows(wheel: Path, tm
     repo = _bench(ROOT, tmp_path / "out-repo", env_repo)
     assert {r["policy"] for r in installed} == set(POLICIES)
     assert installed == repo
+
+
+def test_pyproject_claims_only_the_python_that_ci_tests():
+    """.ci/run tests one Python (this one: its make test runs here); pyproject's requires-python admits it
+    and no other minor version (it claimed >= 3.10 while tuning needed 3.11's typing.Self)."""
+    import re
+    import tomllib
+
+    spec = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["requires-python"]
+    low, high = re.fullmatch(r">=3\.(\d+),<3\.(\d+)", spec).groups()
+    assert (int(low), int(high)) == (sys.version_info.minor, sys.version_info.minor + 1), spec
