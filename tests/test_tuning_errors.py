@@ -71,6 +71,8 @@ CLI_CASES: list[tuple[list[str], str]] = [
     (["--heartbeat", "10", "--grace-period", "5"], "--grace-period"),
     (["--study-name", ""], "--study-name"),
     (["--study-name", " padded"], "--study-name"),
+    (["--study-name", "../../x"], "--study-name"),  # its plots went outside --plots-dir
+    (["--study-name", ".."], "--study-name"),
     (["--storage", "not-a-url"], "--storage"),
     (["--storage", "nosuchdb://host/x"], "--storage"),
     (["--storage", "sqlite://"], "--storage"),

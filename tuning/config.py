@@ -111,10 +111,15 @@ class TuneConfig:
             if robots > LIMITS["robots"]:
                 raise TuneError(f"{what} must be at most {LIMITS['robots']} robots per vector-env batch, "
                                 f"got {robots}")
+        # the name is also the plots' folder under --plots-dir: no path separator, no "." or ".."
         if self.study_name is not None and not (0 < len(self.study_name) <= _MAX_NAME - 8
-                                                and self.study_name.strip() == self.study_name):
-            raise TuneError(f"study_name must be 1 to {_MAX_NAME - 8} characters without surrounding spaces, "
-                            f"got {self.study_name!r}")
+                                                and self.study_name.strip() == self.study_name
+                                                and self.study_name.isprintable()
+                                                and not set(self.study_name) & {"/", "\\"}
+                                                and self.study_name not in (".", "..")):
+            raise TuneError(f"study_name must be 1 to {_MAX_NAME - 8} printable characters without surrounding "
+                            f"spaces, '/' or '\\' and not '.' or '..' (it names the plots' folder), "
+                            f"got {self.study_name[:_MAX_NAME]!r}")
         if self.output is not None:
             self.output = Path(self.output)
         if self.plots_dir is not None:
