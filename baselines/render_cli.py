@@ -28,7 +28,7 @@ import numpy as np
 import mecanum_env
 from mecanum_env import ENV_ID
 from mecanum_env._imports import try_import
-from mecanum_env.env import episode_steps
+from mecanum_env.env import MIN_DT, episode_steps
 from mecanum_env.references import REFERENCES
 
 from .io import atomic_write_bytes, check_writable_dir
@@ -115,6 +115,8 @@ def render_clip(policy: str, out: str | Path, *, reference: str = "circle", pres
         raise ValueError(f"--preset must be one of {list(mecanum_env.PRESETS)}, got {preset!r}")
     if not (math.isfinite(duration) and 0 < duration <= 600):
         raise ValueError(f"--duration must be in (0, 600] s, got {duration}")
+    if not (math.isfinite(dt) and MIN_DT <= dt <= 0.1):  # 0 divided by zero below, nan was misnamed
+        raise ValueError(f"--dt must be a control period in [{MIN_DT:g}, 0.1] s, got {dt}")
     stride = clip_stride(fps=fps, speed=speed, dt=dt, suffix=out.suffix.lower())
     env = gym.make(ENV_ID, preset=preset, reference=reference, duration=duration, dt=dt,
                    render_mode="rgb_array", max_episode_steps=episode_steps(duration, dt))

@@ -102,7 +102,10 @@ def test_render_cli_checks_before_simulating(tmp_path, capsys):
     for argv, msg in ((["--out", str(tmp_path / "x.png")], "--out must end in"),
                       (["--fps", "30", "--out", str(tmp_path / "x.gif")], "--fps"),
                       (["--policy", "pid", "--out", str(tmp_path / "x.gif")], "--policy"),
-                      (["--fps", "7", "--out", str(tmp_path / "x.mp4")], "whole number of control periods")):
+                      (["--fps", "7", "--out", str(tmp_path / "x.mp4")], "whole number of control periods"),
+                      (["--dt", "0", "--out", str(tmp_path / "x.gif")], "--dt"),  # was ZeroDivisionError
+                      (["--dt", "nan", "--out", str(tmp_path / "x.gif")], "--dt"),
+                      (["--dt", "-0.001", "--out", str(tmp_path / "x.gif")], "--dt")):
         with pytest.raises(SystemExit):
             main(argv)
         assert msg in capsys.readouterr().err
