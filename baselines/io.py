@@ -3,7 +3,8 @@
 The one home for writing results: every module that writes a file a user keeps (CSV, Markdown,
 JSON, PNG, model configs) writes it through :func:`atomic_write_bytes` (or its text and JSON
 forms), so that a reader never sees a half-written file and an interrupted writer leaves no partial
-one. :func:`provenance` is what every results file records about the code that produced it.
+one. :func:`provenance` is what every results file records about the code that produced it, with the
+password of any URL on its command line masked (:func:`mask_secrets`, the one home of that masking).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import contextlib
 import hashlib
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -21,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "read_json", "check_writable_dir",
-           "file_sha256", "provenance", "git_state", "library_versions", "REPO_ROOT", "VERSIONED_PACKAGES"]
+           "file_sha256", "mask_secrets", "os_error_line", "provenance", "MAX_JSON_BYTES", "git_state", "library_versions", "REPO_ROOT", "VERSIONED_PACKAGES"]
 
 #: The checkout this package was imported from (meaningful for an editable install only).
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -49,6 +51,12 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes, *, mode: int =
             os.fsync(fh.fileno())
         os.chmod(tmp, mode)
         os.replace(tmp, path)
+    except OSError as exc:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        if exc.filename is None:  # a write or fsync error (a full disk) names no file: name the target
+            raise OSError(exc.errno, exc.strerror, str(path)) from exc
+        raise
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
@@ -66,8 +74,29 @@ def atomic_write_json(path: str | os.PathLike[str], data: Any) -> Path:
     return atomic_write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
 
 
+#: The largest JSON file :func:`read_json` reads (the shipped ones are below 100 kB).
+MAX_JSON_BYTES = 64 * 2**20
+#: The most digits of an integer in a JSON file (a float holds ~1.8e308: 309 digits).
+MAX_JSON_INT_DIGITS = 309
+
+
+def _json_int(text: str) -> int:
+    digits = len(text.lstrip("-"))
+    if digits > MAX_JSON_INT_DIGITS:
+        raise ValueError(f"an integer of {digits} digits (at most {MAX_JSON_INT_DIGITS})")
+    return int(text)
+
+
+def _json_constant(name: str) -> float:
+    raise ValueError(f"the non-finite number {name} (not JSON)")
+
+
 def read_json(path: str | os.PathLike[str], *, what: str = "file") -> Any:
     """Parse a JSON file; every failure is a one-line ``ValueError`` that names the file.
+
+    Refused as well, before they can become a traceback later: a file over :data:`MAX_JSON_BYTES`,
+    integers of more than :data:`MAX_JSON_INT_DIGITS` digits, ``NaN``/``Infinity``, and nesting deeper
+    than the parser's recursion limit.
 
     Args:
         path: The file.
@@ -75,15 +104,22 @@ def read_json(path: str | os.PathLike[str], *, what: str = "file") -> Any:
     """
     path = Path(path)
     try:
+        size = path.stat().st_size
+        if size > MAX_JSON_BYTES:
+            raise ValueError(f"{what} {path} is {size} bytes, more than {MAX_JSON_BYTES}")
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ValueError(f"{what} {path} does not exist") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ValueError(f"{what} {path} cannot be read: {exc}") from None
     try:
-        return json.loads(text)
+        return json.loads(text, parse_int=_json_int, parse_constant=_json_constant)
     except json.JSONDecodeError as exc:
         raise ValueError(f"{what} {path} is not valid JSON ({exc}); fix or delete it") from None
+    except RecursionError:
+        raise ValueError(f"{what} {path} is nested too deeply to be read; fix or delete it") from None
+    except ValueError as exc:
+        raise ValueError(f"{what} {path} holds {exc}; fix or delete it") from None
 
 
 def check_writable_dir(path: str | os.PathLike[str], *, name: str) -> Path:
@@ -104,6 +140,13 @@ def check_writable_dir(path: str | os.PathLike[str], *, name: str) -> Path:
     except OSError as exc:
         raise ValueError(f"{name} must be a writable folder, got {str(path)!r} ({exc.strerror or exc})") from None
     return path
+
+
+def os_error_line(exc: OSError) -> str:
+    """One line for a failed write or read: what failed, on which path (``No space left on device: <path>``)."""
+    where = exc.filename if exc.filename is not None else "(unknown path)"
+    what = exc.strerror or type(exc).__name__
+    return f"{what}: {where}" + (f" -> {exc.filename2}" if exc.filename2 else "")
 
 
 def file_sha256(path: str | os.PathLike[str]) -> str:
@@ -143,13 +186,30 @@ def git_state(root: str | os.PathLike[str] = REPO_ROOT) -> dict[str, Any]:
         return {"git_revision": None, "git_dirty": None}
 
 
+#: ``scheme://user:password@``: the password runs to the last ``@`` before the host's ``/`` (so an
+#: unencoded ``@`` in it is masked too), never across whitespace.
+_URL_PASSWORD = re.compile(r"(?P<head>\b[A-Za-z][A-Za-z0-9+.\-]*://[^\s:/@]*):[^\s/]*@")
+#: ``?password=...`` (libpq and SQLAlchemy accept credentials as query parameters as well).
+_QUERY_PASSWORD = re.compile(r"(?i)(?P<head>[?&;](?:password|passwd|pwd)=)[^&;\s]*")
+
+
+def mask_secrets(text: str) -> str:
+    """``text`` with the password of every URL in it replaced by ``***`` (for files, messages and logs).
+
+    ``postgresql://tuner:pw@db/x`` becomes ``postgresql://tuner:***@db/x``; a ``password=`` query
+    parameter is masked the same way. Text without credentials is returned unchanged.
+    """
+    return _QUERY_PASSWORD.sub(r"\g<head>***", _URL_PASSWORD.sub(r"\g<head>:***@", text))
+
+
 def provenance(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """What a results file records about its origin: command line, git revision and dirty flag, versions.
 
     Args:
-        argv: The command's arguments (default ``sys.argv``); the program name is reduced to its base name.
+        argv: The command's arguments (default ``sys.argv``); the program name is reduced to its base name,
+            and passwords in URLs are masked (:func:`mask_secrets`), so that no results file holds one.
     """
-    args = list(sys.argv if argv is None else argv)
+    args = [mask_secrets(str(a)) for a in (sys.argv if argv is None else argv)]
     if args:
         args[0] = Path(args[0]).name
     return {"command": " ".join(args), **git_state(), "versions": library_versions()}

@@ -95,6 +95,8 @@ MAKE = [
     ("dt-zero", dict(dt=0.0), "dt"),
     ("dt-bool", dict(dt=True), "dt"),
     ("dt-long", dict(dt=1.0), "dt"),
+    ("dt-tiny", dict(dt=1e-300), "dt"),  # overflowed (OverflowError)
+    ("dt-1e-13", dict(dt=1e-13), "dt"),  # a long reset failed after re-seeding
     ("step_load_prob-str", dict(step_load_prob="x"), "step_load_prob"),
     ("step_load_prob-big", dict(step_load_prob=2.0), "step_load_prob"),
     ("impulse_duration-zero", dict(impulse_duration=0.0), "impulse_duration"),
@@ -158,6 +160,8 @@ CALLS = [
     ("policy-dt-str", lambda: make_policy("ipd", dt="x"), "dt"),
     ("policy-dt-bool", lambda: make_policy("ipd", dt=True), "dt"),
     ("policy-dt-zero", lambda: make_policy("ipdsmc", dt=0.0), "dt"),
+    ("policy-gain-str", lambda: make_policy("ipd", kp="9"), "kp"),  # was converted to 9.0
+    ("policy-gain-bytes", lambda: make_policy("ipd", kp=b"9"), "kp"),
     ("policy-max_torque-neg", lambda: make_policy("ipd", max_torque=-1.0), "max_torque"),
     ("policy-max_torque-nan", lambda: make_policy("smc", max_torque=NAN), "max_torque"),
     ("policy-geometry-int", lambda: make_policy("ipd", geometry=5), "geometry"),
@@ -234,6 +238,8 @@ VRESET = [
     ("env_options-short", dict(options={"env_options": [{}, {}]}), "env_options"),
     ("env_options-row-init", dict(options={"env_options": [{}, {}, {"initial_state": [1e308, 0, 0]}]}),
      "initial_state"),
+    ("env_options-masked-out-row", dict(options={"reset_mask": [True, False, True],
+                                                 "env_options": [{}, {"duration": -1}, {}]}), "env_options[1]"),
     ("options-int", dict(options=5), "options"),
     ("option-unknown", dict(seed=0, options={"colour": 1}), "colour"),
     ("seeded-row-reference", dict(seed=[7, 8, 9], options={"env_options": [{}, {}, {"reference": "spiral"}]}),

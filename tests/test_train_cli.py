@@ -51,6 +51,9 @@ TINY = ["--steps", "160", "--n-envs", "2", "--duration", "1", "--learning-starts
     (["--agent-hz", "30"], "agent_hz"),
     (["--gate-mode", "signed"], "gate_mode"),
     (["--gate-mode", "foo"], "--gate-mode"),
+    (["--name", "x" * 300], "--name"),
+    (["--name", "a\nb"], "--name"),
+    (["--agent-hz", "1e-300"], "agent_hz"),
 ])
 def test_bad_arguments_are_one_line_errors(args, flag, capsys, tmp_path):
     from train.cli import main
@@ -82,7 +85,7 @@ def test_defaults_write_only_into_the_ignored_runs_folder(monkeypatch):
             shutil.rmtree(p) if p.is_dir() else p.unlink()
 
 
-def test_model_hash_is_checked_before_unpickling(tmp_path):
+def test_model_hash_is_checked_before_reading(tmp_path):
     from train.cli import main
     from train.policy import load_policy, model_entry
 

@@ -131,7 +131,8 @@ def base_gains(source: str | None = "auto", base: str = "ipdsmc") -> tuple[dict[
     Raises:
         ValueError: One line if the file named is missing or invalid, or holds no gains of ``base``.
     """
-    from baselines.gains import PAPER_GAINS, SHIPPED_TUNED_GAINS, load_tuned_gains
+    from baselines.gains import PAPER_GAINS, SHIPPED_TUNED_GAINS
+    from baselines.policies import load_checked_gains
 
     if base not in BASES:
         raise ValueError(f"base must be one of {BASES}, got {base!r}")
@@ -141,7 +142,7 @@ def base_gains(source: str | None = "auto", base: str = "ipdsmc") -> tuple[dict[
     path = SHIPPED_TUNED_GAINS if source in ("auto", "tuned") else Path(source)
     if source == "auto" and not path.is_file():
         return paper, "paper"
-    gains = load_tuned_gains(path).get(base)
+    gains = load_checked_gains(path).get(base)
     if gains is None:
         if source == "auto":
             return paper, "paper"
@@ -240,8 +241,8 @@ class AgentConfig:
         if not (math.isfinite(self.log_weight) and self.log_weight >= 0):
             raise ValueError(f"log_weight must be a finite number >= 0, got {self.log_weight!r}")
         ratio = 1.0 / (self.agent_hz * self.dt)
-        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
-            raise ValueError(f"1/(agent_hz·dt) must be an integer >= 1 (control steps per decision); got "
+        if not 1 - 1e-9 <= ratio <= 1e6 or abs(ratio - round(ratio)) > 1e-6:
+            raise ValueError(f"1/(agent_hz·dt) must be an integer in [1, 1e6] (control steps per decision); got "
                              f"agent_hz={self.agent_hz}, dt={self.dt} -> {ratio:g}")
         object.__setattr__(self, "base_gains", {k: float(v) for k, v in dict(self.base_gains).items()})
 

@@ -111,10 +111,15 @@ class TuneConfig:
             if robots > LIMITS["robots"]:
                 raise TuneError(f"{what} must be at most {LIMITS['robots']} robots per vector-env batch, "
                                 f"got {robots}")
+        # the name is also the plots' folder under --plots-dir: no path separator, no "." or ".."
         if self.study_name is not None and not (0 < len(self.study_name) <= _MAX_NAME - 8
-                                                and self.study_name.strip() == self.study_name):
-            raise TuneError(f"study_name must be 1 to {_MAX_NAME - 8} characters without surrounding spaces, "
-                            f"got {self.study_name!r}")
+                                                and self.study_name.strip() == self.study_name
+                                                and self.study_name.isprintable()
+                                                and not set(self.study_name) & {"/", "\\"}
+                                                and self.study_name not in (".", "..")):
+            raise TuneError(f"study_name must be 1 to {_MAX_NAME - 8} printable characters without surrounding "
+                            f"spaces, '/' or '\\' and not '.' or '..' (it names the plots' folder), "
+                            f"got {self.study_name[:_MAX_NAME]!r}")
         if self.output is not None:
             self.output = Path(self.output)
         if self.plots_dir is not None:
@@ -147,11 +152,18 @@ class TuneConfig:
 
 
 def signature(cfg: TuneConfig) -> dict[str, Any]:
-    """What makes two runs the same study: controller, objectives, search space, episodes, cost."""
+    """What makes two runs the same study: controller, objectives, search space, episodes, cost, code.
+
+    ``code`` is :func:`baselines.benchmark.resume.code_version`, a hash of the sources of the
+    simulation (``mecanum_env``) and the controllers (``baselines``): trials scored by other code are
+    not comparable, so a study refuses to resume under it (:func:`tuning.study.open_study`).
+    """
+    from baselines.benchmark.resume import code_version
+
     sig = {"format": FORMAT, "controller": cfg.controller, "objectives": cfg.objective_names,
            "directions": cfg.directions,
            "space": spaces.space_signature(cfg.controller, tune_alpha=cfg.tune_alpha),
-           "evaluation": cfg.eval.to_dict(), "cost": cfg.cost.to_dict()}
+           "evaluation": cfg.eval.to_dict(), "cost": cfg.cost.to_dict(), "code": code_version()}
     return json.loads(json.dumps(sig))
 
 
