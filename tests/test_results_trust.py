@@ -25,7 +25,9 @@ RTOL = 1e-7
 
 #: The rows the golden test reruns: the paper-gain controllers and a shipped RL model (its float64
 #: actor, train.actor, sums in a fixed order, so it reruns to the same bits on any machine).
-GOLDEN = [*(PAPER_LABELS[c] for c in ("ipd", "smc", "ipdsmc")), "iPDSMC + residual PPO"]
+#: Also the tuned constant (the shipped tuned-gains file) and the residual on it (its own float64 actor).
+GOLDEN = [*(PAPER_LABELS[c] for c in ("ipd", "smc", "ipdsmc")), "iPDSMC + residual PPO",
+          "iPDSMC (tuned) + tuned constant", "iPDSMC (tuned) + tuned constant + residual PPO"]
 
 
 @pytest.mark.parametrize("label", GOLDEN)
@@ -37,8 +39,7 @@ def test_the_committed_paper_suite_rows_rerun_to_the_same_numbers(label):
     assert len(durations) == 1
     specs = [s for s in SUITES["paper"] if s.name in {r["scenario"] for r in committed}]
     assert len(specs) == len(committed)
-    entry = select_policies(default_policies(tuned_file=None, discover=label not in PAPER_LABELS.values()),
-                            [label])[0]
+    entry = select_policies(default_policies(discover=label not in PAPER_LABELS.values()), [label])[0]
     rows, _ = evaluate_policy_on(entry, specs, n_seeds=1, duration=durations.pop(), keep_traces=False)
     by_key = {(r["scenario"], r["seed"]): r for r in committed}
     for row in rows:
@@ -104,7 +105,8 @@ def test_ci_refuses_a_tree_with_untracked_or_modified_files(tmp_path, change):
 
 RL = ROOT / "results" / "rl"
 #: The pairs of docs/rl.md's ``python -m train.compare`` command (results/rl/paired.md).
-RL_PAIRS = [("iPDSMC (tuned) + residual PPO", "iPDSMC (tuned)"), ("iPDSMC + residual PPO", "iPDSMC (paper)"),
+RL_PAIRS = [("iPDSMC (tuned) + tuned constant + residual PPO", "iPDSMC (tuned) + tuned constant"),
+            ("iPDSMC (tuned) + tuned constant", "iPDSMC (tuned)"), ("iPDSMC (tuned) + residual PPO", "iPDSMC (tuned)"), ("iPDSMC + residual PPO", "iPDSMC (paper)"),
             ("iPDSMC + residual SAC", "iPDSMC (paper)"), ("iPDSMC (tuned) + constant gain", "iPDSMC (tuned)"),
             ("iPDSMC + constant gain", "iPDSMC (paper)")]
 
@@ -119,7 +121,8 @@ def test_results_rl_rows_are_those_of_results_benchmark():
     main = {(r["policy"], r["suite"], r["scenario"], r["seed"]): r for r in read_csv(CSV)}
     common = set(rl) & set(main)
     assert {k[0] for k in common} >= {"iPDSMC (paper)", "iPDSMC (tuned)", "iPDSMC + residual PPO",
-                                      "iPDSMC (tuned) + residual PPO"}
+                                      "iPDSMC (tuned) + residual PPO", "iPDSMC (tuned) + tuned constant",
+                                      "iPDSMC (tuned) + tuned constant + residual PPO"}
     assert all(rl[k] == main[k] for k in common)
     prov = json.loads((RL / "benchmark.provenance.json").read_text(encoding="utf-8"))
     assert prov["git_dirty"] is False
