@@ -81,7 +81,7 @@ def plot_plane(rows: Sequence[Mapping[str, Any]], front: Sequence[Mapping[str, A
             ax.plot([p[1] for p in pts], [p[0] for p in pts], "-", color="0.6", lw=1.5, marker=".",
                     label="iPDSMC Pareto front (re-run on these episodes)")
         for i, (pol, (track, chat)) in enumerate(suite_means(rows, suite).items()):
-            ax.scatter([chat], [track], s=30, color=f"C{i % 10}", zorder=3, label=pol)
+            ax.scatter([chat], [track], s=34, color=f"C{i % 10}", marker="osD^v"[(i // 10) % 5], zorder=3, label=pol)
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("chattering part of J (chattering / 1000 N·m/s)")
