@@ -45,14 +45,25 @@ def stop_signals_interrupt(signals: Iterable[int] = (signal.SIGTERM, signal.SIGH
             raise KeyboardInterrupt
 
     previous = {}
+    hook = sys.unraisablehook
+
+    def unraisable(info: Any) -> None:
+        # the interrupt landed in a finalizer (e.g. a weakref callback of SQLAlchemy's), where Python
+        # can only print it: it is recorded in ``stopped``, which the caller acts on, so print nothing
+        if not (stopped and isinstance(info.exc_value, KeyboardInterrupt)):
+            hook(info)
+
     if threading.current_thread() is threading.main_thread():
         for sig in signals:
             previous[sig] = signal.signal(sig, handler)
+        sys.unraisablehook = unraisable
     try:
         yield stopped
     finally:
         for sig, old in previous.items():
             signal.signal(sig, old)
+        if previous:
+            sys.unraisablehook = hook
 
 
 def fork_parent() -> tuple[int, bool]:
