@@ -53,7 +53,8 @@ def stop_signals_interrupt(signals: Iterable[int] = (signal.SIGTERM, signal.SIGH
         if not (stopped and isinstance(info.exc_value, KeyboardInterrupt)):
             hook(info)
 
-    if threading.current_thread() is threading.main_thread():
+    installed = threading.current_thread() is threading.main_thread()
+    if installed:
         for sig in signals:
             previous[sig] = signal.signal(sig, handler)
         sys.unraisablehook = unraisable
@@ -62,7 +63,7 @@ def stop_signals_interrupt(signals: Iterable[int] = (signal.SIGTERM, signal.SIGH
     finally:
         for sig, old in previous.items():
             signal.signal(sig, old)
-        if previous:
+        if installed:
             sys.unraisablehook = hook
 
 

@@ -35,3 +35,10 @@ def test_an_interrupt_inside_a_finalizer_is_recorded_and_not_reported(monkeypatc
     assert stopped == [signal.SIGUSR1]
     assert seen == [ValueError]
     assert sys.unraisablehook is not None and sys.unraisablehook.__name__ == "<lambda>"  # put back
+
+
+def test_the_hook_is_put_back_with_no_signals_named():
+    hook = sys.unraisablehook
+    with stop_signals_interrupt(()):
+        assert sys.unraisablehook is not hook
+    assert sys.unraisablehook is hook
