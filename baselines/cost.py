@@ -12,12 +12,14 @@ tuned rows were selected on.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 __all__ = ["CHATTER_SCALE", "CHATTER_WEIGHT", "HEADING_SCALE", "POSITION_SCALE", "cost_parts", "episode_cost",
-           "legend"]
+           "legend", "row_cost_parts", "row_costs"]
 
 #: Position RMS worth one cost unit [m].
 POSITION_SCALE = 0.01
@@ -47,6 +49,23 @@ def cost_parts(rmse_pos: ArrayLike, rmse_phi: ArrayLike, chattering: ArrayLike, 
 def episode_cost(rmse_pos: ArrayLike, rmse_phi: ArrayLike, chattering: ArrayLike, **weights: float) -> np.ndarray:
     """J per episode (module docstring); keyword weights as for :func:`cost_parts`."""
     track, chat = cost_parts(rmse_pos, rmse_phi, chattering, **weights)
+    return track + chat
+
+
+def row_cost_parts(rows: Sequence[Mapping[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
+    """(tracking part, chattering part) of J, default weights, of benchmark rows (R,) each.
+
+    Each row is a mapping with ``rmse_pos`` [m], ``rmse_phi`` [rad] and ``chattering`` [N·m/s] (a
+    benchmark CSV row, :func:`baselines.benchmark.read_csv`)."""
+    def col(key: str) -> np.ndarray:
+        return np.array([float(r[key]) for r in rows], dtype=np.float64)
+
+    return cost_parts(col("rmse_pos"), col("rmse_phi"), col("chattering"))
+
+
+def row_costs(rows: Sequence[Mapping[str, Any]]) -> np.ndarray:
+    """J of each benchmark row (R,), default weights (:func:`row_cost_parts`)."""
+    track, chat = row_cost_parts(rows)
     return track + chat
 
 

@@ -51,7 +51,7 @@ def compare(rows: Sequence[dict[str, Any]], candidate: str, base: str, *, seed: 
         ValueError: A label with no rows.
     """
     from baselines import metrics as M
-    from baselines.cost import episode_cost
+    from baselines.cost import row_costs
 
     for label in (candidate, base):
         if not any(r["policy"] == label for r in rows):
@@ -70,7 +70,7 @@ def compare(rows: Sequence[dict[str, Any]], candidate: str, base: str, *, seed: 
 
         d = M.paired_difference(col(c, "rmse_pos", 1e3), col(b, "rmse_pos", 1e3), n_boot=2000, rng=rng,
                                 nan_policy="omit")
-        jc, jb = (episode_cost(col(x, "rmse_pos"), col(x, "rmse_phi"), col(x, "chattering")) for x in (c, b))
+        jc, jb = (row_costs([x[k] for k in keys]) for x in (c, b))
         dj = M.paired_difference(jc, jb, n_boot=2000, rng=rng, nan_policy="omit")
         ratio = {m: float(np.nanmean(col(c, m)) / np.nanmean(col(b, m))) for m in ("late_rmse_pos", "chattering",
                                                                                    "effort")}

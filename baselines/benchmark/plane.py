@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from ..cost import cost_parts
+from ..cost import row_cost_parts
 from ..gains import PAPER_GAINS
 from ..io import atomic_write_json, atomic_write_text, file_sha256, provenance, read_json
 from ..suites import SUITES, suite_specs
@@ -60,8 +60,7 @@ def suite_means(rows: Sequence[Mapping[str, Any]], suite: str) -> dict[str, tupl
     out: dict[str, tuple[float, float]] = {}
     for pol in dict.fromkeys(r["policy"] for r in rows if r["suite"] == suite):
         pr = [r for r in rows if r["suite"] == suite and r["policy"] == pol]
-        track, chat = cost_parts([float(r["rmse_pos"]) for r in pr], [float(r["rmse_phi"]) for r in pr],
-                                 [float(r["chattering"]) for r in pr])
+        track, chat = row_cost_parts(pr)
         ok = np.isfinite(track) & np.isfinite(chat)
         if ok.any():
             out[pol] = (float(track[ok].mean()), float(chat[ok].mean()))

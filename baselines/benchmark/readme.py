@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ..cost import episode_cost
+from ..cost import row_costs
 from ..io import atomic_write_text
 from ..suites import SUITES
 from .report import read_csv
@@ -32,7 +32,7 @@ END = "<!-- /results-table -->"
 def results_table(rows: Sequence[Mapping[str, Any]], *, suites: Sequence[str] | None = None) -> str:
     """Mean position RMSE [mm] / mean J per policy (CSV order) and suite, with the share of failed episodes.
 
-    J is the tuner's per-episode cost (:func:`baselines.cost.episode_cost`, default weights).
+    J is the tuner's per-episode cost (:func:`baselines.cost.row_costs`, default weights).
 
     Args:
         rows: Benchmark CSV rows (:func:`baselines.benchmark.read_csv`).
@@ -47,7 +47,7 @@ def results_table(rows: Sequence[Mapping[str, Any]], *, suites: Sequence[str] | 
         for s in suites:
             pr = [r for r in rows if r["policy"] == pol and r["suite"] == s]
             v = np.array([float(r["rmse_pos"]) for r in pr], dtype=np.float64)
-            j = episode_cost(v, [float(r["rmse_phi"]) for r in pr], [float(r["chattering"]) for r in pr])
+            j = row_costs(pr)
             ok = np.isfinite(v) & np.isfinite(j)
             cell = f"{v[ok].mean() * 1e3:.2f} / {j[ok].mean():.3f}" if ok.any() else "–"
             failed = float(np.mean([bool(r["failed"]) for r in pr])) if pr else 0.0

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from .. import metrics as M
-from ..cost import episode_cost, legend
+from ..cost import legend, row_costs
 from ..io import atomic_write_text
 from .policies import REFERENCE_POLICY
 
@@ -89,10 +89,6 @@ _LEGEND = ("Position errors in mm, heading errors in mrad; mean over episodes wi
            "episodes with its bootstrap 95% interval.")
 
 
-def _cost(rows: Sequence[Mapping[str, Any]]) -> np.ndarray:
-    """J of each row (:func:`baselines.cost.episode_cost`, default weights)."""
-    return episode_cost(_col(rows, "rmse_pos"), _col(rows, "rmse_phi"), _col(rows, "chattering"))
-
 
 def _suite_table(srows: Sequence[Mapping[str, Any]], policies: Sequence[str], rng: np.random.Generator) -> list[str]:
     out = [("| policy | RMSE pos [mm] | J | CVaR₂₀ pos [mm] | late RMSE pos [mm] | RMSE φ [mrad] | max pos [mm] "
@@ -104,7 +100,7 @@ def _suite_table(srows: Sequence[Mapping[str, Any]], policies: Sequence[str], rn
             continue
         rp = _col(pr, "rmse_pos")
         out.append(
-            f"| {pol} | {_ci(rp, rng, 1e3)} | {_ci(_cost(pr), rng)} "
+            f"| {pol} | {_ci(rp, rng, 1e3)} | {_ci(row_costs(pr), rng)} "
             f"| {fmt(M.cvar(rp * 1e3, alpha=0.2, nan_policy='omit'))} "
             f"| {fmt(_nanmean(_col(pr, 'late_rmse_pos')) * 1e3)} | {fmt(_nanmean(_col(pr, 'rmse_phi')) * 1e3)} "
             f"| {fmt(_nanmean(_col(pr, 'max_pos')) * 1e3)} | {fmt(_nanmean(_col(pr, 'chattering')))} "
@@ -132,7 +128,7 @@ def _paired_table(srows: Sequence[Mapping[str, Any]], policies: Sequence[str], r
         a = np.array([pr[k]["rmse_pos"] for k in keys]) * 1e3
         b = np.array([ref[k]["rmse_pos"] for k in keys]) * 1e3
         d = M.paired_difference(a, b, n_boot=2000, rng=rng, nan_policy="omit")
-        dj = M.paired_difference(_cost([pr[k] for k in keys]), _cost([ref[k] for k in keys]), n_boot=2000,
+        dj = M.paired_difference(row_costs([pr[k] for k in keys]), row_costs([ref[k] for k in keys]), n_boot=2000,
                                  rng=rng, nan_policy="omit")
         out.append(f"| {pol} | {fmt(d.mean)} [{fmt(d.low)}, {fmt(d.high)}] "
                    f"| {fmt(dj.mean)} [{fmt(dj.low)}, {fmt(dj.high)}] | {d.win_rate:.0%} | {d.n} |")
