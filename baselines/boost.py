@@ -23,12 +23,14 @@ Model-free: it imports what :mod:`baselines.controllers` does (tests/test_import
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from mecanum_env.kinematics import wheel_jacobian
 
 from .allocation import Geometry
-from .controllers import IPDSMC, check_gain
+from .controllers import IPDSMC, check_gain, check_hold
 
 __all__ = ["BODY_WHEEL_MAP", "BOOST_GAINS", "BoostedIPDSMC", "body_frame", "held_gate"]
 
@@ -83,13 +85,11 @@ class BoostedIPDSMC(IPDSMC):
         self.boost_y = check_gain("boost_y", boost_y, low_open=False)
         self.boost_yaw = check_gain("boost_yaw", boost_yaw, low_open=False)
         self.boost_gate = check_gain("boost_gate", boost_gate)
-        if isinstance(boost_hz, bool) or not isinstance(boost_hz, (int, float, np.integer, np.floating)):
+        if (isinstance(boost_hz, bool) or not isinstance(boost_hz, (int, float, np.integer, np.floating))
+                or not (math.isfinite(boost_hz) and boost_hz > 0)):
             raise ValueError(f"boost_hz must be a number in (0, 1/dt] Hz, got {boost_hz!r}")
-        ratio = 1.0 / (float(boost_hz) * self.dt) if boost_hz > 0 else 0.0
-        if not (ratio >= 1 - 1e-9 and abs(ratio - round(ratio)) <= 1e-6):
-            raise ValueError(f"boost_hz must make 1/(boost_hz·dt) an integer >= 1 (dt = {self.dt} s), got {boost_hz!r}")
         self.boost_hz = float(boost_hz)
-        self.period = round(ratio)
+        self.period = check_hold("boost_hz", self.boost_hz, self.dt, per="held sample")
         cols = np.broadcast_arrays(self._column(self.boost_x, 0), self._column(self.boost_y, 1),
                                    self._column(self.boost_yaw, 2))
         self._magnitude = np.stack(cols, axis=-1)

@@ -32,7 +32,8 @@ from mecanum_env.observation import OBS_DIM, OBS_SLICES, unpack
 from .allocation import Geometry, allocate_rows, unallocate_rows
 from .observer import LESO, gain_rows, kernel_array, leso_step
 
-__all__ = ["IPD", "IPDSMC", "Controller", "UltraLocalController", "check_gain", "check_timing", "double_power",
+__all__ = ["IPD", "IPDSMC", "Controller", "UltraLocalController", "check_gain", "check_hold", "check_timing",
+           "double_power",
            "ipd_law", "ipd_step", "ipdsmc_law", "ipdsmc_step", "tracking_error", "wrap_heading"]
 
 # observation columns, frozen into the kernels
@@ -76,6 +77,23 @@ def check_timing(dt: object, max_torque: object) -> tuple[float, float]:
     if not (isinstance(max_torque, (int, float, np.floating)) and math.isfinite(max_torque) and max_torque > 0):
         raise ValueError(f"max_torque must be a finite torque limit > 0 N·m, got {max_torque!r}")
     return float(dt), float(max_torque)
+
+
+def check_hold(name: str, rate_hz: float, dt: float, *, per: str, high: float = 1e6) -> int:
+    """Control periods per sample of a slower rate: 1/(rate_hz·dt), which must be an integer in [1, ``high``].
+
+    Args:
+        name: The rate's parameter name (for the message). rate_hz: The rate [Hz] > 0.
+        dt: The control period [s]. per: What one such sample is (for the message, e.g. "decision").
+
+    Raises:
+        ValueError: The ratio is not a whole number of control periods in range; the message names ``name``.
+    """
+    ratio = 1.0 / (rate_hz * dt)
+    if not 1 - 1e-9 <= ratio <= high or abs(ratio - round(ratio)) > 1e-6:
+        raise ValueError(f"1/({name}·dt) must be an integer in [1, {high:g}] (control steps per {per}); got "
+                         f"{name}={rate_hz}, dt={dt} -> {ratio:g}")
+    return round(ratio)
 
 
 @kernel(cache=True)

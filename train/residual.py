@@ -66,6 +66,7 @@ import numpy as np
 from gymnasium import spaces
 
 from baselines.boost import BODY_WHEEL_MAP, body_frame
+from baselines.controllers import check_hold
 from mecanum_env.dynamics import wrap_angle
 from mecanum_env.observation import OBS_DIM, unpack
 
@@ -95,8 +96,9 @@ MODES = ("residual", "direct")
 BASES = ("ipdsmc", "ipdsmc_boost")
 #: How the gate acts (:attr:`AgentConfig.gate_mode`).
 GATE_MODES = ("fade", "signed", "reaching", "boost")
-#: The gate modes that hold the sliding variable of the agent's decision with its action.
-HELD_GATE_MODES = ("signed", "reaching", "boost")
+#: The gate modes in which the agent core holds the sliding variable of the agent's decision with its
+#: action (``"boost"`` holds it too, in the base controller, on the same calls).
+HELD_GATE_MODES = ("signed", "reaching")
 
 #: Wheel torques of a body-frame three-axis correction (lateral, forward, lever·yaw) [N·m each]
 #: (:data:`baselines.boost.BODY_WHEEL_MAP`; wheel order of eq. 1: 1 rear-right, 2 rear-left,
@@ -232,7 +234,7 @@ class AgentConfig:
         if (self.gate_mode == "boost") != (self.base == "ipdsmc_boost" and self.mode == "residual"):
             raise ValueError(f"gate_mode 'boost' goes with residual mode on base 'ipdsmc_boost' and only with it; "
                              f"got mode={self.mode!r}, base={self.base!r}, gate_mode={self.gate_mode!r}")
-        if self.gate_mode in ("signed", "reaching") and not (self.mode == "residual" and self.gate > 0):
+        if self.gate_mode in HELD_GATE_MODES and not (self.mode == "residual" and self.gate > 0):
             raise ValueError(f"gate_mode {self.gate_mode!r} needs residual mode and a gate > 0, got "
                              f"mode={self.mode!r}, gate={self.gate!r}")
         for name in ("reward_floor", "termination_penalty", "residual_penalty"):
@@ -240,10 +242,7 @@ class AgentConfig:
                 raise ValueError(f"{name} must be finite, got {getattr(self, name)!r}")
         if not (math.isfinite(self.log_weight) and self.log_weight >= 0):
             raise ValueError(f"log_weight must be a finite number >= 0, got {self.log_weight!r}")
-        ratio = 1.0 / (self.agent_hz * self.dt)
-        if not 1 - 1e-9 <= ratio <= 1e6 or abs(ratio - round(ratio)) > 1e-6:
-            raise ValueError(f"1/(agent_hz·dt) must be an integer in [1, 1e6] (control steps per decision); got "
-                             f"agent_hz={self.agent_hz}, dt={self.dt} -> {ratio:g}")
+        check_hold("agent_hz", self.agent_hz, self.dt, per="decision")
         object.__setattr__(self, "base_gains", {k: float(v) for k, v in dict(self.base_gains).items()})
 
     @property
@@ -394,7 +393,7 @@ class AgentCore:
         Call it when the rows take a new action: the signed gate holds the sliding variable of this
         sample with the action (a no-op for the other gate modes; the boost gate reads the base's own
         held sample, taken on the same calls)."""
-        if self.config.gate_mode in ("signed", "reaching"):
+        if self.config.gate_mode in HELD_GATE_MODES:
             if rows is None:
                 self.s_held = self.s.copy()
             else:
@@ -425,8 +424,7 @@ class AgentCore:
         """Wheel torques (N, 4) [N·m] of residual actions (N, 3) in [-1, 1] (gated, if configured)."""
         a = np.asarray(action, dtype=np.float64)
         if self.config.gate_mode == "boost":
-            r = self.config.boost_range
-            extra = a if r == 1.0 else np.maximum(r * a, -1.0)  # the total factor 1 + extra stays >= 0
+            extra = np.maximum(self.config.boost_range * a, -1.0)  # the total factor 1 + extra stays >= 0
             return (extra * self.gate()) @ WHEEL_MAP.T
         if self.config.gate_mode == "reaching":
             a = np.maximum(a, 0.0)
