@@ -150,7 +150,7 @@ def suggest_ipdsmc_boost(trial: optuna.Trial, *, tune_alpha: bool = False) -> di
     """
     del tune_alpha
     gains = {
-        **boost_base_gains(),
+        **_untuned("ipdsmc_boost"),
         "boost_x": trial.suggest_float("boost_x", 0.05, 20.0, log=True),
         "boost_y": trial.suggest_float("boost_y", 0.05, 20.0, log=True),
         "boost_yaw": trial.suggest_float("boost_yaw", 0.01, 10.0, log=True),
@@ -167,8 +167,17 @@ def reference_gains(controller: str) -> dict[str, float]:
     :func:`boost_base_gains`."""
     _check_controller(controller)
     if controller == "ipdsmc_boost":
-        return {**boost_base_gains(), **BOOST_START}
+        return {**_untuned(controller), **BOOST_START}
     return dict(PAPER_GAINS[controller])
+
+
+def _untuned(controller: str) -> dict[str, float]:
+    """The values of the gains a study of ``controller`` does not tune: :data:`PAPER_GAINS`, and for
+    ``ipdsmc_boost`` its base at :func:`boost_base_gains`."""
+    gains = dict(PAPER_GAINS[controller])
+    if controller == "ipdsmc_boost":
+        gains.update(boost_base_gains())
+    return gains
 
 
 _SUGGEST: dict[str, Callable[..., dict[str, float]]] = {"ipdsmc": suggest_ipdsmc, "ipd": suggest_ipd,
@@ -261,9 +270,7 @@ def paper_params(controller: str, *, tune_alpha: bool = False) -> dict[str, floa
 def full_gains(controller: str, params: Mapping[str, float]) -> dict[str, float]:
     """The complete gains of :func:`baselines.make_policy` for a trial's parameters."""
     _check_controller(controller)
-    gains = dict(PAPER_GAINS[controller])
-    if controller == "ipdsmc_boost":
-        gains.update(boost_base_gains())
+    gains = _untuned(controller)
     unknown = set(params) - set(gains)
     if unknown:
         raise ValueError(f"unknown parameter(s) {sorted(unknown)} for {controller!r}; valid: {list(gains)}")
