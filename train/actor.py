@@ -27,13 +27,15 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ACTIVATIONS", "MAX_WEIGHTS_BYTES", "Actor", "det_tanh", "network_record", "network_spec", "read_actor",
+__all__ = ["ACTIVATIONS", "MAX_WEIGHTS_BYTES", "PPO_LAYOUT", "Actor", "det_tanh", "network_record", "network_spec", "read_actor",
            "read_weights", "with_weights"]
 
 #: Activations the actor can rebuild (SB3's defaults: tanh for PPO, ReLU for SAC and TD3).
 ACTIVATIONS: tuple[str, ...] = ("tanh", "relu")
 #: SB3's default activation of each algorithm's actor (what ``train.algos.make_model`` builds).
-DEFAULT_ACTIVATION: dict[str, str] = {"ppo": "tanh", "sac": "relu", "td3": "relu"}
+DEFAULT_ACTIVATION: dict[str, str] = {"ppo": "tanh", "es": "tanh", "sac": "relu", "td3": "relu"}
+#: The algorithms whose zip holds SB3 PPO's actor (``es`` writes its weights into a PPO model, :mod:`train.es`).
+PPO_LAYOUT: tuple[str, ...] = ("ppo", "es")
 #: The largest ``policy.pth`` read (the shipped ones are 52-412 kB): a larger one is refused unread.
 MAX_WEIGHTS_BYTES = 256 * 2**20
 #: The most hidden layers and units per layer a sidecar may name.
@@ -309,7 +311,7 @@ def _sequential(state: Mapping[str, np.ndarray], prefix: str, n: int, path: Path
 
 def hidden_prefix(algo: str) -> str:
     """Where SB3's state dict keeps the actor's hidden layers (an ``nn.Sequential`` of (Linear, activation))."""
-    return {"ppo": "mlp_extractor.policy_net", "sac": "actor.latent_pi", "td3": "actor.mu"}[algo]
+    return "mlp_extractor.policy_net" if algo in PPO_LAYOUT else {"sac": "actor.latent_pi", "td3": "actor.mu"}[algo]
 
 
 def read_actor(path: str | Path, spec: Mapping[str, Any], *, obs_dim: int, action_dim: int) -> Actor:
@@ -325,7 +327,7 @@ def read_actor(path: str | Path, spec: Mapping[str, Any], *, obs_dim: int, actio
     algo, arch = spec["algo"], spec["net_arch"]
     n = len(arch)
     hidden = _sequential(state, hidden_prefix(algo), n, path)
-    if algo == "ppo":
+    if algo in PPO_LAYOUT:
         out = ("action_net.weight", "action_net.bias")
     elif algo == "sac":
         out = ("actor.mu.weight", "actor.mu.bias")
@@ -341,7 +343,7 @@ def read_actor(path: str | Path, spec: Mapping[str, Any], *, obs_dim: int, actio
                          f"net_arch {list(arch)}")
     try:
         actor = Actor(hidden, (state[out[0]], state[out[1]]), activation=spec["activation"],
-                      squash=algo != "ppo", zero_features=spec.get("zero_features"))
+                      squash=algo not in PPO_LAYOUT, zero_features=spec.get("zero_features"))
     except ValueError as exc:
         raise ValueError(f"model {path}: {exc}") from None
     if (actor.obs_dim, actor.action_dim) != (obs_dim, action_dim):

@@ -284,7 +284,12 @@ def model_budget(meta: Mapping[str, Any]) -> dict[str, Any] | None:
         base = "the tuned constant" if agent.get("base") == "ipdsmc_boost" else "iPDSMC"
         how = f"{algo} residual on {base}" + (" (plus that row's tuning)" if meta.get("base_gains_source") != "paper" else "")
     steps, robots = training.get("steps"), training.get("n_envs")
-    return {"method": how, "evaluations": f"{int(steps):,} agent steps, {robots} robots" if steps else "–",
+    evaluations = f"{int(steps):,} agent steps, {robots} robots" if steps else "–"
+    if meta.get("algo") == "es" and training.get("iterations"):
+        es = training.get("es", {})
+        evaluations = (f"{int(training['iterations'])} iterations × {robots} episodes of {es.get('duration', '?')} s "
+                       f"({int(steps):,} agent steps)")
+    return {"method": how, "evaluations": evaluations,
             "robot_s": cost.get("simulated_robot_s"), "wall_s": cost.get("wall_s")}
 
 

@@ -1,0 +1,6 @@
+"""``python -m train.es``: see :mod:`train.es.cli`."""
+
+from .cli import main
+
+if __name__ == "__main__":
+    raise SystemExit(main())
