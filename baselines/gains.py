@@ -1,6 +1,6 @@
 """Gains: the paper's, and the tuned gains that ship with the package.
 
-The one home of :data:`PAPER_GAINS` and of the shipped tuned-gains file :data:`SHIPPED_TUNED_GAINS`
+The paper's gains as the controller registry holds them (:data:`PAPER_GAINS`), and the one home of the shipped tuned-gains file :data:`SHIPPED_TUNED_GAINS`
 (package data, so an installed wheel benchmarks the same tuned rows as the repository). The file is
 what ``mecanum-tune`` writes (docs/tuning.md): ``{"schema": ..., "controllers": {name: {"gains":
 {...}, ...provenance}}}``; :func:`load_tuned_gains` reads and validates it.
@@ -10,30 +10,26 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Mapping
 from pathlib import Path
 
+from .controller_registry import PAPER_GAINS_VIEW, controller_names
 from .io import read_json
 
-__all__ = ["PAPER_GAINS", "SHIPPED_TUNED_GAINS", "TUNED_CONTROLLERS", "load_tuned_gains", "tuned_budgets"]
+__all__ = ["PAPER_GAINS", "SHIPPED_TUNED_GAINS", "load_tuned_gains", "tuned_budgets", "tuned_controllers"]
 
-#: The paper's gains (Table 3) and, where it gives none, the documented choices (docs/controllers.md):
-#: Kp = λ², Kd = 2λ (the iPD's error dynamics are the iPDSMC's surface with a linear reaching law),
-#: γ = 2, and for the classical SMC the iPDSMC's λ and k = k1 = k2 with the discontinuous sign(s).
-PAPER_GAINS: dict[str, dict[str, float]] = {
-    "ipd": {"kp": 9.0, "kd": 6.0, "omega0": 100.0, "alpha": 1.2},
-    "smc": {"lam": 3.0, "k": 0.8, "boundary_layer": 0.0},
-    "ipdsmc": {"lam": 3.0, "k1": 0.8, "k2": 0.8, "gamma": 2.0, "beta": 0.6, "omega0": 100.0, "alpha": 1.2},
-    "computed_torque": {"kp": 9.0, "kd": 6.0},
-    # iPDSMC with the held reaching boost (baselines.boost): no boost, i.e. the paper's iPDSMC bit for
-    # bit; the gate width is the residual's documented 0.05 m/s (docs/rl.md)
-    "ipdsmc_boost": {"lam": 3.0, "k1": 0.8, "k2": 0.8, "gamma": 2.0, "beta": 0.6, "omega0": 100.0, "alpha": 1.2,
-                     "boost_x": 0.0, "boost_y": 0.0, "boost_yaw": 0.0, "boost_gate": 0.05},
-}
+#: ``{controller: gains}``: the paper's gains (Table 3) and, where it gives none, the documented choices
+#: (docs/controllers.md), as each controller's :class:`~baselines.controller_registry.ControllerSpec`
+#: registers them (a live view: a controller registered later shows).
+PAPER_GAINS: Mapping[str, Mapping[str, float]] = PAPER_GAINS_VIEW
 
 #: The tuned gains shipped with the package (written by the documented ``mecanum-tune`` run).
 SHIPPED_TUNED_GAINS = Path(__file__).resolve().parent / "data" / "tuned_gains.json"
-#: The controllers a tuned-gains file may hold.
-TUNED_CONTROLLERS: tuple[str, ...] = ("ipd", "smc", "ipdsmc", "ipdsmc_boost")
+
+
+def tuned_controllers() -> tuple[str, ...]:
+    """The controllers a tuned-gains file may hold: those registered with a tuned benchmark row."""
+    return controller_names(lambda spec: spec.tuned_row is not None)
 
 
 def load_tuned_gains(path: str | os.PathLike[str] | None = None) -> dict[str, dict[str, float]]:
@@ -44,7 +40,7 @@ def load_tuned_gains(path: str | os.PathLike[str] | None = None) -> dict[str, di
 
     Returns:
         ``{controller: {gain: value}}`` for the controllers the file holds (a subset of
-        :data:`TUNED_CONTROLLERS`), each with exactly the gain names of :data:`PAPER_GAINS`.
+        :func:`tuned_controllers`), each with exactly the gain names of :data:`PAPER_GAINS`.
 
     Raises:
         ValueError: One line naming the file if it is missing, not JSON, not of the expected
@@ -58,8 +54,8 @@ def load_tuned_gains(path: str | os.PathLike[str] | None = None) -> dict[str, di
         raise ValueError(f"tuned-gains file {path} must be a JSON object with a 'controllers' object")
     out: dict[str, dict[str, float]] = {}
     for name, entry in controllers.items():
-        if name not in TUNED_CONTROLLERS:
-            raise ValueError(f"tuned-gains file {path}: unknown controller {name!r}; valid: {list(TUNED_CONTROLLERS)}")
+        if name not in tuned_controllers():
+            raise ValueError(f"tuned-gains file {path}: unknown controller {name!r}; valid: {list(tuned_controllers())}")
         gains = entry.get("gains") if isinstance(entry, dict) else None
         if not isinstance(gains, dict):
             raise ValueError(f"tuned-gains file {path}: controllers.{name} must hold a 'gains' object")

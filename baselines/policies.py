@@ -19,22 +19,21 @@ from mecanum_env.observation import OBS_DIM
 from mecanum_env.validation import check_number, show
 
 from .allocation import Geometry
-from .boost import BoostedIPDSMC
-from .controllers import IPD, IPDSMC, Controller
+from .controller_registry import controller_names, controller_spec
+from .controllers import Controller
 from .gains import PAPER_GAINS, load_tuned_gains
-from .model_based import ClassicalSMC, ComputedTorque
 from .observer import METHODS
 
 __all__ = ["CONTROLLERS", "MAX_OBSERVATION", "PAPER_GAINS", "ControllerPolicy", "check_episode_start", "check_observation",
            "load_checked_gains", "make_policy"]
 
-CONTROLLERS: tuple[str, ...] = ("ipd", "smc", "ipdsmc", "computed_torque", "ipdsmc_boost")
 
-#: Keyword options other than gains that each controller takes.
-_OPTIONS: dict[str, tuple[str, ...]] = {"ipd": ("observer",), "ipdsmc": ("observer",), "smc": ("model",),
-                                        "computed_torque": ("model",), "ipdsmc_boost": ("observer", "boost_hz")}
-_CLASSES: dict[str, type[Controller]] = {"ipd": IPD, "smc": ClassicalSMC, "ipdsmc": IPDSMC,
-                                         "computed_torque": ComputedTorque, "ipdsmc_boost": BoostedIPDSMC}
+
+def __getattr__(name: str) -> Any:
+    # CONTROLLERS is read from the registry on each access, so a controller registered later shows
+    if name == "CONTROLLERS":
+        return controller_names()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class ControllerPolicy:
@@ -153,7 +152,8 @@ def make_policy(name: str, *, dt: float = 1e-3, max_torque: float = 20.0, geomet
     """A scripted policy for one of :data:`CONTROLLERS`, with :data:`PAPER_GAINS` as defaults.
 
     Args:
-        name: ``"ipd"``, ``"smc"``, ``"ipdsmc"``, ``"computed_torque"`` or ``"ipdsmc_boost"``.
+        name: A registered controller (:mod:`baselines.controller_registry`): ``"ipd"``, ``"smc"``,
+            ``"ipdsmc"``, ``"computed_torque"``, ``"ipdsmc_boost"`` and any registered since.
         dt: The controller's sample time [s]; must equal the environment's ``dt``.
         max_torque: Output limit per wheel [N·m].
         geometry: The allocation's geometry (model-free controllers only; default Table 3).
@@ -168,29 +168,30 @@ def make_policy(name: str, *, dt: float = 1e-3, max_torque: float = 20.0, geomet
     Raises:
         ValueError: Unknown controller or keyword, or a value out of its range (the message names it).
     """
-    if not isinstance(name, str) or name not in _CLASSES:
-        raise ValueError(f"unknown controller {show(name)}; valid: {list(CONTROLLERS)}")
-    valid = tuple(PAPER_GAINS[name]) + _OPTIONS[name]
+    if not isinstance(name, str) or name not in controller_names():
+        raise ValueError(f"unknown controller {show(name)}; valid: {list(controller_names())}")
+    spec = controller_spec(name)
+    valid = tuple(spec.paper_gains) + spec.options
     unknown = sorted(set(gains) - set(valid))
     if unknown:
         raise ValueError(f"unknown parameter(s) {unknown} for {name!r}; valid: {list(valid)}")
-    if geometry is not None and name in ("smc", "computed_torque"):
+    if geometry is not None and not spec.model_free:
         raise ValueError(f"geometry must be None for {name!r} (it uses its model; pass model= instead)")
     # the controllers check these too; here booleans (True is 1 s) and the option names are caught
     # and numpy numbers (np.int64(20)) become the floats the controllers take
     dt = check_number("dt", dt, 0.0, 1.0, low_open=True, unit="s")
     max_torque = check_number("max_torque", max_torque, 0.0, MAX_ACTION_BOUND, low_open=True, unit="N·m")
-    for key in PAPER_GAINS[name]:
+    for key in spec.paper_gains:
         if key in gains:
             _check_gain_magnitude(key, gains[key])
     if geometry is not None and not isinstance(geometry, Geometry):
         raise ValueError(f"geometry must be a baselines.allocation.Geometry or None, got {show(geometry)}")
     if "observer" in gains and (not isinstance(gains["observer"], str) or gains["observer"] not in METHODS):
         raise ValueError(f"observer must be one of {list(METHODS)}, got {show(gains['observer'])}")
-    kwargs: dict[str, Any] = {**PAPER_GAINS[name], **gains}
-    if name in ("ipd", "ipdsmc", "ipdsmc_boost"):
+    kwargs: dict[str, Any] = {**spec.paper_gains, **gains}
+    if spec.model_free:
         kwargs["geometry"] = geometry
-    controller = _CLASSES[name](dt=dt, max_torque=max_torque, **kwargs)
+    controller = spec.controller_class(dt=dt, max_torque=max_torque, **kwargs)
     controller.per_robot_rows()  # raises if per-robot gains and models disagree
     return ControllerPolicy(controller, name=name)
 

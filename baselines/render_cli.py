@@ -32,7 +32,8 @@ from mecanum_env.env import MIN_DT, episode_steps
 from mecanum_env.references import REFERENCES
 
 from .io import atomic_write_bytes, check_writable_dir
-from .policies import CONTROLLERS, make_policy
+from .controller_registry import controller_names
+from .policies import make_policy
 
 with try_import("Pillow", extra="plot") as _pil:
     from PIL import Image
@@ -41,7 +42,7 @@ with try_import("imageio and imageio-ffmpeg", extra="plot") as _ffmpeg:
     import imageio.v2 as imageio
     import imageio_ffmpeg  # noqa: F401  (the encoder imageio writes MP4 with)
 
-__all__ = ["DEFAULT_DIR", "FORMATS", "clip_stride", "main", "render_clip"]
+__all__ = ["DEFAULT_DIR", "FORMATS", "clip_stride", "main", "render_clip", "renderable_controllers"]
 
 #: Where clips go by default (git-ignored).
 DEFAULT_DIR = Path("runs") / "render"
@@ -83,13 +84,18 @@ def _check_out(out: Path) -> Path:
     return out
 
 
+def renderable_controllers() -> tuple[str, ...]:
+    """The registered controllers a clip can show: all but those that need the episode's true plant."""
+    return controller_names(lambda spec: not spec.true_model)
+
+
 def render_clip(policy: str, out: str | Path, *, reference: str = "circle", preset: str = "ideal",
                 duration: float = 20.0, fps: float = 25.0, speed: float = 1.0, seed: int = 0,
                 dt: float = 1e-3) -> dict[str, float]:
     """Simulate ``policy`` (paper gains) on one episode and write every frame it shows to ``out``.
 
     Args:
-        policy: One of :data:`~baselines.policies.CONTROLLERS`.
+        policy: One of :func:`renderable_controllers`.
         out: ``.gif`` or ``.mp4`` file (parent folders are created).
         reference: The reference trajectory (``circle``, ``step``, ``figure_eight``, ...).
         preset: The env's preset.
@@ -106,9 +112,8 @@ def render_clip(policy: str, out: str | Path, *, reference: str = "circle", pres
         ValueError: A bad argument (checked before simulating).
     """
     out = _check_out(Path(out))
-    if policy not in CONTROLLERS or policy == "computed_torque":
-        raise ValueError(f"--policy must be one of {[c for c in CONTROLLERS if c != 'computed_torque']}, "
-                         f"got {policy!r}")
+    if policy not in renderable_controllers():
+        raise ValueError(f"--policy must be one of {list(renderable_controllers())}, got {policy!r}")
     if reference not in REFERENCES:
         raise ValueError(f"--reference must be one of {sorted(REFERENCES)}, got {reference!r}")
     if preset not in mecanum_env.PRESETS:
@@ -160,7 +165,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point ``mecanum-render``."""
     ap = argparse.ArgumentParser(prog="mecanum-render", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    ap.add_argument("--policy", default="ipdsmc", help="ipd, smc or ipdsmc (paper gains)")
+    ap.add_argument("--policy", default="ipdsmc", help=f"one of {list(renderable_controllers())} (paper gains)")
     ap.add_argument("--reference", default="circle", help=f"one of {sorted(REFERENCES)}")
     ap.add_argument("--preset", default="ideal", help=f"one of {list(mecanum_env.PRESETS)}")
     ap.add_argument("--duration", type=float, default=20.0, help="simulated time [s]")

@@ -36,7 +36,7 @@ import mecanum_env  # noqa: F401  (registers the environments)
 from mecanum_env import ENV_ID
 
 from . import metrics as M
-from .gains import PAPER_GAINS, SHIPPED_TUNED_GAINS
+from .gains import SHIPPED_TUNED_GAINS
 from .io import atomic_write_json, atomic_write_text, check_writable_dir, provenance, read_json
 from .registry import PolicyEntry
 from .suites import SUITES, TRAIN_OPTIONS, ScenarioSpec
@@ -57,30 +57,16 @@ _CSV_FIRST = ["policy", "physics", "suite", "scenario", "seed", "reference"]
 
 # the entries of a run, inherited by the worker processes (fork): factories need not pickle
 def scripted_entries(*, tuned_file: str | Path | None = SHIPPED_TUNED_GAINS) -> list[PolicyEntry]:
-    """The model-free controllers and the classical SMC with the paper's gains, and with the tuned gains.
+    """The benchmark's scripted rows that can run on another plant: every registered controller with a
+    paper-gain row that does not need the true plant, with its paper and its tuned gains
+    (:func:`baselines.benchmark.policies.controller_rows`).
 
     Args:
         tuned_file: A tuned-gains file (``mecanum-tune``); None for the paper's gains only.
     """
-    from . import make_policy
-    from .policies import load_checked_gains
+    from .benchmark.policies import controller_rows
 
-    def entry(label: str, name: str, gains: Mapping[str, float], **info: Any) -> PolicyEntry:
-        g = dict(gains)
-
-        def make(dt: float, overrides: Mapping[str, Any]) -> Any:
-            return make_policy(name, dt=dt, **{**g, **{k: v for k, v in overrides.items() if k in g}})
-
-        return PolicyEntry(label, make, dict(info, controller=name, gains=g))
-
-    entries = [entry("iPD (paper)", "ipd", PAPER_GAINS["ipd"]), entry("SMC (paper)", "smc", PAPER_GAINS["smc"]),
-               entry("iPDSMC (paper)", "ipdsmc", PAPER_GAINS["ipdsmc"])]
-    if tuned_file is not None:
-        tuned = load_checked_gains(tuned_file)
-        for name, label in (("ipd", "iPD (tuned)"), ("smc", "SMC (tuned)"), ("ipdsmc", "iPDSMC (tuned)")):
-            if name in tuned:
-                entries.append(entry(label, name, tuned[name], source=str(tuned_file)))
-    return entries
+    return controller_rows(tuned_file=tuned_file, where=lambda spec: spec.paper_row is not None and not spec.true_model)
 
 
 def _episodes(entry: PolicyEntry, physics: str, spec: ScenarioSpec, seeds: Sequence[int], duration: float,

@@ -27,15 +27,20 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ACTIVATIONS", "MAX_WEIGHTS_BYTES", "PPO_LAYOUT", "Actor", "det_tanh", "network_record", "network_spec", "read_actor",
+__all__ = ["ACTIVATIONS", "MAX_WEIGHTS_BYTES", "Actor", "det_tanh", "network_record", "network_spec", "read_actor",
            "read_weights", "with_weights"]
 
 #: Activations the actor can rebuild (SB3's defaults: tanh for PPO, ReLU for SAC and TD3).
 ACTIVATIONS: tuple[str, ...] = ("tanh", "relu")
-#: SB3's default activation of each algorithm's actor (what ``train.algos.make_model`` builds).
-DEFAULT_ACTIVATION: dict[str, str] = {"ppo": "tanh", "es": "tanh", "sac": "relu", "td3": "relu"}
-#: The algorithms whose zip holds SB3 PPO's actor (``es`` writes its weights into a PPO model, :mod:`train.es`).
-PPO_LAYOUT: tuple[str, ...] = ("ppo", "es")
+
+
+def __getattr__(name: str) -> Any:
+    # DEFAULT_ACTIVATION: SB3's default activation of each algorithm's actor, from the algorithm table
+    if name == "DEFAULT_ACTIVATION":
+        from .algo_table import ALGOS
+
+        return {algo: spec.activation for algo, spec in ALGOS.items()}
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 #: The largest ``policy.pth`` read (the shipped ones are 52-412 kB): a larger one is refused unread.
 MAX_WEIGHTS_BYTES = 256 * 2**20
 #: The most hidden layers and units per layer a sidecar may name.
@@ -180,24 +185,20 @@ def network_record(model: Any) -> dict[str, Any]:
         ``{"activation": name, "net_arch": [units...], "zero_features": [indices] or None}``.
     """
     import torch as th
-    from stable_baselines3 import PPO, SAC, TD3
 
-    if isinstance(model, PPO):
-        net, n_hidden = list(model.policy.mlp_extractor.policy_net), None
-    elif isinstance(model, TD3):  # mu: (Linear, act)*n, Linear, Tanh
-        net = list(model.actor.mu)
-        n_hidden = sum(isinstance(m, th.nn.Linear) for m in net) - 1
-    elif isinstance(model, SAC):
-        net, n_hidden = list(model.actor.latent_pi), None
-    else:
+    from .algo_table import ALGOS
+
+    spec = next((a for a in ALGOS.values() if a.build is not None and isinstance(model, a.resolved("sb3_class"))), None)
+    if spec is None:
         raise ValueError(f"network_record does not know {type(model).__name__}")
-    at = [i for i, m in enumerate(net) if isinstance(m, th.nn.Linear)][:n_hidden]
+    net = list(model.policy.get_submodule(spec.hidden_prefix))
+    linear = [i for i, m in enumerate(net) if isinstance(m, th.nn.Linear)]
+    at = linear if spec.output_layer is not None else linear[:-1]  # else the last Linear is the output
     acts = {type(net[i + 1]).__name__.lower() for i in at}
     if len(acts) > 1 or not acts <= set(ACTIVATIONS):
         raise ValueError(f"cannot record the activation(s) {sorted(acts)}; valid: {list(ACTIVATIONS)}")
-    algo = "ppo" if isinstance(model, PPO) else "td3" if isinstance(model, TD3) else "sac"
     zero = getattr(getattr(model, "actor", None), "zero_features", None)
-    return {"activation": acts.pop() if acts else DEFAULT_ACTIVATION[algo],
+    return {"activation": acts.pop() if acts else spec.activation,
             "net_arch": [int(net[i].out_features) for i in at],
             "zero_features": [int(i) for i in zero] if zero else None}
 
@@ -215,9 +216,11 @@ def network_spec(meta: Mapping[str, Any], *, where: str = "model config") -> dic
     """
     from .residual import ERROR_FEATURES
 
+    from .algo_table import ALGOS
+
     algo = meta.get("algo")
-    if algo not in DEFAULT_ACTIVATION:
-        raise ValueError(f"{where}: key 'algo' must be one of {list(DEFAULT_ACTIVATION)}, got {_short(algo)}")
+    if not isinstance(algo, str) or algo not in ALGOS:
+        raise ValueError(f"{where}: key 'algo' must be one of {list(ALGOS)}, got {_short(algo)}")
     training = meta.get("training", {})
     if not isinstance(training, Mapping):
         raise ValueError(f"{where}: key 'training' must be an object, got {_short(training)}")
@@ -226,7 +229,7 @@ def network_spec(meta: Mapping[str, Any], *, where: str = "model config") -> dic
         vanishing = training.get("vanishing", False)
         if not isinstance(vanishing, bool) and vanishing is not None:
             raise ValueError(f"{where}: key 'training.vanishing' must be true or false, got {_short(vanishing)}")
-        net = {"activation": DEFAULT_ACTIVATION[algo], "net_arch": training.get("net_arch"),
+        net = {"activation": ALGOS[algo].activation, "net_arch": training.get("net_arch"),
                "zero_features": list(ERROR_FEATURES) if vanishing else None}
     elif not isinstance(net, Mapping):
         raise ValueError(f"{where}: key 'network' must be an object, got {_short(net)}")
@@ -311,7 +314,9 @@ def _sequential(state: Mapping[str, np.ndarray], prefix: str, n: int, path: Path
 
 def hidden_prefix(algo: str) -> str:
     """Where SB3's state dict keeps the actor's hidden layers (an ``nn.Sequential`` of (Linear, activation))."""
-    return "mlp_extractor.policy_net" if algo in PPO_LAYOUT else {"sac": "actor.latent_pi", "td3": "actor.mu"}[algo]
+    from .algo_table import algo_spec
+
+    return algo_spec(algo).hidden_prefix
 
 
 def read_actor(path: str | Path, spec: Mapping[str, Any], *, obs_dim: int, action_dim: int) -> Actor:
@@ -322,18 +327,21 @@ def read_actor(path: str | Path, spec: Mapping[str, Any], *, obs_dim: int, actio
     Raises:
         ValueError: One line naming the file, for a damaged zip, a missing layer or a size mismatch.
     """
+    from .algo_table import algo_spec
+
     path = Path(path)
     state = {k: v.detach().cpu().double().numpy() for k, v in read_weights(path).items()}
     algo, arch = spec["algo"], spec["net_arch"]
     n = len(arch)
-    hidden = _sequential(state, hidden_prefix(algo), n, path)
-    if algo in PPO_LAYOUT:
-        out = ("action_net.weight", "action_net.bias")
-    elif algo == "sac":
-        out = ("actor.mu.weight", "actor.mu.bias")
-    else:  # td3: actor.mu = (Linear, act)*n + Linear + Tanh
-        out = (f"actor.mu.{2 * n}.weight", f"actor.mu.{2 * n}.bias")
-    extra = f"{'actor.mu' if algo == 'td3' else hidden_prefix(algo)}.{2 * n + (2 if algo == 'td3' else 0)}.weight"
+    layout = algo_spec(algo)
+    hidden = _sequential(state, layout.hidden_prefix, n, path)
+    # the output layer, and the key a layer beyond the sidecar's net_arch would have
+    if layout.output_layer is not None:
+        out = (f"{layout.output_layer}.weight", f"{layout.output_layer}.bias")
+        extra = f"{layout.hidden_prefix}.{2 * n}.weight"
+    else:  # (Linear, act)*n + Linear + Tanh in one nn.Sequential
+        out = (f"{layout.hidden_prefix}.{2 * n}.weight", f"{layout.hidden_prefix}.{2 * n}.bias")
+        extra = f"{layout.hidden_prefix}.{2 * n + 2}.weight"
     if extra in state:
         raise ValueError(f"model {path}: policy.pth has more hidden layers than the sidecar's net_arch {list(arch)}")
     if out[0] not in state or out[1] not in state:
@@ -343,7 +351,7 @@ def read_actor(path: str | Path, spec: Mapping[str, Any], *, obs_dim: int, actio
                          f"net_arch {list(arch)}")
     try:
         actor = Actor(hidden, (state[out[0]], state[out[1]]), activation=spec["activation"],
-                      squash=algo not in PPO_LAYOUT, zero_features=spec.get("zero_features"))
+                      squash=layout.squash, zero_features=spec.get("zero_features"))
     except ValueError as exc:
         raise ValueError(f"model {path}: {exc}") from None
     if (actor.obs_dim, actor.action_dim) != (obs_dim, action_dim):

@@ -40,18 +40,19 @@ from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, Actor, SACPolicy
 
-__all__ = ["DEFAULT_HYPERPARAMS", "PolicyWarmupSAC", "PolicyWarmupTD3", "VanishingActor", "VanishingSACPolicy",
-           "make_model", "zero_init"]
+from .algo_table import ALGOS, algo_names, algo_spec
 
-#: Per-algorithm defaults (``mecanum-train --help`` shows the flags that override them).
-DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
-    "sac": dict(learning_rate=3e-4, buffer_size=300_000, batch_size=256, gamma=0.98, tau=0.005, train_freq=1,
-                gradient_steps=2, learning_starts=2_000, ent_coef="auto"),
-    "td3": dict(learning_rate=3e-4, buffer_size=300_000, batch_size=256, gamma=0.98, tau=0.005, train_freq=1,
-                gradient_steps=2, learning_starts=2_000),
-    "ppo": dict(learning_rate=3e-4, n_steps=256, batch_size=256, n_epochs=10, gamma=0.98, gae_lambda=0.95,
-                clip_range=0.2, ent_coef=0.0),
-}
+__all__ = ["DEFAULT_HYPERPARAMS", "PolicyWarmupSAC", "PolicyWarmupTD3", "VanishingActor", "VanishingSACPolicy",
+           "build_ppo", "build_sac", "build_td3", "make_model", "zero_init", "zero_init_ppo", "zero_init_sac",
+           "zero_init_td3"]
+
+
+
+def __getattr__(name: str) -> Any:
+    # DEFAULT_HYPERPARAMS: the per-algorithm defaults of the table, read on each access
+    if name == "DEFAULT_HYPERPARAMS":
+        return {algo: dict(ALGOS[algo].hyperparams) for algo in algo_names()}
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class VanishingActor(Actor):
@@ -129,24 +130,68 @@ class PolicyWarmupTD3(_PolicyWarmup, TD3):
 
 def zero_init(model: Any, init_std: float) -> None:
     """Zero the actor's output layer (deterministic action 0) and set the initial exploration std."""
-    log_std = math.log(init_std)
-    with th.no_grad():
-        if isinstance(model, SAC):
-            model.actor.mu.weight.zero_()
-            model.actor.mu.bias.zero_()
-            model.actor.log_std.weight.zero_()
-            model.actor.log_std.bias.fill_(log_std)
-        elif isinstance(model, TD3):
-            last = [m for m in model.actor.mu if isinstance(m, th.nn.Linear)][-1]
-            last.weight.zero_()
-            last.bias.zero_()
-            model.actor_target.load_state_dict(model.actor.state_dict())
-        elif isinstance(model, PPO):
-            model.policy.action_net.weight.zero_()
-            model.policy.action_net.bias.zero_()
-            model.policy.log_std.fill_(log_std)
-        else:
-            raise ValueError(f"zero_init does not know {type(model).__name__}")
+    for spec in ALGOS.values():
+        if spec.zero_init is not None and isinstance(model, spec.resolved("sb3_class")):
+            with th.no_grad():
+                spec.resolved("zero_init")(model, math.log(init_std))
+            return
+    raise ValueError(f"zero_init does not know {type(model).__name__}")
+
+
+def zero_init_sac(model: SAC, log_std: float) -> None:
+    """SAC: ``actor.mu`` zeroed, the log-std head zeroed with its bias at ``log_std``."""
+    model.actor.mu.weight.zero_()
+    model.actor.mu.bias.zero_()
+    model.actor.log_std.weight.zero_()
+    model.actor.log_std.bias.fill_(log_std)
+
+
+def zero_init_td3(model: TD3, log_std: float) -> None:
+    """TD3: the last layer of ``actor.mu`` zeroed (its noise is the action noise of :func:`build_td3`)."""
+    del log_std
+    last = [m for m in model.actor.mu if isinstance(m, th.nn.Linear)][-1]
+    last.weight.zero_()
+    last.bias.zero_()
+    model.actor_target.load_state_dict(model.actor.state_dict())
+
+
+def zero_init_ppo(model: PPO, log_std: float) -> None:
+    """PPO: ``action_net`` zeroed, the state-independent log-std at ``log_std``."""
+    model.policy.action_net.weight.zero_()
+    model.policy.action_net.bias.zero_()
+    model.policy.log_std.fill_(log_std)
+
+
+def build_sac(env: VecEnv, *, arch: list[int], residual: bool, init_std: float, vanishing: bool,
+              common: Mapping[str, Any], hyperparams: Mapping[str, Any]) -> PolicyWarmupSAC:
+    """SAC with policy warm-up; with ``vanishing``, the :class:`VanishingSACPolicy`."""
+    del residual, init_std
+    if vanishing:
+        from .residual import ERROR_FEATURES
+
+        return PolicyWarmupSAC(VanishingSACPolicy, env, **common, **hyperparams,
+                               policy_kwargs=dict(net_arch=arch, zero_features=list(ERROR_FEATURES)))
+    return PolicyWarmupSAC("MlpPolicy", env, policy_kwargs=dict(net_arch=arch), **common, **hyperparams)
+
+
+def build_td3(env: VecEnv, *, arch: list[int], residual: bool, init_std: float, vanishing: bool,
+              common: Mapping[str, Any], hyperparams: Mapping[str, Any]) -> PolicyWarmupTD3:
+    """TD3 with policy warm-up and Gaussian action noise of std ``init_std`` (0.1 outside residual mode)."""
+    del vanishing
+    k = env.action_space.shape[0]
+    noise = NormalActionNoise(np.zeros(k), np.full(k, init_std if residual else 0.1))
+    return PolicyWarmupTD3("MlpPolicy", env, policy_kwargs=dict(net_arch=arch), action_noise=noise,
+                           **common, **hyperparams)
+
+
+def build_ppo(env: VecEnv, *, arch: list[int], residual: bool, init_std: float, vanishing: bool,
+              common: Mapping[str, Any], hyperparams: Mapping[str, Any]) -> PPO:
+    """PPO with separate actor and critic layers; in residual mode its log-std starts at log(``init_std``)."""
+    del vanishing
+    pk: dict[str, Any] = dict(net_arch=dict(pi=arch, vf=arch))
+    if residual:
+        pk["log_std_init"] = math.log(init_std)
+    return PPO("MlpPolicy", env, policy_kwargs=pk, **common, **hyperparams)
 
 
 def make_model(algo: str, env: VecEnv, *, seed: int, residual: bool, net_arch: Sequence[int] = (128, 128),
@@ -156,7 +201,7 @@ def make_model(algo: str, env: VecEnv, *, seed: int, residual: bool, net_arch: S
     """An SB3 model for the agent env.
 
     Args:
-        algo: ``"sac"``, ``"td3"`` or ``"ppo"``.
+        algo: A name in :data:`train.algo_table.ALGOS` (``"sac"``, ``"td3"``, ``"ppo"``).
         env: The training VecEnv (actions in [-1, 1]^k).
         seed: Seeds torch, numpy, the action space and the env (SB3's ``seed``).
         residual: Zero-initialise the actor and start with ``init_std`` noise (see the module docstring).
@@ -169,38 +214,23 @@ def make_model(algo: str, env: VecEnv, *, seed: int, residual: bool, net_arch: S
             ``verbose`` >= 1), and no empty log folder is made in the system temp folder.
         overrides: Hyperparameters over :data:`DEFAULT_HYPERPARAMS`.
     """
-    if algo not in DEFAULT_HYPERPARAMS:
-        raise ValueError(f"unknown algorithm {algo!r}; valid: {list(DEFAULT_HYPERPARAMS)}")
+    spec = algo_spec(algo)
+    if spec.build is None:
+        raise ValueError(f"algorithm {algo!r} is not built by make_model; valid: {list(algo_names())}")
     if not init_std > 0:
         raise ValueError(f"init_std must be > 0, got {init_std}")
     warmup = warmup or ("policy" if residual else "uniform")
     if warmup not in ("policy", "uniform"):
         raise ValueError(f"warmup must be 'policy' or 'uniform', got {warmup!r}")
-    hp = dict(DEFAULT_HYPERPARAMS[algo])
+    hp = dict(spec.hyperparams)
     hp.update(dict(overrides or {}))
     arch = list(int(x) for x in net_arch)
     common = dict(seed=seed, device=device, verbose=verbose, tensorboard_log=tensorboard_log)
-    k = env.action_space.shape[0]
     if vanishing and not (algo == "sac" and residual):
         raise ValueError(f"vanishing needs algo 'sac' in residual mode, got algo {algo!r}, residual={residual}")
-    if algo == "sac":
-        if vanishing:
-            from .residual import ERROR_FEATURES
-
-            model = PolicyWarmupSAC(VanishingSACPolicy, env, **common, **hp,
-                                    policy_kwargs=dict(net_arch=arch, zero_features=list(ERROR_FEATURES)))
-        else:
-            model = PolicyWarmupSAC("MlpPolicy", env, policy_kwargs=dict(net_arch=arch), **common, **hp)
-    elif algo == "td3":
-        noise = NormalActionNoise(np.zeros(k), np.full(k, init_std if residual else 0.1))
-        model = PolicyWarmupTD3("MlpPolicy", env, policy_kwargs=dict(net_arch=arch), action_noise=noise,
-                                **common, **hp)
-    else:
-        pk: dict[str, Any] = dict(net_arch=dict(pi=arch, vf=arch))
-        if residual:
-            pk["log_std_init"] = math.log(init_std)
-        model = PPO("MlpPolicy", env, policy_kwargs=pk, **common, **hp)
-    if algo in ("sac", "td3"):
+    model = spec.resolved("build")(env, arch=arch, residual=residual, init_std=init_std, vanishing=vanishing,
+                                   common=common, hyperparams=hp)
+    if spec.off_policy:
         model.warmup = warmup
         model.actor_delay = int((3000 if residual else 0) if actor_delay is None else actor_delay)
     if residual:

@@ -21,7 +21,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from .policy import ALGOS
+from .algo_table import algo_names, algo_spec
 from .residual import BASES, GATE_MODES, MODES
 from .run import DEFAULT_OUT, DEFAULT_STEPS, TRAIN_REWARD_WEIGHTS, TrainSettings, train
 
@@ -86,7 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="mecanum-train", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     a = ap.add_argument
-    a("--algo", choices=list(ALGOS), default=d.algo)
+    a("--algo", choices=list(algo_names()), default=d.algo)
     a("--mode", choices=list(MODES), default=d.mode,
       help="residual on iPDSMC, or plain RL on wheel torques (from scratch)")
     a("--steps", type=_number(int, 1, 100_000_000), default=d.steps, help="agent transitions (summed over envs)")
@@ -179,10 +179,7 @@ def settings_from_args(args: argparse.Namespace) -> TrainSettings:
         v = getattr(args, flag)
         if v is not None:
             hp[key] = v
-    if args.algo == "ppo":
-        hp = {k: v for k, v in hp.items() if k not in ("learning_starts", "gradient_steps", "buffer_size")}
-    else:
-        hp = {k: v for k, v in hp.items() if k not in ("n_steps", "n_epochs")}
+    hp = {k: v for k, v in hp.items() if k in algo_spec(args.algo).hyperparams}  # flags of other algorithms
     return TrainSettings(algo=args.algo, mode=args.mode, steps=args.steps, seed=args.seed, n_envs=args.n_envs,
                          base=args.base, agent_hz=args.agent_hz, budget_xy=args.budget, budget_yaw=args.budget_yaw,
                          torque_scale=args.torque_scale, duration=args.duration, base_gains=args.base_gains,

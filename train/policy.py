@@ -39,7 +39,15 @@ __all__ = ["ALGOS", "FORMAT", "AgentPolicy", "agent_config_of", "config_path", "
 #: The format tag of the JSON sidecar ``mecanum-train`` writes.
 FORMAT = "mecanum-train/1"
 
-ALGOS: tuple[str, ...] = ("sac", "td3", "ppo")
+
+
+def __getattr__(name: str) -> Any:
+    # ALGOS: the algorithms of train.algo_table, read on each access
+    if name == "ALGOS":
+        from .algo_table import algo_names
+
+        return algo_names()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def default_label(config: AgentConfig, algo: str, gains_source: str = "paper") -> str:

@@ -88,13 +88,13 @@ class TrainSettings:
 
 def agent_config(s: TrainSettings) -> tuple[Any, str]:
     """The :class:`~train.residual.AgentConfig` of a run and where its base gains came from."""
-    from .algos import DEFAULT_HYPERPARAMS
+    from .algo_table import algo_spec
     from .residual import AgentConfig, base_gains
 
     # direct mode runs only iPDSMC's observer (for the F̂ feature): the paper's, whatever the tuning
     base = s.base if s.mode == "residual" else "ipdsmc"
     gains, source = base_gains(s.base_gains if s.mode == "residual" else "paper", base)
-    gamma = float({**DEFAULT_HYPERPARAMS[s.algo], **s.hyperparams}.get("gamma", 0.98))
+    gamma = float({**algo_spec(s.algo).hyperparams, **s.hyperparams}.get("gamma", 0.98))
     if not 0.0 < gamma < 1.0:
         raise ValueError(f"gamma must be in (0, 1), got {gamma}")
     cfg = AgentConfig(mode=s.mode, base=base, agent_hz=s.agent_hz, budget_xy=s.budget_xy, budget_yaw=s.budget_yaw,
@@ -177,13 +177,13 @@ def _run_metadata(s: TrainSettings, *, model: Any, venv: Any, config: Any, sourc
     from baselines.suites import SEED_BASE
 
     from .actor import network_record
-    from .algos import DEFAULT_HYPERPARAMS
+    from .algo_table import algo_spec
     from .residual import observation_names
     from .vec_env import row_seeds
 
     eval_time = eval_cb.eval_time if eval_cb else 0.0
     steps_done = int(model.num_timesteps)
-    hp = {**DEFAULT_HYPERPARAMS[s.algo], **s.hyperparams}
+    hp = {**algo_spec(s.algo).hyperparams, **s.hyperparams}
     return {
         "format": "mecanum-train/1",
         "label": label,

@@ -106,7 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     g = ap.add_argument_group("study")
     g.add_argument("--controller", default="ipdsmc", choices=[*spaces.CONTROLLERS, "all"],
-                   help="controller to tune; 'all' tunes ipdsmc, ipd and smc one after the other with the same budget")
+                   help="controller to tune; 'all' tunes each of them one after the other with the same budget")
     g.add_argument("--trials", type=_int_in(1, LIMITS["trials"]), default=200,
                    help="the study's total of finished (complete or pruned) trials; a rerun continues up to it")
     g.add_argument("--batch", type=_int_in(1, LIMITS["batch"]), default=25,

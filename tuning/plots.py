@@ -6,7 +6,7 @@
   failed trials cost ≥ 1000); for a multi-objective study, the history of each objective.
 - ``importances.png``: parameter importances (Optuna's default fANOVA evaluator) for the cost.
 - ``slice.png``: the cost against single parameters (ω0 and k2 for the iPDSMC,
-  :data:`tuning.spaces.SLICE_PARAMS`).
+  :func:`tuning.spaces.slice_params`).
 - ``intermediate.png``: the intermediate values the pruner saw (single-objective).
 - ``pareto.png``: the Pareto front of tracking vs. chattering (multi-objective).
 
@@ -30,7 +30,7 @@ from baselines.io import atomic_write_bytes, provenance
 from mecanum_env._imports import try_import
 
 from .config import TuneError, check_output_dir
-from .spaces import SLICE_PARAMS
+from .spaces import slice_params
 
 with try_import("matplotlib", extra="tune") as _matplotlib:
     import matplotlib  # noqa: F401
@@ -102,13 +102,13 @@ def study_plots(study: optuna.Study, out_dir: Path, controller: str, *,
                 study, target=lambda t: t.values[i], target_name=name), log_y=True)
         save("pareto.png", lambda: ovm.plot_pareto_front(study, target_names=names))
         save("importances.png", lambda: ovm.plot_param_importances(study, target=_target_cost, target_name="cost"))
-        params = [p for p in SLICE_PARAMS.get(controller, ()) if p in _params(study)]
+        params = [p for p in slice_params(controller) if p in _params(study)]
         save("slice.png", lambda: ovm.plot_slice(study, params=params or None, target=_target_cost,
                                                  target_name="cost"), log_y=True, tight=False)
     else:
         save("history.png", lambda: ovm.plot_optimization_history(study, target_name="cost"), log_y=True)
         save("importances.png", lambda: ovm.plot_param_importances(study))
-        params = [p for p in SLICE_PARAMS.get(controller, ()) if p in _params(study)]
+        params = [p for p in slice_params(controller) if p in _params(study)]
         save("slice.png", lambda: ovm.plot_slice(study, params=params or None, target_name="cost"), log_y=True,
              tight=False)
         save("intermediate.png", lambda: ovm.plot_intermediate_values(study), log_y=True)

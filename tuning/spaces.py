@@ -21,17 +21,24 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import optuna
 from optuna.distributions import BaseDistribution, FloatDistribution, distribution_to_json
 
+from baselines.controller_registry import ControllerSpec, controller_names, controller_spec
 from baselines.gains import PAPER_GAINS
 
 __all__ = [
     "CONTROLLERS",
+    "IPDSMC_BOOST_SPACE",
+    "IPDSMC_SPACE",
+    "IPD_SPACE",
     "PAPER_GAINS",
     "SLICE_PARAMS",
+    "SMC_SPACE",
+    "SearchSpace",
     "SignatureMismatch",
     "check_signature",
     "derived",
@@ -39,6 +46,7 @@ __all__ = [
     "paper_params",
     "reference_gains",
     "search_space",
+    "slice_params",
     "space_signature",
     "suggest",
     "suggest_ipd",
@@ -47,12 +55,61 @@ __all__ = [
     "suggest_smc",
 ]
 
-#: The controllers this package tunes, in the order ``--controller all`` runs them.
-CONTROLLERS: tuple[str, ...] = ("ipdsmc", "ipd", "smc", "ipdsmc_boost")
 
-#: Parameters of the "slice" plot per controller (cost against each).
-SLICE_PARAMS: dict[str, tuple[str, ...]] = {"ipdsmc": ("omega0", "k2"), "ipd": ("omega0", "kd"),
-                                            "smc": ("lam", "k"), "ipdsmc_boost": ("boost_y", "boost_gate")}
+
+@dataclass(frozen=True)
+class SearchSpace:
+    """What ``mecanum-tune`` draws a controller's gains from; a controller's
+    :attr:`~baselines.controller_registry.ControllerSpec.search_space` names one.
+
+    Args:
+        suggest: ``(trial, *, tune_alpha) -> gains``: a trial's *complete* keyword set of
+            :func:`baselines.make_policy` (untuned gains at :func:`untuned` values), recording derived
+            quantities as trial attributes.
+        derived: ``gains -> {name: value}``: quantities derived from the gains (trial attributes and
+            the selection's record).
+        slice_params: Parameters of the "slice" plot (cost against each).
+        base: ``() -> gains``: the untuned gains where they are not the paper's (they are then part of
+            the study's signature).
+        start: The tuned parameters' values in the study's first trial, where not the paper's.
+    """
+
+    suggest: Callable[..., dict[str, float]]
+    derived: Callable[[Mapping[str, float]], dict[str, float]] = lambda gains: {}
+    slice_params: tuple[str, ...] = ()
+    base: Callable[[], dict[str, float]] | None = None
+    start: Mapping[str, float] | None = None
+
+
+def __getattr__(name: str) -> Any:
+    # read from the controller registry on each access, so a controller registered later shows
+    if name == "CONTROLLERS":  # the tunable controllers, in the order ``--controller all`` runs them
+        return controller_names(lambda spec: spec.search_space is not None)
+    if name == "SLICE_PARAMS":
+        return {c: slice_params(c) for c in controller_names(lambda spec: spec.search_space is not None)}
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _space(controller: str) -> SearchSpace:
+    """The search space registered for ``controller``, or a one-line error naming the tunable ones."""
+    spec: ControllerSpec | None = None
+    try:
+        spec = controller_spec(controller)
+    except ValueError:
+        pass
+    if spec is None or spec.search_space is None:
+        raise ValueError(f"unknown controller {controller!r}; tunable: "
+                         f"{list(controller_names(lambda s: s.search_space is not None))}")
+    space = spec.space
+    if not isinstance(space, SearchSpace):
+        raise ValueError(f"the search space of {controller!r} must be a tuning.spaces.SearchSpace, got "
+                         f"{type(space).__name__}")
+    return space
+
+
+def slice_params(controller: str) -> tuple[str, ...]:
+    """The parameters of ``controller``'s "slice" plot."""
+    return _space(controller).slice_params
 
 # LESO bandwidth ω0 [rad/s]: below ~5 rad/s the observer cannot follow the disturbance (0.3-2 Hz in
 # the training scenarios); at 1 kHz sampling, ω0·dt stays <= 0.4 (the exact discretisation is
@@ -163,61 +220,54 @@ def suggest_ipdsmc_boost(trial: optuna.Trial, *, tune_alpha: bool = False) -> di
 def reference_gains(controller: str) -> dict[str, float]:
     """What a study of ``controller`` starts from and its selection compares with ("paper" in the files).
 
-    The paper's gains (:data:`PAPER_GAINS`), except for ``ipdsmc_boost``: :data:`BOOST_START` on
-    :func:`boost_base_gains`."""
-    _check_controller(controller)
-    if controller == "ipdsmc_boost":
-        return {**_untuned(controller), **BOOST_START}
-    return dict(PAPER_GAINS[controller])
+    The paper's gains (:data:`PAPER_GAINS`), except where the space has a ``base`` or a ``start``
+    (``ipdsmc_boost``: :data:`BOOST_START` on :func:`boost_base_gains`)."""
+    return {**_untuned(controller), **(_space(controller).start or {})}
 
 
 def _untuned(controller: str) -> dict[str, float]:
-    """The values of the gains a study of ``controller`` does not tune: :data:`PAPER_GAINS`, and for
-    ``ipdsmc_boost`` its base at :func:`boost_base_gains`."""
+    """The values of the gains a study of ``controller`` does not tune: :data:`PAPER_GAINS`, under the
+    space's ``base`` (``ipdsmc_boost``: :func:`boost_base_gains`)."""
+    space = _space(controller)
     gains = dict(PAPER_GAINS[controller])
-    if controller == "ipdsmc_boost":
-        gains.update(boost_base_gains())
+    if space.base is not None:
+        gains.update(space.base())
     return gains
-
-
-_SUGGEST: dict[str, Callable[..., dict[str, float]]] = {"ipdsmc": suggest_ipdsmc, "ipd": suggest_ipd,
-                                                        "smc": suggest_smc, "ipdsmc_boost": suggest_ipdsmc_boost}
-
-
-def _check_controller(controller: str) -> None:
-    if controller not in _SUGGEST:
-        raise ValueError(f"unknown controller {controller!r}; tunable: {list(CONTROLLERS)}")
 
 
 def suggest(controller: str, trial: optuna.Trial, *, tune_alpha: bool = False) -> dict[str, float]:
     """The complete gains of ``controller`` for ``trial`` (see the per-controller functions)."""
-    _check_controller(controller)
-    return _SUGGEST[controller](trial, tune_alpha=tune_alpha)
+    return _space(controller).suggest(trial, tune_alpha=tune_alpha)
 
 
 def derived(controller: str, gains: Mapping[str, float]) -> dict[str, float]:
-    """Quantities derived from the gains, recorded as trial attributes.
+    """Quantities derived from the gains, recorded as trial attributes (the space's ``derived``)."""
+    return _space(controller).derived({k: float(v) for k, v in gains.items()})
 
-    ipdsmc: the LESO gains β1 = 2ω0, β2 = ω0² (eq. 34), the observer-to-surface bandwidth ratio
-    ω0/λ, and the double-power law's crossover |s| = (k2/k1)^(1/(γ−β)) where the two terms are equal.
-    ipd: ω_n = √Kp, ζ = Kd/(2√Kp), ω0/ω_n, β1, β2. smc: the reaching time bound 1/k of a unit
-    sliding variable and the steady error band Φ/λ inside the boundary layer. ipdsmc_boost: the
-    boost's slope inside the gate, boost_i/boost_gate [N·m per m/s or per rad/s].
-    """
-    g = {k: float(v) for k, v in gains.items()}
-    if controller == "ipdsmc":
-        return {"leso_beta1": 2 * g["omega0"], "leso_beta2": g["omega0"] ** 2, "omega0_over_lam": g["omega0"] / g["lam"],
-                "s_crossover": (g["k2"] / g["k1"]) ** (1.0 / (g["gamma"] - g["beta"]))}
-    if controller == "ipd":
-        wn = math.sqrt(g["kp"])
-        return {"omega_n": wn, "zeta": g["kd"] / (2 * wn), "omega0_over_omega_n": g["omega0"] / wn,
-                "leso_beta1": 2 * g["omega0"], "leso_beta2": g["omega0"] ** 2}
-    if controller == "smc":
-        return {"reach_time_unit_s": 1.0 / g["k"], "error_band": g["boundary_layer"] / g["lam"]}
-    if controller == "ipdsmc_boost":
-        return {f"boost_gain_{ax}": g[f"boost_{ax}"] / g["boost_gate"] for ax in ("x", "y", "yaw")}
-    _check_controller(controller)
-    return {}
+
+def _derived_ipdsmc(g: Mapping[str, float]) -> dict[str, float]:
+    """The LESO gains β1 = 2ω0, β2 = ω0² (eq. 34), the observer-to-surface bandwidth ratio ω0/λ, and the
+    double-power law's crossover |s| = (k2/k1)^(1/(γ−β)) where the two terms are equal."""
+    return {"leso_beta1": 2 * g["omega0"], "leso_beta2": g["omega0"] ** 2, "omega0_over_lam": g["omega0"] / g["lam"],
+            "s_crossover": (g["k2"] / g["k1"]) ** (1.0 / (g["gamma"] - g["beta"]))}
+
+
+def _derived_ipd(g: Mapping[str, float]) -> dict[str, float]:
+    """ω_n = √Kp, ζ = Kd/(2√Kp), ω0/ω_n, β1, β2."""
+    wn = math.sqrt(g["kp"])
+    return {"omega_n": wn, "zeta": g["kd"] / (2 * wn), "omega0_over_omega_n": g["omega0"] / wn,
+            "leso_beta1": 2 * g["omega0"], "leso_beta2": g["omega0"] ** 2}
+
+
+def _derived_smc(g: Mapping[str, float]) -> dict[str, float]:
+    """The reaching time bound 1/k of a unit sliding variable and the steady error band Φ/λ inside the
+    boundary layer."""
+    return {"reach_time_unit_s": 1.0 / g["k"], "error_band": g["boundary_layer"] / g["lam"]}
+
+
+def _derived_boost(g: Mapping[str, float]) -> dict[str, float]:
+    """The boost's slope inside the gate, boost_i/boost_gate [N·m per m/s or per rad/s]."""
+    return {f"boost_gain_{ax}": g[f"boost_{ax}"] / g["boost_gate"] for ax in ("x", "y", "yaw")}
 
 
 def _record(trial: optuna.Trial, attrs: Mapping[str, float]) -> None:
@@ -228,7 +278,6 @@ def _record(trial: optuna.Trial, attrs: Mapping[str, float]) -> None:
 
 def search_space(controller: str, *, tune_alpha: bool = False) -> dict[str, BaseDistribution]:
     """The distributions the suggest function of ``controller`` draws from, by parameter name."""
-    _check_controller(controller)
     rec = _Recorder()
     suggest(controller, rec, tune_alpha=tune_alpha)  # type: ignore[arg-type]
     return dict(rec.distributions)
@@ -251,8 +300,9 @@ def space_signature(controller: str, *, tune_alpha: bool = False) -> dict[str, A
     ``ipdsmc_boost`` also the fixed base gains under ``"base"`` (a study on another base is refused)."""
     sig: dict[str, Any] = {name: distribution_to_json(d)
                            for name, d in sorted(search_space(controller, tune_alpha=tune_alpha).items())}
-    if controller == "ipdsmc_boost":
-        sig["base"] = json.dumps(boost_base_gains(), sort_keys=True)
+    base = _space(controller).base
+    if base is not None:
+        sig["base"] = json.dumps(base(), sort_keys=True)
     return sig
 
 
@@ -269,13 +319,20 @@ def paper_params(controller: str, *, tune_alpha: bool = False) -> dict[str, floa
 
 def full_gains(controller: str, params: Mapping[str, float]) -> dict[str, float]:
     """The complete gains of :func:`baselines.make_policy` for a trial's parameters."""
-    _check_controller(controller)
     gains = _untuned(controller)
     unknown = set(params) - set(gains)
     if unknown:
         raise ValueError(f"unknown parameter(s) {sorted(unknown)} for {controller!r}; valid: {list(gains)}")
     gains.update({k: float(v) for k, v in params.items()})
     return gains
+
+
+#: The search spaces of the built-in controllers (their registrations name them).
+IPDSMC_SPACE = SearchSpace(suggest_ipdsmc, _derived_ipdsmc, slice_params=("omega0", "k2"))
+IPD_SPACE = SearchSpace(suggest_ipd, _derived_ipd, slice_params=("omega0", "kd"))
+SMC_SPACE = SearchSpace(suggest_smc, _derived_smc, slice_params=("lam", "k"))
+IPDSMC_BOOST_SPACE = SearchSpace(suggest_ipdsmc_boost, _derived_boost, slice_params=("boost_y", "boost_gate"),
+                                 base=boost_base_gains, start=BOOST_START)
 
 
 class SignatureMismatch(ValueError):

@@ -4,12 +4,13 @@ whatever installed packages register (trained models, through :mod:`baselines.re
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
-from ..gains import PAPER_GAINS, SHIPPED_TUNED_GAINS, tuned_budgets
+from ..controller_registry import ControllerSpec, controller_spec, controller_specs
+from ..gains import SHIPPED_TUNED_GAINS, tuned_budgets
 from ..io import file_sha256
 from ..policies import load_checked_gains
 from ..registry import PolicyEntry, discovered_policies, entry_for_file
@@ -20,28 +21,33 @@ __all__ = [
     "REFERENCE_POLICY",
     "TUNED_LABELS",
     "controller_entry",
+    "controller_rows",
     "default_policies",
     "select_policies",
 ]
 
 REFERENCE_POLICY = "iPDSMC (paper)"
-#: The computed-torque reference: critically damped error dynamics at 10 rad/s on the true plant (its
-#: error is then bounded by the unmodelled disturbance and the sensor noise, not by the model).
-REFERENCE_CT_GAINS = {"kp": 100.0, "kd": 20.0}
-#: Labels of the paper-gain rows, by controller.
-PAPER_LABELS = {"ipd": "iPD (paper)", "smc": "SMC (paper)", "ipdsmc": REFERENCE_POLICY}
-#: Labels of the tuned rows, by controller.
-TUNED_LABELS = {"ipd": "iPD (tuned)", "smc": "SMC (tuned)", "ipdsmc": "iPDSMC (tuned)",
-                "ipdsmc_boost": "iPDSMC (tuned) + tuned constant"}
+
+
+def __getattr__(name: str) -> Any:
+    # read from the controller registry on each access, so a controller registered later has its rows
+    if name == "PAPER_LABELS":  # labels of the rows with each controller's registered gains
+        return {s.name: s.paper_row for s in controller_specs() if s.paper_row}
+    if name == "TUNED_LABELS":  # labels of the tuned rows, by controller
+        return {s.name: s.tuned_row for s in controller_specs() if s.tuned_row}
+    if name == "REFERENCE_CT_GAINS":  # the computed-torque reference row's gains
+        return dict(controller_spec("computed_torque").benchmark_gains)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class _TrueModelPolicy:
-    """The computed-torque reference: rebuilt on each batch with every episode's true parameters."""
+    """A controller on the true plant (the computed-torque reference): rebuilt on each batch with every
+    episode's true parameters."""
 
-    def __init__(self, dt: float, gains: Mapping[str, Any]) -> None:
+    def __init__(self, name: str, dt: float, gains: Mapping[str, Any]) -> None:
         from ..policies import make_policy
 
-        self._make = lambda model: make_policy("computed_torque", dt=dt, model=model, **gains)
+        self._make = lambda model: make_policy(name, dt=dt, model=model, **gains)
         self._policy = self._make(None)
 
     @property
@@ -64,10 +70,12 @@ def controller_entry(label: str, name: str, gains: Mapping[str, Any], **info: An
     """A row for a scripted controller with ``gains``; scenario overrides replace the gains they name."""
     from ..policies import make_policy
 
+    true_model = controller_spec(name).true_model
+
     def make(dt: float, overrides: Mapping[str, Any]) -> Any:
         g = dict(gains)
-        if name == "computed_torque":
-            return _TrueModelPolicy(dt, g)
+        if true_model:
+            return _TrueModelPolicy(name, dt, g)
         g.update({k: v for k, v in overrides.items() if k in g})
         return make_policy(name, dt=dt, **g)
 
@@ -77,7 +85,8 @@ def controller_entry(label: str, name: str, gains: Mapping[str, Any], **info: An
 def default_policies(*, tuned_file: str | os.PathLike[str] | None = SHIPPED_TUNED_GAINS,
                      models: Sequence[str | os.PathLike[str]] | None = (),
                      discover: bool = False) -> list[PolicyEntry]:
-    """Paper-gain controllers, the computed-torque reference, tuned gains, and trained models.
+    """Paper-gain controllers, the computed-torque reference, tuned gains (:func:`controller_rows`), and
+    trained models.
 
     Args:
         tuned_file: A tuned-gains file (read and validated by :func:`baselines.policies.load_checked_gains`;
@@ -89,15 +98,7 @@ def default_policies(*, tuned_file: str | os.PathLike[str] | None = SHIPPED_TUNE
     Raises:
         ValueError: One line naming the tuned-gains or model file that cannot be used.
     """
-    entries = [controller_entry(PAPER_LABELS[n], n, PAPER_GAINS[n]) for n in ("ipd", "smc", "ipdsmc")]
-    entries.append(controller_entry("computed torque (true model)", "computed_torque", REFERENCE_CT_GAINS))
-    if tuned_file is not None:
-        tuned = load_checked_gains(tuned_file)
-        budgets = tuned_budgets(tuned_file)
-        for name, label in TUNED_LABELS.items():
-            if name in tuned:
-                extra = {"budget": budgets[name]} if name in budgets else {}
-                entries.append(controller_entry(label, name, tuned[name], source=str(tuned_file), **extra))
+    entries = controller_rows(tuned_file=tuned_file)
     if discover:
         entries.extend(discovered_policies())
     for path in models or ():
@@ -109,6 +110,33 @@ def default_policies(*, tuned_file: str | os.PathLike[str] | None = SHIPPED_TUNE
     dup = sorted({x for x in labels if labels.count(x) > 1})
     if dup:
         raise ValueError(f"two policies share the label(s) {dup}; rename a model or drop a duplicate --model")
+    return entries
+
+
+def controller_rows(*, tuned_file: str | os.PathLike[str] | None = SHIPPED_TUNED_GAINS,
+                    where: Callable[[ControllerSpec], bool] | None = None) -> list[PolicyEntry]:
+    """The scripted controllers' rows: each registered controller's :attr:`~ControllerSpec.paper_row`
+    (with its :attr:`~ControllerSpec.benchmark_gains`), then its :attr:`~ControllerSpec.tuned_row`
+    where ``tuned_file`` holds its gains, in registration order.
+
+    Args:
+        tuned_file: A tuned-gains file (read and validated by :func:`baselines.policies.load_checked_gains`;
+            a missing or bad file is an error); None for no tuned rows.
+        where: Only the controllers whose spec it accepts (default all).
+
+    Raises:
+        ValueError: One line naming the tuned-gains file that cannot be used.
+    """
+    specs = [s for s in controller_specs() if where is None or where(s)]
+    entries = [controller_entry(s.paper_row, s.name, s.benchmark_gains) for s in specs if s.paper_row]
+    if tuned_file is not None:
+        tuned = load_checked_gains(tuned_file)
+        budgets = tuned_budgets(tuned_file)
+        for spec in specs:
+            if spec.tuned_row and spec.name in tuned:
+                extra = {"budget": budgets[spec.name]} if spec.name in budgets else {}
+                entries.append(controller_entry(spec.tuned_row, spec.name, tuned[spec.name], source=str(tuned_file),
+                                                **extra))
     return entries
 
 

@@ -9,13 +9,23 @@ from typing import Any
 
 import numpy as np
 
+from ..controller_registry import controller_spec
 from ..plots import new_figure, save_figure
 from .results import PaperResults
 
 __all__ = ["write_figures"]
 
-_LABELS = {"ipd": "iPD", "smc": "SMC", "ipdsmc": "iPDSMC", "computed_torque": "computed torque"}
-_COLORS = {"ipd": "tab:blue", "smc": "tab:green", "ipdsmc": "tab:red", "computed_torque": "tab:gray"}
+
+
+def _label(controller: str) -> str:
+    """The controller's short name in the figures (its registered label)."""
+    return controller_spec(controller).label
+
+
+def _color(controller: str) -> str | None:
+    """The controller's colour in the figures (its registered one)."""
+    return controller_spec(controller).color
+
 _THREE = ("ipd", "smc", "ipdsmc")
 
 
@@ -33,8 +43,8 @@ def _tracking_figure(res: PaperResults, keys: Sequence[str], title: str, path: P
     for key in keys:
         run = res.runs[key]
         tr = run.trace
-        lab = _LABELS[run.controller] + (f" (ω0 = {run.gains['omega0']:g})" if "omega0" in run.gains else "")
-        col = _COLORS[run.controller]
+        lab = _label(run.controller) + (f" (ω0 = {run.gains['omega0']:g})" if "omega0" in run.gains else "")
+        col = _color(run.controller)
         ax_xy.plot(tr["state"][:, 0], tr["state"][:, 1], "-", color=col, lw=1, label=lab)
         for i in range(3):
             ax_q[i].plot(tr["t"], tr["state"][:, i], "-", color=col, lw=1)
@@ -63,8 +73,8 @@ def _omega50_errors(res: PaperResults, path: Path) -> Path:
         for key, ls, w in ((f"s3/circle/{ctl}", "-", 50), (f"s2/circle/{ctl}", ":", 100)):
             tr = res.runs[key].trace
             for i in range(3):
-                axes[i].plot(tr["t"], tr["error"][:, i] * 1e3, ls, color=_COLORS[ctl], lw=1,
-                             label=f"{_LABELS[ctl]} (ω0 = {w})")
+                axes[i].plot(tr["t"], tr["error"][:, i] * 1e3, ls, color=_color(ctl), lw=1,
+                             label=f"{_label(ctl)} (ω0 = {w})")
     for i, (name, unit) in enumerate((("x", "mm"), ("y", "mm"), ("φ", "mrad"))):
         axes[i].set(ylabel=f"e_{name} [{unit}]")
         axes[i].axhline(0, color="k", lw=0.5)
@@ -87,10 +97,10 @@ def _sweep_figure(res: PaperResults, path: Path) -> Path:
     for ax, preset in zip(axes, ("ideal", "disturbed")):
         for ctl in ("ipd", "ipdsmc"):
             ms = res.sweep[f"{preset}/{ctl}"]
-            ax.loglog(w, [_late_pos_mm(m) for m in ms], "o-", color=_COLORS[ctl], label=f"{_LABELS[ctl]} position [mm]")
-            ax.loglog(w, [m["late_rmse"][2] * 1e3 for m in ms], "s--", color=_COLORS[ctl], ms=4,
-                      label=f"{_LABELS[ctl]} heading [mrad]")
-        ax.axhline(_late_pos_mm(res.sweep[f"{preset}/computed_torque"]), color=_COLORS["computed_torque"], lw=1,
+            ax.loglog(w, [_late_pos_mm(m) for m in ms], "o-", color=_color(ctl), label=f"{_label(ctl)} position [mm]")
+            ax.loglog(w, [m["late_rmse"][2] * 1e3 for m in ms], "s--", color=_color(ctl), ms=4,
+                      label=f"{_label(ctl)} heading [mrad]")
+        ax.axhline(_late_pos_mm(res.sweep[f"{preset}/computed_torque"]), color=_color("computed_torque"), lw=1,
                    label="computed torque, position (no integral action)")
         for w_mark in (50, 100):
             ax.axvline(w_mark, color="k", lw=0.5, ls=":")
@@ -109,7 +119,7 @@ def _sensitivity_figure(res: PaperResults, path: Path) -> Path:
     ax = axes[0]
     for ref, mk in (("step", "o-"), ("circle", "s-")):
         rows = [r for r in res.sensitivity["smc_k"] if r["reference"] == ref]
-        ax.semilogy([r["k"] for r in rows], [_late_pos_mm(r) for r in rows], mk, color=_COLORS["smc"],
+        ax.semilogy([r["k"] for r in rows], [_late_pos_mm(r) for r in rows], mk, color=_color("smc"),
                     label=f"SMC, {ref}")
     if res.disturbance_bound:
         ax.axvline(max(res.disturbance_bound[:2]), color="k", ls="--", lw=1, label="max |d| of eq. 59")
@@ -120,8 +130,8 @@ def _sensitivity_figure(res: PaperResults, path: Path) -> Path:
         for ctl in ("ipd", "ipdsmc"):
             for w, ls in ((100.0, "-"), (50.0, "--")):
                 rows = [r for r in res.sensitivity[name] if r["controller"] == ctl and r["omega0"] == w]
-                ax.plot([r[key] for r in rows], [_late_pos_mm(r) for r in rows], "o" + ls, color=_COLORS[ctl],
-                        label=f"{_LABELS[ctl]}, ω0 = {w:g}")
+                ax.plot([r[key] for r in rows], [_late_pos_mm(r) for r in rows], "o" + ls, color=_color(ctl),
+                        label=f"{_label(ctl)}, ω0 = {w:g}")
         ax.set(xlabel=xlabel, ylabel="late position RMSE [mm]", title=f"{name.replace('_', ' ')}, disturbed circle")
         ax.set_yscale("log")
         if logx:

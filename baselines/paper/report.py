@@ -22,7 +22,7 @@ def metrics_document(res: PaperResults, *, origin: Mapping[str, Any] | None = No
     """Everything measured, as the JSON document ``metrics.json`` (with ``provenance``)."""
     return {"provenance": dict(origin) if origin is not None else provenance(),
             "duration_s": res.duration, "late_from_s": res.late_from, "criteria": CRITERIA,
-            "paper_gains": PAPER_GAINS, "alpha_implied": res.alpha_implied,
+            "paper_gains": {name: dict(g) for name, g in PAPER_GAINS.items()}, "alpha_implied": res.alpha_implied,
             "disturbance_bound": res.disturbance_bound, "claims": res.claims,
             "runs": {k: {"preset": r.preset, "reference": r.reference, "controller": r.controller,
                          "gains": r.gains, "env": r.env, **r.metrics} for k, r in res.runs.items()},
