@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mecanum_env._jit import kernel
+from mecanum_env.jit import kernel
 from mecanum_env.kinematics import wheel_jacobian
 
 __all__ = ["Geometry", "allocate", "allocate_rows", "implied_alpha", "unallocate", "unallocate_rows"]

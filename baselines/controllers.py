@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from mecanum_env._jit import kernel
+from mecanum_env.jit import kernel
 from mecanum_env.kinematics import wrap_angle
 from mecanum_env.observation import OBS_DIM, OBS_SLICES, unpack
 

@@ -73,7 +73,7 @@ from typing import Literal, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from mecanum_env._jit import kernel
+from mecanum_env.jit import kernel
 from mecanum_env.kinematics import wrap_angle
 
 from .controllers import wrap_heading

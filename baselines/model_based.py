@@ -23,7 +23,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from mecanum_env._jit import kernel
+from mecanum_env.jit import kernel
 from mecanum_env.dynamics import inverse_rows
 from mecanum_env.observation import OBS_SLICES, unpack
 from mecanum_env.params import N_PARAMS, RobotParams

@@ -36,7 +36,7 @@ import math
 
 import numpy as np
 
-from mecanum_env._jit import kernel
+from mecanum_env.jit import kernel
 
 __all__ = ["LESO", "METHODS", "estimation_error_bound", "gain_rows", "kernel_array", "leso_gains", "leso_step"]
 

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from mecanum_env._imports import try_import
+from mecanum_env.optional import try_import
 
 from .io import atomic_write_bytes
 

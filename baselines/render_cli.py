@@ -27,7 +27,7 @@ import numpy as np
 
 import mecanum_env
 from mecanum_env import ENV_ID
-from mecanum_env._imports import try_import
+from mecanum_env.optional import try_import
 from mecanum_env.env import MIN_DT, episode_steps
 from mecanum_env.references import REFERENCES
 

@@ -10,7 +10,7 @@ Each measurement runs in a fresh Python process with a private, initially empty 
 Wall-clock and CPU seconds of the process are reported, its child processes' included (CPU time is
 what compilation costs; on a shared machine the wall clock also counts the time other jobs hold the
 core). The environment is passed on: ``MECANUM_JIT=stock python benchmarks/bench_coldstart.py``
-measures numba's stock pipeline (mecanum_env._jit). The load average is
+measures numba's stock pipeline (mecanum_env.jit). The load average is
 printed beside the figures.
 
     python benchmarks/bench_coldstart.py [--out results/bench_coldstart.md]

@@ -2,7 +2,7 @@
 of its own (see docs/speed.md for what each saves).
 
 This module subclasses numba internals (``JITCodeLibrary`` and its final-module hooks, ``Compiler``)
-and uses njit flags that numba does not document; :mod:`mecanum_env._jit` imports it only where the
+and uses njit flags that numba does not document; :mod:`mecanum_env.jit` imports it only where the
 installed numba and llvmlite are the tested ones (:mod:`mecanum_env._numba_compat`) and
 :func:`unsupported` finds these internals with the shape it expects. Every choice here changes how
 long a compilation takes and how fast the code runs, never a result: without fast-math LLVM reorders
@@ -19,7 +19,7 @@ no floating-point operation, so the machine code computes the same bits as numba
   compilation sees them), and then put back to LLVM's default, so that code users compile with numba
   is left to LLVM's choice (a value a user set for one of these options is reset to the default: LLVM
   offers no way to read it).
-* A stage of the step (:data:`mecanum_env._jit.STAGE`) keeps its code in a :class:`_StageLibrary`: LLVM optimises it only
+* A stage of the step (:data:`mecanum_env.jit.STAGE`) keeps its code in a :class:`_StageLibrary`: LLVM optimises it only
   where it is linked into the kernel that calls it, where it is not inlined (optimised once however
   many places call it), and only its global variables get machine code (nothing runs its own).
 * A light kernel (run once per reset) skips LLVM's module optimisation (:class:`_LinkedLibrary`).
@@ -176,7 +176,7 @@ class _LightCompiler(_StageCompiler):
 
 
 _NO_WRAPPERS = {"no_cpython_wrapper": True, "no_cfunc_wrapper": True}
-#: ``role -> the njit options that compile a function of that role`` (see :mod:`mecanum_env._jit`).
+#: ``role -> the njit options that compile a function of that role`` (see :mod:`mecanum_env.jit`).
 ROLES: dict[str | None, dict[str, object]] = {
     None: {"pipeline_class": _TunedCompiler},
     "stage": {**_NO_WRAPPERS, "pipeline_class": _StageCompiler},

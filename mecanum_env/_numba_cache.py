@@ -3,7 +3,7 @@
 numba keys a cached function on the file that defines it. A kernel that calls a compiled function of
 another file, or reads one of its constants (numba freezes it into the machine code), keeps its old
 code when only that other file changes: after an upgrade or a ``git pull`` a warm cache could run
-yesterday's physics. So each function compiled through :mod:`mecanum_env._jit` is cached under a key
+yesterday's physics. So each function compiled through :mod:`mecanum_env.jit` is cached under a key
 of its own sources (:func:`sources`: its file and every file of the project that one imports at module
 level, transitively), the Python, numba, llvmlite and LLVM versions and the pipeline variant: an edit
 of any other file (a report, a CLI) keeps the cache.

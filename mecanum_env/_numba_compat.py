@@ -1,6 +1,6 @@
 """The numba and llvmlite releases this project is tested with, and whether the installed ones are those.
 
-The compiler layer (:mod:`mecanum_env._jit`, :mod:`mecanum_env._numba_cache`) uses a few of numba's
+The compiler layer (:mod:`mecanum_env.jit`, :mod:`mecanum_env._numba_cache`) uses a few of numba's
 internal classes, whose shape changes between numba's minor releases. It uses them only where
 :func:`untested` finds the installed numba and llvmlite inside :data:`TESTED` (the ranges that
 pyproject.toml declares); elsewhere it falls back on numba's public API.

@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from ._jit import STAGE, kernel
+from .jit import STAGE, kernel
 from .disturbances import N_DIST, N_ROT, dist_eval_pair, dist_load, dist_rot
 from .dynamics import N_COEFFS, Coeffs, accel_cs, coeffs
 from .integrator import TAYLOR_MAX, has_disturbance, rk4_point, rk4_substep, rotate_taylor

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from ._jit import LIGHT, STAGE, kernel
+from .jit import LIGHT, STAGE, kernel
 from .vmath import BLOCK, at_most_block, load_rows, sin_cos
 
 __all__ = ["N_DIST", "N_ROT", "dist_point", "dist_pair_point", "dist_load", "dist_rot", "dist_eval_pair", "evaluate",
@@ -116,7 +116,7 @@ def _events_block(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> N
 
     A step load not yet started and an impulse not on add +0.0, which leaves a sum that is not
     -0.0 as it is (these sums start at +0.0): where no robot has one on, it is not added. A stage
-    of its own (:data:`~mecanum_env._jit.STAGE`): inlined at its call sites, its loops would be
+    of its own (:data:`~mecanum_env.jit.STAGE`): inlined at its call sites, its loops would be
     compiled once for each.
     """
     m = at_most_block(m)

@@ -22,7 +22,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._jit import kernel
+from .jit import kernel
 from .kinematics import wheel_jacobian, wrap_angle
 from .params import N_PARAMS, P, RobotParams
 

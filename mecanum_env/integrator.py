@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from ._jit import kernel
+from .jit import kernel
 from .disturbances import IMPULSE_TIME, N_DIST, STEP_TIME, dist_pair_point, dist_point
 from .disturbances import none as _no_disturbance
 from .dynamics import Coeffs, accel_cs, coeffs, params_array

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from ._jit import LIGHT, STAGE_OPTIMISED, kernel
+from .jit import LIGHT, STAGE_OPTIMISED, kernel
 from .validation import check_int, check_mapping, check_number, show
 from .vmath import BLOCK, at_most_block, load_rows, sin_cos
 

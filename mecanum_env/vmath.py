@@ -22,7 +22,7 @@ from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
-from ._jit import kernel
+from .jit import kernel
 
 __all__ = ["BLOCK", "SIN_COS_MAX", "at_most_block", "load_rows", "log_pos", "sin_cos"]
 

@@ -13,10 +13,10 @@ import numba
 import numpy as np
 import pytest
 
-from mecanum_env import _jit, _numba_compat
+from mecanum_env import jit, _numba_compat
 
 ROOT = Path(__file__).resolve().parents[1]
-tuned_only = pytest.mark.skipif(_jit.PIPELINE != "tuned", reason=f"stock pipeline here: {_jit.STOCK_REASON}")
+tuned_only = pytest.mark.skipif(jit.PIPELINE != "tuned", reason=f"stock pipeline here: {jit.STOCK_REASON}")
 
 # Step results of every preset (one robot, and 130: a full block of 128 and a partial one, the first
 # spinning beyond the vectorised integration's range) and closed loops of the compiled controllers,
@@ -65,8 +65,8 @@ def test_the_stock_pipeline_gives_the_same_step_results_bit_for_bit() -> None:
     (its cold-start cost: docs/speed.md)."""
     here: dict = {}
     exec(_ROLLOUT, here)  # noqa: S102 - this file's own code
-    check = ("import sys\nfrom mecanum_env import _jit, core\n"
-             "assert _jit.PIPELINE == 'stock' and _jit.STOCK_REASON == 'MECANUM_JIT=stock'\n"
+    check = ("import sys\nfrom mecanum_env import jit, core\n"
+             "assert jit.PIPELINE == 'stock' and jit.STOCK_REASON == 'MECANUM_JIT=stock'\n"
              + _ROLLOUT +
              "assert 'mecanum_env._jit_tuned' not in sys.modules\n"
              "assert not any('no_cpython_wrapper' in d.targetoptions for d in (core._integrate, core._finish, core._fill))\n"
@@ -87,7 +87,7 @@ def test_versions_outside_the_tested_range_select_the_stock_pipeline(monkeypatch
     import llvmlite
 
     assert _numba_compat.untested() is None  # this install is the tested one: its pipeline is tuned
-    assert _jit.PIPELINE == "tuned"
+    assert jit.PIPELINE == "tuned"
     assert _numba_compat.version_tuple("0.68.1") == (0, 68, 1)
     assert _numba_compat.version_tuple("0.69.0rc1") == (0, 69, 0)
     assert _numba_compat.version_tuple("0.70.0.dev0+12.gabc") == (0, 70, 0)
@@ -132,14 +132,14 @@ def test_kernels_compile_with_the_llvm_options_and_put_llvm_back_to_its_default(
     real = T.llvm.set_option
     monkeypatch.setattr(T.llvm, "set_option", lambda prog, opt: (calls.append(opt), real(prog, opt)))
 
-    @_jit.kernel()
+    @jit.kernel()
     def inner(x):
         s = 0.0
         for v in x:
             s += v
         return s
 
-    @_jit.kernel()
+    @jit.kernel()
     def outer(x):
         return inner(x) * 2.0
 
@@ -179,7 +179,7 @@ def test_an_option_this_llvm_does_not_know_is_never_set(monkeypatch) -> None:
     real = T.llvm.set_option
     monkeypatch.setattr(T.llvm, "set_option", lambda prog, opt: (calls.append(opt), real(prog, opt)))
 
-    @_jit.kernel()
+    @jit.kernel()
     def twice(x):
         return x * 2.0
 
@@ -189,7 +189,7 @@ def test_an_option_this_llvm_does_not_know_is_never_set(monkeypatch) -> None:
 
 @tuned_only
 def test_a_stage_is_optimised_only_where_it_is_linked() -> None:
-    """A stage (compiled with :data:`mecanum_env._jit.STAGE`) keeps its code in a library that LLVM
+    """A stage (compiled with :data:`mecanum_env.jit.STAGE`) keeps its code in a library that LLVM
     neither optimises nor compiles to machine code on its own; the kernel that calls it links that code in,
     optimises it (its loop vectorised) without inlining it, and computes the same result. Kernels and other
     numba code get numba's own library."""
@@ -197,12 +197,12 @@ def test_a_stage_is_optimised_only_where_it_is_linked() -> None:
 
     from mecanum_env import _jit_tuned
 
-    @_jit.kernel(**{**_jit.STAGE, "cache": False})
+    @jit.kernel(**{**jit.STAGE, "cache": False})
     def stage(x, out):
         for i in range(x.shape[0]):
             out[i] = x[i] * x[i]
 
-    @_jit.kernel()
+    @jit.kernel()
     def caller(x, out):
         stage(x, out)
 
@@ -231,4 +231,4 @@ def test_a_stage_is_optimised_only_where_it_is_linked() -> None:
 
 def test_an_unknown_role_is_refused() -> None:
     with pytest.raises(ValueError, match="role must be one of"):
-        _jit.kernel(role="fast")
+        jit.kernel(role="fast")

@@ -26,7 +26,7 @@ def _copy_tree(dest: Path) -> None:
 def _kernel_modules(root: Path) -> list[Path]:
     """The project's modules that compile functions (they import the project's decorator)."""
     return [p for pkg in PACKAGES for p in sorted((root / pkg).rglob("*.py"))
-            if "_jit import" in p.read_text(encoding="utf-8") and p.name != "_jit.py"]
+            if re.search(r"\bjit import\b", p.read_text(encoding="utf-8")) and p.name != "jit.py"]
 
 
 def _append(path: Path, text: str = "\n# an edit\n") -> None:
@@ -162,8 +162,8 @@ def test_the_base_folder_is_numba_cache_dir_or_the_user_cache(monkeypatch: pytes
 
 def test_outside_the_tested_numba_the_functions_compile_uncached(tmp_path: Path) -> None:
     code = ("import numba; numba.__version__ = '0.99.0'\n"
-            "from mecanum_env import _jit, _numba_cache\n"
-            "assert _jit.PIPELINE == 'stock' and 'outside the tested range' in _jit.STOCK_REASON\n"
+            "from mecanum_env import jit, _numba_cache\n"
+            "assert jit.PIPELINE == 'stock' and 'outside the tested range' in jit.STOCK_REASON\n"
             "assert 'outside the tested range' in _numba_cache.UNAVAILABLE\n"
             "from baselines.allocation import allocate_rows\n"
             "import numpy as np; out = np.zeros((1, 4)); allocate_rows(np.ones((1, 3)), np.zeros(1), 0.3, out)\n"
@@ -178,8 +178,8 @@ def test_outside_the_tested_numba_the_functions_compile_uncached(tmp_path: Path)
 
 def test_every_compiled_function_of_the_project_goes_through_its_decorator() -> None:
     """A function compiled by ``numba.njit`` directly would be cached under numba's own key (its file only),
-    where a change of another file goes unseen: the project compiles through ``mecanum_env._jit.kernel``."""
-    layer = {ROOT / "mecanum_env" / "_jit.py", ROOT / "mecanum_env" / "_jit_tuned.py"}
+    where a change of another file goes unseen: the project compiles through ``mecanum_env.jit.kernel``."""
+    layer = {ROOT / "mecanum_env" / "jit.py", ROOT / "mecanum_env" / "_jit_tuned.py"}
     direct = [f"{p.relative_to(ROOT)}:{i}" for pkg in ("mecanum_env", "baselines", "tuning", "train")
               for p in sorted((ROOT / pkg).rglob("*.py")) if p not in layer
               for i, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1)

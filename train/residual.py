@@ -87,6 +87,7 @@ __all__ = [
     "ResidualEnv",
     "agent_observation",
     "base_gains",
+    "finite_rows",
     "log_tracking",
     "observation_names",
 ]
@@ -480,13 +481,16 @@ def log_tracking(error: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(v), v, 0.0)
 
 
-def _finite_rows(obs: np.ndarray) -> np.ndarray:
+def finite_rows(obs: np.ndarray) -> np.ndarray:
     """obs with non-finite rows zeroed (the controller refuses non-finite input; such a row has ended)."""
     if np.all(np.isfinite(obs)):
         return obs
     out = np.array(obs, copy=True)
     out[~np.all(np.isfinite(out), axis=-1)] = 0.0
     return out
+
+
+_finite_rows = finite_rows  # the former name, which train.vec_env still imports
 
 
 class AgentEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -552,7 +556,7 @@ class AgentEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 logsum += float(log_tracking(info["error"])[0])
             n += 1
             self._obs = obs[None]
-            self._tau_base = core.base(_finite_rows(self._obs))
+            self._tau_base = core.base(finite_rows(self._obs))
             if terminated or truncated:
                 break
         core.last_action = a.copy()

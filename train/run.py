@@ -135,7 +135,7 @@ def _tensorboard_dir(s: TrainSettings, run_dir: Path | None) -> str | None:
     """Where SB3 writes TensorBoard logs (None: no run folder, or tensorboard not installed)."""
     if not s.tensorboard or run_dir is None:
         return None
-    from mecanum_env._imports import try_import
+    from mecanum_env.optional import try_import
 
     with try_import("tensorboard", extra="rl") as tb_import:
         import tensorboard  # noqa: F401
@@ -262,7 +262,7 @@ def train(s: TrainSettings, *, command: str | None = None) -> tuple[Any, dict[st
 def _printer(progress_bar: bool):
     """print() that does not break SB3's progress bar."""
     if progress_bar:
-        from mecanum_env._imports import try_import
+        from mecanum_env.optional import try_import
 
         with try_import("tqdm", extra="rl") as tq:
             from tqdm import tqdm

@@ -27,7 +27,7 @@ from pathlib import Path
 import optuna
 
 from baselines.io import atomic_write_bytes, provenance
-from mecanum_env._imports import try_import
+from mecanum_env.optional import try_import
 
 from .config import TuneError, check_output_dir
 from .spaces import slice_params

@@ -21,7 +21,7 @@ from typing import Any
 
 import optuna
 
-from mecanum_env._imports import try_import
+from mecanum_env.optional import try_import
 
 from .config import DEFAULT_STORAGE, TuneError, check_output_dir
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from mecanum_env._imports import try_import
+from mecanum_env.optional import try_import
 
 from ..forked import ForkedCall
 from ..io import atomic_write_json, atomic_write_text, check_writable_dir, file_sha256, provenance

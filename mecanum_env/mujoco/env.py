@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from .._jit import kernel
-from .._imports import try_import
+from ..jit import kernel
+from ..optional import try_import
 from ..core import score_external
 from ..disturbances import dist_point
 from ..dynamics import wheel_speeds

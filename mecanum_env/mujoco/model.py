@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from .._imports import try_import
+from ..optional import try_import
 from ..params import RobotParams
 
 with try_import("mujoco", extra="mujoco") as _mujoco:
