@@ -1,11 +1,9 @@
 """One thread per process while the project's worker processes share the cores.
 
 OpenMP pools (torch's intra-op threads) and BLAS pools busy-wait between calls, so processes that
-each start a pool as wide as the machine slow each other down: ``mecanum-bench`` with its default
-two workers on two cores took 75 s of wall time (134 CPU-s) with torch's default threads, and
-35 s (55 CPU-s) with one thread per process. Every job that runs processes side by side (the
-benchmark's and sim2sim's forked workers, the tuning workers) therefore runs them one thread
-each; a thread count the user set in the environment is kept.
+each start a pool as wide as the machine slow each other down (the cost is in docs/speed.md). Every
+job that runs processes side by side (the benchmark's and sim2sim's forked workers, the tuning
+workers) therefore runs them one thread each; a thread count the user set in the environment is kept.
 """
 
 from __future__ import annotations

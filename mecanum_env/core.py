@@ -39,7 +39,7 @@ _TMAX = P.TMAX
 #: Largest |state| that does not diverge: beyond it the float32 observation (state + bounded noise) overflows.
 _OBS_LIMIT = 3.0e38
 # The stages of batch_step are compiled as functions of their own, each called once per block of
-# robots: inlining all of them into one function made numba's compilation of the step take ~45 s.
+# robots: inlined into one function, numba's compilation of the step takes far longer (docs/speed.md).
 _BLK = STAGE  # the stages, compiled apart (see above) and only called by the kernels
 N_WEIGHTS = 7  # w_position, w_heading, w_effort, w_smoothness, torque_scale, max_pos_err, max_heading_err
 _U64 = np.uint64

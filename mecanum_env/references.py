@@ -99,7 +99,7 @@ def ref_eval(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
         used |= par[_LA * BLOCK + jj] != 0.0
     if used:
         # a full block with the count as a constant: with a run-time count (at_most_block is not
-        # enough here) this loop took 3x as long (34 against 11 ns per robot, measured alone)
+        # enough here) this loop is several times slower (docs/speed.md)
         if m == BLOCK:
             _lemniscate(par, BLOCK, tt, out)
         else:
