@@ -24,7 +24,7 @@ from .controllers import Controller
 from .gains import PAPER_GAINS, load_tuned_gains
 from .observer import METHODS
 
-__all__ = ["CONTROLLERS", "MAX_OBSERVATION", "PAPER_GAINS", "ControllerPolicy", "check_episode_start", "check_observation",
+__all__ = ["MAX_OBSERVATION", "PAPER_GAINS", "ControllerPolicy", "check_episode_start", "check_observation",
            "load_checked_gains", "make_policy"]
 
 

@@ -42,7 +42,7 @@ from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, Actor, SACP
 
 from .algo_table import ALGOS, algo_names, algo_spec
 
-__all__ = ["DEFAULT_HYPERPARAMS", "PolicyWarmupSAC", "PolicyWarmupTD3", "VanishingActor", "VanishingSACPolicy",
+__all__ = ["PolicyWarmupSAC", "PolicyWarmupTD3", "VanishingActor", "VanishingSACPolicy",
            "build_ppo", "build_sac", "build_td3", "make_model", "zero_init", "zero_init_ppo", "zero_init_sac",
            "zero_init_td3"]
 

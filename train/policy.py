@@ -33,7 +33,7 @@ import numpy as np
 
 from .residual import AgentConfig, AgentCore
 
-__all__ = ["ALGOS", "FORMAT", "AgentPolicy", "agent_config_of", "config_path", "default_label",
+__all__ = ["FORMAT", "AgentPolicy", "agent_config_of", "config_path", "default_label",
            "load_policy", "model_budget", "model_entry", "read_model_config", "shipped_models", "shipped_policies"]
 
 #: The format tag of the JSON sidecar ``mecanum-train`` writes.

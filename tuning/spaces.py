@@ -31,12 +31,10 @@ from baselines.controller_registry import ControllerSpec, controller_names, cont
 from baselines.gains import PAPER_GAINS
 
 __all__ = [
-    "CONTROLLERS",
     "IPDSMC_BOOST_SPACE",
     "IPDSMC_SPACE",
     "IPD_SPACE",
     "PAPER_GAINS",
-    "SLICE_PARAMS",
     "SMC_SPACE",
     "SearchSpace",
     "SignatureMismatch",

@@ -16,10 +16,7 @@ from ..policies import load_checked_gains
 from ..registry import PolicyEntry, discovered_policies, entry_for_file
 
 __all__ = [
-    "PAPER_LABELS",
-    "REFERENCE_CT_GAINS",
     "REFERENCE_POLICY",
-    "TUNED_LABELS",
     "controller_entry",
     "controller_rows",
     "default_policies",
