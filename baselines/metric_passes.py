@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from mecanum_env.jit import kernel
 
-from .controllers import wrap_heading
+from .control_laws import wrap_heading
 
 __all__ = ["base_mask", "batch_of", "components", "cut_nonfinite", "div", "error_metrics", "error_sums", "flat", "late_samples", "mask_for", "positive", "prep_error", "sq_diff_sums", "time_axis_first", "torque_metrics", "torque_sums"]
 

@@ -28,7 +28,8 @@ from mecanum_env.dynamics import inverse_rows
 from mecanum_env.observation import OBS_SLICES, unpack
 from mecanum_env.params import N_PARAMS, RobotParams
 
-from .controllers import Controller, check_gain, tracking_error
+from .control_laws import tracking_error
+from .controllers import Controller, check_gain
 from .observer import gain_rows, kernel_array
 
 __all__ = ["ClassicalSMC", "ComputedTorque", "ModelInverse", "smc_law"]

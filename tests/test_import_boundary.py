@@ -17,9 +17,10 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-MODEL_FREE = ("baselines/controllers.py", "baselines/observer.py", "baselines/allocation.py", "baselines/boost.py")
+MODEL_FREE = ("baselines/controllers.py", "baselines/control_laws.py", "baselines/observer.py", "baselines/allocation.py",
+              "baselines/boost.py")
 # mecanum_env.jit is the project's numba decorator (how kernels are compiled, no physics)
-ALLOWED_PROJECT = {"mecanum_env.observation", "mecanum_env.kinematics", "mecanum_env.jit", "baselines.controllers", "baselines.boost",
+ALLOWED_PROJECT = {"mecanum_env.observation", "mecanum_env.kinematics", "mecanum_env.jit", "baselines.controllers", "baselines.control_laws", "baselines.boost",
                    "baselines.observer", "baselines.allocation"}
 # numba is a compiler, not physics: the control laws are compiled kernels of their own
 ALLOWED_THIRD_PARTY = {"numpy", "numba"}
