@@ -86,18 +86,18 @@ def _wrap(a):
 
 
 @kernel(**_BLK)
-def _observe_block(idx, m, state, k, cb, key, tau_prev, refblk, obs, g0, g1, kk, ky):
+def _observe_block(idx, m, state, k, cb, key, tau_prev, refblk, obs, noise0, noise1, steps, keys):
     """Write the observation of robots ``idx[:m]``, their references evaluated in ``refblk`` (rows of
     BLOCK), their noise levels in rows _CN of their constants ``cb``.
 
     The noise of a channel is drawn in a loop over the robots that vectorises, and skipped where no
-    robot of the block has noise on it (a zero standard deviation adds a zero). ``g0``, ``g1``,
-    ``kk``, ``ky`` are scratch (BLOCK each).
+    robot of the block has noise on it (a zero standard deviation adds a zero). ``noise0``, ``noise1``,
+    ``steps``, ``keys`` are scratch (BLOCK each).
     """
     m = at_most_block(m)
     for j in range(m):
-        kk[j] = k[idx[j]]
-        ky[j] = key[idx[j]]
+        steps[j] = k[idx[j]]
+        keys[j] = key[idx[j]]
     for p in range(3):
         r0, r1 = (_CN + 2 * p) * _B, (_CN + 2 * p + 1) * _B
         noisy = False
@@ -105,11 +105,11 @@ def _observe_block(idx, m, state, k, cb, key, tau_prev, refblk, obs, g0, g1, kk,
             noisy |= (cb[r0 + j] != 0.0) | (cb[r1 + j] != 0.0)
         if noisy:
             for j in range(m):
-                g0[j], g1[j] = _gaussian_pair(ky[j], kk[j], p)
+                noise0[j], noise1[j] = _gaussian_pair(keys[j], steps[j], p)
             for j in range(m):
                 i = idx[j]
-                obs[i, 2 * p] = state[i, 2 * p] + cb[r0 + j] * g0[j]
-                obs[i, 2 * p + 1] = state[i, 2 * p + 1] + cb[r1 + j] * g1[j]
+                obs[i, 2 * p] = state[i, 2 * p] + cb[r0 + j] * noise0[j]
+                obs[i, 2 * p + 1] = state[i, 2 * p + 1] + cb[r1 + j] * noise1[j]
         else:
             for j in range(m):
                 i = idx[j]
@@ -180,22 +180,22 @@ def slots(n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 @kernel(inline="always", cache=True, nogil=True)
-def _scratch(fw, iw):
+def _scratch(work_float, work_int):
     """The named views of the workspace (:func:`workspace`): the block, its references, τ_d, the
     block's constants, the last stage's times and τ_d, times, noise scratch, the robot indices,
     their step counts, and the midpoints' times and τ_d."""
-    return (fw[_W_BLK * _B:(_W_BLK + _ROWS) * _B], fw[_W_REF * _B:(_W_REF + 9) * _B],
-            fw[_W_TD * _B:(_W_TD + 4) * _B], fw[_W_CB * _B:(_W_CB + _CROWS) * _B],
-            fw[_W_TTC * _B:(_W_TTC + 1) * _B], fw[_W_TDC * _B:(_W_TDC + 4) * _B], fw[_W_TT * _B:(_W_TT + 1) * _B],
-            fw[_W_G0 * _B:(_W_G0 + 1) * _B], fw[_W_G1 * _B:(_W_G1 + 1) * _B], iw[:_B], iw[_B:2 * _B],
-            fw[_W_TTM * _B:(_W_TTM + 1) * _B], fw[_W_TDM * _B:(_W_TDM + 4) * _B])
+    return (work_float[_W_BLK * _B:(_W_BLK + _ROWS) * _B], work_float[_W_REF * _B:(_W_REF + 9) * _B],
+            work_float[_W_TD * _B:(_W_TD + 4) * _B], work_float[_W_CB * _B:(_W_CB + _CROWS) * _B],
+            work_float[_W_TTC * _B:(_W_TTC + 1) * _B], work_float[_W_TDC * _B:(_W_TDC + 4) * _B], work_float[_W_TT * _B:(_W_TT + 1) * _B],
+            work_float[_W_G0 * _B:(_W_G0 + 1) * _B], work_float[_W_G1 * _B:(_W_G1 + 1) * _B], work_int[:_B], work_int[_B:2 * _B],
+            work_float[_W_TTM * _B:(_W_TTM + 1) * _B], work_float[_W_TDM * _B:(_W_TDM + 4) * _B])
 
 
 @kernel(inline="always", cache=True, nogil=True)
-def _no_times(tt):
-    """Set the cached stage times ``tt`` to NaN: no time equals them (see :func:`_stage_torques`)."""
-    for j in range(tt.shape[0]):
-        tt[j] = np.nan
+def _no_times(times):
+    """Set the cached stage times ``times`` to NaN: no time equals them (see :func:`_stage_torques`)."""
+    for j in range(times.shape[0]):
+        times[j] = np.nan
 
 
 @kernel(inline="always", cache=True, nogil=True)
@@ -248,22 +248,22 @@ def _fill_obs(idx, m, ref, nstd, cb):
 
 
 @kernel(inline="always", cache=True, nogil=True)
-def _refs_now(idx, m, ref, nstd, t, cb, tt, refblk):
+def _refs_now(idx, m, ref, nstd, t, cb, times, refblk):
     """The references of robots ``idx[:m]`` at their times ``t`` into ``refblk``, their observation
-    constants loaded into ``cb`` and their times into ``tt`` (where no step has loaded them)."""
+    constants loaded into ``cb`` and their times into ``times`` (where no step has loaded them)."""
     _fill_obs(idx, m, ref, nstd, cb)
     for j in range(m):
-        tt[j] = t[idx[j]]
-    ref_eval(cb[_CR * _B:], m, tt, refblk)
+        times[j] = t[idx[j]]
+    ref_eval(cb[_CR * _B:], m, times, refblk)
 
 
 @kernel(inline="always", cache=True, nogil=True)
-def _slot(bn, idx, m, plant, dist, ref, nstd, gen, hh, sres, sint):
+def _slot(bn, idx, m, plant, dist, ref, nstd, gen, hh, slot_consts, slot_records):
     """The constants of the block ``idx[:m]``, the ``bn``-th of the step, from its slot (filled
     again unless it holds exactly these robots and episodes, for the half RK4 step ``hh``): (the
     slot's row, whether a robot of the block has a disturbance)."""
-    cb = sres[bn]
-    rec = sint[bn]
+    cb = slot_consts[bn]
+    rec = slot_records[bn]
     same = (rec[_SL_M] == m) & (cb[_CHH * _B] == hh)
     if same:
         for j in range(m):
@@ -327,11 +327,11 @@ def _rk4_block(m, h, last, blk, cb, big):
 
 
 @kernel(inline="always", cache=True, nogil=True)
-def _stage_torques(idx, m, dpar, rot, t, k, sub, substeps, h, dt, blk, tt, td, ttm, tdm, ttc, tdc, trig):
+def _stage_torques(idx, m, dist_rows, rot_consts, t, k, sub, substeps, h, dt, blk, times, taud, mid_times, mid_taud, end_times, end_taud, trig):
     """τ + τ_d at the three stage times of substep ``sub`` into rows _TA, _TB, _TC (as
     integrator.stage_torques, in rk4_point's stage times).
 
-    The end of the substep (its time and τ_d in ``ttc``, ``tdc``) is the start of the next one,
+    The end of the substep (its time and τ_d in ``end_times``, ``end_taud``) is the start of the next one,
     and the end of the last is the end of the period, (k + 1)·dt, where :func:`_finish` reuses
     them. The start of the first is the time the last period ended, whose τ_d ``trig`` keeps
     (columns _TG_T, _TG_D): where every robot of the block has it, it is not evaluated again (the
@@ -341,26 +341,26 @@ def _stage_torques(idx, m, dpar, rot, t, k, sub, substeps, h, dt, blk, tt, td, t
     if sub == 0:
         hit = True
         for j in range(m):
-            tt[j] = t[idx[j]]  # t + 0·h, the first stage time of rk4_point
-            hit &= trig[idx[j], _TG_T] == tt[j]
+            times[j] = t[idx[j]]  # t + 0·h, the first stage time of rk4_point
+            hit &= trig[idx[j], _TG_T] == times[j]
         if hit:
             for j in range(m):
                 i = idx[j]
                 for c in range(4):
                     blk[(_TA + c) * _B + j] = blk[(_TAU + c) * _B + j] + trig[i, _TG_D + c]
         else:
-            dist_eval_pair(dpar, rot, m, tt, tt, td, tdm)  # τ_d at tt (tdm: scratch)
-            _add_rows(m, blk, _TA, td)
+            dist_eval_pair(dist_rows, rot_consts, m, times, times, taud, mid_taud)  # τ_d at times (mid_taud: scratch)
+            _add_rows(m, blk, _TA, taud)
     else:
-        _add_rows(m, blk, _TA, tdc)  # the end of the last substep, t + sub·h in the same arithmetic
+        _add_rows(m, blk, _TA, end_taud)  # the end of the last substep, t + sub·h in the same arithmetic
     last = sub + 1 == substeps
     for j in range(m):
         i = idx[j]
-        ttm[j] = (t[i] + sub * h) + hh
-        ttc[j] = (k[i] + 1) * dt if last else t[i] + (sub + 1) * h
-    dist_eval_pair(dpar, rot, m, ttc, ttm, tdc, tdm)
-    _add_rows(m, blk, _TB, tdm)
-    _add_rows(m, blk, _TC, tdc)
+        mid_times[j] = (t[i] + sub * h) + hh
+        end_times[j] = (k[i] + 1) * dt if last else t[i] + (sub + 1) * h
+    dist_eval_pair(dist_rows, rot_consts, m, end_times, mid_times, end_taud, mid_taud)
+    _add_rows(m, blk, _TB, mid_taud)
+    _add_rows(m, blk, _TC, end_taud)
 
 
 @kernel(inline="always", cache=True, nogil=True)
@@ -384,7 +384,7 @@ def _integrate_exact(idx, m, state, t, k, plant, dist, dt, substeps, blk):
 
 
 @kernel(**_BLK)
-def _integrate(idx, m, t, k, cb, dt, substeps, blk, anydist, tt, td, ttm, tdm, ttc, tdc, big, trig):
+def _integrate(idx, m, t, k, cb, dt, substeps, blk, anydist, times, taud, mid_times, mid_taud, end_times, end_taud, big, trig):
     """RK4 over one control period for the robots of the block, vectorised across robots.
 
     The vectorised loop takes every stage heading from the Taylor series. ``big[j]`` flags a robot
@@ -402,11 +402,11 @@ def _integrate(idx, m, t, k, cb, dt, substeps, blk, anydist, tt, td, ttm, tdm, t
             for c in range(4):
                 for j in range(m):
                     blk[(_TA + 4 * r + c) * _B + j] = blk[(_TAU + c) * _B + j]
-    dpar = cb[_CD * _B:]
-    rot = cb[_CQ * _B:]
+    dist_rows = cb[_CD * _B:]
+    rot_consts = cb[_CQ * _B:]
     for sub in range(substeps):
         if anydist:
-            _stage_torques(idx, m, dpar, rot, t, k, sub, substeps, h, dt, blk, tt, td, ttm, tdm, ttc, tdc, trig)
+            _stage_torques(idx, m, dist_rows, rot_consts, t, k, sub, substeps, h, dt, blk, times, taud, mid_times, mid_taud, end_times, end_taud, trig)
         _rk4_block(m, h, sub + 1 == substeps, blk, cb, big)
     flagged = False
     for j in range(m):
@@ -434,7 +434,7 @@ def _set_aside(idx, m, blk, cb, big, exact):
 
 
 @kernel(**_BLK)
-def _finish(idx, m, state, t, k, cb, dt, w, trig, blk, anydist, tt, td, ttc, tdc, tdm, refblk, qdd, tau_prev, err, terms,
+def _finish(idx, m, state, t, k, cb, dt, w, trig, blk, anydist, times, taud, end_times, end_taud, mid_taud, refblk, qdd, tau_prev, err, terms,
             reward, diverged, tau_dist):
     """Store the new state and time; τ_d, q̈ at the end of the period, the reference (into ``refblk``)
     and the per-robot outputs: errors, reward terms, divergence."""
@@ -444,7 +444,7 @@ def _finish(idx, m, state, t, k, cb, dt, w, trig, blk, anydist, tt, td, ttc, tdc
         k[i] += 1
         ti = k[i] * dt
         t[i] = ti
-        tt[j] = ti
+        times[j] = ti
         for c in range(6):
             state[i, c] = blk[(_X + c) * _B + j]
     for j in range(m):
@@ -456,24 +456,24 @@ def _finish(idx, m, state, t, k, cb, dt, w, trig, blk, anydist, tt, td, ttc, tdc
     if anydist:
         same = True  # the period ends at the last stage time of its last substep (bit for bit)
         for j in range(m):
-            same &= tt[j] == ttc[j]
+            same &= times[j] == end_times[j]
         if not same:
-            dist_eval_pair(cb[_CD * _B:], cb[_CQ * _B:], m, tt, tt, td, tdm)  # τ_d at tt (tdm: scratch)
-        end = tdc if same else td
+            dist_eval_pair(cb[_CD * _B:], cb[_CQ * _B:], m, times, times, taud, mid_taud)  # τ_d at times (mid_taud: scratch)
+        end = end_taud if same else taud
         _add_rows(m, blk, _TA, end)
         for j in range(m):
             i = idx[j]
             for c in range(4):
                 tau_dist[i, c] = end[c * _B + j]
                 trig[i, _TG_D + c] = end[c * _B + j]
-            trig[i, _TG_T] = tt[j]
+            trig[i, _TG_T] = times[j]
     else:
         for c in range(4):
             for j in range(m):
                 tau_dist[idx[j], c] = 0.0
                 blk[(_TA + c) * _B + j] = blk[(_TAU + c) * _B + j]
     _end_block(m, 1.0 / w[4], blk, cb)
-    ref_eval(cb[_CR * _B:], m, tt, refblk)
+    ref_eval(cb[_CR * _B:], m, times, refblk)
     _reward(idx, m, w, blk, refblk, qdd, tau_prev, err, terms, reward, diverged)
 
 
@@ -539,24 +539,38 @@ def _score_block(idx, m, w, blk, refblk, err, terms, reward, diverged):
 
 @kernel(cache=True, nogil=True, error_model="numpy")
 def batch_step(action, active, order, state, t, k, plant, ref, dist, nstd, key, tau_prev, dt, substeps, w,
-               obs, terms, err, qdd, tau_dist, diverged, reward, trig, exact, gen, sres, sint, fw, iw, uw, bw,
+               obs, terms, err, qdd, tau_dist, diverged, reward, trig, exact, gen, slot_consts, slot_records, work_float, work_int, work_key, work_flag,
                observe_only):
     """Advance the robots with ``active[i]`` by one control period.
+
+    The arguments, in groups (flat rather than tuples: numba's dispatcher types every tuple argument
+    again at each call, a cost a single env's step would pay every step; docs/speed.md):
+
+    * the call: ``action`` float64 (N, 4) [N·m] (the kernel is compiled for that one type: the
+      environments cast), ``active`` (N,), ``order`` (N,);
+    * each robot's episode (:class:`~mecanum_env.batch.RobotBatch`'s rows): ``state``, ``t``, ``k``,
+      ``plant``, ``ref``, ``dist``, ``nstd``, ``key``, ``tau_prev``;
+    * the settings: ``dt`` [s], ``substeps``, the reward weights ``w`` (N_WEIGHTS,);
+    * the outputs: ``obs``, ``terms``, ``err``, ``qdd``, ``tau_dist``, ``diverged``, ``reward``;
+    * the caches kept from step to step: ``trig``, ``exact``, ``gen``, ``slot_consts``,
+      ``slot_records`` (:func:`slots`);
+    * the scratch of :func:`workspace`: ``work_float``, ``work_int``, ``work_key``, ``work_flag``;
+    * ``observe_only``.
 
     With ``observe_only`` (after a reset), only write their observation at their time: nothing is
     stepped, ``action`` is not read, and the outputs other than ``obs`` are left as they are (one
     compiled function for both, so that a reset and the first step compile once).
 
-    ``action`` is float64 (N, 4): the kernel is compiled for that one type (the environments cast).
-    ``order`` (N,) is a permutation of the robots: they are stepped in blocks of BLOCK in that order.
+    ``order`` is a permutation of the robots: they are stepped in blocks of BLOCK in that order.
     Each robot's arithmetic is the same in any block; the order only decides which terms a block
     can skip (a term no robot of the block uses), so robots of one kind (reference, disturbance,
     noise) are best kept together (:meth:`~mecanum_env.batch.RobotBatch.reset_rows` sorts them).
     ``trig`` (N, N_TRIG) caches φ, cos φ, sin φ, t and τ_d(t) of each robot's last step; it is only
     used where φ (t) still equals the cached one; initialise it to NaN, and set the cached t to NaN
-    where a robot's disturbance row changes. ``sres``, ``sint`` (:func:`slots`) keep each block's
-    constants (coefficients, disturbance rows and their rotation constants, reference and noise rows) from step to step; ``gen`` (N,) counts each robot's
-    episodes: increment it wherever a robot's ``plant``, ``ref``, ``dist`` or ``nstd`` row changes.
+    where a robot's disturbance row changes. ``slot_consts``, ``slot_records`` keep each block's
+    constants (coefficients, disturbance rows and their rotation constants, reference and noise
+    rows) from step to step; ``gen`` (N,) counts each robot's episodes: increment it wherever a
+    robot's ``plant``, ``ref``, ``dist`` or ``nstd`` row changes.
 
     A robot whose yaw rate is too high for the vectorised integration (see :func:`_integrate`) is
     not stepped here but flagged in ``exact`` (N,); step those with :func:`batch_step_exact`, which
@@ -564,15 +578,15 @@ def batch_step(action, active, order, state, t, k, plant, ref, dist, nstd, key, 
     action is not finite, in which case nothing has been changed; the number of flagged robots).
     """
     n = state.shape[0]
-    blk, refblk, td, cbs, ttc, tdc, tt, g0, g1, idx, kk, ttm, tdm = _scratch(fw, iw)
+    blk, refblk, taud, cbs, end_times, end_taud, times, noise0, noise1, idx, steps, mid_times, mid_taud = _scratch(work_float, work_int)
     if observe_only:
         i0 = 0
         while i0 < n:
             i0, m = _next_block(active, order, i0, idx)
             if m == 0:
                 break
-            _refs_now(idx, m, ref, nstd, t, cbs, tt, refblk)
-            _observe_block(idx, m, state, k, cbs, key, tau_prev, refblk, obs, g0, g1, kk, uw)
+            _refs_now(idx, m, ref, nstd, t, cbs, times, refblk)
+            _observe_block(idx, m, state, k, cbs, key, tau_prev, refblk, obs, noise0, noise1, steps, work_key)
         return -1, 0
     for i in range(n):
         exact[i] = False
@@ -581,8 +595,8 @@ def batch_step(action, active, order, state, t, k, plant, ref, dist, nstd, key, 
                 if not math.isfinite(action[i, j]):
                     return i, 0
     flagged = 0
-    big = bw
-    _no_times(ttc)  # see _stage_torques
+    big = work_flag
+    _no_times(end_times)  # see _stage_torques
     hh = 0.5 * (dt / substeps)  # half an RK4 step, as rk4_point computes it
     i0 = 0
     bn = 0
@@ -590,29 +604,29 @@ def batch_step(action, active, order, state, t, k, plant, ref, dist, nstd, key, 
         i0, m = _next_block(active, order, i0, idx)
         if m == 0:
             break
-        cb, anydist = _slot(bn, idx, m, plant, dist, ref, nstd, gen, hh, sres, sint)
+        cb, anydist = _slot(bn, idx, m, plant, dist, ref, nstd, gen, hh, slot_consts, slot_records)
         _gather(idx, m, action, state, plant, tau_prev, w, trig, blk)
-        if _integrate(idx, m, t, k, cb, dt, substeps, blk, anydist, tt, td, ttm, tdm, ttc, tdc, big, trig):
+        if _integrate(idx, m, t, k, cb, dt, substeps, blk, anydist, times, taud, mid_times, mid_taud, end_times, end_taud, big, trig):
             m2 = _set_aside(idx, m, blk, cb, big, exact)
             flagged += m - m2
             m = m2
-            sint[bn, _SL_M] = -1  # its columns no longer match the robots it records
-            _no_times(ttc)  # nor those of the last stage: _finish evaluates τ_d afresh
-        _finish(idx, m, state, t, k, cb, dt, w, trig, blk, anydist, tt, td, ttc, tdc, tdm, refblk, qdd, tau_prev, err, terms,
+            slot_records[bn, _SL_M] = -1  # its columns no longer match the robots it records
+            _no_times(end_times)  # nor those of the last stage: _finish evaluates τ_d afresh
+        _finish(idx, m, state, t, k, cb, dt, w, trig, blk, anydist, times, taud, end_times, end_taud, mid_taud, refblk, qdd, tau_prev, err, terms,
                 reward, diverged, tau_dist)
-        _observe_block(idx, m, state, k, cb, key, tau_prev, refblk, obs, g0, g1, kk, uw)
+        _observe_block(idx, m, state, k, cb, key, tau_prev, refblk, obs, noise0, noise1, steps, work_key)
         bn += 1
     return -1, flagged
 
 
 @kernel(cache=True, nogil=True, error_model="numpy")
 def batch_step_exact(action, active, order, state, t, k, plant, ref, dist, nstd, key, tau_prev, dt, substeps, w,
-                     obs, terms, err, qdd, tau_dist, diverged, reward, trig, fw, iw, uw, bw):
+                     obs, terms, err, qdd, tau_dist, diverged, reward, trig, work_float, work_int, work_key, work_flag):
     """:func:`batch_step` for the robots it flagged: each integrated by :func:`rk4_point` (exact
     stage headings), then the same outputs. Their actions have been checked by batch_step."""
     n = state.shape[0]
-    blk, refblk, td, cb, ttc, tdc, tt, g0, g1, idx, kk, _, tdm = _scratch(fw, iw)
-    _no_times(ttc)  # see _stage_torques
+    blk, refblk, taud, cb, end_times, end_taud, times, noise0, noise1, idx, steps, _, mid_taud = _scratch(work_float, work_int)
+    _no_times(end_times)  # see _stage_torques
     i0 = 0
     while i0 < n:
         i0, m = _next_block(active, order, i0, idx)
@@ -621,9 +635,9 @@ def batch_step_exact(action, active, order, state, t, k, plant, ref, dist, nstd,
         anydist = _fill(idx, m, plant, dist, ref, nstd, 0.5 * (dt / substeps), cb)
         _gather(idx, m, action, state, plant, tau_prev, w, trig, blk)
         _integrate_exact(idx, m, state, t, k, plant, dist, dt, substeps, blk)
-        _finish(idx, m, state, t, k, cb, dt, w, trig, blk, anydist, tt, td, ttc, tdc, tdm, refblk, qdd, tau_prev, err, terms,
+        _finish(idx, m, state, t, k, cb, dt, w, trig, blk, anydist, times, taud, end_times, end_taud, mid_taud, refblk, qdd, tau_prev, err, terms,
                 reward, diverged, tau_dist)
-        _observe_block(idx, m, state, k, cb, key, tau_prev, refblk, obs, g0, g1, kk, uw)
+        _observe_block(idx, m, state, k, cb, key, tau_prev, refblk, obs, noise0, noise1, steps, work_key)
 
 
 @kernel(cache=True, nogil=True, error_model="numpy")
@@ -635,8 +649,8 @@ def score_external(idx, tau, state, t, k, ref, nstd, key, tau_prev, w, obs, term
     evaluate the reference, write the reward ``terms``, their sum ``reward``, ``err``, ``diverged``,
     set ``tau_prev`` to ``tau`` and write the observation, with :func:`batch_step`'s own functions.
     """
-    fw, iw, uw = np.empty(_W_ROWS * _B), np.empty(2 * _B, np.int64), np.empty(_B, np.uint64)
-    blk, refblk, _, cb, _, _, tt, g0, g1, _, kk, _, _ = _scratch(fw, iw)
+    work_float, work_int, work_key = np.empty(_W_ROWS * _B), np.empty(2 * _B, np.int64), np.empty(_B, np.uint64)
+    blk, refblk, _, cb, _, _, times, noise0, noise1, _, steps, _, _ = _scratch(work_float, work_int)
     for start in range(0, idx.shape[0], _B):
         part = idx[start:start + _B]
         m = part.shape[0]
@@ -648,9 +662,9 @@ def score_external(idx, tau, state, t, k, ref, nstd, key, tau_prev, w, obs, term
                 blk[(_TAU + c) * _B + j] = tau[i, c]
                 blk[(_TP + c) * _B + j] = tau_prev[i, c]
         _effort_sums(m, 1.0 / w[4], blk)
-        _refs_now(part, m, ref, nstd, t, cb, tt, refblk)
+        _refs_now(part, m, ref, nstd, t, cb, times, refblk)
         _score_block(part, m, w, blk, refblk, err, terms, reward, diverged)
         for j in range(m):
             for c in range(4):
                 tau_prev[part[j], c] = tau[part[j], c]
-        _observe_block(part, m, state, k, cb, key, tau_prev, refblk, obs, g0, g1, kk, uw)
+        _observe_block(part, m, state, k, cb, key, tau_prev, refblk, obs, noise0, noise1, steps, work_key)
