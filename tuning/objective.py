@@ -18,8 +18,8 @@ simulated time and returns the trials to stop.
   (:func:`baselines.metrics.chattering_index`). With sensor noise, a larger ω0 (or Kd, λ, k2)
   feeds more noise into the torque; this term is what makes a large ω0 cost something.
 - The scales say what is worth what: 1 cm of position RMS = 1° of heading RMS =
-  1000 N·m/s of chattering (w_chat = 1). The paper's iPD on the training set scores about
-  0.6 + 0.2 + 0.4: doubling its ω0 to 200 rad/s buys 0.3 mm of RMS and costs 700 N·m/s.
+  1000 N·m/s of chattering (w_chat = 1); docs/tuning.md has what the paper's gains score and
+  what a larger ω0 trades.
 - A diverged episode (the env's divergence termination: position error > 1 m, heading error > 1.5
   rad or a non-finite state) and a non-finite control both count as *failed*: J = 1000·(2 − t_f/T),
   t_f the time of failure, T the horizon. That is above any episode that survives (at most
