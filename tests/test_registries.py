@@ -156,3 +156,12 @@ def test_train_flags_reach_only_the_algorithms_that_take_them():
     ppo = settings_from_args(build_parser().parse_args(["--algo", "ppo", "--n-steps", "64", "--buffer-size", "9"]))
     sac = settings_from_args(build_parser().parse_args(["--algo", "sac", "--n-steps", "64", "--buffer-size", "9"]))
     assert ppo.hyperparams == {"n_steps": 64} and sac.hyperparams == {"buffer_size": 9}
+
+
+def test_es_models_are_read_from_the_table_but_not_offered_to_mecanum_train():
+    from train.algo_table import ALGOS, algo_names
+    from train.cli import build_parser
+
+    assert ALGOS["es"].hidden_prefix == ALGOS["ppo"].hidden_prefix and "es" not in algo_names()
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["--algo", "es"])
