@@ -119,23 +119,37 @@ def read_json(path: str | os.PathLike[str], *, what: str = "file") -> Any:
         raise ValueError(f"{what} {path} holds {exc}; fix or delete it") from None
 
 
-def check_writable_dir(path: str | os.PathLike[str], *, name: str) -> Path:
-    """Check, before any work, that files can be created in folder ``path`` (created if missing).
+def check_writable_dir(path: str | os.PathLike[str], *, name: str, create: bool = False) -> Path:
+    """Check, before any work and without creating anything, that folder ``path`` can hold new files.
+
+    The folder may be missing (whatever writes the first file creates it); then its nearest
+    existing ancestor must be a writable folder. A refused run therefore leaves no folder behind.
 
     Args:
         path: The output folder.
         name: The parameter that named it, for the message (e.g. ``"--out"``).
+        create: Create the folder once the check passed (for the code that starts writing into it).
 
     Raises:
         ValueError: One line naming ``name`` if the folder cannot be created or written.
     """
     path = Path(path)
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=path):
-            pass
+    probe = path
+    while not probe.exists() and probe.parent != probe:
+        probe = probe.parent
+    if not probe.is_dir():
+        raise ValueError(f"{name} must be a writable folder, got {str(path)!r} ({probe} is not a folder)")
+    try:  # a real probe: permission bits say nothing for root or on special file systems such as /proc
+        if probe == path:
+            with tempfile.TemporaryFile(dir=probe):
+                pass
+        else:
+            os.rmdir(tempfile.mkdtemp(dir=probe, prefix=".mecanum-probe."))
+        if create:
+            path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise ValueError(f"{name} must be a writable folder, got {str(path)!r} ({exc.strerror or exc})") from None
+        raise ValueError(f"{name} must be a writable folder, got {str(path)!r} (cannot create in {probe}: "
+                         f"{exc.strerror or exc})") from None
     return path
 
 

@@ -14,7 +14,6 @@ GIFs need Pillow (the ``plot`` extra); MP4s need an FFmpeg encoder (``imageio-ff
 
 from __future__ import annotations
 
-import argparse
 import io
 import math
 import sys
@@ -31,6 +30,7 @@ from mecanum_env._imports import try_import
 from mecanum_env.env import MIN_DT, episode_steps
 from mecanum_env.references import REFERENCES
 
+from .cli_kit import Parser, number, path, usage_errors
 from .io import atomic_write_bytes, check_writable_dir
 from .policies import CONTROLLERS, make_policy
 
@@ -158,25 +158,25 @@ def render_clip(policy: str, out: str | Path, *, reference: str = "circle", pres
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point ``mecanum-render``."""
-    ap = argparse.ArgumentParser(prog="mecanum-render", description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap = Parser(prog="mecanum-render", description=__doc__.split("\n\n")[0])
     ap.add_argument("--policy", default="ipdsmc", help="ipd, smc or ipdsmc (paper gains)")
     ap.add_argument("--reference", default="circle", help=f"one of {sorted(REFERENCES)}")
     ap.add_argument("--preset", default="ideal", help=f"one of {list(mecanum_env.PRESETS)}")
     ap.add_argument("--duration", type=float, default=20.0, help="simulated time [s]")
     ap.add_argument("--fps", type=float, default=25.0, help="clip frames per second")
     ap.add_argument("--speed", type=float, default=1.0, help="simulated seconds per clip second (1: real time)")
-    ap.add_argument("--seed", type=int, default=0, help="episode seed")
+    ap.add_argument("--seed", type=number(int, 0, 2**32 - 1), default=0, help="episode seed")
     ap.add_argument("--dt", type=float, default=1e-3, help="control period [s]")
-    ap.add_argument("--out", type=Path, default=None,
+    ap.add_argument("--out", type=path, default=None,
                     help=f"output .gif or .mp4 (default: {DEFAULT_DIR}/<policy>_<reference>_<preset>.gif)")
     args = ap.parse_args(argv)
     out = args.out or DEFAULT_DIR / f"{args.policy}_{args.reference}_{args.preset}.gif"
-    try:
-        stats = render_clip(args.policy, out, reference=args.reference, preset=args.preset, duration=args.duration,
-                            fps=args.fps, speed=args.speed, seed=args.seed, dt=args.dt)
-    except (ValueError, ImportError) as exc:
-        ap.error(str(exc))
+    with usage_errors(ap):  # render_clip checks everything before it simulates; an ImportError names the extra
+        try:
+            stats = render_clip(args.policy, out, reference=args.reference, preset=args.preset,
+                                duration=args.duration, fps=args.fps, speed=args.speed, seed=args.seed, dt=args.dt)
+        except ImportError as exc:
+            raise ValueError(str(exc)) from None
     print(f"wrote {out}: {int(stats['frames'])} frames, {stats['clip_seconds']:.2f} s of clip for "
           f"{stats['sim_seconds']:.2f} s simulated, position RMSE {stats['rmse_position'] * 1000:.2f} mm",
           file=sys.stderr)

@@ -16,7 +16,6 @@ kept under ``--cache`` (default ``runs/sim2sim-jobs/``) so that an interrupted r
 
 from __future__ import annotations
 
-import argparse
 import csv
 import hashlib
 import io
@@ -36,6 +35,7 @@ import mecanum_env  # noqa: F401  (registers the environments)
 from mecanum_env import ENV_ID
 
 from . import metrics as M
+from .cli_kit import Parser, number, path, usage_errors
 from .gains import PAPER_GAINS, SHIPPED_TUNED_GAINS
 from .io import atomic_write_json, atomic_write_text, check_writable_dir, provenance, read_json
 from .registry import PolicyEntry
@@ -230,7 +230,7 @@ def run_sim2sim(entries: Sequence[PolicyEntry], *, n_seeds: int = 8, duration: f
     if out is not None:
         check_writable_dir(out, name="out")
     if cache is not None:
-        cache = check_writable_dir(cache, name="cache")
+        cache = check_writable_dir(cache, name="cache", create=True)
     jobs = _plan(entries, specs, int(n_seeds), float(duration), float(dt), mujoco)
     done = _cached(jobs, cache)
     todo = [(key, args) for key, args in jobs if key not in done]
@@ -337,17 +337,19 @@ def write_report(rows: Sequence[Mapping[str, Any]], out: Path, *, n_seeds: int, 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line (see the module docstring)."""
-    ap = argparse.ArgumentParser(prog="python -m baselines.sim2sim", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seeds", type=int, default=8, help="episodes per suite (default 8)")
-    ap.add_argument("--duration", type=float, default=20.0, help="episode length [s] (default 20)")
-    ap.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
-    ap.add_argument("--out", type=Path, default=Path("runs/sim2sim"), help="output folder (default runs/sim2sim)")
-    ap.add_argument("--cache", type=Path, default=Path("runs/sim2sim-jobs"),
-                    help="finished jobs, to resume (default runs/sim2sim-jobs)")
-    ap.add_argument("--tuned", type=Path, default=SHIPPED_TUNED_GAINS, help="tuned-gains file (default: shipped)")
+    from .benchmark.run import MAX_DURATION, MAX_JOBS, MAX_SEEDS
+
+    ap = Parser(prog="python -m baselines.sim2sim", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seeds", type=number(int, 1, MAX_SEEDS), default=8, help="episodes per suite")
+    ap.add_argument("--duration", type=number(float, 0, MAX_DURATION, low_open=True), default=20.0,
+                    help="episode length [s]")
+    ap.add_argument("--workers", type=number(int, 1, MAX_JOBS), default=2, help="worker processes")
+    ap.add_argument("--out", type=path, default=Path("runs/sim2sim"), help="output folder")
+    ap.add_argument("--cache", type=path, default=Path("runs/sim2sim-jobs"), help="finished jobs, to resume")
+    ap.add_argument("--tuned", type=path, default=SHIPPED_TUNED_GAINS, help="tuned-gains file (default: shipped)")
     ap.add_argument("--ground-friction", type=float, default=None, help="MuJoCo floor friction μ (default 1)")
     args = ap.parse_args(argv)
-    try:
+    with usage_errors(ap):
         entries = scripted_entries(tuned_file=args.tuned)
         mujoco = {} if args.ground_friction is None else {"ground_friction": args.ground_friction}
         if mujoco:
@@ -356,8 +358,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             MuJoCoOptions(**mujoco)  # validate before any work
         run_sim2sim(entries, n_seeds=args.seeds, duration=args.duration, workers=args.workers, out=args.out,
                     cache=args.cache, mujoco=mujoco or None)
-    except ValueError as exc:
-        ap.error(str(exc))
     print(f"wrote {args.out / 'sim2sim.md'} and {args.out / 'sim2sim.csv'}")
     return 0
 

@@ -17,9 +17,11 @@ import argparse
 import math
 import shlex
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+from baselines.cli_kit import Parser, number, path, usage_errors
 
 from .policy import ALGOS
 from .residual import BASES, GATE_MODES, MODES
@@ -28,39 +30,15 @@ from .run import DEFAULT_OUT, DEFAULT_STEPS, TRAIN_REWARD_WEIGHTS, TrainSettings
 __all__ = ["DEFAULT_OUT", "DEFAULT_STEPS", "TrainSettings", "build_parser", "main", "settings_from_args", "train"]
 
 
-def _number(kind: type, low: float, high: float, *, low_open: bool = False, high_open: bool = False
-            ) -> Callable[[str], Any]:
-    """An argparse type: a finite ``kind`` in the interval given (the message names the range)."""
-    lo, hi = ("(" if low_open else "["), (")" if high_open else "]")
-    what = "an integer" if kind is int else "a number"
-    rng = f"{lo}{low:g}, {high:g}{hi}"
-
-    def parse(text: str) -> Any:
-        try:
-            v = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be {what} in {rng}, got {text!r}") from None
-        fv = float(v)
-        ok = math.isfinite(fv) and (fv > low if low_open else fv >= low) and (fv < high if high_open else fv <= high)
-        if not ok:
-            raise argparse.ArgumentTypeError(f"must be {what} in {rng}, got {text!r}")
-        return v
-
-    return parse
-
-
 def _ent_coef(text: str) -> str | float:
     if text == "auto" or text.startswith("auto_"):
         if text != "auto":
-            _number(float, 0, math.inf, low_open=True)(text[5:])
+            number(float, 0, math.inf, low_open=True)(text[5:])
         return text
     try:
-        v = float(text)
-    except ValueError:
+        return number(float, 0, math.inf, high_open=True)(text)
+    except argparse.ArgumentTypeError:
         raise argparse.ArgumentTypeError(f"must be 'auto', 'auto_<init>' or a number >= 0, got {text!r}") from None
-    if not (math.isfinite(v) and v >= 0):
-        raise argparse.ArgumentTypeError(f"must be 'auto', 'auto_<init>' or a number >= 0, got {text!r}")
-    return v
 
 
 def _device(text: str) -> str:
@@ -76,28 +54,27 @@ def _device(text: str) -> str:
 
 
 _INF = math.inf
-_POS = _number(float, 0, _INF, low_open=True, high_open=True)
-_NONNEG = _number(float, 0, _INF, high_open=True)
+_POS = number(float, 0, _INF, low_open=True, high_open=True)
+_NONNEG = number(float, 0, _INF, high_open=True)
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``mecanum-train`` argument parser (every type checks its range)."""
     d = TrainSettings()
-    ap = argparse.ArgumentParser(prog="mecanum-train", description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap = Parser(prog="mecanum-train", description=__doc__.split("\n\n")[0])
     a = ap.add_argument
     a("--algo", choices=list(ALGOS), default=d.algo)
     a("--mode", choices=list(MODES), default=d.mode,
       help="residual on iPDSMC, or plain RL on wheel torques (from scratch)")
-    a("--steps", type=_number(int, 1, 100_000_000), default=d.steps, help="agent transitions (summed over envs)")
-    a("--seed", type=_number(int, 0, 99), default=d.seed, help="torch, numpy and the training rows")
-    a("--n-envs", type=_number(int, 1, 1000), default=d.n_envs, help="robots simulated as one batch")
-    a("--agent-hz", type=_number(float, 0, 1000, low_open=True), default=d.agent_hz,
+    a("--steps", type=number(int, 1, 100_000_000), default=d.steps, help="agent transitions (summed over envs)")
+    a("--seed", type=number(int, 0, 99), default=d.seed, help="torch, numpy and the training rows")
+    a("--n-envs", type=number(int, 1, 1000), default=d.n_envs, help="robots simulated as one batch")
+    a("--agent-hz", type=number(float, 0, 1000, low_open=True), default=d.agent_hz,
       help="agent decision rate [Hz] (plant: 1 kHz; 1000/agent-hz must be an integer)")
     a("--budget", type=_POS, default=d.budget_xy, help="residual budget of the lateral/forward axes [N·m per wheel]")
     a("--budget-yaw", type=_POS, default=d.budget_yaw, help="residual budget of the yaw axis [N·m]")
     a("--torque-scale", type=_POS, default=d.torque_scale, help="direct mode: torque of a=±1 [N·m]")
-    a("--duration", type=_number(float, 0, 600, low_open=True), default=d.duration,
+    a("--duration", type=number(float, 0, 600, low_open=True), default=d.duration,
       help="training episode length [s]")
     a("--base", choices=list(BASES), default=d.base,
       help="the base controller of the residual: ipdsmc, or ipdsmc_boost (iPDSMC with the held reaching boost, "
@@ -105,15 +82,15 @@ def build_parser() -> argparse.ArgumentParser:
     a("--base-gains", default=d.base_gains,
       help="gains of the base (residual mode): auto (the shipped tuned gains if present), paper, tuned, "
            "or a tuned-gains file; direct mode always uses the paper's observer")
-    a("--net-arch", type=_number(int, 1, 4096), nargs="+", default=list(d.net_arch), help="hidden layers")
-    a("--init-std", type=_number(float, 0, 1, low_open=True), default=d.init_std,
+    a("--net-arch", type=number(int, 1, 4096), nargs="+", default=list(d.net_arch), help="hidden layers")
+    a("--init-std", type=number(float, 0, 1, low_open=True), default=d.init_std,
       help="initial exploration std (residual)")
     a("--warmup", choices=["policy", "uniform"], default=None,
       help="warm-up actions (default: policy for residual, uniform for direct)")
-    a("--actor-delay", type=_number(int, 0, 100_000_000), default=None,
+    a("--actor-delay", type=number(int, 0, 100_000_000), default=None,
       help="gradient steps before the actor learns (SAC/TD3; default 3000 residual, 0 direct)")
     a("--reward-scale", type=_POS, default=d.reward_scale)
-    a("--reward-floor", type=_number(float, -1e6, 0, high_open=True), default=d.reward_floor)
+    a("--reward-floor", type=number(float, -1e6, 0, high_open=True), default=d.reward_floor)
     a("--residual-penalty", type=_NONNEG, default=d.residual_penalty, help="weight of mean(a²) in the reward")
     a("--log-weight", type=_NONNEG, default=d.log_weight,
       help="weight of the logarithmic tracking term log(1+|e|/1 mm) + log(1+|e_phi|/1 mrad) in the reward")
@@ -127,37 +104,37 @@ def build_parser() -> argparse.ArgumentParser:
            "the action clipped to [0, 1] (a nonnegative gain: the residual only pushes toward the surface); "
            "signed and reaching need --gate > 0; boost (with --base ipdsmc_boost): the action scales the base's "
            "own boost by 1 + a (a = 0 is the fixed row bit for bit; --budget, --budget-yaw and --gate unused)")
-    a("--boost-range", type=_number(float, 0, 100, low_open=True), default=d.boost_range,
+    a("--boost-range", type=number(float, 0, 100, low_open=True), default=d.boost_range,
       help="gate mode boost: the total factor on the fixed boost is max(0, 1 + boost_range·a) (1: 0..2)")
     a("--effort-weight", type=_NONNEG, default=None,
       help="the env reward's effort weight during training (env default 0.01; 0: no effort penalty, which "
            "otherwise prices the extra torque of a reaching boost in the transient)")
     a("--heading-weight", type=_NONNEG, default=TRAIN_REWARD_WEIGHTS["heading"],
       help="the env reward's heading weight during training [1/rad²] (env default 10)")
-    a("--lr", type=_number(float, 0, 1, low_open=True), default=None, help="learning rate")
-    a("--gamma", type=_number(float, 0, 1, low_open=True, high_open=True), default=None, help="discount")
-    a("--batch-size", type=_number(int, 1, 1_000_000), default=None)
-    a("--buffer-size", type=_number(int, 1, 100_000_000), default=None, help="SAC/TD3 replay buffer")
-    a("--learning-starts", type=_number(int, 0, 100_000_000), default=None)
-    a("--gradient-steps", type=_number(int, 1, 1000), default=None, help="SAC/TD3 updates per batch step of n-envs")
-    a("--n-steps", type=_number(int, 1, 1_000_000), default=None, help="PPO: steps per robot per rollout")
-    a("--n-epochs", type=_number(int, 1, 1000), default=None, help="PPO: passes over each rollout")
+    a("--lr", type=number(float, 0, 1, low_open=True), default=None, help="learning rate")
+    a("--gamma", type=number(float, 0, 1, low_open=True, high_open=True), default=None, help="discount")
+    a("--batch-size", type=number(int, 1, 1_000_000), default=None)
+    a("--buffer-size", type=number(int, 1, 100_000_000), default=None, help="SAC/TD3 replay buffer")
+    a("--learning-starts", type=number(int, 0, 100_000_000), default=None)
+    a("--gradient-steps", type=number(int, 1, 1000), default=None, help="SAC/TD3 updates per batch step of n-envs")
+    a("--n-steps", type=number(int, 1, 1_000_000), default=None, help="PPO: steps per robot per rollout")
+    a("--n-epochs", type=number(int, 1, 1000), default=None, help="PPO: passes over each rollout")
     a("--ent-coef", type=_ent_coef, default=None, help="SAC entropy coefficient (auto, auto_0.1, 0.01)")
-    a("--eval-freq", type=_number(int, 0, 100_000_000), default=d.eval_freq,
+    a("--eval-freq", type=number(int, 0, 100_000_000), default=d.eval_freq,
       help="steps between evaluations (0: only at the end)")
-    a("--eval-episodes", type=_number(int, 0, 1000), default=d.eval_episodes, help="held-out episodes (0: none)")
-    a("--eval-duration", type=_number(float, 0, 600, low_open=True), default=d.eval_duration,
+    a("--eval-episodes", type=number(int, 0, 1000), default=d.eval_episodes, help="held-out episodes (0: none)")
+    a("--eval-duration", type=number(float, 0, 600, low_open=True), default=d.eval_duration,
       help="evaluation episode length [s]")
-    a("--checkpoint-freq", type=_number(int, 0, 100_000_000), default=d.checkpoint_freq,
+    a("--checkpoint-freq", type=number(int, 0, 100_000_000), default=d.checkpoint_freq,
       help="steps between checkpoints (0: none)")
     a("--name", default=None, help="model name (default residual_<algo> / <algo>_scratch)")
-    a("--out", type=Path, default=d.out, help="where the final model and its JSON sidecar go")
-    a("--log-dir", type=Path, default=d.log_dir, help="<log-dir>/<name>/: checkpoints, best model, TensorBoard")
+    a("--out", type=path, default=d.out, help="where the final model and its JSON sidecar go")
+    a("--log-dir", type=path, default=d.log_dir, help="<log-dir>/<name>/: checkpoints, best model, TensorBoard")
     a("--no-tensorboard", action="store_true")
     a("--no-progress", action="store_true", help="no progress bar")
-    a("--threads", type=_number(int, 0, 256), default=1, help="torch threads (0: torch's default)")
+    a("--threads", type=number(int, 0, 256), default=1, help="torch threads (0: torch's default)")
     a("--device", type=_device, default=d.device, help="torch device")
-    a("-v", "--verbose", type=_number(int, 0, 2), default=0)
+    a("-v", "--verbose", type=number(int, 0, 2), default=0)
     return ap
 
 
@@ -209,17 +186,12 @@ def _check(ap: argparse.ArgumentParser, args: argparse.Namespace, s: TrainSettin
         ap.error(f"argument --name: must be a plain file name of at most 100 printable characters, got {s.name[:120]!r}")
     if s.mode == "residual" and args.base_gains not in ("auto", "paper", "tuned") and not Path(args.base_gains).is_file():
         ap.error(f"argument --base-gains: must be auto, paper, tuned or an existing file, got {args.base_gains!r}")
-    try:
+    with usage_errors(ap, prefix="invalid settings: "):
         agent_config(s)
-    except ValueError as exc:
-        ap.error(f"invalid settings: {exc}")
-    for flag, path in (("--out", s.out), ("--log-dir", s.log_dir)):
-        if path is None:
-            continue
-        try:
-            check_writable_dir(path, name=flag)
-        except ValueError as exc:
-            ap.error(f"argument {exc}")
+    with usage_errors(ap, prefix="argument "):  # nothing is created by these checks
+        for flag, folder in (("--out", s.out), ("--log-dir", s.log_dir)):
+            if folder is not None:
+                check_writable_dir(folder, name=flag)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -234,10 +206,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         th.set_num_threads(int(args.threads))
     argv_list = list(sys.argv[1:] if argv is None else argv)
     command = ("mecanum-train " + " ".join(shlex.quote(x) for x in argv_list)).strip()
-    try:
+    with usage_errors(ap):
         _, meta, path = train(s, command=command)
-    except ValueError as exc:
-        ap.error(str(exc))
     c = meta["cost"]
     print(f"saved {path} (+ {path.with_suffix('.json').name}); label {meta['label']!r}")
     print(f"{meta['training']['steps']} steps in {c['wall_s']:.0f} s = {c['steps_per_s']:.0f} steps/s; "

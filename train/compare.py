@@ -14,13 +14,15 @@ chattering index and the effort, with the verdicts of the goals in docs/rl.md: *
 
 from __future__ import annotations
 
-import argparse
 import csv
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from baselines.cli_kit import Parser, usage_errors
+from baselines.cli_kit import path as path_arg
 
 __all__ = ["RATIO_LIMIT", "compare", "main", "read_rows"]
 
@@ -123,22 +125,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``python -m train.compare CSV [CSV ...] --pair CANDIDATE BASE ... [--out MD]``."""
     from baselines.io import atomic_write_text
 
-    ap = argparse.ArgumentParser(prog="python -m train.compare", description=__doc__.split("\n\n")[0])
+    ap = Parser(prog="python -m train.compare", description=__doc__.split("\n\n")[0])
     ap.add_argument("csv", type=Path, nargs="+", help="benchmark.csv files written by mecanum-bench (same seeds)")
     ap.add_argument("--pair", nargs=2, action="append", metavar=("CANDIDATE", "BASE"), required=True,
                     help="policy labels to compare (repeatable)")
-    ap.add_argument("--out", type=Path, default=None, help="Markdown file to write (default: print only)")
+    ap.add_argument("--out", type=path_arg, default=None, help="Markdown file to write (default: print only)")
     args = ap.parse_args(argv)
     for path in args.csv:
         if not path.is_file():
             ap.error(f"argument csv: {path} does not exist")
     rows = [r for path in args.csv for r in read_rows(path)]
     lines: list[str] = [f"Source: {', '.join(map(str, args.csv))}", ""]
-    try:
+    with usage_errors(ap):
         for cand, base in args.pair:
             lines += _table(compare(rows, cand, base), cand, base)
-    except ValueError as exc:
-        ap.error(str(exc))
     text = "\n".join(lines)
     print(text)
     if args.out is not None:

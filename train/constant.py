@@ -12,10 +12,11 @@ weights are read and rewritten, nothing is unpickled), with a sidecar of its own
 
 from __future__ import annotations
 
-import argparse
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+from baselines.cli_kit import Parser, number, path, usage_errors
 
 __all__ = ["constant_model", "main"]
 
@@ -59,19 +60,17 @@ def constant_model(model_path: str | Path, action: Sequence[float], *, name: str
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m train.constant MODEL.zip --action A0 A1 A2 --name NAME [--out DIR]``."""
-    ap = argparse.ArgumentParser(prog="python -m train.constant", description=__doc__.split("\n\n")[0])
+    ap = Parser(prog="python -m train.constant", description=__doc__.split("\n\n")[0])
     ap.add_argument("model", type=Path, help="a PPO residual model saved by mecanum-train (.zip)")
-    ap.add_argument("--action", type=float, nargs=3, required=True, help="the constant action, each in [-1, 1]")
+    ap.add_argument("--action", type=number(float, -1, 1), nargs=3, required=True, help="the constant action, each in [-1, 1]")
     ap.add_argument("--name", required=True, help="file name of the new model")
-    ap.add_argument("--out", type=Path, default=Path("runs") / "train", help="folder to write into")
+    ap.add_argument("--out", type=path, default=Path("runs") / "train", help="folder to write into")
     args = ap.parse_args(argv)
     if not args.name or "/" in args.name or args.name.startswith("."):
         ap.error(f"argument --name: must be a plain file name, got {args.name!r}")
-    try:
-        path = constant_model(args.model, args.action, name=args.name, out=args.out)
-    except ValueError as exc:
-        ap.error(str(exc))
-    print(f"wrote {path}")
+    with usage_errors(ap):
+        written = constant_model(args.model, args.action, name=args.name, out=args.out)
+    print(f"wrote {written}")
     return 0
 
 

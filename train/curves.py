@@ -10,10 +10,12 @@ and a dashed line per distinct base. Nothing is unpickled.
 
 from __future__ import annotations
 
-import argparse
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+from baselines.cli_kit import Parser, usage_errors
+from baselines.cli_kit import path as path_arg
 
 __all__ = ["main", "plot_learning_curves"]
 
@@ -63,16 +65,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``python -m train.curves MODEL.zip ... --out PNG``."""
     from .policy import read_model_config
 
-    ap = argparse.ArgumentParser(prog="python -m train.curves", description=__doc__.split("\n\n")[0])
+    ap = Parser(prog="python -m train.curves", description=__doc__.split("\n\n")[0])
     ap.add_argument("models", nargs="+", type=Path, help="model .zip files (their .json sidecars are read)")
-    ap.add_argument("--out", type=Path, default=Path("runs") / "train" / "learning_curves.png", help="PNG to write")
+    ap.add_argument("--out", type=path_arg, default=Path("runs") / "train" / "learning_curves.png", help="PNG to write")
     args = ap.parse_args(argv)
-    try:
+    with usage_errors(ap):
         metas = [read_model_config(p) for p in args.models]
-        path = plot_learning_curves(metas, args.out)
-    except ValueError as exc:
-        ap.error(str(exc))
-    print(f"wrote {path}")
+        written = plot_learning_curves(metas, args.out)
+    print(f"wrote {written}")
     return 0
 
 

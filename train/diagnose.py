@@ -12,11 +12,12 @@ position error is split by time window. Scripted, nothing learned.
 
 from __future__ import annotations
 
-import argparse
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+
+from baselines.cli_kit import Parser, number, usage_errors
 
 __all__ = ["WINDOWS", "error_by_window", "main"]
 
@@ -71,19 +72,15 @@ def error_by_window(base_gains: str = "tuned", *, gain: float = 0.0, yaw_factor:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m train.diagnose [--base-gains tuned] [--gains K ...] [--robots N]``."""
-    ap = argparse.ArgumentParser(prog="python -m train.diagnose", description=__doc__.split("\n\n")[0])
+    ap = Parser(prog="python -m train.diagnose", description=__doc__.split("\n\n")[0])
     ap.add_argument("--base-gains", default="tuned", help="paper, tuned or a tuned-gains file")
-    ap.add_argument("--gains", type=float, nargs="+", default=[0.0, 2.0, 5.0, 10.0, 20.0, -5.0],
+    ap.add_argument("--gains", type=number(float, -1e6, 1e6), nargs="+", default=[0.0, 2.0, 5.0, 10.0, 20.0, -5.0],
                     help="k values [N·m per m/s]; 0 is the base")
-    ap.add_argument("--robots", type=int, default=32, help="episodes (>= 1)")
+    ap.add_argument("--robots", type=number(int, 1, 100_000), default=32, help="episodes")
     args = ap.parse_args(argv)
-    if args.robots < 1:
-        ap.error(f"argument --robots: must be an integer >= 1, got {args.robots}")
     for gain in args.gains:
-        try:
+        with usage_errors(ap):
             r = error_by_window(args.base_gains, gain=gain, n=args.robots)
-        except ValueError as exc:
-            ap.error(str(exc))
         late = r["windows"][-1]
         print(f"k = {gain:g}: episode RMSE {r['episode_rmse_mm']:.2f} mm, late ({late[0]:g}-{late[1]:g} s) "
               f"{late[2]:.2f} mm; by window: " + ", ".join(f"{a:g}-{b:g} s {rms:.2f} mm ({share:.0%})"

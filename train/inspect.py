@@ -12,12 +12,14 @@ learned, and where, can be read off. Nothing is trained.
 
 from __future__ import annotations
 
-import argparse
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from baselines.cli_kit import Parser, number, usage_errors
+from baselines.cli_kit import path as path_arg
 
 __all__ = ["decisions", "main", "plot_decisions"]
 
@@ -115,16 +117,15 @@ def plot_decisions(d: dict[str, np.ndarray], path: str | Path, *, title: str) ->
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m train.inspect MODEL.zip --out PNG [--episodes N] [--duration S]``."""
-    ap = argparse.ArgumentParser(prog="python -m train.inspect", description=__doc__.split("\n\n")[0])
+    ap = Parser(prog="python -m train.inspect", description=__doc__.split("\n\n")[0])
     ap.add_argument("model", type=Path, help="a model saved by mecanum-train (.zip with its sidecar)")
-    ap.add_argument("--out", type=Path, default=Path("runs") / "inspect" / "learned_action.png", help="the PNG")
-    ap.add_argument("--episodes", type=int, default=16, choices=range(1, 65), metavar="1..64",
+    ap.add_argument("--out", type=path_arg, default=Path("runs") / "inspect" / "learned_action.png", help="the PNG")
+    ap.add_argument("--episodes", type=number(int, 1, 64), default=16,
                     help="randomized-suite benchmark episodes")
-    ap.add_argument("--duration", type=float, default=20.0, help="episode length [s], in (0, 60]")
+    ap.add_argument("--duration", type=number(float, 0, 60, low_open=True), default=20.0,
+                    help="episode length [s]")
     args = ap.parse_args(argv)
-    if not 0 < args.duration <= 60:
-        ap.error(f"argument --duration: must be in (0, 60] s, got {args.duration!r}")
-    try:
+    with usage_errors(ap):
         from .policy import read_model_config
 
         meta: dict[str, Any] = read_model_config(args.model)
@@ -132,8 +133,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         check_writable_dir(args.out.parent, name="--out's folder")
         d = decisions(args.model, n_episodes=args.episodes, duration=args.duration)
-    except ValueError as exc:
-        ap.error(str(exc))
     path, table = plot_decisions(d, args.out, title=f"{meta.get('label', args.model.name)}: decisions on the "
                                                     f"randomized suite ({args.episodes} episodes)")
     print(table)

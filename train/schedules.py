@@ -13,10 +13,11 @@ cannot do; whether a learner finds it is the separate question the trained model
 
 from __future__ import annotations
 
-import argparse
 from collections.abc import Callable, Sequence
 
 import numpy as np
+
+from baselines.cli_kit import Parser, number, usage_errors
 
 __all__ = ["SCHEDULES", "evaluate_schedules", "main"]
 
@@ -96,19 +97,16 @@ def evaluate_schedules(base_gains: str = "tuned", *, episodes: int = 16, duratio
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m train.schedules [--base-gains tuned] [--episodes N] [--duration S]``."""
-    ap = argparse.ArgumentParser(prog="python -m train.schedules", description=__doc__.split("\n\n")[0])
+    ap = Parser(prog="python -m train.schedules", description=__doc__.split("\n\n")[0])
     ap.add_argument("--base-gains", default="tuned", help="paper, tuned or a tuned-gains file (its ipdsmc_boost)")
-    ap.add_argument("--episodes", type=int, default=16, choices=range(1, 257), metavar="1..256")
-    ap.add_argument("--duration", type=float, default=10.0, help="episode length [s], in (0, 60]")
-    ap.add_argument("--boost-range", type=float, default=1.0, help="the factor's range: max(0, 1 + range·a), in (0, 100]")
+    ap.add_argument("--episodes", type=number(int, 1, 256), default=16)
+    ap.add_argument("--duration", type=number(float, 0, 60, low_open=True), default=10.0, help="episode length [s]")
+    ap.add_argument("--boost-range", type=number(float, 0, 100, low_open=True), default=1.0,
+                    help="the factor's range: max(0, 1 + range·a)")
     args = ap.parse_args(argv)
-    if not 0 < args.duration <= 60:
-        ap.error(f"argument --duration: must be in (0, 60] s, got {args.duration!r}")
-    try:
+    with usage_errors(ap):
         res = evaluate_schedules(args.base_gains, episodes=args.episodes, duration=args.duration,
                                  boost_range=args.boost_range)
-    except ValueError as exc:
-        ap.error(str(exc))
     print("| schedule | RMSE pos [mm] | paired Δ [mm] | J | paired Δ J |\n|---|---:|---:|---:|---:|")
     for name, r in res.items():
         print(f"| {name} | {r['rmse_mm']:.3f} | {r['d_rmse_mm']:+.3f} | {r['J']:.4f} | {r['d_J']:+.4f} |")

@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -169,27 +168,10 @@ def signature(cfg: TuneConfig) -> dict[str, Any]:
 
 
 def check_output_dir(path: str | os.PathLike[str], *, name: str) -> Path:
-    """Check, before any work and without creating anything, that folder ``path`` can hold new files.
+    """:func:`baselines.io.check_writable_dir` (nothing is created) with its error as a :class:`TuneError`."""
+    from baselines.io import check_writable_dir
 
-    The folder may be missing (it is created when the first file is written); then its nearest
-    existing ancestor must be a writable folder.
-
-    Raises:
-        TuneError: One line naming ``name`` (the flag) and what is wrong.
-    """
-    path = Path(path)
-    probe = path
-    while not probe.exists() and probe.parent != probe:
-        probe = probe.parent
-    if not probe.is_dir():
-        raise TuneError(f"{name} must be a writable folder, got {str(path)!r} ({probe} is not a folder)")
-    try:  # a real probe: permission bits say nothing for root or on special file systems such as /proc
-        if probe == path:
-            with tempfile.TemporaryFile(dir=probe):
-                pass
-        else:
-            os.rmdir(tempfile.mkdtemp(dir=probe, prefix=".mecanum-tune-probe."))
-    except OSError as exc:
-        raise TuneError(f"{name} must be a writable folder, got {str(path)!r} (cannot create in {probe}: "
-                        f"{exc.strerror or exc})") from None
-    return path
+    try:
+        return check_writable_dir(path, name=name)
+    except ValueError as exc:
+        raise TuneError(str(exc)) from None

@@ -43,19 +43,13 @@ class WorkerError(RuntimeError):
 
 
 def worker_command(cfg: TuneConfig, *, worker_index: int) -> list[str]:
-    """The ``python -m tuning`` command line of one local worker of ``cfg`` (without the storage URL)."""
-    cmd = [sys.executable, "-m", "tuning", "--controller", cfg.controller, "--trials", str(cfg.trials),
-           "--batch", str(cfg.batch), "--study-name", cfg.name,
-           "--episodes", str(cfg.eval.episodes), "--duration", repr(cfg.eval.duration), "--dt", repr(cfg.eval.dt),
-           "--report-every", repr(cfg.eval.report_every), "--chatter-weight", repr(cfg.cost.chatter_weight),
-           "--pruner", cfg.pruner, "--worker-only", "--no-progress", "--worker-index", str(worker_index),
-           "--heartbeat", str(cfg.heartbeat), "--grace-period", str(cfg.grace_period),
-           "--seed", "none" if cfg.seed is None else str(cfg.seed)]
-    if cfg.multi_objective:
-        cmd.append("--multi-objective")
-    if cfg.tune_alpha:
-        cmd.append("--tune-alpha")
-    return cmd
+    """The ``python -m tuning`` command line of one local worker of ``cfg`` (without the storage URL).
+
+    Its arguments are :func:`tuning.cli.worker_argv`: derived from the parser's declarations.
+    """
+    from .cli import worker_argv
+
+    return [sys.executable, "-m", "tuning", *worker_argv(cfg, worker_index=worker_index)]
 
 
 def worker_environment(cfg: TuneConfig) -> dict[str, str]:

@@ -14,14 +14,14 @@ the process even when it is killed (SIGKILL), and the rerun resumes.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import signal
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from ..cli_kit import Parser, number, path, usage_errors
 from ..gains import SHIPPED_TUNED_GAINS
 from ..io import check_writable_dir, os_error_line, provenance
 from ..lifeline import stop_signals_interrupt
@@ -36,50 +36,19 @@ __all__ = ["DEFAULT_OUT", "build_parser", "main"]
 
 #: Where a plain ``mecanum-bench`` writes (git-ignored); ``make bench`` names ``results/``.
 DEFAULT_OUT = Path("runs/bench")
-
-
-def _int_in(high: int) -> Callable[[str], int]:
-    """An argparse type: an int in [1, ``high``] (checked on the text's length first: no huge ints parsed)."""
-
-    def parse(text: str) -> int:
-        try:
-            v = int(text) if len(text) <= 20 else high + 1
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be an int in [1, {high}], got {text[:40]!r}") from None
-        if not 1 <= v <= high:
-            raise argparse.ArgumentTypeError(f"must be an int in [1, {high}], got {text[:40]!r}")
-        return v
-
-    return parse
-
-
-def _out(text: str) -> Path:
-    if not text.strip() or "\x00" in text:
-        raise argparse.ArgumentTypeError(f"must name a folder, got {text!r}")
-    return Path(text)
-
-
-def _duration(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        v = math.nan
-    if not (math.isfinite(v) and 0 < v <= MAX_DURATION):
-        raise argparse.ArgumentTypeError(f"must be a number of seconds in (0, {MAX_DURATION:g}], got {text!r}")
-    return v
+_SEEDS = number(int, 1, MAX_SEEDS)
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``mecanum-bench``."""
-    ap = argparse.ArgumentParser(prog="mecanum-bench", description=(__doc__ or "").split("\n\n")[0],
-                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap = Parser(prog="mecanum-bench", description=(__doc__ or "").split("\n\n")[0])
     ap.add_argument("--policies", nargs="+", default=None,
                     help="labels or controller names to run (default: all available)")
     ap.add_argument("--suites", nargs="+", default=list(SUITES), choices=list(SUITES), help="scenario suites")
-    ap.add_argument("--seeds", type=_int_in(MAX_SEEDS), default=40,
+    ap.add_argument("--seeds", type=_SEEDS, default=40,
                     help="episodes per randomised suite (split across its scenarios)")
-    ap.add_argument("--duration", type=_duration, default=20.0, help="episode length [s]")
-    ap.add_argument("--out", type=_out, default=DEFAULT_OUT, help="output folder")
+    ap.add_argument("--duration", type=number(float, 0, MAX_DURATION, low_open=True, what="a number of seconds"), default=20.0, help="episode length [s]")
+    ap.add_argument("--out", type=path, default=DEFAULT_OUT, help="output folder")
     ap.add_argument("--tuned", type=Path, default=SHIPPED_TUNED_GAINS,
                     help="tuned-gains file written by mecanum-tune (default: the shipped one)")
     ap.add_argument("--no-tuned", action="store_true", help="no tuned-gain rows")
@@ -88,8 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "--model with no file: none)")
     ap.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     ap.add_argument("--sweep", action="store_true", help="also run the one-factor-at-a-time robustness sweeps")
-    ap.add_argument("--sweep-seeds", type=_int_in(MAX_SEEDS), default=8, help="episodes per sweep point")
-    ap.add_argument("--jobs", type=_int_in(MAX_JOBS), default=min(2, os.cpu_count() or 1),
+    ap.add_argument("--sweep-seeds", type=_SEEDS, default=8, help="episodes per sweep point")
+    ap.add_argument("--jobs", type=number(int, 1, MAX_JOBS), default=min(2, os.cpu_count() or 1),
                     help="worker processes (one policy each; results do not depend on it)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
@@ -99,13 +68,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point ``mecanum-bench``; returns the exit status."""
     ap = build_parser()
     args = ap.parse_args(argv)
-    try:  # the output folder last: a run refused for another reason creates nothing
+    with usage_errors(ap):  # nothing is created by these checks
         entries = default_policies(tuned_file=None if args.no_tuned else args.tuned, models=args.model or (),
                                    discover=args.model is None)
         entries = select_policies(entries, args.policies)
         out = check_writable_dir(args.out, name="--out")
-    except ValueError as exc:
-        ap.error(str(exc))
     origin = provenance(["mecanum-bench", *(sys.argv[1:] if argv is None else argv)])
     with stop_signals_interrupt() as stopped:
         return _run(args, ap, entries, out, origin, stopped)
@@ -115,15 +82,14 @@ def _run(args: argparse.Namespace, ap: argparse.ArgumentParser, entries: list[Po
          origin: dict[str, Any], stopped: list[int]) -> int:
     """The run of a checked command line; ``stopped`` receives a SIGTERM's or SIGHUP's number."""
     try:
-        _, text = run_benchmark(entries, suites=args.suites, n_seeds=args.seeds, duration=args.duration, out=out,
-                                   plots=not args.no_plots, show_progress=not args.no_progress, jobs=args.jobs,
-                                   origin=origin)
-        print(text)
-        if args.sweep:
-            run_sweeps(entries, n_seeds=args.sweep_seeds, duration=args.duration, out=out, plots=not args.no_plots,
-                       origin=origin)
-    except ValueError as exc:
-        ap.error(str(exc))
+        with usage_errors(ap):
+            _, text = run_benchmark(entries, suites=args.suites, n_seeds=args.seeds, duration=args.duration,
+                                    out=out, plots=not args.no_plots, show_progress=not args.no_progress,
+                                    jobs=args.jobs, origin=origin)
+            print(text)
+            if args.sweep:
+                run_sweeps(entries, n_seeds=args.sweep_seeds, duration=args.duration, out=out,
+                           plots=not args.no_plots, origin=origin)
     except OSError as exc:  # a full disk, a folder removed or made read-only under a running benchmark
         print(f"mecanum-bench: error: {os_error_line(exc)}", file=sys.stderr)
         return 1

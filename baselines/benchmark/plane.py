@@ -14,7 +14,6 @@ suite; a row on it has traded one part for the other.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -22,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from ..cli_kit import Parser, number, usage_errors
+from ..cli_kit import path as path_arg
 from ..cost import row_cost_parts
 from ..gains import PAPER_GAINS
 from ..io import atomic_write_json, atomic_write_text, file_sha256, provenance, read_json
@@ -29,6 +30,7 @@ from ..suites import SUITES, suite_specs
 from .evaluate import evaluate_policy_on
 from .policies import controller_entry
 from .report import csv_text, read_csv
+from .run import MAX_DURATION
 
 __all__ = ["DEFAULT_SUITES", "front_rows", "main", "plot_plane", "suite_means"]
 
@@ -93,31 +95,28 @@ def plot_plane(rows: Sequence[Mapping[str, Any]], front: Sequence[Mapping[str, A
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m baselines.benchmark.plane --csv CSV --pareto PARETO.json --out PNG``."""
-    ap = argparse.ArgumentParser(prog="python -m baselines.benchmark.plane", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--csv", type=Path, default=Path("results/benchmark.csv"), help="benchmark CSV (the rows)")
-    ap.add_argument("--pareto", type=Path, required=True, help="pareto.json of a multi-objective iPDSMC study")
-    ap.add_argument("--out", type=Path, default=Path("runs") / "plane.png", help="the PNG")
-    ap.add_argument("--front-csv", type=Path, default=None,
+    ap = Parser(prog="python -m baselines.benchmark.plane", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--csv", type=path_arg, default=Path("results/benchmark.csv"), help="benchmark CSV (the rows)")
+    ap.add_argument("--pareto", type=path_arg, required=True, help="pareto.json of a multi-objective iPDSMC study")
+    ap.add_argument("--out", type=path_arg, default=Path("runs") / "plane.png", help="the PNG")
+    ap.add_argument("--front-csv", type=path_arg, default=None,
                     help="also write the front's benchmark rows here (default: next to the PNG, <out>.front.csv)")
     ap.add_argument("--suites", nargs="+", default=list(DEFAULT_SUITES), choices=list(SUITES))
-    ap.add_argument("--seeds", type=int, default=40, choices=range(1, 257), metavar="1..256",
+    ap.add_argument("--seeds", type=number(int, 1, 256), default=40,
                     help="episodes per randomised suite (the benchmark's)")
-    ap.add_argument("--duration", type=float, default=20.0, help="episode length [s] (the benchmark's)")
-    ap.add_argument("--points", type=int, default=12, choices=range(2, 201), metavar="2..200",
+    ap.add_argument("--duration", type=number(float, 0, MAX_DURATION, low_open=True), default=20.0,
+                    help="episode length [s] (the benchmark's)")
+    ap.add_argument("--points", type=number(int, 2, 200), default=12,
                     help="front trials re-run (evenly spaced along the front)")
     args = ap.parse_args(argv)
     suites = list(dict.fromkeys(args.suites))
-    if not 0 < args.duration <= 600:
-        ap.error(f"argument --duration: must be in (0, 600] s, got {args.duration!r}")
-    try:
+    with usage_errors(ap):
         rows = read_csv(args.csv) if args.csv.is_file() else None
         if rows is None:
             raise ValueError(f"--csv {args.csv} does not exist")
         pareto = read_json(args.pareto, what="Pareto file")
         if not isinstance(pareto, dict) or not isinstance(pareto.get("trials"), list) or not pareto["trials"]:
             raise ValueError(f"--pareto {args.pareto} must be a pareto.json with a non-empty 'trials' list")
-    except ValueError as exc:
-        ap.error(str(exc))
     front = front_rows(pareto, suites=suites, n_seeds=args.seeds, duration=args.duration, points=args.points)
     path = plot_plane(rows, front, args.out, suites=suites)
     front_csv = args.front_csv or args.out.with_suffix(".front.csv")

@@ -9,7 +9,6 @@ The table sits between the markers :data:`BEGIN` and :data:`END` in the README.
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 from collections.abc import Mapping, Sequence
@@ -18,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from ..cli_kit import Parser
 from ..cost import row_costs
 from ..io import atomic_write_text
 from ..suites import SUITES
@@ -81,7 +81,7 @@ def replace_table(readme: str, table: str, *, begin: str = BEGIN, end: str = END
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Print, write or check the README's table; returns the exit status."""
-    ap = argparse.ArgumentParser(prog="python -m baselines.benchmark.readme", description=__doc__.split("\n\n")[0])
+    ap = Parser(prog="python -m baselines.benchmark.readme", description=__doc__.split("\n\n")[0])
     ap.add_argument("--csv", type=Path, default=Path("results/benchmark.csv"), help="benchmark CSV")
     ap.add_argument("--readme", type=Path, default=Path("README.md"), help="the README")
     mode = ap.add_mutually_exclusive_group()

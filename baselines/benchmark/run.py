@@ -304,7 +304,7 @@ def run_benchmark(entries: Sequence[PolicyEntry], *, suites: Sequence[str], n_se
     labels = [e.label for e in entries]
     if len(set(labels)) != len(labels):
         raise ValueError(f"entries must have unique labels, got {labels}")
-    out = check_writable_dir(out, name="out")
+    out = check_writable_dir(out, name="out", create=True)
     prov = dict(origin) if origin is not None else provenance()
     job = BenchJob(tuple(entries), specs, n_seeds, float(duration))
     n_rows = len(episodes(specs, n_seeds))

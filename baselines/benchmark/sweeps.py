@@ -66,7 +66,7 @@ def run_sweeps(entries: Sequence[PolicyEntry], *, n_seeds: int, duration: float,
         raise ValueError(f"factors: unknown {unknown}; valid: {list(table)}")
     if isinstance(n_seeds, bool) or not isinstance(n_seeds, int) or n_seeds < 1:
         raise ValueError(f"n_seeds must be an int >= 1, got {n_seeds!r}")
-    out = check_writable_dir(out, name="out")
+    out = check_writable_dir(out, name="out", create=True)
     with OutputLock(out):
         return _sweep(entries, table, names, n_seeds=n_seeds, duration=duration, out=out, plots=plots,
                       prov=dict(origin) if origin is not None else provenance())

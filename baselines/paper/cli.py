@@ -15,8 +15,10 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from ..cli_kit import Parser, number, number_list, path, usage_errors
 from ..io import check_writable_dir, provenance
-from .experiments import DEFAULT_OMEGA0, reproduce
+from ..policies import MAX_GAIN
+from .experiments import DEFAULT_OMEGA0, MAX_DURATION, reproduce
 from .report import write_results
 
 __all__ = ["DEFAULT_OUT", "build_parser", "main"]
@@ -25,14 +27,17 @@ __all__ = ["DEFAULT_OUT", "build_parser", "main"]
 DEFAULT_OUT = Path("runs/paper")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser() -> Parser:
     """The argument parser of ``mecanum-paper``."""
-    ap = argparse.ArgumentParser(prog="mecanum-paper", description=(__doc__ or "").split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--duration", type=float, default=30.0, help="episode length [s] (>= 15; default 30)")
-    ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output directory (default {DEFAULT_OUT})")
-    ap.add_argument("--omega0", type=str, default=",".join(f"{w:g}" for w in DEFAULT_OMEGA0),
-                    help="comma-separated ω0 values of the sweep [rad/s]")
+    ap = Parser(prog="mecanum-paper", description=(__doc__ or "").split("\n\n")[0],
+                formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--duration", type=number(float, 15, MAX_DURATION, what="a number of seconds (the step turns "
+                                                                        "at 10 s)"),
+                    default=30.0, help="episode length [s] (>= 15; default 30)")
+    ap.add_argument("--out", type=path, default=DEFAULT_OUT, help=f"output directory (default {DEFAULT_OUT})")
+    ap.add_argument("--omega0", type=number_list(float, 0, MAX_GAIN, low_open=True),
+                    default=list(DEFAULT_OMEGA0), help="comma-separated ω0 values of the sweep [rad/s] "
+                    f"(default {','.join(f'{w:g}' for w in DEFAULT_OMEGA0)})")
     ap.add_argument("--no-sweep", action="store_true", help="skip the ω0 sweep")
     ap.add_argument("--no-sensitivity", action="store_true", help="skip the sensitivity experiments")
     ap.add_argument("--no-figures", action="store_true", help="write the tables only")
@@ -44,25 +49,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point ``mecanum-paper``; returns the exit status."""
     ap = build_parser()
     args = ap.parse_args(argv)
-    try:
-        w0s = [float(v) for v in args.omega0.split(",") if v.strip()]
-    except ValueError:
-        ap.error(f"--omega0 must be comma-separated numbers, got {args.omega0!r}")
-    if not args.duration >= 15 or args.duration == float("inf"):
-        ap.error(f"--duration must be >= 15 s (the step turns at 10 s), got {args.duration:g}")
-    if not args.no_sweep and (not w0s or not all(0 < w < float("inf") for w in w0s)):
-        ap.error(f"--omega0 must be positive numbers, got {args.omega0!r}")
-    try:
+    w0s = list(args.omega0)
+    with usage_errors(ap):  # nothing is created by these checks
         out = check_writable_dir(args.out, name="--out")
-    except ValueError as exc:
-        ap.error(str(exc))
     origin = provenance(["mecanum-paper", *(sys.argv[1:] if argv is None else argv)])
     say = None if args.quiet else (lambda msg: print(msg, flush=True))
     try:
-        res = reproduce(duration=args.duration, out_dir=None, sweep=not args.no_sweep,
-                        sensitivity=not args.no_sensitivity, omega0_values=w0s, log=say)
-    except ValueError as exc:
-        ap.error(str(exc))
+        with usage_errors(ap):
+            res = reproduce(duration=args.duration, out_dir=None, sweep=not args.no_sweep,
+                            sensitivity=not args.no_sensitivity, omega0_values=w0s, log=say)
     except KeyboardInterrupt:
         print("mecanum-paper: interrupted; nothing was written", file=sys.stderr)
         return 130

@@ -124,19 +124,26 @@ def sweep_slopes(sweep: Mapping[str, Any], *, lo: float = 20.0, hi: float = 200.
 
 
 
+#: The longest episode of the reproduction [s] (the benchmark's bound).
+MAX_DURATION = 600.0
+
+
 def _log_default(msg: str) -> None:
     print(msg, flush=True)
 
 
 def _check_args(duration: float, sweep: bool, omega0_values: Sequence[float]) -> list[float]:
-    if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration >= 15.0):
-        raise ValueError(f"duration must be >= 15 s (the step turns at 10 s), got {duration!r}")
+    from ..policies import MAX_GAIN
+
+    if not (isinstance(duration, (int, float)) and math.isfinite(duration) and 15.0 <= duration <= MAX_DURATION):
+        raise ValueError(f"duration must be in [15, {MAX_DURATION:g}] s (the step turns at 10 s), got {duration!r}")
     try:
         w0s = [float(w) for w in omega0_values]
     except (TypeError, ValueError):
-        raise ValueError(f"omega0_values must be positive numbers, got {omega0_values!r}") from None
-    if sweep and (not w0s or not all(math.isfinite(w) and w > 0 for w in w0s)):
-        raise ValueError(f"omega0_values must be positive numbers, got {list(omega0_values)!r}")
+        raise ValueError(f"omega0_values must be numbers in (0, {MAX_GAIN:g}] rad/s, got {omega0_values!r}") from None
+    # the controllers refuse a gain beyond MAX_GAIN: caught here, not after the scenarios ran (40 s)
+    if sweep and (not w0s or not all(math.isfinite(w) and 0 < w <= MAX_GAIN for w in w0s)):
+        raise ValueError(f"omega0_values must be numbers in (0, {MAX_GAIN:g}] rad/s, got {list(omega0_values)!r}")
     return w0s
 
 
