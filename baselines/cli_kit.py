@@ -86,7 +86,10 @@ class Parser(argparse.ArgumentParser):
                     out.append(flag)
                 continue
             shown = "none" if v is None else repr(v) if isinstance(v, float) else str(v)
-            back = action.type(shown) if callable(action.type) else shown
+            try:
+                back = action.type(shown) if callable(action.type) else shown
+            except argparse.ArgumentTypeError as exc:
+                raise ValueError(f"{flag} {shown!r} does not parse back to {v!r}: {exc}") from None
             if back != v or (action.choices is not None and back not in action.choices):
                 raise ValueError(f"{flag} {shown!r} does not parse back to {v!r}")
             out += [flag, shown]

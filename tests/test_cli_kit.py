@@ -1,0 +1,164 @@
+"""The command lines' kit (baselines.cli_kit): one-line errors, bounded types, forwarded options,
+and what a refused run leaves behind (nothing)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from baselines.cli_kit import Parser, number, number_list, path, text, usage_errors
+
+
+def _error(ap: Parser, argv: list[str], capsys) -> str:
+    with pytest.raises(SystemExit) as ex:
+        ap.parse_args(argv)
+    assert ex.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1, lines
+    return lines[0]
+
+
+@pytest.mark.parametrize("kind, low, high, opts, good, bad", [
+    (int, 1, 10_000, {}, [("1", 1), ("10000", 10_000)], ["0", "10001", "1.5", "abc", "", "9" * 400, "nan"]),
+    (float, 0, 600, {"low_open": True}, [("600", 600.0), ("1e-9", 1e-9)], ["0", "-1", "nan", "inf", "601", "x"]),
+    (float, 0, math.inf, {"high_open": True}, [("0", 0.0), ("1e300", 1e300)], ["-1e-300", "inf", "1e400"]),
+])
+def test_number_accepts_its_interval_and_names_it(kind, low, high, opts, good, bad, capsys):
+    ap = Parser(prog="prog")
+    ap.add_argument("--x", type=number(kind, low, high, **opts))
+    for t, v in good:
+        got = ap.parse_args(["--x", t]).x
+        assert got == v and type(got) is kind
+    for t in bad:
+        line = _error(ap, [f"--x={t}"], capsys)
+        assert line.startswith("prog: error: argument --x: must be") and f"{high:g}" in line, line
+        assert len(line) < 300  # a 400-digit number is not echoed whole, nor parsed
+
+
+def test_none_text_path_and_lists(capsys):
+    ap = Parser(prog="prog")
+    ap.add_argument("--seed", type=number(int, 0, 99, none=True))
+    ap.add_argument("--name", type=text(max_chars=5))
+    ap.add_argument("--out", type=path)
+    ap.add_argument("--w", type=number_list(float, 0, 1e6, low_open=True))
+    ns = ap.parse_args(["--seed", "None", "--name", "ab", "--out", "x/y", "--w", "1,2.5,1e6"])
+    assert (ns.seed, ns.name, str(ns.out), ns.w) == (None, "ab", "x/y", [1.0, 2.5, 1e6])
+    for argv, named in ((["--name", "a\nb"], "--name"), (["--name", " a"], "--name"), (["--out", ""], "--out"),
+                        (["--w", "1,1e7"], "--w"), (["--w", ","], "--w"), (["--seed", "100"], "--seed")):
+        assert named in _error(ap, argv, capsys)
+
+
+def test_usage_errors_turn_a_value_error_into_one_line_exit_2(capsys):
+    ap = Parser(prog="prog")
+    with pytest.raises(SystemExit) as ex, usage_errors(ap, prefix="argument --k: "):
+        raise ValueError("must be\nsmall")
+    assert ex.value.code == 2
+    assert capsys.readouterr().err == "prog: error: argument --k: must be small (see prog --help)\n"
+    with usage_errors(ap):  # other errors pass through
+        pass
+    with pytest.raises(KeyError), usage_errors(ap):
+        raise KeyError("x")
+
+
+def test_argv_for_writes_the_forwarded_options_and_they_parse_back():
+    ap = Parser(prog="prog")
+    ap.forward(ap.add_argument("--n", type=number(int, 1, 9), default=1))
+    ap.forward(ap.add_argument("--dt", type=number(float, 0, 1, low_open=True), default=0.5))
+    ap.forward(ap.add_argument("--seed", type=number(int, 0, 9, none=True), default=0))
+    ap.forward(ap.add_argument("--mode", choices=("a", "b"), default="a"))
+    ap.forward(ap.add_argument("--flag", action="store_true"))
+    ap.add_argument("--local", default="x")  # not forwarded
+    values = {"n": 3, "dt": 0.1 + 0.2, "seed": None, "mode": "b", "flag": True}
+    argv = ap.argv_for(values)
+    back = vars(ap.parse_args(argv))
+    assert {k: back[k] for k in values} == values  # 0.30000000000000004 exactly, None as 'none'
+    assert "--flag" not in ap.argv_for({**values, "flag": False})
+    with pytest.raises(ValueError, match="missing"):
+        ap.argv_for({k: v for k, v in values.items() if k != "dt"})
+    with pytest.raises(ValueError, match="not forwarded"):
+        ap.argv_for({**values, "local": "y"})
+    with pytest.raises(ValueError, match="parse back"):
+        ap.argv_for({**values, "n": 10})  # out of the option's own range
+    with pytest.raises(ValueError, match="parse back"):
+        ap.argv_for({**values, "mode": "c"})
+    with pytest.raises(ValueError, match="positional"):
+        ap.forward(ap.add_argument("pos"))
+
+
+def test_every_study_option_of_mecanum_tune_reaches_its_workers(tmp_path):
+    """The workers' command line is the parser's forwarded options: each study and evaluation option is one."""
+    from tuning.cli import build_parser, configs_from_args, worker_argv
+    from tuning.config import signature
+
+    ap = build_parser()
+    study_options = {"controller", "trials", "batch", "seed", "study_name", "multi_objective", "tune_alpha",
+                     "pruner", "episodes", "duration", "dt", "report_every", "chatter_weight", "heartbeat",
+                     "grace_period", "worker_index", "worker_only", "no_progress"}
+    assert set(ap.forwarded) == study_options
+    argv = ["--controller", "smc", "--trials", "7", "--batch", "3", "--seed", "none", "--study-name", "a b",
+            "--multi-objective", "--pruner", "none", "--episodes", "5", "--duration", "7.3", "--dt", "0.002",
+            "--report-every", "1.1", "--chatter-weight", "0.1", "--heartbeat", "2", "--grace-period", "9",
+            "--storage", str(tmp_path / "s.db")]
+    (cfg,) = configs_from_args(ap.parse_args(argv))
+    wargv = worker_argv(cfg, worker_index=4)
+    assert str(tmp_path) not in " ".join(wargv)
+    args = build_parser().parse_args([*wargv, "--storage", str(tmp_path / "s.db")])
+    (back,) = configs_from_args(args)
+    assert signature(back) == signature(cfg) and back.name == "a b" and back.worker_index == 4
+    assert (back.heartbeat, back.grace_period, back.seed, back.pruner) == (2, 9, None, "none")
+
+
+# ----------------------------------------------------------------------------- refused runs create nothing
+
+def test_a_refused_paper_run_creates_no_folder_and_omega0_is_checked_first(tmp_path, capsys, monkeypatch):
+    from baselines.paper import cli
+
+    monkeypatch.setattr(cli, "reproduce", lambda **k: pytest.fail("ran although the command line was refused"))
+    out = tmp_path / "a" / "b"
+    for bad, named in ((["--omega0", "1e7"], "--omega0"), (["--omega0", "50,abc"], "--omega0"),
+                       (["--duration", "5"], "--duration"), (["--duration", "601"], "--duration")):
+        with pytest.raises(SystemExit) as ex:
+            cli.main([*bad, "--out", str(out), "--quiet"])
+        assert ex.value.code == 2
+        assert named in capsys.readouterr().err.strip().splitlines()[-1]
+    assert not (tmp_path / "a").exists()
+    from baselines.paper import reproduce
+
+    with pytest.raises(ValueError, match="omega0"):
+        reproduce(duration=20.0, out_dir=None, omega0_values=[1e7], log=None)
+
+
+def test_a_refused_render_run_creates_no_folder(tmp_path, capsys):
+    from baselines.render_cli import main
+
+    out = tmp_path / "a" / "b" / "clip.gif"
+    for bad in (["--dt", "0"], ["--fps", "33"], ["--policy", "nope"], ["--seed", "-1"]):
+        with pytest.raises(SystemExit) as ex:
+            main([*bad, "--out", str(out), "--duration", "0.1"])
+        assert ex.value.code == 2
+        assert capsys.readouterr().err.strip().startswith("mecanum-render: error:")
+    assert not (tmp_path / "a").exists()
+
+
+def test_a_refused_train_run_creates_no_folder(tmp_path, capsys):
+    from train.cli import main
+
+    for bad in (["--name", "a/b"], ["--vanishing", "--algo", "ppo"], ["--agent-hz", "1e-300"]):
+        with pytest.raises(SystemExit) as ex:
+            main(["--out", str(tmp_path / "o" / "x"), "--log-dir", str(tmp_path / "l" / "y"), *bad])
+        assert ex.value.code == 2
+        assert capsys.readouterr().err.strip().splitlines()[-1].startswith("mecanum-train: error:")
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_check_writable_dir_creates_only_when_asked(tmp_path):
+    from baselines.io import check_writable_dir
+
+    target = tmp_path / "a" / "b"
+    assert check_writable_dir(target, name="--out") == target and not (tmp_path / "a").exists()
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(ValueError, match="--out must be a writable folder"):
+        check_writable_dir(tmp_path / "file" / "sub", name="--out")
+    check_writable_dir(target, name="--out", create=True)
+    assert target.is_dir()
