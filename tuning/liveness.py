@@ -104,8 +104,12 @@ def recover_stale(study: optuna.Study, *, grace_period: float) -> list[int]:
         if _stale_reason(t, grace_period, now) is not None:
             with contextlib.suppress(optuna.exceptions.UpdateFinishedTrialError):
                 study.tell(t.number, state=TrialState.FAIL)
-    after = {t.number for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))}
-    return sorted(before - after)
+    # Only the trials that were RUNNING and are now FAIL without their own worker saying why: one that
+    # finished meanwhile (COMPLETE, PRUNED) or that its worker told FAIL (over budget, interrupted) is
+    # not a dead worker's (it used to be reported as one).
+    failed = {t.number for t in study.get_trials(deepcopy=False, states=(TrialState.FAIL,))
+              if t.number in before and not t.user_attrs.get("over_budget") and not t.user_attrs.get("interrupted")}
+    return sorted(failed)
 
 
 def fail_running(study: optuna.Study) -> int:

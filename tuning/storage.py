@@ -32,7 +32,7 @@ with try_import("psycopg", extra="tune") as _psycopg:
     import psycopg  # noqa: F401
 
 __all__ = ["ACCEPTED", "STORAGE_ENV", "display_url", "open_storage", "resolve_storage_url", "safe_url",
-           "sqlite_path"]
+           "sqlite_path", "use_wal"]
 
 #: Environment variable with the storage URL (read when ``--storage`` is not given; set for local workers).
 STORAGE_ENV = "MECANUM_TUNE_STORAGE"
@@ -127,6 +127,41 @@ def _check_sqlite_file(db: Path, shown: str) -> None:
         # that is not a database is refused by SQLite itself below.
         if not os.access(db, os.R_OK | os.W_OK):
             raise TuneError(f"bad --storage {shown!r}: {db} is not readable and writable")
+        _check_sqlite_contents(db, shown)
+
+
+#: Tables every Optuna RDB storage has (a file with tables but not these belongs to another application).
+_OPTUNA_TABLES = frozenset({"studies", "version_info"})
+
+
+def _check_sqlite_contents(db: Path, shown: str) -> None:
+    """Refuse, before Optuna touches it, a file that is not a sound SQLite database of Optuna's.
+
+    Through SQLite itself (``sqlite3``, the library SQLAlchemy uses, so this process's locks on the
+    file are kept when it closes): the schema must be readable, ``PRAGMA quick_check`` must pass, and
+    a file with tables must have Optuna's. A corrupted study file used to be opened and fail at the
+    first write (tracebacks, or "a full disk?"), and another application's database silently got
+    Optuna's tables.
+    """
+    import sqlite3
+
+    try:
+        con = sqlite3.connect(str(db), timeout=60)
+        try:
+            tables = {row[0] for row in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+            check = [row[0] for row in con.execute("PRAGMA quick_check(3)")]
+        finally:
+            con.close()
+    except sqlite3.Error as exc:
+        raise TuneError(f"bad --storage {shown!r}: {db} is not a readable SQLite database ({exc}); restore it "
+                        "from a copy or give another file") from None
+    if check != ["ok"]:
+        raise TuneError(f"bad --storage {shown!r}: {db} is damaged (SQLite's quick_check: "
+                        f"{' '.join('; '.join(map(str, check)).split())[:200]}); restore it from a copy or give another file")
+    if tables and not _OPTUNA_TABLES <= tables:
+        names = ", ".join(sorted(tables)[:5]) + (", ..." if len(tables) > 5 else "")
+        raise TuneError(f"bad --storage {shown!r}: {db} is another application's SQLite database (tables {names}), "
+                        "not an Optuna storage; give another file")
 
 
 def _driver(parsed: Any, shown: str) -> Any:
@@ -206,7 +241,8 @@ def open_storage(url: str | None, *, heartbeat: int | None = None,
 def _serialise_sqlite(engine: Any) -> None:
     """Make every SQLite transaction ``BEGIN IMMEDIATE`` (take the write lock when it starts).
 
-    Also: write-ahead logging with ``synchronous=NORMAL`` (one machine only, which SQLite needs anyway).
+    Also ``synchronous=NORMAL``; the write-ahead log is switched on by :func:`use_wal` once the study
+    is accepted (the journal mode is stored in the file: a refused study's file keeps its own).
 
     Optuna's RDB storage relies on ``SELECT ... FOR UPDATE`` for read-modify-write steps, e.g. popping
     a queued (WAITING) trial; SQLite ignores it, so two processes could both read "WAITING" and both
@@ -218,10 +254,9 @@ def _serialise_sqlite(engine: Any) -> None:
     @event.listens_for(engine, "connect")
     def _no_implicit_begin(dbapi_connection: Any, record: Any) -> None:
         dbapi_connection.isolation_level = None  # let SQLAlchemy, not pysqlite, emit BEGIN
-        # write-ahead log without an fsync per commit: each trial writes ~20 small transactions, which
-        # otherwise wait for the disk; a crash of a process loses nothing, a power cut at most the
-        # last trials (a rerun runs them again)
-        dbapi_connection.execute("PRAGMA journal_mode=WAL")
+        # no fsync per commit (with the write-ahead log of use_wal): each trial writes ~20 small
+        # transactions, which otherwise wait for the disk; a crash of a process loses nothing, a
+        # power cut at most the last trials (a rerun runs them again)
         dbapi_connection.execute("PRAGMA synchronous=NORMAL")
 
     @event.listens_for(engine, "begin")
@@ -229,3 +264,19 @@ def _serialise_sqlite(engine: Any) -> None:
         conn.exec_driver_sql("BEGIN IMMEDIATE")
 
     engine.dispose()  # connections opened by the table check predate the listeners
+
+
+def use_wal(storage: optuna.storages.BaseStorage) -> None:
+    """Switch a SQLite storage to write-ahead logging (one machine only, which SQLite needs anyway).
+
+    Called by :func:`tuning.study.open_study` after the study passed its checks, so that a file
+    holding a study this tool refuses (another tool's, another code version's) is left as it was.
+    The mode is recorded in the database file: every later connection uses it. Other backends: no-op.
+    """
+    if not isinstance(storage, optuna.storages.RDBStorage) or storage.engine.dialect.name != "sqlite":
+        return
+    raw = storage.engine.raw_connection()
+    try:
+        raw.driver_connection.execute("PRAGMA journal_mode=WAL")
+    finally:
+        raw.close()

@@ -15,7 +15,7 @@ from optuna.trial import TrialState
 
 from . import spaces
 from .config import SIGNATURE_KEY, TuneConfig, TuneError, signature
-from .storage import open_storage, resolve_storage_url, safe_url
+from .storage import open_storage, resolve_storage_url, safe_url, use_wal
 
 __all__ = ["FINISHED", "finished_count", "open_study", "study_counts"]
 
@@ -77,6 +77,7 @@ def open_study(cfg: TuneConfig, storage: optuna.storages.BaseStorage | None = No
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
             study.set_metric_names(cfg.objective_names)
         study.enqueue_trial(spaces.paper_params(cfg.controller, tune_alpha=cfg.tune_alpha), user_attrs={"paper": True})
+        use_wal(storage)
         return study
     n = len(study.get_trials(deepcopy=False))
     if n:
@@ -96,6 +97,7 @@ def open_study(cfg: TuneConfig, storage: optuna.storages.BaseStorage | None = No
         spaces.check_signature(stored, expected, study_name=cfg.name)
     except spaces.SignatureMismatch as exc:
         raise TuneError(str(exc)) from None
+    use_wal(storage)  # only now: a refused study's file keeps its journal mode
     return study
 
 
