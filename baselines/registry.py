@@ -85,8 +85,12 @@ def discovered_policies(group: str = ENTRY_POINT_GROUP) -> list[PolicyEntry]:
     return entries
 
 
-def entry_for_file(path: str | os.PathLike[str], group: str = LOADER_GROUP) -> PolicyEntry:
+def entry_for_file(path: str | os.PathLike[str], group: str = LOADER_GROUP, *,
+                   vecnormalize: str | os.PathLike[str] | None = None) -> PolicyEntry:
     """The benchmark row for a model file the user named, from the first loader that recognises it.
+
+    A loader is called as ``loader(path)``, or ``loader(path, vecnormalize=PATH)`` when observation
+    statistics are given (``mecanum-bench --vecnormalize``).
 
     Raises:
         ValueError: One line if the file does not exist or no installed loader recognises it (the
@@ -101,8 +105,10 @@ def entry_for_file(path: str | os.PathLike[str], group: str = LOADER_GROUP) -> P
             loader = ep.load()
         except ImportError:
             continue
-        entry = loader(path)
+        entry = loader(path) if vecnormalize is None else loader(path, vecnormalize=Path(vecnormalize))
         if entry is not None:
             return entry
-    hint = "" if loaders else " (no model loaders are installed: the 'rl' extra provides them)"
+    hint = (" (no model loaders are installed: the 'rl' extra provides them)" if not loaders else
+            " (the installed loaders read mecanum-train models and plain Stable-Baselines3 zips; for anything "
+            "else pass --policy module:attr, an object with predict(obs))")
     raise ValueError(f"no installed model loader recognises {path}{hint}")

@@ -237,25 +237,40 @@ def agent_config_of(meta: Mapping[str, Any], where: str | Path) -> AgentConfig:
         raise ValueError(f"{where}: key 'agent': {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
 
 
-def model_entry(path: str | Path) -> Any:
-    """The benchmark row (:class:`baselines.registry.PolicyEntry`) of a ``mecanum-train`` model, or None.
+def model_entry(path: str | Path, *, vecnormalize: str | Path | None = None) -> Any:
+    """The benchmark row (:class:`baselines.registry.PolicyEntry`) of a model file, or None.
 
-    The ``mecanum_track.model_loaders`` entry point. Reads only the JSON sidecar; the zip is
-    verified and its weights read when the row's ``make(dt, overrides)`` is called, with the scenario's
-    gain overrides (ω0 = 50 rad/s) passed to the model's base controller.
+    The ``mecanum_track.model_loaders`` entry point. A ``.zip`` with a ``mecanum-train`` sidecar: reads
+    only the sidecar; the zip is verified and its weights read when the row's ``make(dt, overrides)``
+    is called, with the scenario's gain overrides (ω0 = 50 rad/s) passed to the model's base
+    controller. A plain SB3 zip (no sidecar): :func:`train.sb3_zip.plain_entry`, with
+    ``vecnormalize`` (SB3's ``VecNormalize`` statistics) if given.
 
     Returns:
-        None for a file that is not a ``.zip`` with a ``mecanum-train`` sidecar.
+        None for a file that is neither.
+
+    Raises:
+        ValueError: One line naming the file: a plain zip that cannot be benchmarked, or
+            ``vecnormalize`` given for a ``mecanum-train`` model.
     """
     from baselines.registry import PolicyEntry
 
     path = Path(path)
-    if path.suffix != ".zip" or not config_path(path).is_file():
+    if path.suffix != ".zip":
         return None
-    try:
-        meta = read_model_config(path)
-    except ValueError:
-        return None
+    meta = None
+    if config_path(path).is_file():
+        try:
+            meta = read_model_config(path)
+        except ValueError:
+            meta = None
+    if meta is None:
+        from .sb3_zip import is_sb3_zip, plain_entry
+
+        return plain_entry(path, vecnormalize=vecnormalize) if is_sb3_zip(path) else None
+    if vecnormalize is not None:
+        raise ValueError(f"--vecnormalize is for plain SB3 zips; {path} is a mecanum-train model (its sidecar "
+                         f"{config_path(path).name} says how it reads observations)")
     config = agent_config_of(meta, config_path(path))
     label = _label(meta, config, config_path(path))
     gains = dict(config.base_gains) if config.mode == "residual" else {}

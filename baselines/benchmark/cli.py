@@ -52,9 +52,15 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--tuned", type=Path, default=SHIPPED_TUNED_GAINS,
                     help="tuned-gains file written by mecanum-tune (default: the shipped one)")
     ap.add_argument("--no-tuned", action="store_true", help="no tuned-gain rows")
-    ap.add_argument("--model", type=Path, nargs="*", default=None,
-                    help="model files saved by mecanum-train (default: the models installed packages register; "
-                         "--model with no file: none)")
+    ap.add_argument("--model", type=path, nargs="*", default=None,
+                    help="model files: saved by mecanum-train, or plain Stable-Baselines3 zips trained on a "
+                         "registered MecanumTrack id, as rows beside the models installed packages register "
+                         "(--model with no file: no models at all)")
+    ap.add_argument("--vecnormalize", type=path, default=None,
+                    help="SB3 VecNormalize statistics (VecNormalize.save) of the plain SB3 zips given with --model")
+    ap.add_argument("--policy", action="append", default=[], metavar="MODULE:ATTR",
+                    help="a Python object with predict(obs) (or a factory of one), e.g. mypkg.ctrl:MyPolicy or "
+                         "./my_policy.py:policy; repeatable")
     ap.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     ap.add_argument("--sweep", action="store_true", help="also run the one-factor-at-a-time robustness sweeps")
     ap.add_argument("--sweep-seeds", type=_SEEDS, default=8, help="episodes per sweep point")
@@ -70,7 +76,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     with usage_errors(ap):  # nothing is created by these checks
         entries = default_policies(tuned_file=None if args.no_tuned else args.tuned, models=args.model or (),
-                                   discover=args.model is None)
+                                   discover=args.model != [], vecnormalize=args.vecnormalize,
+                                   user_policies=args.policy)
         entries = select_policies(entries, args.policies)
         out = check_writable_dir(args.out, name="--out")
     origin = provenance(["mecanum-bench", *(sys.argv[1:] if argv is None else argv)])

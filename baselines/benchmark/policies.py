@@ -76,15 +76,20 @@ def controller_entry(label: str, name: str, gains: Mapping[str, Any], **info: An
 
 def default_policies(*, tuned_file: str | os.PathLike[str] | None = SHIPPED_TUNED_GAINS,
                      models: Sequence[str | os.PathLike[str]] | None = (),
-                     discover: bool = False) -> list[PolicyEntry]:
-    """Paper-gain controllers, the computed-torque reference, tuned gains, and trained models.
+                     discover: bool = False, vecnormalize: str | os.PathLike[str] | None = None,
+                     user_policies: Sequence[str] = ()) -> list[PolicyEntry]:
+    """Paper-gain controllers, the computed-torque reference, tuned gains, trained models and the user's own.
 
     Args:
         tuned_file: A tuned-gains file (read and validated by :func:`baselines.policies.load_checked_gains`;
             a missing or bad file is an error); None for no tuned rows.
-        models: Model files the user names (each through :func:`baselines.registry.entry_for_file`).
+        models: Model files the user names (each through :func:`baselines.registry.entry_for_file`: a
+            ``mecanum-train`` model or a plain SB3 zip).
         discover: Also add the entries installed packages register (:func:`discovered_policies`:
             the shipped models). Their files are opened only when a row's ``make`` is called.
+        vecnormalize: SB3 ``VecNormalize`` statistics for the plain SB3 zips among ``models``.
+        user_policies: ``module:attr`` specs of objects with ``predict(obs)``
+            (:func:`~baselines.benchmark.user_policy.user_policy_entry`).
 
     Raises:
         ValueError: One line naming the tuned-gains or model file that cannot be used.
@@ -100,11 +105,17 @@ def default_policies(*, tuned_file: str | os.PathLike[str] | None = SHIPPED_TUNE
                 entries.append(controller_entry(label, name, tuned[name], source=str(tuned_file), **extra))
     if discover:
         entries.extend(discovered_policies())
+    if vecnormalize is not None and not models:
+        raise ValueError("--vecnormalize needs a plain SB3 zip given with --model")
     for path in models or ():
-        entry = entry_for_file(path)
+        entry = entry_for_file(path, vecnormalize=vecnormalize)
         entry.info.setdefault("model", str(path))
         entry.info.setdefault("model_sha256", file_sha256(path))
         entries.append(entry)
+    if user_policies:
+        from .user_policy import user_policy_entry
+
+        entries.extend(user_policy_entry(spec) for spec in dict.fromkeys(user_policies))
     labels = [e.label for e in entries]
     dup = sorted({x for x in labels if labels.count(x) > 1})
     if dup:
