@@ -518,7 +518,12 @@ def test_a_study_refuses_to_resume_under_other_simulation_or_controller_code(tmp
             str(tmp_path / "s.db"), "--no-holdout", "--no-plots", *TINY]
     assert main(argv) == 0
     cfg = _tiny_cfg(tmp_path, controller="ipd", study_name="mine")
-    assert open_study(cfg).user_attrs[SIGNATURE_KEY]["code"] == resume.code_version()
+    from tuning.study import stored_signature
+
+    storage = open_storage(cfg.storage)
+    study = open_study(cfg, storage)
+    assert stored_signature(study, storage)["code"] == resume.code_version()
+    assert SIGNATURE_KEY not in study.user_attrs  # `optuna studies` prints user attributes; it is long
     monkeypatch.setattr(resume, "code_version", lambda extra=(): "0123456789abcdef")
     with pytest.raises(TuneError, match="other simulation or controller code"):
         open_study(cfg)

@@ -141,3 +141,34 @@ def test_recover_stale_never_reports_a_trial_that_finished_normally(tmp_path):
     dead = study.ask()
     dead.set_user_attr(OWNER_KEY, {**owner(), "start": "0"})  # this pid, another start time: not alive
     assert recover_stale(study, grace_period=3600) == [dead.number]
+
+
+# ----------------------------------------------------------------------------- the Optuna small ones
+
+def test_optuna_studies_lists_no_signature_and_the_dataframe_names_the_cost(tmp_path):
+    """``optuna studies`` shows user attributes: the long signature is a system attribute instead; the
+    trials' data frame names the objective by its metric, ``value_cost`` (docs/tuning.md)."""
+    import subprocess
+    import sys
+
+    db = tmp_path / "s.db"
+    assert main(["--storage", str(db), "--trials", "2", "--batch", "2", *FAST[2:]]) == 0
+    out = subprocess.run([str(Path(sys.executable).with_name("optuna")), "studies", "--storage", f"sqlite:///{db}"],
+                         capture_output=True, text=True, check=True).stdout
+    lines = out.strip().splitlines()
+    assert "ipdsmc" in out and "user_attrs" not in out and max(map(len, lines)) < 200, out
+    study = optuna.load_study(study_name="ipdsmc", storage=f"sqlite:///{db}")
+    frame = study.trials_dataframe()
+    assert "value_cost" in frame.columns and "value" not in frame.columns
+
+
+def test_a_study_without_intermediate_values_writes_no_empty_plot(tmp_path, capfd):
+    """``--report-every`` equal to ``--duration`` gives no checkpoint: intermediate.png is skipped, said so."""
+    pytest.importorskip("matplotlib")
+    plots = tmp_path / "plots"
+    argv = ["--storage", str(tmp_path / "s.db"), "--trials", "2", "--batch", "2", "--episodes", "1",
+            "--duration", "0.1", "--report-every", "0.1", "--no-holdout", "--no-progress", "--plots-dir", str(plots)]
+    assert main(argv) == 0  # the plots are drawn in a forked child: its warning is on the process's stderr
+    assert "skipped intermediate.png: no trial has intermediate values" in capfd.readouterr().err
+    written = sorted(p.name for p in (plots / "ipdsmc").iterdir())
+    assert "intermediate.png" not in written and "history.png" in written

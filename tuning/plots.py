@@ -111,7 +111,11 @@ def study_plots(study: optuna.Study, out_dir: Path, controller: str, *,
         params = [p for p in SLICE_PARAMS.get(controller, ()) if p in _params(study)]
         save("slice.png", lambda: ovm.plot_slice(study, params=params or None, target_name="cost"), log_y=True,
              tight=False)
-        save("intermediate.png", lambda: ovm.plot_intermediate_values(study), log_y=True)
+        if any(t.intermediate_values for t in study.get_trials(deepcopy=False)):
+            save("intermediate.png", lambda: ovm.plot_intermediate_values(study), log_y=True)
+        else:  # checkpoints come every --report-every s before the end: none when it is >= --duration
+            warnings.warn("skipped intermediate.png: no trial has intermediate values (--report-every is not "
+                          "below --duration)", stacklevel=2)
     return written
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from typing import Any
 
 import numpy as np
 import optuna
@@ -17,7 +18,7 @@ from . import spaces
 from .config import SIGNATURE_KEY, TuneConfig, TuneError, signature
 from .storage import open_storage, resolve_storage_url, safe_url, use_wal
 
-__all__ = ["FINISHED", "finished_count", "open_study", "study_counts"]
+__all__ = ["FINISHED", "finished_count", "open_study", "stored_signature", "study_counts"]
 
 #: The states that count toward ``--trials``.
 FINISHED = (TrialState.COMPLETE, TrialState.PRUNED)
@@ -72,7 +73,8 @@ def open_study(cfg: TuneConfig, storage: optuna.storages.BaseStorage | None = No
             raise TuneError(f"study {cfg.name!r} does not exist in "
                             f"{safe_url(resolve_storage_url(cfg.storage))!r}") from None
     else:
-        study.set_user_attr(SIGNATURE_KEY, expected)
+        # a system attribute: `optuna studies` prints every user attribute, and the signature is long
+        storage.set_study_system_attr(storage.get_study_id_from_name(study.study_name), SIGNATURE_KEY, expected)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
             study.set_metric_names(cfg.objective_names)
@@ -82,12 +84,12 @@ def open_study(cfg: TuneConfig, storage: optuna.storages.BaseStorage | None = No
     n = len(study.get_trials(deepcopy=False))
     if n:
         study = optuna.load_study(study_name=cfg.name, storage=storage, sampler=_sampler(cfg, n), pruner=pruner)
-    stored = study.user_attrs.get(SIGNATURE_KEY)
+    stored = stored_signature(study, storage)
     for _ in range(50):  # another worker may have created it an instant ago and not yet signed it
         if stored is not None:
             break
         time.sleep(0.1)
-        stored = optuna.load_study(study_name=cfg.name, storage=storage).user_attrs.get(SIGNATURE_KEY)
+        stored = stored_signature(study, storage)
     if isinstance(stored, dict) and stored.get("code") != expected["code"]:
         raise TuneError(f"study {cfg.name!r} was scored with other simulation or controller code (source hash "
                         f"{stored.get('code')!r} of mecanum_env and baselines, now {expected['code']!r}): its "
@@ -99,6 +101,16 @@ def open_study(cfg: TuneConfig, storage: optuna.storages.BaseStorage | None = No
         raise TuneError(str(exc)) from None
     use_wal(storage)  # only now: a refused study's file keeps its journal mode
     return study
+
+
+def stored_signature(study: optuna.Study, storage: optuna.storages.BaseStorage) -> Any:
+    """The signature a study was created with (None if it has none).
+
+    A study system attribute; studies created before it moved there keep it as a user attribute.
+    """
+    study_id = storage.get_study_id_from_name(study.study_name)
+    found = storage.get_study_system_attrs(study_id).get(SIGNATURE_KEY)
+    return found if found is not None else storage.get_study_user_attrs(study_id).get(SIGNATURE_KEY)
 
 
 def study_counts(study: optuna.Study) -> dict[str, int]:
