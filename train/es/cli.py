@@ -83,7 +83,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     command = "python -m train.es " + " ".join(shlex.quote(x) for x in (sys.argv[1:] if argv is None else argv))
     bar = None
     if not args.no_progress:
-        from mecanum_env._imports import try_import
+        from mecanum_env.optional import try_import
 
         with try_import("tqdm", extra="rl") as tq:
             from tqdm import tqdm
