@@ -57,8 +57,11 @@ def _target_cost(t: optuna.trial.FrozenTrial) -> float:
 
 
 def study_plots(study: optuna.Study, out_dir: Path, controller: str, *,
-                command: Sequence[str] | None = None) -> list[Path]:
+                command: Sequence[str] | None = None, on_skip: Callable[[str], None] | None = None) -> list[Path]:
     """Write the study's plots into ``out_dir``; return the files written.
+
+    A plot that cannot be drawn is skipped and said so by ``on_skip(message)`` (default:
+    :func:`warnings.warn`).
 
     Each PNG is written atomically and records :func:`baselines.io.provenance` in its
     ``Description`` text chunk (``command`` defaults to ``sys.argv``). The caller picks the matplotlib backend (the CLI uses Agg).
@@ -72,6 +75,7 @@ def study_plots(study: optuna.Study, out_dir: Path, controller: str, *,
     multi = len(study.directions) > 1
     names = study.metric_names or ["cost"]
     written: list[Path] = []
+    skip = on_skip if on_skip is not None else (lambda message: warnings.warn(message, stacklevel=3))
 
     def save(name: str, draw: Callable[[], object], log_y: bool = False, tight: bool = True) -> None:
         try:
@@ -93,7 +97,7 @@ def study_plots(study: optuna.Study, out_dir: Path, controller: str, *,
             plt.close(fig)
             written.append(atomic_write_bytes(out_dir / name, buf.getvalue()))
         except (ValueError, RuntimeError, ZeroDivisionError, IndexError) as exc:
-            warnings.warn(f"skipped {name}: {exc}", stacklevel=2)
+            skip(f"skipped {name}: {exc}")
             plt.close("all")
 
     if multi:
@@ -114,8 +118,8 @@ def study_plots(study: optuna.Study, out_dir: Path, controller: str, *,
         if any(t.intermediate_values for t in study.get_trials(deepcopy=False)):
             save("intermediate.png", lambda: ovm.plot_intermediate_values(study), log_y=True)
         else:  # checkpoints come every --report-every s before the end: none when it is >= --duration
-            warnings.warn("skipped intermediate.png: no trial has intermediate values (--report-every is not "
-                          "below --duration)", stacklevel=2)
+            skip("skipped intermediate.png: no trial has intermediate values (--report-every is not below "
+                 "--duration)")
     return written
 
 

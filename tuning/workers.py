@@ -27,6 +27,7 @@ import optuna
 from baselines.lifeline import die_with_parent
 from baselines.threads import one_thread_env
 
+from .arguments import worker_argv
 from .config import TuneConfig, TuneError
 from .storage import STORAGE_ENV, open_storage, resolve_storage_url
 from .study import finished_count, open_study
@@ -45,10 +46,8 @@ class WorkerError(RuntimeError):
 def worker_command(cfg: TuneConfig, *, worker_index: int) -> list[str]:
     """The ``python -m tuning`` command line of one local worker of ``cfg`` (without the storage URL).
 
-    Its arguments are :func:`tuning.cli.worker_argv`: derived from the parser's declarations.
+    Its arguments are :func:`tuning.arguments.worker_argv`: derived from the parser's declarations.
     """
-    from .cli import worker_argv
-
     return [sys.executable, "-m", "tuning", *worker_argv(cfg, worker_index=worker_index)]
 
 
