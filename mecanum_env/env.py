@@ -10,10 +10,10 @@ import numpy as np
 
 from .batch import DEFAULT_REWARD_WEIGHTS
 from .scenarios import ScenarioConfig
-from .single import RENDER_MODES, SingleRobotEnv
+from .single import RENDER_MODES, SingleRobotEnv, time_limited
 from .validation import check_int, check_mapping, check_number
 
-__all__ = ["MecanumTrackEnv", "default_substeps", "episode_steps", "DEFAULT_DT"]
+__all__ = ["MecanumTrackEnv", "make_env", "default_substeps", "episode_steps", "DEFAULT_DT"]
 
 #: The default control period [s] (the paper's 1 kHz loop).
 DEFAULT_DT = 1e-3
@@ -216,3 +216,7 @@ class MecanumTrackEnv(SingleRobotEnv):
         A ``reset(options={"duration": ...})`` changes the length of that episode only.
         """
         return self._max_steps
+
+
+#: ``MecanumTrack-v0``'s entry point: the env in a TimeLimit of its own episode length.
+make_env = time_limited(MecanumTrackEnv)

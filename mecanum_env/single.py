@@ -11,7 +11,7 @@ frame, and the views of the current episode. :class:`~mecanum_env.env.MecanumTra
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -24,7 +24,7 @@ from .params import RobotParams
 from .scenarios import ScenarioConfig
 from .validation import check_seed, show
 
-__all__ = ["RENDER_MODES", "SingleRobotEnv"]
+__all__ = ["RENDER_MODES", "SingleRobotEnv", "time_limited"]
 
 #: The render modes of the single environments.
 RENDER_MODES = ("rgb_array",)
@@ -142,3 +142,22 @@ class SingleRobotEnv(gym.Env):
     def reference_row(self) -> np.ndarray:
         """The packed reference of the current episode (see :mod:`mecanum_env.references`)."""
         return self._b.ref[0].copy()
+
+
+def time_limited(cls: type[gym.Env]) -> Callable[..., gym.Env]:
+    """A registration entry point: ``cls(**kwargs)`` inside a ``TimeLimit`` of its own ``max_episode_steps``.
+
+    ``gym.make`` applies a registered ``max_episode_steps`` whatever ``duration`` or ``dt`` it is given;
+    the ids are registered without one and this entry point sets the env's own, so that the TimeLimit,
+    ``env.spec.max_episode_steps`` (TimeAwareObservation reads it) and the env's own end agree for
+    every episode length. ``gym.make(..., max_episode_steps=n)`` still adds Gymnasium's TimeLimit at n.
+    """
+
+    def make(**kwargs: Any) -> gym.Env:
+        env = cls(**kwargs)
+        return gym.wrappers.TimeLimit(env, env.max_episode_steps)
+
+    make.metadata = cls.metadata  # type: ignore[attr-defined]  (gym.make reads the render modes there)
+    make.__name__ = make.__qualname__ = f"make_{cls.__name__}"
+    make.__doc__ = f"``{cls.__name__}(**kwargs)`` in a TimeLimit of its own episode length."
+    return make

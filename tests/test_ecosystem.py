@@ -14,7 +14,8 @@ import pytest
 from gymnasium.wrappers import RecordVideo, TimeAwareObservation
 
 import mecanum_env
-from mecanum_env import ENV_ID, ScenarioConfig
+from mecanum_env import AGENT_ENV_ID, ENV_ID, ScenarioConfig
+from mecanum_env.agent_env import agent_episode_steps
 from mecanum_env.env import DEFAULT_DT, MecanumTrackEnv, episode_steps
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -34,10 +35,35 @@ def _run_episode(env, action=None) -> tuple[int, bool, bool, np.ndarray]:
 def test_registered_time_limit_is_the_default_episode():
     assert inspect.signature(MecanumTrackEnv).parameters["dt"].default == DEFAULT_DT
     steps = episode_steps(ScenarioConfig().duration, DEFAULT_DT)
-    assert gym.spec(ENV_ID).max_episode_steps == steps == 30_000
+    # no registered bound: the entry point sets the env's own, whatever duration and dt gym.make gets
+    assert gym.spec(ENV_ID).max_episode_steps is None
     env = gym.make(ENV_ID)
-    assert env.spec.max_episode_steps == env.unwrapped.max_episode_steps == steps
+    assert env.spec.max_episode_steps == env.unwrapped.max_episode_steps == steps == 30_000
     TimeAwareObservation(env)  # refused without a max_episode_steps
+
+
+@pytest.mark.parametrize("env_id", [ENV_ID, AGENT_ENV_ID])
+@pytest.mark.parametrize("duration", [5.0, 30.0, pytest.param(60.0, marks=pytest.mark.slow)])
+def test_duration_decides_the_horizon(env_id, duration):
+    """TimeLimit, spec.max_episode_steps and the env's own end agree for any duration (both ids)."""
+    env = gym.make(env_id, duration=duration, max_position_error=np.inf, max_heading_error=np.inf)
+    u = env.unwrapped
+    steps = (episode_steps(duration, DEFAULT_DT) if env_id == ENV_ID
+             else agent_episode_steps(duration, DEFAULT_DT, u.frame_skip))
+    assert env.spec.max_episode_steps == u.max_episode_steps == steps
+    limits = []
+    w = env
+    while isinstance(w, gym.Wrapper):
+        if isinstance(w, gym.wrappers.TimeLimit):
+            limits.append(w._max_episode_steps)
+        w = w.env
+    assert limits == [steps]
+    env = TimeAwareObservation(env)
+    assert env.max_timesteps == steps
+    n, term, trunc, obs = _run_episode(env)
+    assert (n, term, trunc) == (steps, False, True)
+    assert u._b.k[0] == u._b.n_steps[0] == episode_steps(duration, DEFAULT_DT)  # the env's own end, not the wrapper's
+    assert obs[-1] == steps
 
 
 @pytest.mark.parametrize(("duration", "dt"), [(0.05, 1e-3), (0.3, 0.02)])
@@ -54,7 +80,7 @@ def test_custom_duration_and_dt_with_matching_time_limit(duration, dt):
 def test_custom_duration_alone_still_truncates_at_its_own_length():
     env = gym.make(ENV_ID, duration=0.04)
     assert env.unwrapped.max_episode_steps == 40
-    assert env.spec.max_episode_steps == 30_000  # gym.make keeps the registered bound (documented)
+    assert env.spec.max_episode_steps == 40
     assert _run_episode(env)[:3] == (40, False, True)
 
 

@@ -56,7 +56,7 @@ def test_check_env(factory):
     env = factory(**OPTS)
     sb3_check(env, warn=True)
     gym_check(env, skip_render_check=True)
-    assert env.observation_space.shape == (len(observation_names(env.config.mode)),)
+    assert env.observation_space.shape == (len(observation_names(env.agent_config.mode)),)
     assert env.action_space.shape == ((3,) if factory is ResidualEnv else (4,))
 
 
@@ -89,7 +89,7 @@ def test_info_reports_base_residual_and_applied():
     _, r, _, _, info = env.step(a)
     for key in ("tau_base", "residual", "tau_residual", "tau_command", "tau_applied", "r_env", "substeps", "state"):
         assert key in info
-    cfg = env.config
+    cfg = env.agent_config
     np.testing.assert_allclose(info["residual"], a)
     np.testing.assert_allclose(info["tau_residual"], WHEEL_MAP @ (a * [cfg.budget_xy, cfg.budget_xy, cfg.budget_yaw]))
     np.testing.assert_allclose(info["tau_command"], np.clip(info["tau_base"] + info["tau_residual"], -20, 20),
@@ -114,26 +114,24 @@ def test_observer_sees_the_total_applied_control():
     """The next observation's tau_prev (what iPDSMC's LESO is fed) is base + residual after saturation."""
     from baselines.observer import LESO
 
-    env = ResidualEnv(**OPTS)
+    env = ResidualEnv(config=AgentConfig(agent_hz=1000.0), **OPTS)  # one plant step per agent step
     env.reset(seed=2)
     ctrl = env.core.controller
     leso = LESO(omega0=ctrl.omega0, alpha=ctrl.alpha, dt=ctrl.dt)  # an observer fed the applied torque
     o = env.unwrapped._b.obs.copy()
     leso.update(o[:, 3:6].astype(np.float64), np.zeros((1, 3)))
     phi_prev = o[:, 2].astype(np.float64)
-    a = np.array([[1.0, 1.0, 1.0]])
-    tau_base = env._tau_base
+    a = np.array([1.0, 1.0, 1.0], dtype=np.float32)
     for _ in range(5):
-        cmd = env.core.command(tau_base, a)
-        o, *_ = env.env.step(cmd[0])
-        o = o[None]
-        np.testing.assert_array_equal(o[0, 15:19], np.clip(cmd[0], -5.0, 5.0))  # applied = total, clipped
+        _, _, _, _, info = env.step(a)
+        cmd = info["tau_command"].astype(np.float32)
+        o = env.unwrapped._b.obs.copy()
+        np.testing.assert_array_equal(o[0, 15:19], np.clip(cmd, -5.0, 5.0))  # applied = total, clipped
         f = leso.update(o[:, 3:6].astype(np.float64),
                         unallocate(o[:, 15:19].astype(np.float64), phi_prev, ctrl.geometry)).copy()
-        tau_base = env.core.base(o)
         np.testing.assert_allclose(ctrl.components["F_hat"], f, rtol=1e-12, atol=1e-12)
         phi_prev = o[:, 2].astype(np.float64)
-    assert not np.allclose(cmd[0], tau_base.astype(np.float32), atol=1e-3)  # the residual is really there
+    assert not np.allclose(cmd, info["tau_base"].astype(np.float32), atol=1e-3)  # the residual is really there
 
 
 def test_agent_observation_is_order_one_on_an_ipdsmc_episode():

@@ -19,7 +19,9 @@ See docs/rl.md. Needs the ``rl`` extra (stable-baselines3, torch).
 
 from __future__ import annotations
 
-from .residual import AgentConfig, AgentEnv, PlainRLEnv, ResidualEnv, agent_observation, observation_names
+from .config import AgentConfig
+from .envs import AgentEnv, PlainRLEnv, ResidualEnv
+from .features import agent_observation, observation_names
 
 __all__ = [
     "AgentConfig",

@@ -211,7 +211,7 @@ def network_spec(meta: Mapping[str, Any], *, where: str = "model config") -> dic
     Raises:
         ValueError: One line naming ``where`` and the key, for a missing or malformed entry.
     """
-    from .residual import ERROR_FEATURES
+    from .features import ERROR_FEATURES
 
     algo = meta.get("algo")
     if algo not in DEFAULT_ACTIVATION:

@@ -185,7 +185,7 @@ def make_model(algo: str, env: VecEnv, *, seed: int, residual: bool, net_arch: S
         raise ValueError(f"vanishing needs algo 'sac' in residual mode, got algo {algo!r}, residual={residual}")
     if algo == "sac":
         if vanishing:
-            from .residual import ERROR_FEATURES
+            from .features import ERROR_FEATURES
 
             model = PolicyWarmupSAC(VanishingSACPolicy, env, **common, **hp,
                                     policy_kwargs=dict(net_arch=arch, zero_features=list(ERROR_FEATURES)))

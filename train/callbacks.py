@@ -19,7 +19,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from baselines import metrics as M
 
 from .policy import AgentPolicy
-from .residual import AgentConfig
+from .config import AgentConfig
 
 __all__ = ["TrackingEvalCallback", "evaluate_tracking"]
 

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from .policy import ALGOS
-from .residual import BASES, GATE_MODES, MODES
+from .config import BASES, GATE_MODES, MODES
 from .run import DEFAULT_OUT, DEFAULT_STEPS, TRAIN_REWARD_WEIGHTS, TrainSettings, train
 
 __all__ = ["DEFAULT_OUT", "DEFAULT_STEPS", "TrainSettings", "build_parser", "main", "settings_from_args", "train"]

@@ -43,8 +43,8 @@ def error_by_window(base_gains: str = "tuned", *, gain: float = 0.0, yaw_factor:
     """
     from baselines.suites import TRAIN_OPTIONS
 
-    from .residual import AgentConfig
-    from .residual import base_gains as gains_of
+    from .config import AgentConfig
+    from .config import base_gains as gains_of
     from .vec_env import AgentVecEnv
 
     if n < 1:

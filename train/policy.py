@@ -31,7 +31,8 @@ from typing import Any
 import numpy as np
 
 
-from .residual import AgentConfig, AgentCore
+from .config import AgentConfig
+from .core import AgentCore
 
 __all__ = ["ALGOS", "FORMAT", "AgentPolicy", "agent_config_of", "config_path", "default_label",
            "load_policy", "model_budget", "model_entry", "read_model_config", "shipped_models", "shipped_policies"]

@@ -89,7 +89,7 @@ class TrainSettings:
 def agent_config(s: TrainSettings) -> tuple[Any, str]:
     """The :class:`~train.residual.AgentConfig` of a run and where its base gains came from."""
     from .algos import DEFAULT_HYPERPARAMS
-    from .residual import AgentConfig, base_gains
+    from .config import AgentConfig, base_gains
 
     # direct mode runs only iPDSMC's observer (for the F̂ feature): the paper's, whatever the tuning
     base = s.base if s.mode == "residual" else "ipdsmc"
@@ -178,7 +178,7 @@ def _run_metadata(s: TrainSettings, *, model: Any, venv: Any, config: Any, sourc
 
     from .actor import network_record
     from .algos import DEFAULT_HYPERPARAMS
-    from .residual import observation_names
+    from .features import observation_names
     from .vec_env import row_seeds
 
     eval_time = eval_cb.eval_time if eval_cb else 0.0

@@ -23,7 +23,7 @@ __all__ = ["SCHEDULES", "evaluate_schedules", "main"]
 
 def _error(obs: np.ndarray) -> np.ndarray:
     """|e| [m] from the agent observation (its first two features are the body-frame error / 0.02 m)."""
-    from .residual import OBS_SCALES
+    from .features import OBS_SCALES
 
     return np.hypot(obs[:, 0], obs[:, 1]) * OBS_SCALES["e_pos"]
 
@@ -74,8 +74,8 @@ def evaluate_schedules(base_gains: str = "tuned", *, episodes: int = 16, duratio
 
     from .callbacks import evaluate_tracking
     from .policy import AgentPolicy
-    from .residual import AgentConfig
-    from .residual import base_gains as gains_of
+    from .config import AgentConfig
+    from .config import base_gains as gains_of
 
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
