@@ -29,3 +29,28 @@ MecanumTrack-v0:
   ent_coef: 0.0
   clip_range: 0.2
   policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), log_std_init=-1.0)"
+
+# MecanumTrackAgent-v0 (mecanum_env.agent_env): the agent-rate id, by id, with no env kwargs:
+#   python -m rl_zoo3.train --algo ppo --env MecanumTrackAgent-v0 --gym-packages mecanum_env \
+#     -conf hyperparams/ppo.yml --seed 0 --log-folder runs/zoo
+# Its observations are already scaled (norm_obs off: the policy needs no statistics to run elsewhere,
+# e.g. in mecanum-bench); returns are normalised. python -m train.scratch reads this entry too
+# (plain values only: policy_kwargs is a mapping, not code).
+MecanumTrackAgent-v0:
+  n_envs: 16
+  n_timesteps: !!float 2e6
+  policy: 'MlpPolicy'
+  normalize: "{'norm_obs': False, 'norm_reward': True}"
+  n_steps: 256
+  batch_size: 512
+  n_epochs: 10
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: !!float 3e-4
+  ent_coef: 0.0
+  clip_range: 0.2
+  policy_kwargs:
+    net_arch:
+      pi: [64, 64]
+      vf: [64, 64]
+    log_std_init: -1.0

@@ -10,7 +10,7 @@ use the same env with their own side.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -35,6 +35,11 @@ DEFAULT_FRAME_SKIP = 20
 DEFAULT_AGENT_DURATION = 20.0
 #: ``MecanumTrackAgent-v0``'s torque bound [N·m] (a = ±1): the realistic preset's actuator limit.
 DEFAULT_AGENT_MAX_TORQUE = 5.0
+#: ``MecanumTrackAgent-v0``'s episodes: the realistic preset (randomised plant and loads, disturbances,
+#: sensor noise, 5 N·m actuators) on one of these references, drawn per episode (the residual
+#: agents' training distribution, ``baselines.suites.TRAIN_OPTIONS``).
+DEFAULT_AGENT_PRESET = "realistic"
+DEFAULT_AGENT_REFERENCES: tuple[str, ...] = ("circle", "figure_eight", "lemniscate", "random")
 #: Reward of an agent step: ``−REWARD_SCALE·√(−r̄)`` (r̄ the mean plant reward of its hold, <= 0), and
 #: ``DIVERGENCE_COST`` for every agent step a diverged episode had left.
 REWARD_SCALE, DIVERGENCE_COST = 10.0, -100.0
@@ -50,18 +55,22 @@ def _check_agent_arguments(frame_skip: Any, overrides: dict[str, Any], **env_arg
     frame_skip = check_int("frame_skip", frame_skip, 1, 1000)
     substeps = check_env_arguments(**env_args)
     overrides.setdefault("duration", DEFAULT_AGENT_DURATION)
+    overrides.setdefault("reference", DEFAULT_AGENT_REFERENCES)
     check_number("duration", overrides["duration"], 0.0, 1e6, low_open=True, unit="s")
     return frame_skip, substeps
 
 
-def agent_stepper(num_envs: int, *, frame_skip: int = DEFAULT_FRAME_SKIP, preset: str | ScenarioConfig = "ideal",
+def agent_stepper(num_envs: int, *, frame_skip: int = DEFAULT_FRAME_SKIP,
+                  preset: str | ScenarioConfig = DEFAULT_AGENT_PRESET,
                   dt: float = DEFAULT_DT, substeps: int | None = None, max_torque: float = DEFAULT_AGENT_MAX_TORQUE,
                   reward_weights: Mapping[str, float] | None = None, max_position_error: float = 1.0,
-                  max_heading_error: float = 1.5, **overrides: Any) -> AgentStepper:
+                  max_heading_error: float = 1.5, side: Callable[[int, float, RobotBatch], AgentSide] | None = None,
+                  **overrides: Any) -> AgentStepper:
     """N ``MecanumTrackAgent-v0`` robots as one stepper (``mecanum_env.sb3.agent_vec_env`` puts SB3 on it).
 
     Row i seeded with ``s`` is ``gym.make("MecanumTrackAgent-v0", **same)`` reset with seed ``s``, bit
-    for bit. Arguments as for the env (``render_mode`` aside).
+    for bit. Arguments as for the env (``render_mode`` aside); ``side(frame_skip, max_torque, batch)``
+    makes the agent's side (default :class:`TorqueSide`; a subclass may, e.g., also record the errors).
     """
     num_envs = check_int("num_envs", num_envs, 1, MAX_NUM_ENVS)
     frame_skip, substeps = _check_agent_arguments(frame_skip, overrides, dt=dt, substeps=substeps,
@@ -72,7 +81,8 @@ def agent_stepper(num_envs: int, *, frame_skip: int = DEFAULT_FRAME_SKIP, preset
     batch = RobotBatch(num_envs, dt=float(dt), substeps=substeps, action_bound=float(max_torque),
                        reward_weights=reward_weights, max_position_error=max_position_error,
                        max_heading_error=max_heading_error)
-    return AgentStepper(batch, TorqueSide(frame_skip, float(max_torque), batch), preset=preset, overrides=overrides)
+    make_side = TorqueSide if side is None else side
+    return AgentStepper(batch, make_side(frame_skip, float(max_torque), batch), preset=preset, overrides=overrides)
 
 
 class AgentRateEnv(SingleRobotEnv):
@@ -191,7 +201,9 @@ class MecanumTrackAgentEnv(AgentRateEnv):
     The plant, disturbances, sensor noise and reward of ``MecanumTrack-v0`` (its docstring), still at
     their 1 kHz control period ``dt``; the agent acts every ``frame_skip`` plant steps (20: 50 Hz) and
     its action is held in between, as Gymnasium's MuJoCo envs do with ``frame_skip``. Episodes are
-    20 s: 1000 agent steps. The spaces are those RL code expects: actions in [-1, 1], observations
+    20 s (1000 agent steps) of the ``realistic`` preset (randomised plant and loads, wheel-torque
+    disturbances, sensor noise, a 5 N·m actuator limit) on a circle, figure-eight, lemniscate or
+    random smooth reference drawn per episode: the training distribution of the residual agents. The spaces are those RL code expects: actions in [-1, 1], observations
     scaled to order one, so PPO, SAC or a single-file PPO train on the id as it is.
 
     ## Action Space
@@ -223,7 +235,7 @@ class MecanumTrackAgentEnv(AgentRateEnv):
     pays. The paper's controllers score about −100 per 1000-step episode, zero torque below −30 000.
 
     ## Starting State
-    MecanumTrack-v0's: at rest on the reference's start pose (plus the preset's offsets).
+    MecanumTrack-v0's: at rest on the reference's start pose (the realistic preset adds no offset).
 
     ## Episode End
     - Truncation: after ``duration`` s, ``ceil(round(duration/dt)/frame_skip)`` agent steps
@@ -238,8 +250,8 @@ class MecanumTrackAgentEnv(AgentRateEnv):
     ``metadata["render_fps"]`` is ``1/(dt·frame_skip)`` (50), so recorded clips play in real time.
 
     ## Arguments
-    ``gym.make("MecanumTrackAgent-v0", frame_skip=20, duration=20.0, max_torque=5.0, preset="ideal",
-    dt=1e-3, ...)``: ``frame_skip`` plant steps per agent step (1 to 1000), and every argument of
+    ``gym.make("MecanumTrackAgent-v0", frame_skip=20, duration=20.0, max_torque=5.0, preset="realistic",
+    reference=("circle", "figure_eight", "lemniscate", "random"), dt=1e-3, ...)``: ``frame_skip`` plant steps per agent step (1 to 1000), and every argument of
     MecanumTrack-v0 (``preset``, ``dt``, ``substeps``, ``reward_weights``, divergence bounds,
     ``render_mode``, any ScenarioConfig field); ``reset(seed=..., options=...)`` takes its options.
 
@@ -248,12 +260,13 @@ class MecanumTrackAgentEnv(AgentRateEnv):
     torques [N·m]), ``r_env`` (r̄) and ``substeps`` (plant steps run).
 
     ## Version History
-    - v0: initial version (frame_skip 20, 20 s episodes, ±5 N·m, 18 scaled features, −10·√(−r̄) reward).
+    - v0: initial version (frame_skip 20, 20 s realistic episodes on four references, ±5 N·m, 18 scaled
+      features, −10·√(−r̄) reward).
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 1.0 / (DEFAULT_DT * DEFAULT_FRAME_SKIP)}
 
-    def __init__(self, *, frame_skip: int = DEFAULT_FRAME_SKIP, preset: str | ScenarioConfig = "ideal",
+    def __init__(self, *, frame_skip: int = DEFAULT_FRAME_SKIP, preset: str | ScenarioConfig = DEFAULT_AGENT_PRESET,
                  dt: float = DEFAULT_DT, substeps: int | None = None, max_torque: float = DEFAULT_AGENT_MAX_TORQUE,
                  reward_weights: Mapping[str, float] | None = None, max_position_error: float = 1.0,
                  max_heading_error: float = 1.5, render_mode: str | None = None, **overrides: Any) -> None:

@@ -15,7 +15,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env as gym_check
 from gymnasium.wrappers import RescaleAction
 
-from mecanum_env import AGENT_ENV_ID, ENV_ID
+from mecanum_env import AGENT_ENV_ID, ENV_ID, make_config
 from mecanum_env.agent_env import DIVERGENCE_COST, REWARD_SCALE, agent_stepper
 from mecanum_env.features import feature_names
 
@@ -39,9 +39,16 @@ def test_agent_id_spaces_and_defaults():
         env.step(np.array([np.nan, 0, 0, 0]))
 
 
+def test_agent_id_episodes_are_the_training_distribution():
+    from baselines.suites import TRAIN_OPTIONS
+
+    cfg = gym.make(AGENT_ENV_ID).unwrapped.config
+    assert cfg == make_config(TRAIN_OPTIONS["preset"], reference=TRAIN_OPTIONS["reference"], duration=20.0)
+
+
 def test_agent_step_is_the_plant_held_for_frame_skip_steps():
     """One agent step = frame_skip plant steps of MecanumTrack-v0 under RescaleAction's torque."""
-    kw = dict(preset="realistic", duration=0.3)
+    kw = dict(preset="realistic", reference=("circle", "random"), duration=0.3)
     agent = gym.make(AGENT_ENV_ID, frame_skip=7, max_torque=5.0, **kw)
     plant = RescaleAction(gym.make(ENV_ID, max_torque=5.0, **kw), -1.0, 1.0)
     agent.reset(seed=3)
@@ -66,7 +73,7 @@ def test_agent_step_is_the_plant_held_for_frame_skip_steps():
 
 
 def test_divergence_costs_the_steps_left():
-    env = gym.make(AGENT_ENV_ID, duration=4.0, max_position_error=0.05)
+    env = gym.make(AGENT_ENV_ID, preset="ideal", reference="circle", duration=4.0, max_position_error=0.05)
     env.reset(seed=0)
     n, term = 0, False
     while not term:
