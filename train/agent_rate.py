@@ -59,15 +59,11 @@ class AgentRatePolicy:
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
                 deterministic: bool = True) -> tuple[np.ndarray, None]:
         """Wheel torques (N, 4) float32 [N·m] for raw MecanumTrack-v0 observations (N, 19) (or (19,))."""
-        from baselines.policies import check_episode_start, check_observation
+        from .policy import checked_call
 
-        batch, single = check_observation(observation)
-        n = batch.shape[0]
-        if self._n is not None and n != self._n:
-            raise ValueError(f"the batch size is fixed at {self._n}, got {n} observations (call reset())")
-        mask = None if episode_start is None else check_episode_start(episode_start, n)
+        batch, single, mask = checked_call(observation, episode_start, self._n)
         if self._n is None:
-            self._allocate(n)
+            self._allocate(batch.shape[0])
         if mask is not None and mask.any():
             self._phase[mask] = 0
             self._last[mask] = 0.0

@@ -34,7 +34,7 @@ import numpy as np
 from .config import AgentConfig
 from .core import AgentCore
 
-__all__ = ["ALGOS", "FORMAT", "AgentPolicy", "agent_config_of", "config_path", "default_label",
+__all__ = ["ALGOS", "FORMAT", "AgentPolicy", "agent_config_of", "checked_call", "config_path", "default_label",
            "load_policy", "model_budget", "model_entry", "read_model_config", "shipped_models", "shipped_policies"]
 
 #: The format tag of the JSON sidecar ``mecanum-train`` writes.
@@ -115,14 +115,9 @@ class AgentPolicy:
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
                 deterministic: bool = True) -> tuple[np.ndarray, None]:
         """Wheel torques (N, 4) float32 [N·m] for raw MecanumTrack-v0 observations (N, 19) (or (19,))."""
-        from baselines.policies import check_episode_start, check_observation
-
         # checked before any state changes: a rejected call allocates nothing and resets no row
-        batch, single = check_observation(observation)
+        batch, single, mask = checked_call(observation, episode_start, self._n)
         n = batch.shape[0]
-        if self._n is not None and n != self._n:
-            raise ValueError(f"the batch size is fixed at {self._n}, got {n} observations (call reset())")
-        mask = None if episode_start is None else check_episode_start(episode_start, n)
         if self._n is None:
             self._allocate(n)
         if mask is not None:
@@ -148,6 +143,27 @@ class AgentPolicy:
 
     def __repr__(self) -> str:
         return f"AgentPolicy({self.label!r}, mode={self.config.mode!r}, agent_hz={self.config.agent_hz})"
+
+
+def checked_call(observation: Any, episode_start: Any, fixed: int | None
+                 ) -> tuple[np.ndarray, bool, np.ndarray | None]:
+    """A held policy's ``predict`` arguments, checked before any state changes.
+
+    Returns:
+        The observation batch (N, 19), whether one observation (19,) was given, and the episode-start
+        mask (N,) or None.
+
+    Raises:
+        ValueError: A bad observation or mask, or N other than the batch size ``fixed`` (None: any).
+    """
+    from baselines.policies import check_episode_start, check_observation
+
+    batch, single = check_observation(observation)
+    n = batch.shape[0]
+    if fixed is not None and n != fixed:
+        raise ValueError(f"the batch size is fixed at {fixed}, got {n} observations (call reset())")
+    mask = None if episode_start is None else check_episode_start(episode_start, n)
+    return batch, single, mask
 
 
 def read_model_config(path: str | Path) -> dict[str, Any]:
