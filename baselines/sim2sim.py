@@ -16,7 +16,6 @@ kept under ``--cache`` (default ``runs/sim2sim-jobs/``) so that an interrupted r
 
 from __future__ import annotations
 
-import argparse
 import csv
 import hashlib
 import io
@@ -36,7 +35,8 @@ import mecanum_env  # noqa: F401  (registers the environments)
 from mecanum_env import ENV_ID
 
 from . import metrics as M
-from .gains import PAPER_GAINS, SHIPPED_TUNED_GAINS
+from .cli_kit import Parser, number, path, usage_errors
+from .gains import SHIPPED_TUNED_GAINS
 from .io import atomic_write_json, atomic_write_text, check_writable_dir, provenance, read_json
 from .registry import PolicyEntry
 from .suites import SUITES, TRAIN_OPTIONS, ScenarioSpec
@@ -57,30 +57,16 @@ _CSV_FIRST = ["policy", "physics", "suite", "scenario", "seed", "reference"]
 
 # the entries of a run, inherited by the worker processes (fork): factories need not pickle
 def scripted_entries(*, tuned_file: str | Path | None = SHIPPED_TUNED_GAINS) -> list[PolicyEntry]:
-    """The model-free controllers and the classical SMC with the paper's gains, and with the tuned gains.
+    """The benchmark's scripted rows that can run on another plant: every registered controller with a
+    paper-gain row that does not need the true plant, with its paper and its tuned gains
+    (:func:`baselines.benchmark.policies.controller_rows`).
 
     Args:
         tuned_file: A tuned-gains file (``mecanum-tune``); None for the paper's gains only.
     """
-    from . import make_policy
-    from .policies import load_checked_gains
+    from .benchmark.policies import controller_rows
 
-    def entry(label: str, name: str, gains: Mapping[str, float], **info: Any) -> PolicyEntry:
-        g = dict(gains)
-
-        def make(dt: float, overrides: Mapping[str, Any]) -> Any:
-            return make_policy(name, dt=dt, **{**g, **{k: v for k, v in overrides.items() if k in g}})
-
-        return PolicyEntry(label, make, dict(info, controller=name, gains=g))
-
-    entries = [entry("iPD (paper)", "ipd", PAPER_GAINS["ipd"]), entry("SMC (paper)", "smc", PAPER_GAINS["smc"]),
-               entry("iPDSMC (paper)", "ipdsmc", PAPER_GAINS["ipdsmc"])]
-    if tuned_file is not None:
-        tuned = load_checked_gains(tuned_file)
-        for name, label in (("ipd", "iPD (tuned)"), ("smc", "SMC (tuned)"), ("ipdsmc", "iPDSMC (tuned)")):
-            if name in tuned:
-                entries.append(entry(label, name, tuned[name], source=str(tuned_file)))
-    return entries
+    return controller_rows(tuned_file=tuned_file, where=lambda spec: spec.paper_row is not None and not spec.true_model)
 
 
 def _episodes(entry: PolicyEntry, physics: str, spec: ScenarioSpec, seeds: Sequence[int], duration: float,
@@ -230,7 +216,7 @@ def run_sim2sim(entries: Sequence[PolicyEntry], *, n_seeds: int = 8, duration: f
     if out is not None:
         check_writable_dir(out, name="out")
     if cache is not None:
-        cache = check_writable_dir(cache, name="cache")
+        cache = check_writable_dir(cache, name="cache", create=True)
     jobs = _plan(entries, specs, int(n_seeds), float(duration), float(dt), mujoco)
     done = _cached(jobs, cache)
     todo = [(key, args) for key, args in jobs if key not in done]
@@ -337,17 +323,19 @@ def write_report(rows: Sequence[Mapping[str, Any]], out: Path, *, n_seeds: int, 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line (see the module docstring)."""
-    ap = argparse.ArgumentParser(prog="python -m baselines.sim2sim", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seeds", type=int, default=8, help="episodes per suite (default 8)")
-    ap.add_argument("--duration", type=float, default=20.0, help="episode length [s] (default 20)")
-    ap.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
-    ap.add_argument("--out", type=Path, default=Path("runs/sim2sim"), help="output folder (default runs/sim2sim)")
-    ap.add_argument("--cache", type=Path, default=Path("runs/sim2sim-jobs"),
-                    help="finished jobs, to resume (default runs/sim2sim-jobs)")
-    ap.add_argument("--tuned", type=Path, default=SHIPPED_TUNED_GAINS, help="tuned-gains file (default: shipped)")
+    from .benchmark.run import MAX_DURATION, MAX_JOBS, MAX_SEEDS
+
+    ap = Parser(prog="python -m baselines.sim2sim", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seeds", type=number(int, 1, MAX_SEEDS), default=8, help="episodes per suite")
+    ap.add_argument("--duration", type=number(float, 0, MAX_DURATION, low_open=True), default=20.0,
+                    help="episode length [s]")
+    ap.add_argument("--workers", type=number(int, 1, MAX_JOBS), default=2, help="worker processes")
+    ap.add_argument("--out", type=path, default=Path("runs/sim2sim"), help="output folder")
+    ap.add_argument("--cache", type=path, default=Path("runs/sim2sim-jobs"), help="finished jobs, to resume")
+    ap.add_argument("--tuned", type=path, default=SHIPPED_TUNED_GAINS, help="tuned-gains file (default: shipped)")
     ap.add_argument("--ground-friction", type=float, default=None, help="MuJoCo floor friction μ (default 1)")
     args = ap.parse_args(argv)
-    try:
+    with usage_errors(ap):
         entries = scripted_entries(tuned_file=args.tuned)
         mujoco = {} if args.ground_friction is None else {"ground_friction": args.ground_friction}
         if mujoco:
@@ -356,8 +344,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             MuJoCoOptions(**mujoco)  # validate before any work
         run_sim2sim(entries, n_seeds=args.seeds, duration=args.duration, workers=args.workers, out=args.out,
                     cache=args.cache, mujoco=mujoco or None)
-    except ValueError as exc:
-        ap.error(str(exc))
     print(f"wrote {args.out / 'sim2sim.md'} and {args.out / 'sim2sim.csv'}")
     return 0
 

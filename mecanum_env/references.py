@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from ._jit import LIGHT, STAGE_OPTIMISED, kernel
+from .jit import LIGHT, STAGE_OPTIMISED, kernel
 from .validation import check_int, check_mapping, check_number, show
 from .vmath import BLOCK, at_most_block, load_rows, sin_cos
 
@@ -99,7 +99,7 @@ def ref_eval(par: np.ndarray, m: int, tt: np.ndarray, out: np.ndarray) -> None:
         used |= par[_LA * BLOCK + jj] != 0.0
     if used:
         # a full block with the count as a constant: with a run-time count (at_most_block is not
-        # enough here) this loop took 3x as long (34 against 11 ns per robot, measured alone)
+        # enough here) this loop is several times slower (docs/speed.md)
         if m == BLOCK:
             _lemniscate(par, BLOCK, tt, out)
         else:

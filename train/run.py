@@ -88,13 +88,13 @@ class TrainSettings:
 
 def agent_config(s: TrainSettings) -> tuple[Any, str]:
     """The :class:`~train.residual.AgentConfig` of a run and where its base gains came from."""
-    from .algos import DEFAULT_HYPERPARAMS
+    from .algo_table import algo_spec
     from .config import AgentConfig, base_gains
 
     # direct mode runs only iPDSMC's observer (for the F̂ feature): the paper's, whatever the tuning
     base = s.base if s.mode == "residual" else "ipdsmc"
     gains, source = base_gains(s.base_gains if s.mode == "residual" else "paper", base)
-    gamma = float({**DEFAULT_HYPERPARAMS[s.algo], **s.hyperparams}.get("gamma", 0.98))
+    gamma = float({**algo_spec(s.algo).hyperparams, **s.hyperparams}.get("gamma", 0.98))
     if not 0.0 < gamma < 1.0:
         raise ValueError(f"gamma must be in (0, 1), got {gamma}")
     cfg = AgentConfig(mode=s.mode, base=base, agent_hz=s.agent_hz, budget_xy=s.budget_xy, budget_yaw=s.budget_yaw,
@@ -135,7 +135,7 @@ def _tensorboard_dir(s: TrainSettings, run_dir: Path | None) -> str | None:
     """Where SB3 writes TensorBoard logs (None: no run folder, or tensorboard not installed)."""
     if not s.tensorboard or run_dir is None:
         return None
-    from mecanum_env._imports import try_import
+    from mecanum_env.optional import try_import
 
     with try_import("tensorboard", extra="rl") as tb_import:
         import tensorboard  # noqa: F401
@@ -177,13 +177,13 @@ def _run_metadata(s: TrainSettings, *, model: Any, venv: Any, config: Any, sourc
     from baselines.suites import SEED_BASE
 
     from .actor import network_record
-    from .algos import DEFAULT_HYPERPARAMS
+    from .algo_table import algo_spec
     from .features import observation_names
     from .vec_env import row_seeds
 
     eval_time = eval_cb.eval_time if eval_cb else 0.0
     steps_done = int(model.num_timesteps)
-    hp = {**DEFAULT_HYPERPARAMS[s.algo], **s.hyperparams}
+    hp = {**algo_spec(s.algo).hyperparams, **s.hyperparams}
     return {
         "format": "mecanum-train/1",
         "label": label,
@@ -262,7 +262,7 @@ def train(s: TrainSettings, *, command: str | None = None) -> tuple[Any, dict[st
 def _printer(progress_bar: bool):
     """print() that does not break SB3's progress bar."""
     if progress_bar:
-        from mecanum_env._imports import try_import
+        from mecanum_env.optional import try_import
 
         with try_import("tqdm", extra="rl") as tq:
             from tqdm import tqdm

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from mecanum_env._imports import try_import
+from mecanum_env.optional import try_import
 
 from ..forked import ForkedCall
 from ..io import atomic_write_json, atomic_write_text, check_writable_dir, file_sha256, provenance
@@ -304,7 +304,7 @@ def run_benchmark(entries: Sequence[PolicyEntry], *, suites: Sequence[str], n_se
     labels = [e.label for e in entries]
     if len(set(labels)) != len(labels):
         raise ValueError(f"entries must have unique labels, got {labels}")
-    out = check_writable_dir(out, name="out")
+    out = check_writable_dir(out, name="out", create=True)
     prov = dict(origin) if origin is not None else provenance()
     job = BenchJob(tuple(entries), specs, n_seeds, float(duration))
     n_rows = len(episodes(specs, n_seeds))
