@@ -167,7 +167,7 @@ def build_sac(env: VecEnv, *, arch: list[int], residual: bool, init_std: float, 
     """SAC with policy warm-up; with ``vanishing``, the :class:`VanishingSACPolicy`."""
     del residual, init_std
     if vanishing:
-        from .residual import ERROR_FEATURES
+        from .features import ERROR_FEATURES
 
         return PolicyWarmupSAC(VanishingSACPolicy, env, **common, **hyperparams,
                                policy_kwargs=dict(net_arch=arch, zero_features=list(ERROR_FEATURES)))

@@ -24,7 +24,7 @@ from typing import Any
 from baselines.cli_kit import Parser, number, path, usage_errors
 
 from .algo_table import algo_names, algo_spec
-from .residual import BASES, GATE_MODES, MODES
+from .config import BASES, GATE_MODES, MODES
 from .run import DEFAULT_OUT, DEFAULT_STEPS, TRAIN_REWARD_WEIGHTS, TrainSettings, train
 
 __all__ = ["DEFAULT_OUT", "DEFAULT_STEPS", "TrainSettings", "build_parser", "main", "settings_from_args", "train"]
