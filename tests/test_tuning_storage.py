@@ -8,6 +8,7 @@ from __future__ import annotations
 import random
 import sqlite3
 import threading
+import time
 from pathlib import Path
 
 import optuna
@@ -112,6 +113,7 @@ def test_recover_stale_never_reports_a_trial_that_finished_normally(tmp_path):
     storage = open_storage(str(tmp_path / "s.db"), heartbeat=60, grace_period=3600)
     study = optuna.create_study(storage=storage, study_name="race")
     stop = threading.Event()
+    told: list[int] = []
 
     def worker() -> None:
         me = owner()
@@ -125,17 +127,19 @@ def test_recover_stale_never_reports_a_trial_that_finished_normally(tmp_path):
             else:
                 study.tell(trial, 1.0)
             i += 1
+            told.append(i)
 
     thread = threading.Thread(target=worker, daemon=True)
     thread.start()
     reported: list[int] = []
     try:
-        for _ in range(150):
+        deadline = time.monotonic() + 120
+        while len(told) < 30 and time.monotonic() < deadline:  # recoveries race 30 asks and tells
             reported += recover_stale(study, grace_period=3600)
     finally:
         stop.set()
         thread.join(timeout=30)
-    assert len(study.get_trials(deepcopy=False)) > 10
+    assert len(told) >= 30
     assert reported == []
     # a trial whose owner is really gone is still reported
     dead = study.ask()
