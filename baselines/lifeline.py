@@ -5,8 +5,9 @@ alone, runs on: it holds the parent's inherited locks (the benchmark's ``<out>/.
 its cores. :func:`die_with_parent` binds a process to its parent twice: Linux's
 ``prctl(PR_SET_PDEATHSIG)`` has the kernel send a signal the moment the parent dies, and a watchdog
 thread, the portable fallback (and the catch for a parent that died before the call), compares
-``os.getppid()`` with the parent's pid every ``interval`` seconds. The benchmark's forked workers,
-:class:`baselines.forked.ForkedCall`'s children and ``mecanum-tune``'s local workers call it first.
+``os.getppid()`` with the parent's pid every ``interval`` seconds. The workers of
+:class:`baselines.pool.ForkPool` (the benchmark's, sim2sim's, the plots' and
+:class:`baselines.forked.ForkedCall`'s) and ``mecanum-tune``'s local workers call it first.
 """
 
 from __future__ import annotations

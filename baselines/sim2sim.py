@@ -20,11 +20,9 @@ import csv
 import hashlib
 import io
 import json
-import multiprocessing
 import sys
 import time
 from collections.abc import Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -38,9 +36,9 @@ from . import metrics as M
 from .cli_kit import Parser, number, path, usage_errors
 from .gains import SHIPPED_TUNED_GAINS
 from .io import atomic_write_json, atomic_write_text, check_writable_dir, provenance, read_json
+from .pool import ForkPool, TaskFailed
 from .registry import PolicyEntry
 from .suites import SUITES, TRAIN_OPTIONS, ScenarioSpec
-from .threads import use_one_thread
 
 __all__ = ["PHYSICS", "SIM2SIM_SPECS", "main", "run_sim2sim", "scripted_entries", "write_report"]
 
@@ -125,21 +123,6 @@ def _job(entries: Sequence[PolicyEntry], args: _JobArgs) -> list[dict[str, Any]]
     return _episodes(entries[index], physics, spec, seeds, duration, dt, mujoco)
 
 
-class _WorkerJob:
-    """The job function of a forked worker: the entries (closures, not picklable) come with the fork."""
-
-    entries: Sequence[PolicyEntry] = ()
-
-    @classmethod
-    def set_entries(cls, entries: Sequence[PolicyEntry]) -> None:
-        use_one_thread()  # the workers share the cores
-        cls.entries = list(entries)
-
-    @classmethod
-    def run(cls, args: _JobArgs) -> list[dict[str, Any]]:
-        return _job(cls.entries, args)
-
-
 def _job_key(entry: PolicyEntry, physics: str, spec: ScenarioSpec, seeds: Sequence[int], duration: float,
              dt: float, mujoco: Mapping[str, Any] | None) -> str:
     # the MuJoCo options do not change an eq. 13 episode: runs on other floors share those jobs
@@ -186,7 +169,8 @@ def run_sim2sim(entries: Sequence[PolicyEntry], *, n_seeds: int = 8, duration: f
             the worker processes).
         n_seeds: Episodes per suite (>= 1).
         duration: Episode length [s] (> 0).
-        workers: Worker processes (>= 1; 1 runs in this process).
+        workers: Worker processes (>= 1; 1 runs in this process): forked
+            (:class:`~baselines.pool.ForkPool`), they die with this process however it ends.
         out: Folder of the report (``sim2sim.md``, ``sim2sim.csv``); None writes none.
         cache: Folder of the finished jobs, read to resume and written as jobs finish; None keeps none.
         specs: The scenario suites (default :data:`SIM2SIM_SPECS`).
@@ -199,6 +183,7 @@ def run_sim2sim(entries: Sequence[PolicyEntry], *, n_seeds: int = 8, duration: f
 
     Raises:
         ValueError: Bad arguments (one line naming the parameter), before any work.
+        RuntimeError: A job failed in a worker (named: policy, physics, suite), or every worker died.
     """
     from mecanum_env.mujoco import available
 
@@ -236,13 +221,16 @@ def run_sim2sim(entries: Sequence[PolicyEntry], *, n_seeds: int = 8, duration: f
         for key, args in todo:
             finished(key, _job(entries, args))
     else:
-        ctx = multiprocessing.get_context("fork")
-        # the initializer's arguments reach the forked workers without pickling (the factories are closures)
-        with ProcessPoolExecutor(max_workers=int(workers), mp_context=ctx, initializer=_WorkerJob.set_entries,
-                                 initargs=(list(entries),)) as pool:
-            futures = {pool.submit(_WorkerJob.run, args): key for key, args in todo}
-            for fut in as_completed(futures):
-                finished(futures[fut], fut.result())
+        # forked workers that die with this process; the entries (closures) come with the fork
+        with ForkPool(lambda args: _job(entries, args), [args for _, args in todo], min(int(workers), len(todo)),
+                      what="a sim2sim worker process") as pool:
+            try:
+                for i, rows in pool.results():
+                    finished(todo[i][0], rows)
+            except TaskFailed as exc:
+                index, physics, spec = todo[exc.index][1][:3]
+                raise RuntimeError(f"policy {entries[index].label!r} on {physics} {spec.key} failed: "
+                                   f"{exc.detail}") from None
     rows = [row for key, _ in jobs for row in done[key]]
     if out is not None:
         write_report(rows, Path(out), n_seeds=int(n_seeds), duration=float(duration), mujoco=mujoco)

@@ -19,6 +19,25 @@ except ImportError:  # the rl extra is optional
 
 
 @pytest.fixture
+def still_running():
+    """``f(pids) -> list[int]``: those of ``pids`` that still run, neither gone nor zombies (reads /proc: Linux)."""
+    from pathlib import Path
+
+    def alive(pids: list[int]) -> list[int]:
+        running = []
+        for pid in pids:
+            try:
+                state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+            except OSError:
+                continue
+            if state != "Z":
+                running.append(pid)
+        return running
+
+    return alive
+
+
+@pytest.fixture
 def on_reference_observations():
     """``f(opts) -> (obs, exact)``: the reset observations (4, 19) of a seed-0 native vector env with the scenario
     options ``opts``, and a copy with q = q_ref and q̇ = q̇_ref (zero tracking error)."""

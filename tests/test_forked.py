@@ -31,7 +31,7 @@ def test_an_exception_in_the_child_is_named_in_the_parent():
 
 def test_a_child_that_dies_gives_its_exit_status_and_stop_is_idempotent():
     call = ForkedCall(_die)
-    with pytest.raises(RuntimeError, match="exited with status 3"):
+    with pytest.raises(RuntimeError, match="ended \\(exit status 3\\)"):
         call.result(poll=0.05)
     call.stop()
     call.stop()

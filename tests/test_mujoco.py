@@ -416,6 +416,29 @@ def test_run_sim2sim_pairs_the_episodes_and_resumes(tmp_path):
         run_sim2sim(entries, workers=0)
 
 
+@needs_mujoco
+def test_sim2sim_workers_give_the_rows_of_one_process_and_name_a_failing_job():
+    """The forked pool (baselines.pool.ForkPool) returns the rows of the in-process run, in report
+    order; a job that raises in a worker is named by policy, physics and suite."""
+    import json
+
+    from baselines.registry import PolicyEntry
+    from baselines.sim2sim import run_sim2sim, scripted_entries
+    from baselines.suites import TRAIN_OPTIONS, ScenarioSpec
+
+    entries = scripted_entries(tuned_file=None)[:2]
+    spec = ScenarioSpec("realistic", "realistic", dict(TRAIN_OPTIONS), seed_offset=6000)
+    kw = dict(n_seeds=1, duration=0.2, specs=[spec], progress=False)
+    pooled, here = run_sim2sim(entries, workers=2, **kw), run_sim2sim(entries, workers=1, **kw)
+    assert [json.dumps(r, sort_keys=True) for r in pooled] == [json.dumps(r, sort_keys=True) for r in here]
+
+    def make(dt, overrides):
+        raise ValueError("no such gains")
+
+    with pytest.raises(RuntimeError, match=r"^policy 'broken' on (eq13|mujoco) .+ failed: ValueError: no such gains$"):
+        run_sim2sim([PolicyEntry("broken", make, {}), *entries[:1]], workers=2, **kw)
+
+
 @pytest.mark.parametrize("result", ["mujoco/crossval.md", "mujoco/convergence.md", "sim2sim.md",
                                     "mujoco/sim2sim-mu0.3/sim2sim.md", "mujoco/sim2sim-models/sim2sim.md"])
 def test_docs_mujoco_tables_are_the_results(result):

@@ -8,7 +8,9 @@
 Every argument is checked, and the output folder tried for writing, before any episode runs; a bad
 one is a one-line error naming it (exit status 2). Ctrl-C keeps the finished policies: the same
 command resumes (exit status 130); SIGTERM and SIGHUP do the same (143, 129). The workers die with
-the process even when it is killed (SIGKILL), and the rerun resumes.
+the process even when it is killed (SIGKILL), and the rerun resumes. A worker that is killed on its
+own (the OOM killer) loses its policy only: the others finish, then one line says so (exit status 1)
+and the rerun resumes.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from ..cli_kit import Parser, number, path, usage_errors
 from ..gains import SHIPPED_TUNED_GAINS
 from ..io import check_writable_dir, os_error_line, provenance
 from ..lifeline import stop_signals_interrupt
+from ..pool import WorkersGone
 from ..registry import PolicyEntry
 from ..suites import SUITES
 from .policies import default_policies, select_policies
@@ -99,6 +102,9 @@ def _run(args: argparse.Namespace, ap: argparse.ArgumentParser, entries: list[Po
                            plots=not args.no_plots, origin=origin)
     except OSError as exc:  # a full disk, a folder removed or made read-only under a running benchmark
         print(f"mecanum-bench: error: {os_error_line(exc)}", file=sys.stderr)
+        return 1
+    except WorkersGone as exc:  # a worker killed (the OOM killer, say): the finished policies are kept
+        print(f"mecanum-bench: error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         kept = PartialStore(out / ".partial").count()

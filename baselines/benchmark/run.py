@@ -2,21 +2,18 @@
 
 Each policy's results are kept under ``<out>/.partial/`` as soon as it finishes
 (:mod:`baselines.benchmark.resume`), so an interrupted run loses at most the policies in progress;
-the same call again resumes. Workers are forked processes that receive their job as an argument
-(no module state) and ignore SIGINT: the parent alone decides, on Ctrl-C, to stop them. They die
-with the parent however it ends (:func:`baselines.lifeline.die_with_parent`: SIGKILL from the kernel
-on Linux, a watchdog elsewhere), and do not hold the output folder's lock (:class:`OutputLock`).
+the same call again resumes. Workers, for the policies and for the plots, are a
+:class:`~baselines.pool.ForkPool`: forked processes that inherit their job (no module state) and
+ignore SIGINT (the parent alone decides, on Ctrl-C, to stop them). They die with the parent however
+it ends (:func:`baselines.lifeline.die_with_parent`: SIGKILL from the kernel on Linux, a watchdog
+elsewhere), and do not hold the output folder's lock (:class:`OutputLock`).
 """
 
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
 import os
-import queue
-import signal
 import sys
-import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -25,12 +22,11 @@ from typing import Any
 
 from mecanum_env.optional import try_import
 
-from ..forked import ForkedCall
 from ..io import atomic_write_json, atomic_write_text, check_writable_dir, file_sha256, provenance
-from ..lifeline import die_with_parent, fork_parent
+from ..pool import ForkPool, TaskFailed, WorkersGone
 from ..registry import PolicyEntry
 from ..suites import ScenarioSpec, suite_specs
-from ..threads import one_thread_meanwhile, use_one_thread
+from ..threads import one_thread_meanwhile
 from .evaluate import episodes, evaluate_policy_on
 from .report import make_table, write_csv
 from .resume import OutputLock, PartialStore, entry_key
@@ -52,7 +48,7 @@ Result = tuple[list[dict[str, Any]], dict[str, Any]]
 
 @dataclass(frozen=True)
 class BenchJob:
-    """What every policy of a run is evaluated on (passed to the workers as an argument)."""
+    """What every policy of a run is evaluated on (the forked workers inherit it: no module state)."""
 
     entries: tuple[PolicyEntry, ...]
     specs: tuple[ScenarioSpec, ...]
@@ -65,94 +61,52 @@ class BenchJob:
                                   duration=self.duration, progress=progress)
 
 
-def _worker(job: BenchJob, tasks: Any, results: Any, parent: tuple[int, bool]) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the workers
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's handler: a stopped worker just ends
-    die_with_parent(parent[0], signum=signal.SIGKILL, kernel=parent[1], name="bench-parent-watchdog")
-    use_one_thread()  # the workers share the cores with each other and with this process's parent
-    while (index := tasks.get()) is not None:
-        try:
-            rows, traces = job.evaluate(index)
-            results.put((index, rows, traces, None))
-        except Exception as exc:  # noqa: BLE001 - reported by the parent, with the policy's label
-            results.put((index, None, None, f"{type(exc).__name__}: {exc}"))
-
-
 def _run_pooled(job: BenchJob, indices: Sequence[int], n_workers: int,
                 on_done: Callable[[int, Result], None], *, local: Sequence[int] = (),
                 evaluate_here: Callable[[int], Result] | None = None) -> None:
-    """Evaluate ``indices`` in ``n_workers`` forked workers, and ``local`` in this process meanwhile.
+    """Evaluate ``indices`` in ``n_workers`` forked workers (:class:`~baselines.pool.ForkPool`), and
+    ``local`` in this process meanwhile.
 
     This process evaluates ``local`` first (with ``evaluate_here``), then takes its share of
     ``indices`` from the same queue as the workers; between its own evaluations it hands on what
     the workers finished.
+
+    Raises:
+        RuntimeError: A policy failed in a worker (named by its label).
+        WorkersGone: Every worker ended with policies left (one killed, say); the finished ones are kept.
     """
-    # fork: the workers inherit the policy factories (closures) and the compiled kernels
-    ctx = mp.get_context("fork")
-    tasks, results = ctx.Queue(), ctx.Queue()
-    for i in indices:
-        tasks.put(i)
-    for _ in range(n_workers + (evaluate_here is not None)):  # a stop mark for each worker and this process
-        tasks.put(None)
-    parent = fork_parent()
-    procs = [ctx.Process(target=_worker, args=(job, tasks, results, parent), daemon=True) for _ in range(n_workers)]
-    # the workers are born ignoring SIGINT (no window for a traceback between fork and their own handler)
-    main_thread = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main_thread else None
-    try:
-        for p in procs:
-            p.start()
-    finally:
-        if main_thread:
-            signal.signal(signal.SIGINT, previous)
-    left = len(indices)
+    helping = evaluate_here is not None
+    # fork: the workers inherit the job (the policy factories are closures) and the compiled kernels
+    with ForkPool(job.evaluate, list(indices), n_workers, parent_takes=helping,
+                  what="a benchmark worker process") as pool:
 
-    def receive(timeout: float | None) -> bool:
-        """Hand on one result of a worker; False if none came within ``timeout`` (None: do not wait)."""
-        nonlocal left
+        def hand_on(timeout: float | None) -> bool:
+            """Hand on one result of a worker; False if none came within ``timeout`` (None: do not wait)."""
+            got = pool.next_result(timeout)
+            if got is not None:
+                on_done(indices[got[0]], got[1])
+            return got is not None
+
+        def evaluate_and_hand_on(i: int) -> None:
+            """Evaluate ``i`` here, hand on what the workers finished meanwhile, then ``i``'s result."""
+            assert evaluate_here is not None
+            res = evaluate_here(i)
+            while hand_on(None):
+                pass
+            on_done(i, res)
+
         try:
-            i, rows, traces, err = results.get(timeout=timeout) if timeout is not None else results.get_nowait()
-        except queue.Empty:
-            return False
-        if err is not None:
-            raise RuntimeError(f"policy {job.entries[i].label!r} failed: {err}")
-        left -= 1
-        on_done(i, (rows, traces))
-        return True
-
-    def evaluate_and_hand_on(i: int) -> None:
-        """Evaluate ``i`` here, hand on what the workers finished meanwhile, then ``i``'s result."""
-        assert evaluate_here is not None
-        res = evaluate_here(i)
-        while receive(None):
-            pass
-        on_done(i, res)
-
-    try:
-        with one_thread_meanwhile():  # this process evaluates beside its workers
-            for i in local:
-                evaluate_and_hand_on(i)
-            while evaluate_here is not None:  # help the workers with the rest of the queue
-                try:
-                    i = tasks.get(timeout=0.1)
-                except queue.Empty:  # the queue's feeder thread has not delivered yet
-                    continue
-                if i is None:  # a stop mark: nothing left to take
-                    break
-                left -= 1
-                evaluate_and_hand_on(i)
-            while left:
-                if not receive(1.0) and left and not any(p.is_alive() for p in procs):
-                    raise RuntimeError("every benchmark worker process died; rerun to resume") from None
-    finally:
-        for p in procs:
-            if p.is_alive():
-                p.terminate()
-        for p in procs:
-            p.join()
-        for q in (tasks, results):  # nothing left to deliver: exit without waiting on the pipes
-            q.cancel_join_thread()
-            q.close()
+            with one_thread_meanwhile():  # this process evaluates beside its workers
+                for i in local:
+                    evaluate_and_hand_on(i)
+                while helping and (item := pool.take()) is not None:  # help the workers with the rest
+                    evaluate_and_hand_on(item[1])
+                while pool.left:
+                    hand_on(1.0)
+        except TaskFailed as exc:
+            raise RuntimeError(f"policy {job.entries[indices[exc.index]].label!r} failed: {exc.detail}") from None
+        except WorkersGone as exc:
+            raise WorkersGone(f"{exc}; rerun the same command to resume") from None
 
 
 def _check(n_seeds: int, duration: float, jobs: int) -> None:
@@ -242,16 +196,13 @@ def _plot(rows: list[dict[str, Any]], traces: Mapping[str, dict[str, Any]], *, l
 
     tasks: list[str | None] = [*traces, None]
     shares = [tasks[i::jobs] for i in range(min(jobs, len(tasks)))]
-    children: list[ForkedCall] = []
-    try:
-        for share in shares[1:]:
-            children.append(ForkedCall(_draw, share, rows, traces, labels, suites, folder, what="a plotting process"))
+    if len(shares) == 1:
+        return _draw(tasks, rows, traces, labels, suites, folder)
+    with ForkPool(lambda share: _draw(share, rows, traces, labels, suites, folder), shares[1:], len(shares) - 1,
+                  one_thread=False, what="a plotting process") as pool:
         paths = dict(zip(shares[0], _draw(shares[0], rows, traces, labels, suites, folder)))
-        for share, child in zip(shares[1:], children):
-            paths.update(zip(share, child.result()))
-    finally:
-        for child in children:
-            child.stop()
+        for i, drawn in pool.results():
+            paths.update(zip(shares[1 + i], drawn))
     return [paths[key] for key in tasks]
 
 
@@ -297,6 +248,9 @@ def run_benchmark(entries: Sequence[PolicyEntry], *, suites: Sequence[str], n_se
         ValueError: A bad argument, an unwritable ``out``, or ``out`` in use by another run.
         KeyboardInterrupt: Interrupted; the finished policies are kept under ``<out>/.partial/``
             and the same call resumes from them.
+        baselines.pool.WorkersGone: Every worker process ended with policies left (killed, out of
+            memory); kept likewise.
+        RuntimeError: A policy failed in a worker process (named by its label).
     """
     _check(n_seeds, duration, jobs)
     suites = list(dict.fromkeys(suites))  # a suite named twice runs once
