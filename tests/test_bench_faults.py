@@ -210,12 +210,18 @@ def test_every_output_records_its_provenance(tmp_path):
     assert "- command: probe" in md and "git abc (modified)" in md
 
 
-def _bench_until_a_policy_is_kept(out: Path, duration: str) -> tuple[subprocess.Popen, list[str], dict[str, str]]:
-    """A real ``python -m baselines.benchmark`` of 4 controllers with 2 jobs, once its first policy is kept."""
+def _bench_cmd(out: Path, duration: str) -> tuple[list[str], dict[str, str]]:
+    """A real ``python -m baselines.benchmark`` of 4 controllers on the paper suite with 2 jobs."""
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     cmd = [sys.executable, "-m", "baselines.benchmark", "--policies", "ipd", "smc", "ipdsmc", "computed_torque",
            "--suites", "paper", "--duration", duration, "--jobs", "2", "--no-plots", "--no-progress", "--no-tuned",
            "--model", "--out", str(out)]
+    return cmd, env
+
+
+def _bench_until_a_policy_is_kept(out: Path, duration: str) -> tuple[subprocess.Popen, list[str], dict[str, str]]:
+    """:func:`_bench_cmd` started, once its first policy is kept."""
+    cmd, env = _bench_cmd(out, duration)
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
     deadline = time.monotonic() + 240
@@ -260,46 +266,125 @@ def _descendants(pid: int) -> list[int]:
     return found
 
 
-def _alive(pids: list[int]) -> list[int]:
-    alive = []
-    for p in pids:
-        try:
-            state = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()[0]
-        except OSError:
-            continue
-        if state != "Z":
-            alive.append(p)
-    return alive
+_KILL_DURATION = "8"  # long enough that the parent is killed with policies still running
+
+#: The rerun, the same command line, with each evaluation logged (by label) to the file named by
+#: $BENCH_EVALUATED: the forked workers inherit the wrapped method, so their evaluations are logged too.
+_LOGGED_RERUN = """
+import os, sys
+import baselines.benchmark.run as R
+from baselines.benchmark.cli import main
+evaluate = R.BenchJob.evaluate
+def logged(self, index, progress=None):
+    with open(os.environ["BENCH_EVALUATED"], "a") as log:
+        log.write(self.entries[index].label + "\\n")
+    return evaluate(self, index, progress)
+R.BenchJob.evaluate = logged
+raise SystemExit(main(sys.argv[1:]))
+"""
+
+
+@pytest.fixture(scope="module")
+def uninterrupted_csv(tmp_path_factory) -> bytes:
+    """benchmark.csv of the killed tests' command, run to the end without interruption."""
+    out = tmp_path_factory.mktemp("uninterrupted")
+    cmd, env = _bench_cmd(out, _KILL_DURATION)
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300, check=False)
+    assert res.returncode == 0, res.stderr
+    return (out / "benchmark.csv").read_bytes()
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
-def test_a_killed_benchmark_leaves_no_worker_and_its_rerun_resumes(tmp_path, sig):
-    """A real process tree (2 jobs): SIGKILL or SIGTERM of the parent after a policy finished. The
-    workers are gone within seconds (before the fix they were re-parented and ran on, holding
-    ``.bench.lock``), the lock is free, and the same command again finishes from the kept policies."""
-    proc, cmd, env = _bench_until_a_policy_is_kept(tmp_path, "8")
+def test_a_killed_benchmark_leaves_no_worker_and_its_rerun_resumes(tmp_path, sig, uninterrupted_csv, still_running):
+    """A real process tree (2 jobs): SIGKILL or SIGTERM of the parent once its workers run and a policy
+    is kept. The workers (by pid) are gone within seconds (before, they were re-parented and ran on,
+    holding ``.bench.lock``), the lock is free, and the same command again evaluates only the policies
+    not kept and writes the benchmark.csv of an uninterrupted run, byte for byte."""
+    proc, cmd, env = _bench_until_a_policy_is_kept(tmp_path, _KILL_DURATION)
     workers = _descendants(proc.pid)
-    assert workers, "the benchmark started no worker process"
+    assert len(workers) >= 2, f"the benchmark started {len(workers)} worker process(es), not 2"
     os.kill(proc.pid, sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == (-signal.SIGKILL if sig == signal.SIGKILL else 128 + signal.SIGTERM), err
     deadline = time.monotonic() + 10
-    while _alive(workers) and time.monotonic() < deadline:
+    while still_running(workers) and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert not _alive(workers), f"workers {_alive(workers)} outlived their parent"
-    kept = sorted(p.name for p in (tmp_path / ".partial").glob("*.json"))
+    assert not still_running(workers), f"workers {still_running(workers)} outlived their parent"
+    kept = {json.loads(p.read_text())["rows"][0]["policy"] for p in (tmp_path / ".partial").glob("*.json")}
     assert 1 <= len(kept) < 4
     with resume.OutputLock(tmp_path):  # free: nobody holds it
         pass
-    again = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300, check=False)
+    log = tmp_path / "evaluated.txt"
+    again = subprocess.run([sys.executable, "-c", _LOGGED_RERUN, *cmd[3:]], env=dict(env, BENCH_EVALUATED=str(log)),
+                           capture_output=True, text=True, timeout=300, check=False)
     assert again.returncode == 0, again.stderr
-    rows = (tmp_path / "benchmark.csv").read_text().splitlines()
-    assert len(rows) == 1 + 4 * 6
+    evaluated = log.read_text().split("\n")[:-1]
+    labels = {e.label for e in _entries("ipd", "smc", "ipdsmc", "computed_torque")}
+    assert sorted(evaluated) == sorted(labels - kept)  # each missing policy once, no kept one again
+    assert (tmp_path / "benchmark.csv").read_bytes() == uninterrupted_csv
+    assert not (tmp_path / ".partial").exists()
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-def test_the_watchdog_alone_ends_a_child_whose_parent_was_killed(tmp_path):
+def test_a_killed_worker_loses_only_its_policy_with_one_line_and_the_rerun_resumes(tmp_path, uninterrupted_csv):
+    """SIGKILL of one worker (as the OOM killer sends it), the parent left alone: the other worker
+    finishes the policies left, then one line names how the worker ended, exit 1; the rerun
+    computes the lost policy and writes the uninterrupted run's benchmark.csv."""
+    proc, cmd, env = _bench_until_a_policy_is_kept(tmp_path, _KILL_DURATION)
+    workers = _descendants(proc.pid)
+    assert len(workers) >= 2, f"the benchmark started {len(workers)} worker process(es), not 2"
+    os.kill(workers[0], signal.SIGKILL)
+    _, err = proc.communicate(timeout=120)
+    lines = err.strip().splitlines()
+    assert proc.returncode == 1 and len(lines) == 1, err
+    assert lines[0].startswith("mecanum-bench: error: a benchmark worker process ended (killed by SIGKILL)"), err
+    assert lines[0].endswith("rerun the same command to resume"), err
+    assert len(list((tmp_path / ".partial").glob("*.json"))) == 3  # the lost policy alone is missing
+    again = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300, check=False)
+    assert again.returncode == 0, again.stderr
+    assert (tmp_path / "benchmark.csv").read_bytes() == uninterrupted_csv
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
+def test_a_killed_sim2sim_leaves_no_worker_and_its_rerun_resumes(tmp_path, sig, still_running):
+    """The same for ``python -m baselines.sim2sim --workers 2`` (the benchmark's pool, baselines.pool):
+    killed after a job finished, its workers are gone within seconds and the rerun resumes from the
+    cache. (It used ProcessPoolExecutor, whose workers were not bound to the parent.)"""
+    pytest.importorskip("mujoco")
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+               NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    cache = tmp_path / "cache"
+    cmd = [sys.executable, "-m", "baselines.sim2sim", "--seeds", "1", "--duration", "1", "--workers", "2",
+           "--out", str(tmp_path / "out"), "--cache", str(cache)]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 240
+        while not (cache.is_dir() and any(cache.glob("*.json"))) and time.monotonic() < deadline:
+            assert proc.poll() is None, proc.communicate()
+            time.sleep(0.05)
+        workers = _descendants(proc.pid)
+        assert workers, "sim2sim started no worker process"
+        os.kill(proc.pid, sig)
+        proc.communicate(timeout=60)
+        deadline = time.monotonic() + 10
+        while still_running(workers) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not still_running(workers), f"workers {still_running(workers)} outlived their parent"
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    kept = len(list(cache.glob("*.json")))
+    again = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600, check=False)
+    assert again.returncode == 0, again.stderr
+    assert again.stderr.count("[sim2sim]") <= len(list(cache.glob("*.json"))) - kept  # the kept jobs are not rerun
+    assert (tmp_path / "out" / "sim2sim.md").is_file()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_the_watchdog_alone_ends_a_child_whose_parent_was_killed(tmp_path, still_running):
     """The portable fallback of die_with_parent (no PR_SET_PDEATHSIG): a parent killed by SIGKILL; its
     child notices the new parent pid and ends within a second."""
     child = ("import os, sys, time; from baselines.lifeline import die_with_parent; "
@@ -315,13 +400,13 @@ def test_the_watchdog_alone_ends_a_child_whose_parent_was_killed(tmp_path):
         while not (marker.exists() and marker.read_text()) and time.monotonic() < deadline:
             time.sleep(0.05)
         pid = int(marker.read_text())
-        assert _alive([pid])
+        assert still_running([pid])
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)
         deadline = time.monotonic() + 5
-        while _alive([pid]) and time.monotonic() < deadline:
+        while still_running([pid]) and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert not _alive([pid])
+        assert not still_running([pid])
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)
