@@ -200,3 +200,27 @@ def test_a_newly_registered_id_is_matched_by_the_zips_spaces(models, tmp_path):
             plain_entry(unit)
     finally:
         del gym.registry["MecanumTrackUnitTest-v0"]
+
+
+def test_a_shipped_model_named_again_is_one_row_and_another_seed_is_told_apart(tmp_path):
+    """``--model train/models/X.zip`` beside the discovered shipped row is that row; a copy of X trained by
+    the same command with another seed (other bytes, the same label) gets its file's name in its label."""
+    import shutil
+
+    from train.policy import config_path, shipped_models
+
+    shipped = sorted(shipped_models())[0]
+    discovered = {e.label: e for e in default_policies(tuned_file=None, models=(), discover=True)}
+    again = default_policies(tuned_file=None, models=[shipped], discover=True)
+    assert sorted(e.label for e in again) == sorted(discovered)
+    other = tmp_path / "seed7.zip"
+    shutil.copyfile(shipped, other)
+    with zipfile.ZipFile(other, "a") as z:  # other bytes: a second model of the same command
+        z.writestr("note.txt", "another seed")
+    meta = json.loads(config_path(shipped).read_text())
+    meta["sha256"] = __import__("hashlib").sha256(other.read_bytes()).hexdigest()
+    config_path(other).write_text(json.dumps(meta))
+    labels = [e.label for e in default_policies(tuned_file=None, models=[shipped, other], discover=True)]
+    base = next(label for label in discovered if discovered[label].info.get("model") and
+                Path(discovered[label].info["model"]).name == Path(shipped).name)
+    assert labels.count(base) == 1 and f"{base} (seed7)" in labels

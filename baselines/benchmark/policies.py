@@ -3,8 +3,10 @@ whatever installed packages register (trained models, through :mod:`baselines.re
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -90,7 +92,8 @@ def default_policies(*, tuned_file: str | os.PathLike[str] | None = SHIPPED_TUNE
         tuned_file: A tuned-gains file (read and validated by :func:`baselines.policies.load_checked_gains`;
             a missing or bad file is an error); None for no tuned rows.
         models: Model files the user names (each through :func:`baselines.registry.entry_for_file`: a
-            ``mecanum-train`` model or a plain SB3 zip).
+            ``mecanum-train`` model or a plain SB3 zip). A file that is a discovered row's model (the
+            same bytes) is that row; another file with a row's label is labelled ``"<label> (<file stem>)"``.
         discover: Also add the entries installed packages register (:func:`discovered_policies`:
             the shipped models). Their files are opened only when a row's ``make`` is called.
         vecnormalize: SB3 ``VecNormalize`` statistics for the plain SB3 zips among ``models``.
@@ -109,6 +112,12 @@ def default_policies(*, tuned_file: str | os.PathLike[str] | None = SHIPPED_TUNE
         entry = entry_for_file(path, vecnormalize=vecnormalize)
         entry.info.setdefault("model", str(path))
         entry.info.setdefault("model_sha256", file_sha256(path))
+        same = next((e for e in entries if e.label == entry.label), None)
+        if same is not None:
+            if _model_sha256(same) == entry.info["model_sha256"]:
+                continue  # a shipped or installed model named again: one row
+            # another file with a model's label (e.g. another seed of a shipped command): told apart by its name
+            entry = dataclasses.replace(entry, label=f"{entry.label} ({Path(path).stem})")
         entries.append(entry)
     if user_policies:
         from .user_policy import user_policy_entry
@@ -119,6 +128,14 @@ def default_policies(*, tuned_file: str | os.PathLike[str] | None = SHIPPED_TUNE
     if dup:
         raise ValueError(f"two policies share the label(s) {dup}; rename a model or drop a duplicate --model")
     return entries
+
+
+def _model_sha256(entry: PolicyEntry) -> str | None:
+    """The SHA-256 of the model file behind ``entry``, or None for a row without one."""
+    if entry.info.get("model_sha256"):
+        return str(entry.info["model_sha256"])
+    model = entry.info.get("model")
+    return file_sha256(model) if model and Path(model).is_file() else None
 
 
 def controller_rows(*, tuned_file: str | os.PathLike[str] | None = SHIPPED_TUNED_GAINS,
