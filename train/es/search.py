@@ -68,9 +68,9 @@ class ESSettings:
     base_gains: str = "tuned"
     boost_range: float = 3.0
     agent_hz: float = 50.0
-    duration: float = 3.0
+    duration: float = 10.0
     iterations: int = 150
-    directions: int = 128
+    directions: int = 64
     sigma: float = 0.05
     lr: float = 0.02
     net_arch: tuple[int, ...] = (16, 16)
