@@ -32,7 +32,8 @@ from .references import N_REF, ref_eval, ref_load
 from .vmath import BLOCK as _B
 from .vmath import at_most_block, load_rows, log_pos, sin_cos
 
-__all__ = ["OBS_DIM", "N_WEIGHTS", "N_TRIG", "batch_step", "batch_step_exact", "score_external", "gaussian",
+__all__ = ["OBS_DIM", "N_WEIGHTS", "N_TRIG", "batch_step", "batch_step_exact", "score_external",
+           "score_external_work", "gaussian",
            "workspace", "slots"]
 
 _TMAX = P.TMAX
@@ -648,8 +649,18 @@ def score_external(idx, tau, state, t, k, ref, nstd, key, tau_prev, w, obs, term
     are those at the end of the period and which were driven by the clipped torque ``tau`` (N, 4):
     evaluate the reference, write the reward ``terms``, their sum ``reward``, ``err``, ``diverged``,
     set ``tau_prev`` to ``tau`` and write the observation, with :func:`batch_step`'s own functions.
+    Allocates its scratch; :func:`score_external_work` is the same with a kept :func:`workspace`.
     """
     work_float, work_int, work_key = np.empty(_W_ROWS * _B), np.empty(2 * _B, np.int64), np.empty(_B, np.uint64)
+    score_external_work(idx, tau, state, t, k, ref, nstd, key, tau_prev, w, obs, terms, err, diverged, reward,
+                        work_float, work_int, work_key)
+
+
+@kernel(cache=True, nogil=True, error_model="numpy")
+def score_external_work(idx, tau, state, t, k, ref, nstd, key, tau_prev, w, obs, terms, err, diverged, reward,
+                        work_float, work_int, work_key):
+    """:func:`score_external` in the scratch ``work_float``, ``work_int``, ``work_key`` of
+    :func:`workspace` (its first three arrays), so that a step allocates nothing."""
     blk, refblk, _, cb, _, _, times, noise0, noise1, _, steps, _, _ = _scratch(work_float, work_int)
     for start in range(0, idx.shape[0], _B):
         part = idx[start:start + _B]

@@ -29,6 +29,7 @@ __all__ = ["RENDER_MODES", "SingleRobotEnv", "time_limited"]
 #: The render modes of the single environments.
 RENDER_MODES = ("rgb_array",)
 _IDX0 = np.zeros(1, dtype=np.int64)
+_F32, _F64 = np.dtype(np.float32), np.dtype(np.float64)  # native byte order: compared by identity
 
 
 class SingleRobotEnv(gym.Env):
@@ -98,9 +99,14 @@ class SingleRobotEnv(gym.Env):
         """The plant's own preparation of the episode the batch has just drawn (none by default)."""
 
     def _action(self, action: np.ndarray) -> np.ndarray:
-        """The action as float64 (4,), after the checks a step makes before it changes anything."""
+        """The action, after the checks a step makes before it changes anything: a float32 or float64
+        ndarray of shape (4,) as given (the step reads it before it returns, and keeps nothing of it),
+        anything else as a new float64 (4,)."""
         if self._needs_reset:
             raise gym.error.ResetNeeded("call reset() before step()")
+        # the common case without the conversions below: a step runs this every control period
+        if type(action) is np.ndarray and action.shape == (4,) and (action.dtype is _F64 or action.dtype is _F32):
+            return action
         a = np.asarray(action)
         if a.dtype.kind not in "fiu":  # complex, bool, str, object: no silent conversion
             raise ValueError(f"action must be 4 real wheel torques [N·m], got dtype {a.dtype}")

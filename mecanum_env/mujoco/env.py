@@ -7,11 +7,14 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
+import numba as nb
 import numpy as np
+from numba import types
+from numba.extending import intrinsic
 
 from ..jit import kernel
 from ..optional import try_import
-from ..core import score_external
+from ..core import score_external_work, workspace
 from ..disturbances import dist_point
 from ..dynamics import wheel_speeds
 from ..env import check_env_arguments
@@ -34,24 +37,89 @@ _IDX0 = np.zeros(1, dtype=np.int64)
 _MODEL_CACHE_SIZE = 4
 
 
+# The step's arrays reach its kernels through one int64 table of (address, rows, columns), one row per
+# array in the order of _SLOTS: numba's dispatcher types and unboxes every argument at each call, and
+# for the 24 arrays of a step that cost more than everything else the environment adds to mj_step
+# (docs/mujoco.md §4). The table is written at every reset from the arrays themselves, which the
+# environment holds for as long as the table is used.
+_SLOTS = (("qpos", np.float64), ("qvel", np.float64), ("ctrl", np.float64), ("phi", np.float64),
+          ("tau", np.float64), ("dist", np.float64), ("state", np.float64), ("t", np.float64),
+          ("k", np.int64), ("qdd", np.float64), ("tau_dist", np.float64), ("ref", np.float64),
+          ("nstd", np.float64), ("key", np.uint64), ("tau_prev", np.float64), ("w", np.float64),
+          ("obs", np.float32), ("terms", np.float64), ("err", np.float64), ("diverged", np.bool_),
+          ("reward", np.float64), ("work_float", np.float64), ("work_int", np.int64), ("work_key", np.uint64))
+(_QPOS, _QVEL, _CTRL, _PHI, _TAU, _DIST, _STATE, _T, _K, _QDD, _TAU_DIST, _REF, _NSTD, _KEY, _TAU_PREV, _W,
+ _OBS, _TERMS, _ERR, _DIVERGED, _REWARD, _WORK_FLOAT, _WORK_INT, _WORK_KEY) = range(len(_SLOTS))
+
+
+def _step_table(arrays: tuple[np.ndarray, ...]) -> np.ndarray:
+    """The table (len(_SLOTS), 3) int64 of ``arrays`` (one per slot of _SLOTS, C-contiguous, of its
+    dtype, 1-d or 2-d): each array's address, rows and columns (a 1-d array is one row)."""
+    if len(arrays) != len(_SLOTS):
+        raise ValueError(f"arrays must hold the {len(_SLOTS)} arrays of {[n for n, _ in _SLOTS]}, got {len(arrays)}")
+    table = np.empty((len(_SLOTS), 3), dtype=np.int64)
+    for i, ((name, dtype), a) in enumerate(zip(_SLOTS, arrays)):
+        if not (isinstance(a, np.ndarray) and a.dtype == dtype and a.ndim in (1, 2) and a.flags.c_contiguous
+                and a.flags.writeable):
+            raise ValueError(f"{name} must be a writeable C-contiguous 1-d or 2-d {np.dtype(dtype)} array, got "
+                             f"{type(a).__name__} {getattr(a, 'dtype', '')} {getattr(a, 'shape', '')}")
+        rows, cols = (1, a.shape[0]) if a.ndim == 1 else a.shape
+        table[i] = a.ctypes.data, rows, cols
+    return table
+
+
+@intrinsic
+def _pointer(typingctx: Any, address: Any, dtype: Any) -> Any:
+    """The ``dtype`` pointer at the integer ``address``."""
+    if not (isinstance(address, types.Integer) and isinstance(dtype, types.NumberClass)):
+        return None
+    sig = types.CPointer(dtype.dtype)(address, dtype)
+
+    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+        return builder.inttoptr(args[0], context.get_value_type(sig.return_type))
+
+    return sig, codegen
+
+
+@kernel(inline="always", cache=True, nogil=True)
+def _rows(table: np.ndarray, slot: int, dtype: Any) -> np.ndarray:
+    """The 2-d array of ``slot`` of the step table (rows, columns)."""
+    return nb.carray(_pointer(table[slot, 0], dtype), (table[slot, 1], table[slot, 2]))
+
+
+@kernel(inline="always", cache=True, nogil=True)
+def _row(table: np.ndarray, slot: int, dtype: Any) -> np.ndarray:
+    """The 1-d array of ``slot`` of the step table (columns)."""
+    return nb.carray(_pointer(table[slot, 0], dtype), table[slot, 2])
+
+
 @kernel(cache=True, nogil=True)
-def _drive(a: np.ndarray, limit: float, has_dist: bool, dist: np.ndarray, t: float, tau: np.ndarray,
-           ctrl: np.ndarray) -> bool:
-    """Clip the action ``a`` (4,) to ±``limit`` into ``tau[0]`` and set the motors' ``ctrl`` to τ + τ_d(t).
+def _drive(a: np.ndarray, limit: float, has_dist: bool, table: np.ndarray) -> bool:
+    """Clip the action ``a`` (4,) to ±``limit`` into ``tau[0]`` and set the motors' ``ctrl`` to τ + τ_d(t)
+    (arrays of the step ``table``, t its time).
 
     Returns False (and changes nothing) if ``a`` is not finite.
     """
     for c in range(4):
         if not math.isfinite(a[c]):
             return False
+    tau = _rows(table, _TAU, np.float64)
     for c in range(4):
         tau[0, c] = min(max(a[c], -limit), limit)
-    _motors(has_dist, dist, t, tau, ctrl)
+    _set_motors(has_dist, _rows(table, _DIST, np.float64), _row(table, _T, np.float64)[0], tau,
+                _row(table, _CTRL, np.float64))
     return True
 
 
 @kernel(cache=True, nogil=True)
-def _motors(has_dist: bool, dist: np.ndarray, t: float, tau: np.ndarray, ctrl: np.ndarray) -> None:
+def _motors(has_dist: bool, t: float, table: np.ndarray) -> None:
+    """The motors' ``ctrl`` = τ + τ_d at time ``t`` [s] (arrays of the step ``table``)."""
+    _set_motors(has_dist, _rows(table, _DIST, np.float64), t, _rows(table, _TAU, np.float64),
+                _row(table, _CTRL, np.float64))
+
+
+@kernel(inline="always", cache=True, nogil=True)
+def _set_motors(has_dist: bool, dist: np.ndarray, t: float, tau: np.ndarray, ctrl: np.ndarray) -> None:
     """The motors' ``ctrl`` (4,) = τ (``tau[0]``) + τ_d of disturbance row 0 at time ``t`` [s] [N·m]."""
     if has_dist:
         d = dist_point(dist, 0, t)
@@ -63,15 +131,17 @@ def _motors(has_dist: bool, dist: np.ndarray, t: float, tau: np.ndarray, ctrl: n
 
 
 @kernel(cache=True, nogil=True, error_model="numpy")
-def _finish(qpos: np.ndarray, qvel: np.ndarray, phi: np.ndarray, dt: float, has_dist: bool, dist: np.ndarray,
-            tau: np.ndarray, state: np.ndarray, t: np.ndarray, k: np.ndarray, qdd: np.ndarray, tau_dist: np.ndarray,
-            ref: np.ndarray, nstd: np.ndarray, key: np.ndarray, tau_prev: np.ndarray, w: np.ndarray,
-            obs: np.ndarray, terms: np.ndarray, err: np.ndarray, diverged: np.ndarray, reward: np.ndarray) -> None:
+def _finish(dt: float, has_dist: bool, table: np.ndarray) -> None:
     """The end of a period: robot 0's planar state from MuJoCo's ``qpos``/``qvel``, its mean acceleration,
-    τ_d at the new time and :func:`~mecanum_env.core.score_external`'s bookkeeping.
+    τ_d at the new time and :func:`~mecanum_env.core.score_external_work`'s bookkeeping (arrays of the
+    step ``table``).
 
     ``phi`` (1,) holds the continuous heading [rad], carried from step to step.
     """
+    f8 = np.float64
+    qpos, qvel, phi = _row(table, _QPOS, f8), _row(table, _QVEL, f8), _row(table, _PHI, f8)
+    state, t, k = _rows(table, _STATE, f8), _row(table, _T, f8), _row(table, _K, np.int64)
+    qdd, tau_dist = _rows(table, _QDD, f8), _rows(table, _TAU_DIST, f8)
     k[0] += 1
     t[0] = k[0] * dt
     s = state[0]
@@ -88,13 +158,18 @@ def _finish(qpos: np.ndarray, qvel: np.ndarray, phi: np.ndarray, dt: float, has_
     qdd[0, 1] = (s[4] - v1) / dt
     qdd[0, 2] = (s[5] - v2) / dt
     if has_dist:
-        d = dist_point(dist, 0, t[0])
+        d = dist_point(_rows(table, _DIST, f8), 0, t[0])
         for c in range(4):
             tau_dist[0, c] = d[c]
     else:
         for c in range(4):
             tau_dist[0, c] = 0.0
-    score_external(_IDX0, tau, state, t, k, ref, nstd, key, tau_prev, w, obs, terms, err, diverged, reward)
+    score_external_work(_IDX0, _rows(table, _TAU, f8), state, t, k, _rows(table, _REF, f8),
+                        _rows(table, _NSTD, f8), _row(table, _KEY, np.uint64), _rows(table, _TAU_PREV, f8),
+                        _row(table, _W, f8), _rows(table, _OBS, np.float32), _rows(table, _TERMS, f8),
+                        _rows(table, _ERR, f8), _row(table, _DIVERGED, np.bool_), _row(table, _REWARD, f8),
+                        _row(table, _WORK_FLOAT, f8), _row(table, _WORK_INT, np.int64),
+                        _row(table, _WORK_KEY, np.uint64))
 
 
 class _Plant:
@@ -109,9 +184,17 @@ class _Plant:
         geo = opts.geometry(params.wheel_radius)
         self._envelope = functools.partial(geo.envelope, opts.n_rollers, opts.roller_angle)
         self._envelope0 = float(np.mean(self._envelope(np.zeros(4))))
+        self._views()
+        self.settled = self._settle(SETTLE_TIME, self.model.qpos0.copy())
+
+    def _views(self) -> None:
         # the views MuJoCo's arrays give stay valid with the data: fetched once, not per step
         self.qpos, self.qvel, self.ctrl = self.data.qpos, self.data.qvel, self.data.ctrl
-        self.settled = self._settle(SETTLE_TIME, self.model.qpos0.copy())
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        # a copy's views are of its own data (copied, they would be arrays of their own, unseen by MuJoCo)
+        self.__dict__.update(state)
+        self._views()
 
     def set_params(self, row: np.ndarray, opts: MuJoCoOptions) -> RobotParams:
         """Write the plant's parameter row (``RobotBatch.plant[i]``) into the model unless it is there already."""
@@ -186,6 +269,9 @@ class MecanumTrackMuJoCoEnv(SingleRobotEnv):
         self.mujoco_options = mujoco_options
         self._tau = np.zeros((1, 4))
         self._phi = np.zeros(1)
+        self._work = workspace()[:3]  # score_external_work's scratch
+        self._table_arrays: tuple[np.ndarray, ...] = ()
+        self._table = np.zeros((len(_SLOTS), 3), dtype=np.int64)  # written by _bind_step at each reset
         self._plants: dict[tuple[Any, ...], _Plant] = {}
         self._plant: _Plant | None = None
         self._episode_options = self.mujoco_options
@@ -226,23 +312,21 @@ class MecanumTrackMuJoCoEnv(SingleRobotEnv):
         self._load_plant(b.plant[0], opts, b.state[0], phases)
         self._has_dist = bool(has_disturbance(b.dist, 0))
         self._limit = min(b.plant.item(0, P.TMAX), self.max_torque)
+        self._bind_step()
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         a = self._action(action)
-        b, plant = self._b, self._plant
-        t0 = b.t.item(0)
-        if not _drive(a, self._limit, self._has_dist, b.dist, t0, self._tau, plant.ctrl):
+        table, plant = self._table, self._plant
+        if not _drive(a, self._limit, self._has_dist, table):
             raise ValueError(f"action must be finite wheel torques [N·m]; robot 0 got {a.tolist()}")
         model, data = plant.model, plant.data
         mujoco.mj_step(model, data)
         if self.substeps > 1:
-            h = self.dt / self.substeps
+            t0, h = self._b.t.item(0), self.dt / self.substeps  # the period's start: _finish advances t
             for j in range(1, self.substeps):
-                _motors(self._has_dist, b.dist, t0 + j * h, self._tau, plant.ctrl)
+                _motors(self._has_dist, t0 + j * h, table)
                 mujoco.mj_step(model, data)
-        _finish(plant.qpos, plant.qvel, self._phi, self.dt, self._has_dist, b.dist, self._tau, b.state, b.t, b.k,
-                b.qdd, b.tau_dist, b.ref, b.nstd, b.key, b.tau_prev, b.w, b.obs, b.terms, b.err, b.diverged,
-                b.reward)
+        _finish(self.dt, self._has_dist, table)
         return self._outcome()
 
     # -- conveniences ----------------------------------------------------------------------------
@@ -272,6 +356,23 @@ class MecanumTrackMuJoCoEnv(SingleRobotEnv):
         return self._episode_options
 
     # -- internals -------------------------------------------------------------------------------
+    def _bind_step(self) -> None:
+        """Write the step's table of the current plant's and batch's arrays (at a reset, and in a copy
+        or an unpickled env, whose arrays are its own)."""
+        p, b = self._plant, self._b
+        if p is None:
+            self._table_arrays, self._table = (), np.zeros((len(_SLOTS), 3), dtype=np.int64)
+            return
+        # held here for as long as the table of their addresses is used
+        self._table_arrays = (p.qpos, p.qvel, p.ctrl, self._phi, self._tau, b.dist, b.state, b.t, b.k, b.qdd,
+                              b.tau_dist, b.ref, b.nstd, b.key, b.tau_prev, b.w, b.obs, b.terms, b.err, b.diverged,
+                              b.reward, *self._work)
+        self._table = _step_table(self._table_arrays)
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._bind_step()
+
     def _load_plant(self, row: np.ndarray, opts: MuJoCoOptions, state0: np.ndarray, phases: np.ndarray) -> None:
         """Model of the plant of parameter row ``row``, settled on its rollers with the wheels at ``phases``,
         placed at ``state0``."""
