@@ -183,9 +183,16 @@ def jacobian_pinv(params: RobotParams) -> np.ndarray:
 
 
 def _rot(phi: np.ndarray) -> np.ndarray:
+    """R(φ), shape (..., 3, 3): the rotation by φ [rad] about the vertical (filled in place: stacking
+    0-d arrays costs most of a single env's initial wheel speeds)."""
     c, s = np.cos(phi), np.sin(phi)
-    z, o = np.zeros_like(c), np.ones_like(c)
-    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
+    out = np.zeros(np.shape(c) + (3, 3), dtype=np.result_type(c))
+    out[..., 0, 0] = c
+    out[..., 0, 1] = -s
+    out[..., 1, 0] = s
+    out[..., 1, 1] = c
+    out[..., 2, 2] = 1.0
+    return out
 
 
 def zeta(phi: np.ndarray | float, params: RobotParams) -> np.ndarray:

@@ -174,13 +174,14 @@ def _finish(dt: float, has_dist: bool, table: np.ndarray) -> None:
 
 class _Plant:
     """One compiled model with its data, index arrays, the settled state it resets from and the params
-    last written into it."""
+    last written into it (``params``, their row; ``robot``, those params)."""
 
     def __init__(self, params: RobotParams, opts: MuJoCoOptions, timestep: float) -> None:
         self.model = compile_model(params, opts, timestep=timestep)
         self.data = mujoco.MjData(self.model)
         self.index = model_index(self.model, opts.n_rollers)
         self.params = params.to_array()
+        self.robot = RobotParams.from_array(self.params)  # the params of that row, as set_params returns them
         geo = opts.geometry(params.wheel_radius)
         self._envelope = functools.partial(geo.envelope, opts.n_rollers, opts.roller_angle)
         self._envelope0 = float(np.mean(self._envelope(np.zeros(4))))
@@ -198,11 +199,12 @@ class _Plant:
 
     def set_params(self, row: np.ndarray, opts: MuJoCoOptions) -> RobotParams:
         """Write the plant's parameter row (``RobotBatch.plant[i]``) into the model unless it is there already."""
+        if np.array_equal(row, self.params):
+            return self.robot
         params = RobotParams.from_array(row)
-        if not np.array_equal(row, self.params):
-            self.params = np.full_like(row, np.nan)  # a write that raises leaves a model to rewrite
-            set_params(self.model, params, opts, index=self.index, scratch=self.data)
-            self.params = row.copy()
+        self.params = np.full_like(row, np.nan)  # a write that raises leaves a model to rewrite
+        set_params(self.model, params, opts, index=self.index, scratch=self.data)
+        self.params, self.robot = row.copy(), params
         return params
 
     def _settle(self, duration: float, qpos: np.ndarray) -> np.ndarray:
@@ -210,8 +212,7 @@ class _Plant:
         model, data = self.model, self.data
         mujoco.mj_resetData(model, data)
         data.qpos[:] = qpos
-        for _ in range(max(1, round(duration / model.opt.timestep))):
-            mujoco.mj_step(model, data)
+        mujoco.mj_step(model, data, nstep=max(1, round(duration / model.opt.timestep)))
         return data.qpos.copy()
 
     def start(self, phases: np.ndarray) -> None:
@@ -271,7 +272,8 @@ class MecanumTrackMuJoCoEnv(SingleRobotEnv):
         self._phi = np.zeros(1)
         self._work = workspace()[:3]  # score_external_work's scratch
         self._table_arrays: tuple[np.ndarray, ...] = ()
-        self._table = np.zeros((len(_SLOTS), 3), dtype=np.int64)  # written by _bind_step at each reset
+        self._table = np.zeros((len(_SLOTS), 3), dtype=np.int64)  # written by _bind_step at a reset
+        self._bound: _Plant | None = None  # the plant whose arrays the table holds
         self._plants: dict[tuple[Any, ...], _Plant] = {}
         self._plant: _Plant | None = None
         self._episode_options = self.mujoco_options
@@ -357,21 +359,24 @@ class MecanumTrackMuJoCoEnv(SingleRobotEnv):
 
     # -- internals -------------------------------------------------------------------------------
     def _bind_step(self) -> None:
-        """Write the step's table of the current plant's and batch's arrays (at a reset, and in a copy
-        or an unpickled env, whose arrays are its own)."""
+        """Write the step's table of the current plant's and batch's arrays, where the plant is another
+        than the one it holds (the batch's arrays are the env's for its lifetime; a copy or an
+        unpickled env has arrays of its own and writes its table anew)."""
         p, b = self._plant, self._b
-        if p is None:
-            self._table_arrays, self._table = (), np.zeros((len(_SLOTS), 3), dtype=np.int64)
+        if p is self._bound:
             return
         # held here for as long as the table of their addresses is used
         self._table_arrays = (p.qpos, p.qvel, p.ctrl, self._phi, self._tau, b.dist, b.state, b.t, b.k, b.qdd,
                               b.tau_dist, b.ref, b.nstd, b.key, b.tau_prev, b.w, b.obs, b.terms, b.err, b.diverged,
                               b.reward, *self._work)
         self._table = _step_table(self._table_arrays)
+        self._bound = p
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        self._bind_step()
+        if self._plant is not None:
+            self._bound = None
+            self._bind_step()
 
     def _load_plant(self, row: np.ndarray, opts: MuJoCoOptions, state0: np.ndarray, phases: np.ndarray) -> None:
         """Model of the plant of parameter row ``row``, settled on its rollers with the wheels at ``phases``,
