@@ -151,7 +151,12 @@ class RobotBatch:
         self._slots = slots(n)
         self.action = np.zeros((n, 4))
         self.ref_names: list[str] = [""] * n
+        self._row0: tuple[np.ndarray, ...] | None = None  # see single_outcome
         assert self.plant.shape[1] == N_PARAMS
+
+    def __getstate__(self) -> dict[str, Any]:
+        # a copy makes its own views of robot 0's rows (copied, they would be arrays of their own)
+        return {**self.__dict__, "_row0": None}
 
     _OUTPUTS = ("obs", "terms", "reward", "err", "qdd", "tau_dist", "diverged")
     _outputs = operator.attrgetter(*_OUTPUTS)
@@ -168,11 +173,13 @@ class RobotBatch:
         # one update of the instance's attributes, without a Python loop (this runs every step of
         # the vector env)
         self.__dict__.update(zip(self._OUTPUTS, map(np.copy if keep else np.empty_like, old)))
+        self._row0 = None
         return old
 
     def restore_outputs(self, arrays: tuple[np.ndarray, ...]) -> None:
         """Put back the arrays :meth:`renew_outputs` returned (after a step that raised)."""
         self.__dict__.update(zip(self._OUTPUTS, arrays))
+        self._row0 = None
 
     def load(self, i: int, sc: Scenario, state0: np.ndarray | None = None) -> None:
         """Start robot ``i`` on scenario ``sc`` at t = 0 (``state0`` overrides the scenario's)."""
@@ -254,12 +261,17 @@ class RobotBatch:
         The one definition of a single env's ``step`` result and ``info`` keys (the eq. 13 and the
         MuJoCo env both return it); every array is a copy.
         """
-        # Python scalars by item()/tolist(): this runs every step of a single env
-        r_tracking, r_effort, r_smoothness = self.terms[0].tolist()
+        # Python scalars by item()/tolist() and robot 0's rows as views made once (until the arrays are
+        # renewed): this runs every step of a single env
+        rows = self._row0
+        if rows is None:
+            rows = self._row0 = (self.obs[0], self.state[0], self.qdd[0], self.tau_prev[0], self.tau_dist[0],
+                                 self.err[0], self.terms[0])
+        obs, state, qdd, tau_prev, tau_dist, err, terms = rows
+        r_tracking, r_effort, r_smoothness = terms.tolist()
         terminated = self.diverged.item(0)
         truncated = self.k.item(0) >= self.n_steps.item(0)
-        info = {"t": self.t.item(0), "state": self.state[0].copy(), "qdd": self.qdd[0].copy(),
-                "tau_applied": self.tau_prev[0].copy(), "tau_disturbance": self.tau_dist[0].copy(),
-                "error": self.err[0].copy(), "r_tracking": r_tracking, "r_effort": r_effort,
-                "r_smoothness": r_smoothness}
-        return self.obs[0].copy(), r_tracking + r_effort + r_smoothness, terminated, truncated, info
+        info = {"t": self.t.item(0), "state": state.copy(), "qdd": qdd.copy(), "tau_applied": tau_prev.copy(),
+                "tau_disturbance": tau_dist.copy(), "error": err.copy(), "r_tracking": r_tracking,
+                "r_effort": r_effort, "r_smoothness": r_smoothness}
+        return obs.copy(), r_tracking + r_effort + r_smoothness, terminated, truncated, info
