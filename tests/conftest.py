@@ -88,6 +88,37 @@ def vec_rows_match_single_wrappers():
 
 
 @pytest.fixture
+def copy_steps_like_original():
+    """``f(make_env, action, how)``: steps the env ``make_env()`` returns (reset; nothing else holds it) 3 times,
+    copies it (``how``: "deepcopy" or "pickle"), steps the original 4 times with ``action`` and 4 more with
+    ``-action``, drops it, and asserts that the copy's next 4 steps with ``action`` are the original's first 4
+    (observation, reward, flags, info arrays) bit for bit. Returns the copy."""
+    import copy
+    import gc
+    import pickle
+
+    def check(make_env, action: np.ndarray, how: str):
+        env = make_env()
+        for _ in range(3):
+            env.step(action)
+        twin = copy.deepcopy(env) if how == "deepcopy" else pickle.loads(pickle.dumps(env))
+        ahead = [env.step(action) for _ in range(4)]
+        for _ in range(4):
+            env.step(-action)
+        del env
+        gc.collect()
+        for ra in ahead:
+            r = twin.step(action)
+            np.testing.assert_array_equal(r[0], ra[0])
+            assert r[1:4] == ra[1:4]
+            for key in ("state", "qdd", "tau_applied", "tau_disturbance", "error"):
+                np.testing.assert_array_equal(r[4][key], ra[4][key])
+        return twin
+
+    return check
+
+
+@pytest.fixture
 def full_disk(tmp_path):
     """A real 256 kB tmpfs (needs root and mount; skipped elsewhere), unmounted afterwards."""
     mnt = tmp_path / "full"

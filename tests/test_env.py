@@ -430,26 +430,15 @@ def test_the_observed_reference_is_references_evaluate_bit_for_bit() -> None:
         obs, _, _, _, info = venv.step(rng.uniform(-2, 2, (12, 4)).astype(np.float32))
 
 
+
 @pytest.mark.parametrize("how", ["deepcopy", "pickle"])
-def test_a_copy_of_the_env_steps_on_its_own_arrays(how) -> None:
+def test_a_copy_of_the_env_steps_on_its_own_arrays(how, copy_steps_like_original) -> None:
     """A deep copy or an unpickled env returns its own episode's observation and ``info`` (the step's
     result is read through views of the batch's rows, which a copy makes anew), unchanged by the
-    original stepping on."""
-    import copy
-    import pickle
+    original stepping on and being dropped."""
+    def make() -> MecanumTrackEnv:
+        env = MecanumTrackEnv(preset="realistic")
+        env.reset(seed=2)
+        return env
 
-    env = MecanumTrackEnv(preset="realistic")
-    env.reset(seed=2)
-    act = np.array([1.0, -0.5, 0.75, 0.25])
-    for _ in range(3):
-        env.step(act)
-    twin = copy.deepcopy(env) if how == "deepcopy" else pickle.loads(pickle.dumps(env))
-    ahead = [env.step(act) for _ in range(4)]
-    for _ in range(4):
-        env.step(-act)
-    for ra in ahead:
-        r = twin.step(act)
-        np.testing.assert_array_equal(r[0], ra[0])
-        assert r[1:4] == ra[1:4]
-        for key in ("state", "qdd", "tau_applied", "tau_disturbance", "error"):
-            np.testing.assert_array_equal(r[4][key], ra[4][key])
+    copy_steps_like_original(make, np.array([1.0, -0.5, 0.75, 0.25]), how)

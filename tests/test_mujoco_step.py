@@ -93,28 +93,15 @@ def test_a_bad_action_raises_and_changes_nothing(action, match):
     b.close()
 
 
-@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
-def test_a_copy_steps_its_own_arrays_like_the_original(how):
-    """A deep copy or an unpickled env steps on as the original does, on arrays of its own: the
-    original, stepped on and then dropped, changes nothing in the copy's episode."""
-    import copy
-    import gc
-    import pickle
 
-    env = gym.make(ENV_ID, preset="realistic").unwrapped
-    env.reset(seed=1)
-    act = np.array([1.0, 2.0, -1.0, 0.5], np.float32)
-    for _ in range(5):
-        env.step(act)
-    twin = copy.deepcopy(env) if how == "deepcopy" else pickle.loads(pickle.dumps(env))
-    ahead = [env.step(act) for _ in range(5)]
-    for _ in range(20):
-        env.step(-act)
-    del env
-    gc.collect()
-    for ra in ahead:
-        r = twin.step(act)
-        np.testing.assert_array_equal(r[0], ra[0])
-        assert r[1:4] == ra[1:4]
-        np.testing.assert_array_equal(r[4]["state"], ra[4]["state"])
+@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
+def test_a_copy_steps_its_own_arrays_like_the_original(how, copy_steps_like_original):
+    """A deep copy or an unpickled env steps on as the original does, on arrays of its own (its MjData
+    included): the original, stepped on and then dropped, changes nothing in the copy's episode."""
+    def make() -> gym.Env:
+        env = gym.make(ENV_ID, preset="realistic").unwrapped
+        env.reset(seed=1)
+        return env
+
+    twin = copy_steps_like_original(make, np.array([1.0, 2.0, -1.0, 0.5], np.float32), how)
     np.testing.assert_array_equal(twin.state[:2], twin.data.qpos[:2])
