@@ -93,7 +93,9 @@ def _row(table: np.ndarray, slot: int, dtype: Any) -> np.ndarray:
     return nb.carray(_pointer(table[slot, 0], dtype), table[slot, 2])
 
 
-@kernel(cache=True, nogil=True)
+# The step's kernels keep the GIL: they run for about a microsecond, less than releasing and taking
+# it back costs (mj_step, which runs for tens of microseconds, releases it).
+@kernel(cache=True)
 def _drive(a: np.ndarray, limit: float, has_dist: bool, table: np.ndarray) -> bool:
     """Clip the action ``a`` (4,) to ±``limit`` into ``tau[0]`` and set the motors' ``ctrl`` to τ + τ_d(t)
     (arrays of the step ``table``, t its time).
@@ -111,7 +113,7 @@ def _drive(a: np.ndarray, limit: float, has_dist: bool, table: np.ndarray) -> bo
     return True
 
 
-@kernel(cache=True, nogil=True)
+@kernel(cache=True)
 def _motors(has_dist: bool, t: float, table: np.ndarray) -> None:
     """The motors' ``ctrl`` = τ + τ_d at time ``t`` [s] (arrays of the step ``table``)."""
     _set_motors(has_dist, _rows(table, _DIST, np.float64), t, _rows(table, _TAU, np.float64),
@@ -130,7 +132,7 @@ def _set_motors(has_dist: bool, dist: np.ndarray, t: float, tau: np.ndarray, ctr
             ctrl[c] = tau[0, c]
 
 
-@kernel(cache=True, nogil=True, error_model="numpy")
+@kernel(cache=True, error_model="numpy")
 def _finish(dt: float, has_dist: bool, table: np.ndarray) -> None:
     """The end of a period: robot 0's planar state from MuJoCo's ``qpos``/``qvel``, its mean acceleration,
     τ_d at the new time and :func:`~mecanum_env.core.score_external_work`'s bookkeeping (arrays of the
