@@ -3,9 +3,11 @@
 Single envs (``gym.make``, default wrappers), 1 ms control period, the ``ideal`` preset, pre-sampled
 actions uniform in ±3 N·m (within traction, so that no episode diverges), reset on episode end
 (30 s episodes). Also: MuJoCo's bare ``mj_step`` on the same model (no environment around it), the
-capsule rollers, the time of a reset (which settles the robot on its rollers), and the ratio of an
-env step to a bare ``mj_step`` (the same actions on the env's own model, in alternating rounds, the
-median round: the Python around ``mj_step`` that the environment costs).
+capsule rollers, the time of a reset (which settles the robot on its rollers) and of its settling
+steps alone, and the ratio of an env step to a bare ``mj_step`` (the same actions on the env's own
+model, in alternating chunks of 64 steps, the median: the Python around ``mj_step`` that the
+environment costs), split into Gymnasium's wrappers and the environment itself. The load average at the start
+and at the end says how busy the machine was.
 
     python benchmarks/bench_mujoco.py [--seconds 2] [--out results/mujoco/bench.md]
 """
@@ -60,8 +62,9 @@ def _time_mj_step(seconds: float, **options) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def _time_reset(env_id: str, preset: str = "randomized", n: int = 50, rounds: int = 5) -> float:
-    """Median over ``rounds`` of the mean time of ``n`` seeded resets [s]."""
+def _time_reset(env_id: str, preset: str = "randomized", n: int = 5, rounds: int = 50) -> float:
+    """Median over ``rounds`` of the mean time of ``n`` seeded resets [s] (short rounds: the median keeps out
+    those in which another process took the core)."""
     env = gym.make(env_id, preset=preset)
     env.reset(seed=0)
     times = []
@@ -73,36 +76,81 @@ def _time_reset(env_id: str, preset: str = "randomized", n: int = 50, rounds: in
     return float(np.median(times))
 
 
-def _step_ratio(seconds: float, rounds: int = 9) -> tuple[float, float, float]:
-    """(env step [s], bare ``mj_step`` [s], their ratio), medians of alternating rounds on the env's own model."""
+def _step_ratio(seconds: float, chunk: int = 64) -> dict[str, float]:
+    """An env step beside a bare ``mj_step`` on the env's own model, in alternating chunks of ``chunk`` steps
+    (about ``seconds`` in all; the three take turns in rotating order, so that none always follows the
+    same one): the medians over the rounds (one chunk of each) of the env step (``gym.make``'s env)
+    ``env``, the same env without Gymnasium's wrappers (``env.unwrapped``) ``bare`` and the bare
+    ``mj_step`` ``raw`` [s], of their ratio ``ratio`` and of the wrappers' share ``wrappers`` [s];
+    ``lo``, ``hi``: the quartiles of the rounds' ratios. Short chunks and medians keep out the rounds in
+    which another process took the core."""
     import mujoco
 
     env = gym.make("MecanumTrackMuJoCo-v0", preset="ideal")
+    bare = gym.make("MecanumTrackMuJoCo-v0", preset="ideal").unwrapped
     acts = np.random.default_rng(0).uniform(-3, 3, size=(1024, 4)).astype(np.float32)
     env.reset(seed=0)
+    bare.reset(seed=0)
     model = env.unwrapped.model
     data = mujoco.MjData(model)
     mujoco.mj_copyData(data, model, env.unwrapped.data)
     for a in acts[:256]:
         env.step(a)
-    n = max(1, round(seconds / rounds / 1e-4 / len(acts)))  # about ``seconds`` in all at 100 µs a step
-    env_t, raw_t = [], []
+        bare.step(a)
+
+    def run_env(e: gym.Env, block: np.ndarray) -> float:
+        t0 = time.perf_counter()
+        for a in block:
+            _, _, te, tr, _ = e.step(a)
+            if te or tr:
+                e.reset()
+        return time.perf_counter() - t0
+
+    def run_raw(block: np.ndarray) -> float:
+        t0 = time.perf_counter()
+        for a in block:
+            data.ctrl[:] = a
+            mujoco.mj_step(model, data)
+        return time.perf_counter() - t0
+
+    runs = (run_raw, lambda block: run_env(env, block), lambda block: run_env(bare, block))
+    rounds = max(9, round(seconds / (3 * chunk * 1e-4)))  # at about 100 µs a step
+    t = np.empty((rounds, 3))
+    for r in range(rounds):
+        block = acts[(r * chunk) % len(acts):][:chunk]
+        for j in range(3):
+            k = (r + j) % 3
+            t[r, k] = runs[k](block) / len(block)
+    raw_t, env_t, bare_t = t.T
+    ratios = env_t / raw_t
+    return {"env": float(np.median(env_t)), "bare": float(np.median(bare_t)), "raw": float(np.median(raw_t)),
+            "ratio": float(np.median(ratios)), "lo": float(np.percentile(ratios, 25)),
+            "hi": float(np.percentile(ratios, 75)), "wrappers": float(np.median(env_t - bare_t))}
+
+
+def _time_settle(n: int = 50, rounds: int = 5) -> tuple[int, float]:
+    """(physics steps a reset settles for, their time [s]): ``mj_step`` from the stored settled state, the
+    median of ``rounds`` means of ``n`` (less the ``mj_copyData`` that restores that state each time)."""
+    import mujoco
+
+    from mecanum_env.mujoco.env import RESETTLE_TIME
+
+    env = gym.make("MecanumTrackMuJoCo-v0", preset="ideal")
+    env.reset(seed=0)
+    model, settled = env.unwrapped.model, env.unwrapped.data
+    data = mujoco.MjData(model)
+    steps = max(1, round(RESETTLE_TIME / model.opt.timestep))
+    times = []
     for _ in range(rounds):
         t0 = time.perf_counter()
         for _ in range(n):
-            for a in acts:
-                data.ctrl[:] = a
-                mujoco.mj_step(model, data)
-        raw_t.append((time.perf_counter() - t0) / (n * len(acts)))
-        t0 = time.perf_counter()
+            mujoco.mj_copyData(data, model, settled)
+        t1 = time.perf_counter()
         for _ in range(n):
-            for a in acts:
-                _, _, te, tr, _ = env.step(a)
-                if te or tr:
-                    env.reset()
-        env_t.append((time.perf_counter() - t0) / (n * len(acts)))
-    ratios = np.array(env_t) / np.array(raw_t)
-    return float(np.median(env_t)), float(np.median(raw_t)), float(np.median(ratios))
+            mujoco.mj_copyData(data, model, settled)
+            mujoco.mj_step(model, data, nstep=steps)
+        times.append((time.perf_counter() - t1 - (t1 - t0)) / n)
+    return steps, float(np.median(times))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -120,17 +168,23 @@ def main(argv: list[str] | None = None) -> int:
         ("bare mujoco.mj_step, ellipsoid rollers", _time_mj_step(args.seconds)),
         ("bare mujoco.mj_step, capsule rollers", _time_mj_step(args.seconds, roller_shape="capsule")),
     ]
-    env_t, raw_t, ratio = _step_ratio(args.seconds * 2)
+    load0 = os.getloadavg()
+    r = _step_ratio(args.seconds * 2)
     resets = {p: (_time_reset("MecanumTrack-v0", p), _time_reset(mj_id, p)) for p in ("ideal", "randomized")}
+    settle_steps, settle = _time_settle()
     lines = [f"# MuJoCo plant speed ({platform.processor() or platform.machine()}, one thread)", "",
              "| what | steps/s |", "|---|---|"]
     lines += [f"| {name} | {v:,.0f} |" for name, v in rows]
-    lines += ["", f"env step / bare `mj_step` (alternating rounds, median): {1e6 * env_t:.1f} µs / "
-              f"{1e6 * raw_t:.1f} µs = **{ratio:.2f}×**", ""]
+    lines += ["", f"env step / bare `mj_step` (alternating chunks of 64 steps, median): {1e6 * r['env']:.1f} µs / "
+              f"{1e6 * r['raw']:.1f} µs = **{r['ratio']:.2f}×** (half the rounds within {r['lo']:.2f}-{r['hi']:.2f}×); of the "
+              f"{1e6 * (r['env'] - r['raw']):.1f} µs over `mj_step`, Gymnasium's wrappers (`gym.make`) "
+              f"{1e6 * r['wrappers']:.1f} µs, the environment itself (`env.unwrapped.step`) "
+              f"{1e6 * (r['bare'] - r['raw']):.1f} µs", ""]
     lines += [f"reset (`{p}`): MecanumTrack-v0 {1e3 * a:.2f} ms, {mj_id} **{1e3 * b:.2f} ms** "
               "(includes settling on the rollers)" for p, (a, b) in resets.items()]
-    lines += ["", f"load average at the end: {', '.join(f'{x:.1f}' for x in os.getloadavg())} "
-              f"({os.cpu_count()} cores)", "",
+    lines += ["", f"of which settling: {settle_steps} `mj_step` from the stored settled state, {1e3 * settle:.2f} ms"]
+    lines += ["", f"load average at the start: {', '.join(f'{x:.1f}' for x in load0)}, at the end: "
+              f"{', '.join(f'{x:.1f}' for x in os.getloadavg())} ({os.cpu_count()} cores)", "",
               "Command: `python benchmarks/bench_mujoco.py" + (f" --out {args.out}`" if args.out else "`"), "",
               "Provenance:", "", "```", str(provenance()), "```", ""]
     text = "\n".join(lines)
