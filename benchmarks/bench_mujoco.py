@@ -62,18 +62,21 @@ def _time_mj_step(seconds: float, **options) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def _time_reset(env_id: str, preset: str = "randomized", n: int = 5, rounds: int = 50) -> float:
-    """Median over ``rounds`` of the mean time of ``n`` seeded resets [s] (short rounds: the median keeps out
-    those in which another process took the core)."""
-    env = gym.make(env_id, preset=preset)
-    env.reset(seed=0)
-    times = []
+def _time_resets(env_ids: tuple[str, ...], presets: tuple[str, ...], rounds: int = 200
+                 ) -> dict[tuple[str, str], float]:
+    """The time of a seeded reset [s] of each env of ``env_ids`` on each preset of ``presets``: the median of
+    ``rounds`` resets, the cases taking turns (on a shared machine another process takes the core for a
+    few ms every few resets: the median keeps those resets out, and a burst falls on all cases alike)."""
+    envs = {(e, p): gym.make(e, preset=p) for e in env_ids for p in presets}
+    for env in envs.values():
+        env.reset(seed=0)
+    times: dict[tuple[str, str], list[float]] = {case: [] for case in envs}
     for r in range(rounds):
-        t0 = time.perf_counter()
-        for s in range(n):
-            env.reset(seed=r * n + s)
-        times.append((time.perf_counter() - t0) / n)
-    return float(np.median(times))
+        for case, env in envs.items():
+            t0 = time.perf_counter()
+            env.reset(seed=r + 1)
+            times[case].append(time.perf_counter() - t0)
+    return {case: float(np.median(t)) for case, t in times.items()}
 
 
 def _step_ratio(seconds: float, chunk: int = 64) -> dict[str, float]:
@@ -128,9 +131,10 @@ def _step_ratio(seconds: float, chunk: int = 64) -> dict[str, float]:
             "hi": float(np.percentile(ratios, 75)), "wrappers": float(np.median(env_t - bare_t))}
 
 
-def _time_settle(n: int = 50, rounds: int = 5) -> tuple[int, float]:
-    """(physics steps a reset settles for, their time [s]): ``mj_step`` from the stored settled state, the
-    median of ``rounds`` means of ``n`` (less the ``mj_copyData`` that restores that state each time)."""
+def _time_settle(rounds: int = 200) -> tuple[int, float]:
+    """(physics steps a reset settles for, their time [s]): that many ``mj_step`` of the robot at rest on its
+    rollers (the state a reset leaves, restored by ``mj_copyData`` before each, untimed), the median of
+    ``rounds``."""
     import mujoco
 
     from mecanum_env.mujoco.env import RESETTLE_TIME
@@ -140,17 +144,13 @@ def _time_settle(n: int = 50, rounds: int = 5) -> tuple[int, float]:
     model, settled = env.unwrapped.model, env.unwrapped.data
     data = mujoco.MjData(model)
     steps = max(1, round(RESETTLE_TIME / model.opt.timestep))
-    times = []
+    settle_t = []
     for _ in range(rounds):
+        mujoco.mj_copyData(data, model, settled)
         t0 = time.perf_counter()
-        for _ in range(n):
-            mujoco.mj_copyData(data, model, settled)
-        t1 = time.perf_counter()
-        for _ in range(n):
-            mujoco.mj_copyData(data, model, settled)
-            mujoco.mj_step(model, data, nstep=steps)
-        times.append((time.perf_counter() - t1 - (t1 - t0)) / n)
-    return steps, float(np.median(times))
+        mujoco.mj_step(model, data, nstep=steps)
+        settle_t.append(time.perf_counter() - t0)
+    return steps, float(np.median(settle_t))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -170,7 +170,9 @@ def main(argv: list[str] | None = None) -> int:
     ]
     load0 = os.getloadavg()
     r = _step_ratio(args.seconds * 2)
-    resets = {p: (_time_reset("MecanumTrack-v0", p), _time_reset(mj_id, p)) for p in ("ideal", "randomized")}
+    presets = ("ideal", "randomized")
+    reset_t = _time_resets(("MecanumTrack-v0", mj_id), presets)
+    resets = {p: (reset_t["MecanumTrack-v0", p], reset_t[mj_id, p]) for p in presets}
     settle_steps, settle = _time_settle()
     lines = [f"# MuJoCo plant speed ({platform.processor() or platform.machine()}, one thread)", "",
              "| what | steps/s |", "|---|---|"]
@@ -182,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{1e6 * (r['bare'] - r['raw']):.1f} µs", ""]
     lines += [f"reset (`{p}`): MecanumTrack-v0 {1e3 * a:.2f} ms, {mj_id} **{1e3 * b:.2f} ms** "
               "(includes settling on the rollers)" for p, (a, b) in resets.items()]
-    lines += ["", f"of which settling: {settle_steps} `mj_step` from the stored settled state, {1e3 * settle:.2f} ms"]
+    lines += ["", f"of which settling: {settle_steps} `mj_step` of the robot at rest on its rollers, {1e3 * settle:.2f} ms"]
     lines += ["", f"load average at the start: {', '.join(f'{x:.1f}' for x in load0)}, at the end: "
               f"{', '.join(f'{x:.1f}' for x in os.getloadavg())} ({os.cpu_count()} cores)", "",
               "Command: `python benchmarks/bench_mujoco.py" + (f" --out {args.out}`" if args.out else "`"), "",
