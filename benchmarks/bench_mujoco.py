@@ -5,7 +5,7 @@ actions uniform in ±3 N·m (within traction, so that no episode diverges), rese
 (30 s episodes). Also: MuJoCo's bare ``mj_step`` on the same model (no environment around it), the
 capsule rollers, the time of a reset (which settles the robot on its rollers) and of its settling
 steps alone, and the ratio of an env step to a bare ``mj_step`` (the same actions on the env's own
-model, in alternating chunks of 64 steps, the median: the Python around ``mj_step`` that the
+model, in alternating chunks of 16 steps, the median: the Python around ``mj_step`` that the
 environment costs), split into Gymnasium's wrappers and the environment itself. The load average at the start
 and at the end says how busy the machine was.
 
@@ -79,14 +79,14 @@ def _time_resets(env_ids: tuple[str, ...], presets: tuple[str, ...], rounds: int
     return {case: float(np.median(t)) for case, t in times.items()}
 
 
-def _step_ratio(seconds: float, chunk: int = 64) -> dict[str, float]:
+def _step_ratio(seconds: float, chunk: int = 16) -> dict[str, float]:
     """An env step beside a bare ``mj_step`` on the env's own model, in alternating chunks of ``chunk`` steps
     (about ``seconds`` in all; the three take turns in rotating order, so that none always follows the
     same one): the medians over the rounds (one chunk of each) of the env step (``gym.make``'s env)
     ``env``, the same env without Gymnasium's wrappers (``env.unwrapped``) ``bare`` and the bare
     ``mj_step`` ``raw`` [s], of their ratio ``ratio`` and of the wrappers' share ``wrappers`` [s];
-    ``lo``, ``hi``: the quartiles of the rounds' ratios. Short chunks and medians keep out the rounds in
-    which another process took the core."""
+    ``lo``, ``hi``: the quartiles of the rounds' ratios; ``chunk``. Short chunks (under a millisecond) and
+    medians keep out the rounds in which another process took the core (for a few ms at a time)."""
     import mujoco
 
     env = gym.make("MecanumTrackMuJoCo-v0", preset="ideal")
@@ -128,7 +128,7 @@ def _step_ratio(seconds: float, chunk: int = 64) -> dict[str, float]:
     ratios = env_t / raw_t
     return {"env": float(np.median(env_t)), "bare": float(np.median(bare_t)), "raw": float(np.median(raw_t)),
             "ratio": float(np.median(ratios)), "lo": float(np.percentile(ratios, 25)),
-            "hi": float(np.percentile(ratios, 75)), "wrappers": float(np.median(env_t - bare_t))}
+            "hi": float(np.percentile(ratios, 75)), "wrappers": float(np.median(env_t - bare_t)), "chunk": chunk}
 
 
 def _time_settle(rounds: int = 200) -> tuple[int, float]:
@@ -177,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     lines = [f"# MuJoCo plant speed ({platform.processor() or platform.machine()}, one thread)", "",
              "| what | steps/s |", "|---|---|"]
     lines += [f"| {name} | {v:,.0f} |" for name, v in rows]
-    lines += ["", f"env step / bare `mj_step` (alternating chunks of 64 steps, median): {1e6 * r['env']:.1f} µs / "
+    lines += ["", f"env step / bare `mj_step` (alternating chunks of {r['chunk']:.0f} steps, median): {1e6 * r['env']:.1f} µs / "
               f"{1e6 * r['raw']:.1f} µs = **{r['ratio']:.2f}×** (half the rounds within {r['lo']:.2f}-{r['hi']:.2f}×); of the "
               f"{1e6 * (r['env'] - r['raw']):.1f} µs over `mj_step`, Gymnasium's wrappers (`gym.make`) "
               f"{1e6 * r['wrappers']:.1f} µs, the environment itself (`env.unwrapped.step`) "
