@@ -40,8 +40,9 @@ _MODEL_CACHE_SIZE = 4
 # The step's arrays reach its kernels through one int64 table of (address, rows, columns), one row per
 # array in the order of _SLOTS: numba's dispatcher types and unboxes every argument at each call, and
 # for the 24 arrays of a step that cost more than everything else the environment adds to mj_step
-# (docs/mujoco.md §4). The table is written at every reset from the arrays themselves, which the
-# environment holds for as long as the table is used.
+# (docs/mujoco.md §4). The table is written from the arrays themselves at a reset that brings another
+# plant (the batch's and the env's own arrays stay the same for its lifetime), and the environment
+# holds the arrays for as long as the table is used.
 _SLOTS = (("qpos", np.float64), ("qvel", np.float64), ("ctrl", np.float64), ("phi", np.float64),
           ("tau", np.float64), ("dist", np.float64), ("state", np.float64), ("t", np.float64),
           ("k", np.int64), ("qdd", np.float64), ("tau_dist", np.float64), ("ref", np.float64),
