@@ -428,3 +428,17 @@ def test_the_observed_reference_is_references_evaluate_bit_for_bit() -> None:
         want = refs.evaluate(rows, t).reshape(12, 9).astype(np.float32)
         np.testing.assert_array_equal(obs[:, 6:15], want)
         obs, _, _, _, info = venv.step(rng.uniform(-2, 2, (12, 4)).astype(np.float32))
+
+
+
+@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
+def test_a_copy_of_the_env_steps_on_its_own_arrays(how, copy_steps_like_original) -> None:
+    """A deep copy or an unpickled env returns its own episode's observation and ``info`` (the step's
+    result is read through views of the batch's rows, which a copy makes anew), unchanged by the
+    original stepping on and being dropped."""
+    def make() -> MecanumTrackEnv:
+        env = MecanumTrackEnv(preset="realistic")
+        env.reset(seed=2)
+        return env
+
+    copy_steps_like_original(make, np.array([1.0, -0.5, 0.75, 0.25]), how)
