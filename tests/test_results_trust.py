@@ -25,9 +25,10 @@ RTOL = 1e-7
 
 #: The rows the golden test reruns: the paper-gain controllers and a shipped RL model (its float64
 #: actor, train.actor, sums in a fixed order, so it reruns to the same bits on any machine).
-#: Also the tuned constant (the shipped tuned-gains file) and the residual on it (its own float64 actor).
+#: Also the tuned constant (the shipped tuned-gains file) and the residuals on it (their own float64 actors).
 GOLDEN = [*(PAPER_LABELS[c] for c in ("ipd", "smc", "ipdsmc")), "iPDSMC + residual PPO",
-          "iPDSMC (tuned) + tuned constant", "iPDSMC (tuned) + tuned constant + residual PPO"]
+          "iPDSMC (tuned) + tuned constant", "iPDSMC (tuned) + tuned constant + residual PPO",
+          "iPDSMC (tuned) + tuned constant + residual ES"]
 
 
 @pytest.mark.parametrize("label", GOLDEN)
@@ -105,8 +106,10 @@ def test_ci_refuses_a_tree_with_untracked_or_modified_files(tmp_path, change):
 
 RL = ROOT / "results" / "rl"
 #: The pairs of docs/rl.md's ``python -m train.compare`` command (results/rl/paired.md).
-RL_PAIRS = [("iPDSMC (tuned) + tuned constant + residual PPO", "iPDSMC (tuned) + tuned constant"),
-            ("iPDSMC (tuned) + tuned constant", "iPDSMC (tuned)"), ("iPDSMC (tuned) + residual PPO", "iPDSMC (tuned)"), ("iPDSMC + residual PPO", "iPDSMC (paper)"),
+RL_PAIRS = [("iPDSMC (tuned) + tuned constant + residual ES", "iPDSMC (tuned) + tuned constant"),
+            ("iPDSMC (tuned) + tuned constant + residual PPO", "iPDSMC (tuned) + tuned constant"),
+            ("iPDSMC (tuned) + tuned constant", "iPDSMC (tuned)"), ("iPDSMC (tuned) + residual PPO", "iPDSMC (tuned)"),
+            ("iPDSMC + residual PPO", "iPDSMC (paper)"),
             ("iPDSMC + residual SAC", "iPDSMC (paper)"), ("iPDSMC (tuned) + constant gain", "iPDSMC (tuned)"),
             ("iPDSMC + constant gain", "iPDSMC (paper)")]
 
@@ -122,7 +125,8 @@ def test_results_rl_rows_are_those_of_results_benchmark():
     common = set(rl) & set(main)
     assert {k[0] for k in common} >= {"iPDSMC (paper)", "iPDSMC (tuned)", "iPDSMC + residual PPO",
                                       "iPDSMC (tuned) + residual PPO", "iPDSMC (tuned) + tuned constant",
-                                      "iPDSMC (tuned) + tuned constant + residual PPO"}
+                                      "iPDSMC (tuned) + tuned constant + residual PPO",
+                                      "iPDSMC (tuned) + tuned constant + residual ES"}
     assert all(rl[k] == main[k] for k in common)
     prov = json.loads((RL / "benchmark.provenance.json").read_text(encoding="utf-8"))
     assert prov["git_dirty"] is False
