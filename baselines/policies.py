@@ -16,7 +16,7 @@ import numpy as np
 
 from mecanum_env.env import MAX_ACTION_BOUND
 from mecanum_env.observation import OBS_DIM
-from mecanum_env.validation import check_number, show
+from mecanum_env.validation import check_number, real_array, show
 
 from .allocation import Geometry
 from .controller_registry import controller_names, controller_spec
@@ -108,9 +108,7 @@ def check_observation(observation: Any) -> tuple[np.ndarray, bool]:
 
     Real numbers only (no bool, complex, string or object arrays), finite, |value| <= :data:`MAX_OBSERVATION`.
     """
-    obs = np.asarray(observation)
-    if obs.dtype.kind not in "fiu":
-        raise ValueError(f"observation must be real numbers, got dtype {obs.dtype}")
+    obs = real_array("observation", observation, "real numbers")
     if obs.ndim not in (1, 2) or obs.shape[-1] != OBS_DIM or (obs.ndim == 2 and obs.shape[0] == 0):
         raise ValueError(f"observation must have shape ({OBS_DIM},) or (N, {OBS_DIM}) with N >= 1, got {obs.shape}")
     if not np.all(np.isfinite(obs)) or np.any(np.abs(obs) > MAX_OBSERVATION):

@@ -22,7 +22,7 @@ from .features import feature_names, scaled_features
 from .scenarios import ScenarioConfig
 from .single import RENDER_MODES, SingleRobotEnv, time_limited
 from .stepper import AgentSide, AgentStepper, unit_torques
-from .validation import check_int, check_number
+from .validation import check_int, check_number, real_array
 from .vector_env import MAX_NUM_ENVS
 
 __all__ = ["AGENT_ENV_ID", "make_agent_env", "DEFAULT_AGENT_DURATION", "DEFAULT_FRAME_SKIP", "AgentRateEnv",
@@ -114,9 +114,7 @@ class AgentRateEnv(SingleRobotEnv):
         if self._needs_reset:
             raise gym.error.ResetNeeded("call reset() before step()")
         k = self._side.action_dim
-        a = np.asarray(action)
-        if a.dtype.kind not in "fiu":
-            raise ValueError(f"action must be {k} real numbers in [-1, 1], got dtype {a.dtype}")
+        a = real_array("action", action, f"{k} real numbers in [-1, 1]")
         a = a.astype(np.float64).reshape(-1)
         if a.shape != (k,):
             raise ValueError(f"action must have shape ({k},), got {np.shape(action)}")

@@ -20,6 +20,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .validation import real_array
+
 __all__ = ["OBS_DIM", "OBS_SLICES", "Observation", "unpack"]
 
 OBS_SLICES: dict[str, slice] = {
@@ -46,9 +48,7 @@ class Observation(NamedTuple):
 
 def unpack(obs: np.ndarray) -> Observation:
     """Split observation(s) of shape (..., OBS_DIM) into named float64 arrays (..., 3) / (..., 4)."""
-    o = np.asarray(obs)
-    if o.dtype.kind not in "fiu":  # complex, bool, str, object: no silent conversion
-        raise ValueError(f"observation must be real numbers of shape (..., {OBS_DIM}), got dtype {o.dtype}")
+    o = real_array("observation", obs, f"real numbers of shape (..., {OBS_DIM})")  # no silent conversion
     o = np.asarray(o, dtype=np.float64)
     if o.shape[-1:] != (OBS_DIM,):
         raise ValueError(f"observation must have shape (..., {OBS_DIM}), got {o.shape}")

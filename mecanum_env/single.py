@@ -22,7 +22,7 @@ from .batch import RobotBatch, episode_config
 from .observation import OBS_DIM
 from .params import RobotParams
 from .scenarios import ScenarioConfig
-from .validation import check_seed, show
+from .validation import check_seed, real_array, show
 
 __all__ = ["RENDER_MODES", "SingleRobotEnv", "time_limited"]
 
@@ -101,9 +101,7 @@ class SingleRobotEnv(gym.Env):
         """The action as float64 (4,), after the checks a step makes before it changes anything."""
         if self._needs_reset:
             raise gym.error.ResetNeeded("call reset() before step()")
-        a = np.asarray(action)
-        if a.dtype.kind not in "fiu":  # complex, bool, str, object: no silent conversion
-            raise ValueError(f"action must be 4 real wheel torques [N·m], got dtype {a.dtype}")
+        a = real_array("action", action, "4 real wheel torques [N·m]")  # no silent conversion
         a = np.asarray(a, dtype=np.float64)
         if a.shape != (4,):
             raise ValueError(f"action must have shape (4,) (wheel torques [N·m]), got {a.shape}")

@@ -12,11 +12,13 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Mapping
+from collections.abc import Set as AbstractSet
 from typing import Any
 
 import numpy as np
 
-__all__ = ["check_number", "check_int", "check_pair", "check_seed", "check_mapping", "interval", "show"]
+__all__ = ["check_number", "check_int", "check_pair", "check_seed", "check_mapping", "interval", "is_ordered",
+           "real_array", "show"]
 
 
 def show(value: Any, limit: int = 60) -> str:
@@ -92,11 +94,36 @@ def check_int(name: str, value: Any, low: int, high: int) -> int:
     return int(v)
 
 
+def is_ordered(value: Any) -> bool:
+    """True for a sequence whose order means something (list, tuple, array, ...): not a str, bytes, mapping or
+    set (a set's order is its hashes', so ``{0.1, 0.5}`` as a (low, high) pair or as one seed per row would
+    depend on the values, not on what the user wrote)."""
+    return hasattr(value, "__len__") and not isinstance(value, (str, bytes, Mapping, AbstractSet))
+
+
+def real_array(name: str, value: Any, what: str) -> np.ndarray:
+    """``value`` as a numpy array of real numbers (dtype float, int or uint), not converted; or ValueError.
+
+    Complex, bool, string and object arrays are refused, never converted; so are ragged nested lists
+    (numpy's own message names no parameter). The message is ``{name} must be {what}, got ...``.
+    """
+    if type(value) is np.ndarray:  # the common case (every step), without the conversion
+        a = value
+    else:
+        try:
+            a = np.asarray(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must be {what}, got a ragged or non-numeric {show(value)}") from None
+    if a.dtype.kind not in "fiu":
+        raise ValueError(f"{name} must be {what}, got dtype {a.dtype}")
+    return a
+
+
 def check_pair(name: str, value: Any, low: float = -math.inf, high: float = math.inf, *,
                low_open: bool = False, unit: str = "") -> tuple[float, float]:
     """A (low, high) range: two finite numbers with ``low <= high``, both in the bounds."""
     try:
-        if isinstance(value, (str, bytes, Mapping)) or len(value) != 2:
+        if not is_ordered(value) or len(value) != 2:
             raise ValueError
         lo, hi = (check_number(name, x, low, high, low_open=low_open) for x in value)
         if lo > hi:

@@ -16,7 +16,7 @@ from .env import check_env_arguments
 from .observation import OBS_DIM
 from .params import RobotParams
 from .scenarios import ScenarioConfig
-from .validation import check_int, check_mapping, check_seed, show
+from .validation import check_int, check_mapping, check_seed, is_ordered, real_array, show
 
 __all__ = ["MecanumTrackVectorEnv", "MAX_NUM_ENVS"]
 
@@ -88,7 +88,7 @@ class MecanumTrackVectorEnv(VectorEnv):
         if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
             check_seed("seed", seed)
             return [int(seed) + i for i in range(self.num_envs)]
-        if isinstance(seed, (str, bytes, Mapping)) or not hasattr(seed, "__len__") or len(seed) != self.num_envs:
+        if not is_ordered(seed) or len(seed) != self.num_envs:
             raise ValueError(f"seed must be None, an integer >= 0 or {self.num_envs} integers >= 0, got {show(seed)}")
         return [check_seed(f"seed[{i}]", s) for i, s in enumerate(seed)]
 
@@ -126,7 +126,7 @@ class MecanumTrackVectorEnv(VectorEnv):
                 cfg, init = self._base_config, None
             rows = None
         else:
-            if isinstance(per_env, (str, bytes, Mapping)) or not hasattr(per_env, "__len__"):
+            if not is_ordered(per_env):
                 raise ValueError(f"env_options must be a list of {self.num_envs} option dicts, got {show(per_env)}")
             per_env = list(per_env)
             if len(per_env) != self.num_envs:
@@ -156,9 +156,7 @@ class MecanumTrackVectorEnv(VectorEnv):
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if not self._started:
             raise RuntimeError("call reset() before step()")
-        a = np.asarray(actions)
-        if a.dtype.kind not in "fiu":  # complex, bool, str, object: no silent conversion
-            raise ValueError(f"actions must be real wheel torques [N·m], got dtype {a.dtype}")
+        a = real_array("actions", actions, "real wheel torques [N·m]")  # no silent conversion
         if a.shape != (self.num_envs, 4):
             raise ValueError(f"actions must have shape ({self.num_envs}, 4) (wheel torques [N·m]), got {a.shape}")
         b = self._b

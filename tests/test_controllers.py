@@ -550,6 +550,7 @@ BAD_PREDICT = [
     ("bool", lambda o: o > 0, None, "observation"),
     ("str", lambda o: o.astype(str), None, "observation"),
     ("shape", lambda o: o[:, :5], None, "observation"),
+    ("ragged", lambda o: [list(o[0]), list(o[1, :18]), list(o[2])], None, "observation"),  # numpy's message named none
     ("episode_start-yes", lambda o: o, "yes", "episode_start"),
     ("episode_start-short", lambda o: o, np.ones(2, bool), "episode_start"),
 ]

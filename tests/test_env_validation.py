@@ -206,6 +206,8 @@ RESET = [
     ("radius-nan", dict(options={"reference": "circle", "reference_kwargs": {"radius": NAN}}), "radius"),
     ("noise_velocity-huge", dict(options={"noise_velocity": 1e300}), "noise_velocity"),
     ("mass_range-reversed", dict(options={"mass_range": (0.5, 0.1)}), "mass_range"),
+    # a set's order is its hashes' ({0.9, 1.1} iterates as 0.9, 1.1 and passed as a pair), not the user's
+    ("mass_range-set", dict(options={"mass_range": {0.9, 1.1}}), "mass_range"),
     ("duration-str", dict(options={"duration": "1"}), "duration"),
 ]
 
@@ -219,6 +221,7 @@ STEP = [
     ("inf", np.array([INF, 0, 0, 0]), "action"),
     ("short", np.ones(3), "action"),
     ("batch", np.ones((2, 4)), "action"),
+    ("ragged", [[1.0], [2.0, 3.0]], "action"),  # numpy's own message named no parameter
 ]
 
 # (id, keyword arguments of reset on the vector env, parameter)
@@ -231,6 +234,8 @@ VRESET = [
     ("seed-short", dict(seed=[1, 2]), "seed"),
     ("seed-row-neg", dict(seed=[1, -1, 2]), "seed"),
     ("seed-str", dict(seed="abc"), "seed"),
+    ("seed-set", dict(seed={1, 2, 3}), "seed"),  # one seed per row: the rows' order is the user's, not a set's
+    ("seed-dict-keys", dict(seed=dict.fromkeys([1, 2, 3]).keys()), "seed"),
     ("reset_mask-values", dict(options={"reset_mask": [1, 2, 0]}), "reset_mask"),
     ("reset_mask-short", dict(options={"reset_mask": [True, False]}), "reset_mask"),
     ("env_options-str", dict(options={"env_options": "abc"}), "env_options"),
@@ -252,6 +257,7 @@ VSTEP = [
     ("shape", np.zeros((N_VEC - 1, 4)), "actions"),
     ("nan-row", np.array([[0, 0, 0, 0], [0, NAN, 0, 0], [0, 0, 0, 0]]), "action"),
     ("str", np.full((N_VEC, 4), "a"), "actions"),
+    ("ragged", [[0, 0, 0, 0], [0, 0, 0], [0, 0, 0, 0]], "actions"),
 ]
 
 ALL_CASES = MAKE + CALLS + RESET + STEP + VRESET + VSTEP
