@@ -53,6 +53,62 @@ def test_the_committed_paper_suite_rows_rerun_to_the_same_numbers(label):
                 assert a == pytest.approx(b, rel=RTOL, abs=1e-12), (row["scenario"], key, a, b)
 
 
+def episode_bits(duration: float = 1.0) -> dict[str, list[list[str]]]:
+    """Every default row (the paper and tuned controllers, the shipped models) on the paper suite and two
+    randomized episodes: each episode's metrics as exact float hex strings, by label."""
+    specs = [*SUITES["paper"], *SUITES["randomized"]]
+    return {entry.label: [[float(row[k]).hex() for k in M.EPISODE_KEYS]
+                          for row in evaluate_policy_on(entry, specs, n_seeds=2, duration=duration, keep_traces=False)[0]]
+            for entry in default_policies(discover=True)}
+
+
+def _other_cpu_env() -> dict[str, str]:
+    """The environment of a process that computes as an older x86 CPU would: numpy's baseline kernels only
+    (every dispatched SIMD target this CPU runs turned off) and the C library's functions without AVX or FMA
+    (glibc picks its libm variants by CPU: with FMA, ``math.sin`` gives other bits for some arguments)."""
+    import os
+
+    from numpy.lib.introspect import opt_func_info
+
+    targets = {t["current"] for f in opt_func_info().values() for t in f.values()}
+    env = dict(os.environ)
+    env["NPY_DISABLE_CPU_FEATURES"] = " ".join(sorted(t for t in targets if not t.startswith("baseline")))
+    env["GLIBC_TUNABLES"] = "glibc.cpu.hwcaps=-AVX512F,-AVX2,-FMA,-AVX"
+    env["OPENBLAS_CORETYPE"] = "Nehalem"  # numpy's BLAS: SSE kernels, other blocking than AVX-512's
+    env["ATEN_CPU_CAPABILITY"] = "default"  # torch's kernels without AVX2 or AVX-512
+    env["MKL_ENABLE_INSTRUCTIONS"] = "SSE4_2"
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), str(ROOT / "tests"), env.get("PYTHONPATH", "")])
+    return env
+
+
+def test_every_default_row_gives_the_same_bits_on_an_older_cpu():
+    """The benchmark's rows, RL ones included, are the same bits in a process that computes as an older
+    x86 CPU (:func:`_other_cpu_env`): numpy's SIMD kernels, OpenBLAS's AVX-512 kernels, torch's vector
+    kernels and glibc's FMA variants off. The RL actors sum in float64 in a fixed order with their own tanh
+    (``train.actor``); the env's kernels have their own sin, cos and log (``mecanum_env.vmath``). An actor
+    run as a float32 matrix product (what SB3's torch network is) fails this test: its BLAS kernel sums
+    in another order on the older CPU, and the closed loop carries the last-bit differences into every
+    metric (the 1.2 % per-episode change of the RL rows on another machine)."""
+    import json
+    import subprocess
+    import sys
+
+    env = _other_cpu_env()
+    if not env["NPY_DISABLE_CPU_FEATURES"]:
+        pytest.skip("this CPU runs numpy's baseline kernels only: there is no older CPU to compare with")
+    code = ("import json, numpy.lib.introspect as i, test_results_trust as t; "
+            "print(json.dumps({'targets': sorted({d['current'] for f in i.opt_func_info().values() for d in f.values()}), "
+            "'bits': t.episode_bits()}))")
+    out = subprocess.run([sys.executable, "-c", code], env=env, cwd=ROOT, capture_output=True, text=True, timeout=600,
+                         check=True)
+    other = json.loads(out.stdout.strip().splitlines()[-1])
+    assert all(t.startswith("baseline") for t in other["targets"]), other["targets"]  # the emulation held
+    here = episode_bits()
+    assert {k for k in here if k not in PAPER_LABELS.values()} and here.keys() == other["bits"].keys()
+    for label, bits in here.items():
+        assert bits == other["bits"][label], label
+
+
 def test_the_readme_table_is_generated_from_the_csv():
     readme = (ROOT / "README.md").read_text(encoding="utf-8")
     assert readme_table(CSV) in readme, "run `python -m baselines.benchmark.readme --write`"
