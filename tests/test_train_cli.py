@@ -66,6 +66,28 @@ def test_bad_arguments_are_one_line_errors(args, flag, capsys, tmp_path):
     assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
 
 
+IPD = '{"controllers": {"ipd": {"gains": {"kp": %s, "kd": 6.0, "omega0": 100.0, "alpha": 1.2}}}}'
+
+
+@pytest.mark.parametrize("text, key", [
+    (IPD % ("9" * 401), "401 digits"), ("[" * 100_000 + "]" * 100_000, "nested too deeply"),
+    (IPD % "-9.0", "controllers.ipd.gains: kp"), (IPD % "NaN", "NaN"),
+])
+def test_a_tampered_base_gains_file_is_one_line_naming_it(text, key, capsys, tmp_path):
+    """A 401-digit integer, 100 000 nested brackets or a gain out of range in ``--base-gains``: one line
+    naming the file and the key, exit 2, before any folder exists (they are read by baselines.io.read_json)."""
+    from train.cli import main
+
+    bad = tmp_path / "gains.json"
+    bad.write_text(text)
+    with pytest.raises(SystemExit) as exc:
+        main(["--out", str(tmp_path / "o"), "--log-dir", str(tmp_path / "l"), "--base-gains", str(bad)])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("mecanum-train: error:") and str(bad) in err[0] and key in err[0], err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["gains.json"]
+
+
 def test_defaults_write_only_into_the_ignored_runs_folder(monkeypatch):
     from train.cli import main
 

@@ -87,6 +87,8 @@ CLI_CASES: list[tuple[list[str], str]] = [
     (["--output", "{tmp}"], "--output"),
     (["--output", "{tmp}/corrupt.json"], "corrupt.json"),
     (["--output", "{tmp}/list.json"], "list.json"),
+    (["--output", "{tmp}/digits.json"], "401 digits"),  # tampered files: read with baselines.io.read_json's limits
+    (["--output", "{tmp}/nested.json"], "nested too deeply"),
     (["--output", "{tmp}/afile/t.json"], "--output"),
     (["--output", ""], "--output"),
     (["--multi-objective", "--output", "/proc/t.json"], "--output"),
@@ -102,6 +104,8 @@ def _fixtures(tmp: Path) -> None:
     (tmp / "afile").write_text("a file, not a folder\n")
     (tmp / "corrupt.json").write_text("{")
     (tmp / "list.json").write_text("[1, 2]\n")
+    (tmp / "digits.json").write_text('{"controllers": {"ipd": {"gains": {"kp": %s}}}}' % ("9" * 401))
+    (tmp / "nested.json").write_text("[" * 100_000 + "]" * 100_000)
 
 
 def _snapshot(tmp: Path) -> dict[str, bytes | None]:
