@@ -131,6 +131,20 @@ def test_a_sidecar_that_does_not_fit_its_weights_is_one_line_naming_the_key(tmp_
     assert "\n" not in str(exc.value)
 
 
+@pytest.mark.parametrize("text, match", [
+    ('{"agent": {"agent_hz": %s}}' % ("9" * 401), "integer of 401 digits"),
+    ("[" * 100_000 + "]" * 100_000, "nested too deeply"),
+])
+def test_a_tampered_sidecar_is_one_line_naming_it(tmp_path, text, match):
+    """A 401-digit integer or 100 000 nested brackets in a model's sidecar: one line naming the sidecar."""
+    model = tmp_path / "m.zip"
+    shutil.copyfile(SHIPPED_PPO, model)
+    (tmp_path / "m.json").write_text(text)
+    with pytest.raises(ValueError, match=match) as exc:
+        load_policy(model)
+    assert "\n" not in str(exc.value) and str(tmp_path / "m.json") in str(exc.value)
+
+
 def _agent_observations(path: Path, n: int = 64) -> np.ndarray:
     """Agent observations from a short real rollout of the model's base, plus wide random ones."""
     from baselines.suites import TRAIN_OPTIONS
