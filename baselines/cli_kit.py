@@ -11,6 +11,8 @@ agree on what a refused command line looks like:
   length, never parsed.
 - :func:`usage_errors`: a ``ValueError`` raised by the checks a command runs before any work (a
   library's one-line message) becomes the same one-line error, exit 2.
+- :func:`write_errors`: an ``OSError`` while a command writes (a full disk, a folder removed or made
+  read-only under the run) becomes one line naming the path, exit 1.
 - :meth:`Parser.forward` / :meth:`Parser.argv_for`: the options a parent passes on to child
   processes of the same command (``mecanum-tune``'s local workers), written from the parser's own
   declarations, each value checked to parse back to itself.
@@ -28,7 +30,7 @@ from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, NoReturn
 
-__all__ = ["Parser", "number", "number_list", "path", "text", "usage_errors"]
+__all__ = ["Parser", "number", "number_list", "path", "text", "usage_errors", "write_errors"]
 
 #: Characters of a number's text that are parsed at all (a float needs ~25; 400 digits are refused unread).
 _MAX_NUMBER_CHARS = 40
@@ -177,3 +179,17 @@ def usage_errors(ap: argparse.ArgumentParser, *, prefix: str = "") -> Iterator[N
     except ValueError as exc:
         ap.error(prefix + str(exc))
 
+
+@contextlib.contextmanager
+def write_errors(ap: argparse.ArgumentParser) -> Iterator[None]:
+    """Turn an ``OSError`` of the block into one line naming the path, exit status 1.
+
+    ``PROG: error: No space left on device: <path>`` (:func:`baselines.io.os_error_line`), for the
+    writes of a command whose arguments were accepted: a full disk is not a usage error.
+    """
+    from .io import os_error_line
+
+    try:
+        yield
+    except OSError as exc:
+        ap.exit(1, f"{ap.prog}: error: {os_error_line(exc)}\n")

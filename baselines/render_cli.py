@@ -30,7 +30,7 @@ from mecanum_env.optional import try_import
 from mecanum_env.env import MIN_DT, episode_steps
 from mecanum_env.references import REFERENCES
 
-from .cli_kit import Parser, number, path, usage_errors
+from .cli_kit import Parser, number, path, usage_errors, write_errors
 from .io import atomic_write_bytes, check_writable_dir
 from .controller_registry import controller_names
 from .policies import make_policy
@@ -176,8 +176,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help=f"output .gif or .mp4 (default: {DEFAULT_DIR}/<policy>_<reference>_<preset>.gif)")
     args = ap.parse_args(argv)
     out = args.out or DEFAULT_DIR / f"{args.policy}_{args.reference}_{args.preset}.gif"
-    with usage_errors(ap):  # render_clip checks everything before it simulates; an ImportError names the extra
-        try:
+    with write_errors(ap), usage_errors(ap):  # render_clip checks everything before it simulates
+        try:  # an ImportError names the extra to install
             stats = render_clip(args.policy, out, reference=args.reference, preset=args.preset,
                                 duration=args.duration, fps=args.fps, speed=args.speed, seed=args.seed, dt=args.dt)
         except ImportError as exc:

@@ -162,3 +162,38 @@ def test_check_writable_dir_creates_only_when_asked(tmp_path):
         check_writable_dir(tmp_path / "file" / "sub", name="--out")
     check_writable_dir(target, name="--out", create=True)
     assert target.is_dir()
+
+
+def _fill(folder, leave: int = 4096) -> None:
+    """Fill the file system of ``folder`` up to ``leave`` free bytes."""
+    import os
+
+    st = os.statvfs(folder)
+    (folder / "fill").write_bytes(b"\0" * max(st.f_bavail * st.f_frsize - leave, 0))
+
+
+@pytest.mark.parametrize("tool", ["render", "train"])
+def test_a_full_disk_while_writing_is_one_line_naming_the_path_exit_1(full_disk, capsys, tool):
+    """mecanum-render's clip and mecanum-train's model on a full (real tmpfs) disk: one line naming the file,
+    exit 1 (both were an OSError traceback, the trained model's after the training)."""
+    _fill(full_disk)
+    if tool == "render":
+        from baselines.render_cli import main
+
+        target = full_disk / "clip.gif"
+        argv = ["--duration", "2", "--out", str(target)]
+    else:
+        from train.cli import main
+
+        target = full_disk / "tiny.zip"
+        argv = ["--algo", "ppo", "--base-gains", "paper", "--steps", "64", "--n-envs", "2", "--n-steps", "32",
+                "--batch-size", "32", "--n-epochs", "1", "--duration", "1", "--net-arch", "8", "--eval-episodes", "0",
+                "--checkpoint-freq", "0", "--no-progress", "--no-tensorboard", "--name", "tiny", "--out",
+                str(full_disk), "--log-dir", str(full_disk.parent / "logs")]
+    with pytest.raises(SystemExit) as ex:
+        main(argv)
+    assert ex.value.code == 1
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines[-1] == f"mecanum-{tool}: error: No space left on device: {target}", lines
+    assert "Traceback" not in "\n".join(lines)
+    assert sorted(p.name for p in full_disk.iterdir()) == ["fill"]  # no partial file left

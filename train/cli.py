@@ -21,7 +21,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from baselines.cli_kit import Parser, number, path, usage_errors
+from baselines.cli_kit import Parser, number, path, usage_errors, write_errors
 
 from .algo_table import algo_names, algo_spec
 from .config import BASES, GATE_MODES, MODES
@@ -203,7 +203,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         th.set_num_threads(int(args.threads))
     argv_list = list(sys.argv[1:] if argv is None else argv)
     command = ("mecanum-train " + " ".join(shlex.quote(x) for x in argv_list)).strip()
-    with usage_errors(ap):
+    with write_errors(ap), usage_errors(ap):
         _, meta, path = train(s, command=command)
     c = meta["cost"]
     print(f"saved {path} (+ {path.with_suffix('.json').name}); label {meta['label']!r}")

@@ -15,7 +15,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from ..cli_kit import Parser, number, number_list, path, usage_errors
+from ..cli_kit import Parser, number, number_list, path, usage_errors, write_errors
 from ..io import check_writable_dir, provenance
 from ..policies import MAX_GAIN
 from .experiments import DEFAULT_OMEGA0, MAX_DURATION, reproduce
@@ -61,7 +61,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("mecanum-paper: interrupted; nothing was written", file=sys.stderr)
         return 130
-    write_results(res, out, figures=not args.no_figures, origin=origin)
+    with write_errors(ap):  # a full disk: one line naming the file; the previous results stay whole
+        write_results(res, out, figures=not args.no_figures, origin=origin)
     if say is not None:
         say(f"wrote {out}/")
     for c in res.claims:
