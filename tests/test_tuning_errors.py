@@ -73,6 +73,8 @@ CLI_CASES: list[tuple[list[str], str]] = [
     (["--study-name", " padded"], "--study-name"),
     (["--study-name", "../../x"], "--study-name"),  # its plots went outside --plots-dir
     (["--study-name", ".."], "--study-name"),
+    (["--study-name", "x" * 256], "--study-name must be at most 255 bytes"),  # failed in the plotting after the study
+    (["--study-name", "é" * 128], "--study-name must be at most 255 bytes"),  # 256 bytes in UTF-8
     (["--storage", "not-a-url"], "--storage"),
     (["--storage", "nosuchdb://host/x"], "--storage"),
     (["--storage", "sqlite://"], "--storage"),

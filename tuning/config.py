@@ -24,6 +24,7 @@ __all__ = [
     "DEFAULT_STORAGE",
     "FORMAT",
     "LIMITS",
+    "MAX_FOLDER_NAME",
     "RUNS_DIR",
     "SIGNATURE_KEY",
     "TuneConfig",
@@ -46,6 +47,9 @@ FORMAT = "mecanum-tune/1"
 LIMITS: dict[str, int] = {"trials": 10_000_000, "batch": 10_000, "workers": 256, "top": 1000, "robots": 100_000,
                           "seed": 2**32 - 1, "worker_index": 2**20}
 _MAX_NAME = 512  # Optuna's RDB storage: study names are VARCHAR(512)
+#: Longest study name, in UTF-8 bytes, when plots are written: it names their folder, and file systems
+#: allow 255 bytes per name (NAME_MAX).
+MAX_FOLDER_NAME = 255
 
 
 class TuneError(ValueError):
@@ -119,6 +123,11 @@ class TuneConfig:
             raise TuneError(f"study_name must be 1 to {_MAX_NAME - 8} printable characters without surrounding "
                             f"spaces, '/' or '\\' and not '.' or '..' (it names the plots' folder), "
                             f"got {self.study_name[:_MAX_NAME]!r}")
+        if self.plots_dir is not None and self.study_name and len(self.study_name.encode()) > MAX_FOLDER_NAME:
+            # refused before any trial: it used to fail in the plotting process after the whole study
+            raise TuneError(f"study_name must be at most {MAX_FOLDER_NAME} bytes (UTF-8) when plots are written "
+                            f"(it names the plots' folder, and a file name has at most {MAX_FOLDER_NAME}), got "
+                            f"{len(self.study_name.encode())}; without plots, up to {_MAX_NAME - 8} characters")
         if self.output is not None:
             self.output = Path(self.output)
         if self.plots_dir is not None:
