@@ -37,6 +37,7 @@ class ForkedCall:
 
         Raises:
             RuntimeError: The child raised (named) or exited without a result (its exit status).
+            OSError: The child's ``OSError`` (a full disk), with its errno and path.
         """
         try:
             got = next(self._pool.results(poll=poll), None)

@@ -74,8 +74,18 @@ def _work(fn: Callable[[Any], Any], tasks: Sequence[Any], todo: Any, results: An
     while (index := todo.get()) is not None:
         try:
             results.put((index, "ok", pickle.dumps(fn(tasks[index]))))
+        except OSError as exc:  # a full disk, say: the parent raises it again, with its path
+            if exc.errno is None:
+                results.put((index, "error", f"{type(exc).__name__}: {exc}"))
+            else:
+                results.put((index, "oserror", (exc.errno, exc.strerror, _plain(exc.filename), _plain(exc.filename2))))
         except BaseException as exc:  # noqa: BLE001 - reported by the parent, which names the task
             results.put((index, "error", f"{type(exc).__name__}: {exc}"))
+
+
+def _plain(name: Any) -> str | bytes | int | None:
+    """An OSError's filename as something a queue can carry (a path-like object as its text)."""
+    return name if name is None or isinstance(name, (str, bytes, int)) else str(name)
 
 
 class ForkPool:
@@ -165,6 +175,8 @@ class ForkPool:
 
         Raises:
             TaskFailed: The task raised in its worker.
+            OSError: The task's ``OSError`` (a full disk, a folder removed under the run), raised again with
+                its errno, message and path, so that a command's one-line error names the file.
             WorkersGone: Every worker exited with tasks left.
         """
         try:
@@ -181,6 +193,9 @@ class ForkPool:
                 raise WorkersGone(f"{self.what} ended ({endings or 'exit status 0'}) with {self._left} task(s) "
                                   f"left and no worker to run them") from None
         self._left -= 1
+        if status == "oserror":
+            errno, strerror, filename, filename2 = payload
+            raise OSError(errno, strerror, filename, None, filename2)
         if status != "ok":
             raise TaskFailed(index, payload, self.what)
         return index, pickle.loads(payload)

@@ -92,6 +92,24 @@ def test_a_failing_task_is_named_by_its_index():
     assert exc.value.index == 2 and exc.value.detail == "ValueError: three"
 
 
+def _write_to_a_full_disk(x):
+    import errno
+
+    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), Path("/full") / f"{x}.png")
+
+
+def test_a_tasks_os_error_is_raised_again_with_its_errno_and_path():
+    """A full disk in a worker is an OSError in the parent, with the file's path, so that the command's one-line
+    handler names it (it was a TaskFailed, a RuntimeError: mecanum-tune's plots on a full disk were a traceback)."""
+    import errno
+
+    with ForkPool(_write_to_a_full_disk, [7], 1) as pool:
+        with pytest.raises(OSError) as exc:
+            list(pool.results(poll=0.05))
+    assert exc.value.errno == errno.ENOSPC and exc.value.filename == "/full/7.png"
+    assert not isinstance(exc.value, TaskFailed)
+
+
 def test_a_result_that_cannot_be_pickled_is_a_failure_of_its_task():
     with ForkPool(lambda x: (lambda: x) if x else x, [0, 1], 1) as pool:
         with pytest.raises(TaskFailed, match="(P|p)ickl") as exc:

@@ -299,6 +299,22 @@ def test_workers_on_postgresql_get_the_url_with_its_password_only_through_the_en
             optuna.delete_study(study_name=name, storage=open_storage(url))
 
 
+def test_a_full_disk_under_the_plots_is_one_line_naming_the_file_exit_1(full_disk, tmp_path):
+    """A real full filesystem under --plots-dir (the plots are drawn in a forked child): one line naming the
+    file, exit 1 (it was the child's TaskFailed traceback); the trials are in the storage."""
+    (full_disk / "fill").write_bytes(b"\0" * (os.statvfs(full_disk).f_bavail * os.statvfs(full_disk).f_frsize - 4096))
+    db = tmp_path / "s.db"
+    argv = [a for a in _argv(db, 2, 1) if a != "--no-plots"]
+    proc = subprocess.run([*argv, "--output", str(tmp_path / "tuned.json"), "--plots-dir",
+                           str(full_disk / "plots")], env=_env(), capture_output=True, text=True, timeout=300,
+                          check=False)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 1, proc.stderr
+    assert lines[-1].startswith(f"mecanum-tune: error: No space left on device: {full_disk / 'plots' / 'ipd'}/")
+    assert "Traceback" not in proc.stderr
+    assert len(_study(db).get_trials(states=(optuna.trial.TrialState.COMPLETE,))) == 2
+
+
 def test_a_full_disk_under_the_storage_is_one_line_exit_1(full_disk):
     """A real full filesystem under the SQLite storage: one line naming the storage and the cause, exit 1
     (it used to be Optuna's StorageInternalError chain of three tracebacks)."""
