@@ -33,7 +33,7 @@ import mecanum_env  # noqa: F401  (registers the environments)
 from mecanum_env import ENV_ID
 
 from . import metrics as M
-from .cli_kit import Parser, number, path, usage_errors
+from .cli_kit import Parser, number, path, usage_errors, write_errors
 from .gains import SHIPPED_TUNED_GAINS
 from .io import atomic_write_json, atomic_write_text, check_writable_dir, provenance, read_json
 from .pool import ForkPool, TaskFailed
@@ -323,7 +323,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--tuned", type=path, default=SHIPPED_TUNED_GAINS, help="tuned-gains file (default: shipped)")
     ap.add_argument("--ground-friction", type=float, default=None, help="MuJoCo floor friction μ (default 1)")
     args = ap.parse_args(argv)
-    with usage_errors(ap):
+    with write_errors(ap), usage_errors(ap):  # a full disk under --out or --cache: one line naming the file
         entries = scripted_entries(tuned_file=args.tuned)
         mujoco = {} if args.ground_friction is None else {"ground_friction": args.ground_friction}
         if mujoco:

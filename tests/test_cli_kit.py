@@ -172,28 +172,33 @@ def _fill(folder, leave: int = 4096) -> None:
     (folder / "fill").write_bytes(b"\0" * max(st.f_bavail * st.f_frsize - leave, 0))
 
 
-@pytest.mark.parametrize("tool", ["render", "train"])
+@pytest.mark.parametrize("tool", ["render", "train", "sim2sim"])
 def test_a_full_disk_while_writing_is_one_line_naming_the_path_exit_1(full_disk, capsys, tool):
-    """mecanum-render's clip and mecanum-train's model on a full (real tmpfs) disk: one line naming the file,
-    exit 1 (both were an OSError traceback, the trained model's after the training)."""
+    """mecanum-render's clip, mecanum-train's model and sim2sim's job cache on a full (real tmpfs) disk: one line
+    naming the file, exit 1 (each was an OSError traceback, the trained model's after the training)."""
     _fill(full_disk)
     if tool == "render":
         from baselines.render_cli import main
 
-        target = full_disk / "clip.gif"
-        argv = ["--duration", "2", "--out", str(target)]
-    else:
+        prog, argv = "mecanum-render", ["--duration", "2", "--out", str(full_disk / "clip.gif")]
+    elif tool == "train":
         from train.cli import main
 
-        target = full_disk / "tiny.zip"
+        prog = "mecanum-train"
         argv = ["--algo", "ppo", "--base-gains", "paper", "--steps", "64", "--n-envs", "2", "--n-steps", "32",
                 "--batch-size", "32", "--n-epochs", "1", "--duration", "1", "--net-arch", "8", "--eval-episodes", "0",
                 "--checkpoint-freq", "0", "--no-progress", "--no-tensorboard", "--name", "tiny", "--out",
                 str(full_disk), "--log-dir", str(full_disk.parent / "logs")]
+    else:
+        from baselines.sim2sim import main
+
+        prog = "python -m baselines.sim2sim"
+        argv = ["--seeds", "1", "--duration", "0.5", "--workers", "1", "--out", str(full_disk / "s"), "--cache",
+                str(full_disk / "c")]
     with pytest.raises(SystemExit) as ex:
         main(argv)
     assert ex.value.code == 1
     lines = capsys.readouterr().err.strip().splitlines()
-    assert lines[-1] == f"mecanum-{tool}: error: No space left on device: {target}", lines
+    assert lines[-1].startswith(f"{prog}: error: No space left on device: {full_disk}/"), lines
     assert "Traceback" not in "\n".join(lines)
-    assert sorted(p.name for p in full_disk.iterdir()) == ["fill"]  # no partial file left
+    assert not list(full_disk.rglob("*.tmp"))  # no partial file left (sim2sim keeps the jobs it finished, to resume)
