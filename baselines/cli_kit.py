@@ -98,6 +98,14 @@ class Parser(argparse.ArgumentParser):
         return out
 
 
+def _exact(x: float) -> str:
+    """``x`` short (``1e+08``) where that is exact, else in full (``4294967295``, not ``4.29497e+09``)."""
+    short = f"{x:g}"
+    if not math.isfinite(x) or float(short) == x:
+        return short
+    return str(int(x)) if float(x).is_integer() else repr(float(x))
+
+
 def number(kind: type, low: float, high: float, *, low_open: bool = False, high_open: bool = False,
            what: str | None = None, none: bool = False) -> Callable[[str], Any]:
     """An argparse type: a finite ``kind`` (int or float) in the interval given (the message names it).
@@ -110,7 +118,7 @@ def number(kind: type, low: float, high: float, *, low_open: bool = False, high_
         none: Also accept ``none`` (any case), parsed as None.
     """
     lo, hi = ("(" if low_open else "["), (")" if high_open else "]")
-    rng = f"{lo}{low:g}, {high:g}{hi}"
+    rng = f"{lo}{_exact(low)}, {_exact(high)}{hi}"
     rule = f"must be {what or ('an integer' if kind is int else 'a number')} in {rng}" + (" or 'none'" if none else "")
 
     def parse(text: str) -> Any:

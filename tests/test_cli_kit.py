@@ -202,3 +202,12 @@ def test_a_full_disk_while_writing_is_one_line_naming_the_path_exit_1(full_disk,
     assert lines[-1].startswith(f"{prog}: error: No space left on device: {full_disk}/"), lines
     assert "Traceback" not in "\n".join(lines)
     assert not list(full_disk.rglob("*.tmp"))  # no partial file left (sim2sim keeps the jobs it finished, to resume)
+
+
+def test_a_range_is_stated_exactly(capsys):
+    """``--seed -1`` of mecanum-render said ``[0, 4.29497e+09]``: a bound that ``%g`` would round is written in full."""
+    ap = Parser(prog="p")
+    ap.add_argument("--seed", type=number(int, 0, 2**32 - 1))
+    ap.add_argument("--steps", type=number(int, 1, 10**8))
+    assert "in [0, 4294967295]" in _error(ap, ["--seed", "-1"], capsys)
+    assert "in [1, 1e+08]" in _error(ap, ["--steps", "0"], capsys)
