@@ -170,9 +170,16 @@ def text(*, max_chars: int = 500, what: str = "text") -> Callable[[str], str]:
 
 
 def path(value: str) -> Path:
-    """An argparse type: a non-empty path without NUL (``--out ""`` used to mean the current folder)."""
+    """An argparse type: a non-empty path without NUL (``--out ""`` used to mean the current folder) that the
+    file system can hold (:func:`baselines.io.path_too_long`: a longer one gave ``OSError: File name too
+    long`` tracebacks, some after the work)."""
+    from .io import path_too_long
+
     if not value.strip() or "\x00" in value:
         raise argparse.ArgumentTypeError(f"must be a non-empty path, got {value!r}")
+    why = path_too_long(value)
+    if why is not None:
+        raise argparse.ArgumentTypeError(why)
     return Path(value)
 
 

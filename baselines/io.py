@@ -23,7 +23,8 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "read_json", "check_writable_dir",
-           "file_sha256", "mask_secrets", "os_error_line", "provenance", "MAX_JSON_BYTES", "git_state", "library_versions", "REPO_ROOT", "VERSIONED_PACKAGES"]
+           "file_sha256", "mask_secrets", "os_error_line", "path_too_long", "provenance", "MAX_JSON_BYTES",
+           "MAX_NAME_BYTES", "MAX_PATH_BYTES", "git_state", "library_versions", "REPO_ROOT", "VERSIONED_PACKAGES"]
 
 #: The checkout this package was imported from (meaningful for an editable install only).
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -151,6 +152,21 @@ def check_writable_dir(path: str | os.PathLike[str], *, name: str, create: bool 
         raise ValueError(f"{name} must be a writable folder, got {str(path)!r} (cannot create in {probe}: "
                          f"{exc.strerror or exc})") from None
     return path
+
+
+#: What Linux and its file systems allow: a name of at most 255 bytes, a path of at most 4095.
+MAX_NAME_BYTES, MAX_PATH_BYTES = 255, 4095
+
+
+def path_too_long(path: str | os.PathLike[str]) -> str | None:
+    """Why ``path`` is too long for the file system, or None: checked before any work, since ``Path.exists``
+    and ``is_file`` raise ``OSError: File name too long`` rather than answer."""
+    raw = os.fsencode(path)
+    longest = max(len(part) for part in raw.split(b"/"))
+    if longest <= MAX_NAME_BYTES and len(raw) <= MAX_PATH_BYTES:
+        return None
+    return (f"must be a path of at most {MAX_PATH_BYTES} bytes whose every name is at most {MAX_NAME_BYTES} bytes, "
+            f"got {len(raw)} bytes with a name of {longest}: {os.fsdecode(raw)[:60]!r}...")
 
 
 def os_error_line(exc: OSError) -> str:

@@ -54,6 +54,8 @@ def no_compute(monkeypatch):
     (["--model", "/no/such/model.zip"], "/no/such/model.zip"), (["--policies", "nope"], "--policies"),
     (["--seeds", "1000000000"], "--seeds"), (["--seeds", "9" * 400], "--seeds"), (["--sweep-seeds", "10001"], "--sweep-seeds"),
     (["--jobs", "100000"], "--jobs"), (["--out", ""], "--out"),
+    # a name too long for the file system: OSError 'File name too long' tracebacks
+    (["--model", "x" * 300 + ".zip"], "--model"), (["--tuned", "x" * 300], "--tuned"), (["--out", "x" * 256], "--out"),
 ])
 def test_every_bad_argument_is_one_line_naming_it_before_any_work(capsys, no_compute, tmp_path, argv, names):
     out = ["--out", str(tmp_path / "out")] if "--out" not in argv else []

@@ -211,3 +211,14 @@ def test_a_range_is_stated_exactly(capsys):
     ap.add_argument("--steps", type=number(int, 1, 10**8))
     assert "in [0, 4294967295]" in _error(ap, ["--seed", "-1"], capsys)
     assert "in [1, 1e+08]" in _error(ap, ["--steps", "0"], capsys)
+
+
+def test_a_path_the_file_system_cannot_hold_is_refused(capsys):
+    """A name over 255 bytes or a path over 4095: ``Path.exists`` raised ``OSError: File name too long``."""
+    ap = Parser(prog="p")
+    ap.add_argument("--out", type=path)
+    assert ap.parse_args(["--out", "/tmp/" + "x" * 255]).out.name == "x" * 255
+    assert ap.parse_args(["--out", "a/" * 2047 + "b"]).out.name == "b"  # 4095 bytes
+    for bad in ("/tmp/" + "x" * 256, "é" * 128, "a/" * 2048):
+        line = _error(ap, ["--out", bad], capsys)
+        assert "argument --out: must be a path of at most 4095 bytes whose every name is at most 255 bytes" in line

@@ -47,6 +47,7 @@ TINY = ["--steps", "160", "--n-envs", "2", "--duration", "1", "--learning-starts
     (["--out", "/proc/forbidden"], "--out"),
     (["--log-dir", "/proc/forbidden"], "--log-dir"),
     (["--base-gains", "/no/such/file.json"], "--base-gains"),
+    (["--base-gains", "x" * 300], "--base-gains"),  # File name too long: an OSError traceback
     (["--vanishing", "--algo", "td3"], "--vanishing"),
     (["--agent-hz", "30"], "agent_hz"),
     (["--gate-mode", "signed"], "gate_mode"),

@@ -91,6 +91,8 @@ CLI_CASES: list[tuple[list[str], str]] = [
     (["--output", "{tmp}/list.json"], "list.json"),
     (["--output", "{tmp}/digits.json"], "401 digits"),  # tampered files: read with baselines.io.read_json's limits
     (["--output", "{tmp}/nested.json"], "nested too deeply"),
+    (["--output", "{tmp}/" + "x" * 300 + ".json"], "--output"),  # names too long for the file system
+    (["--storage", "{tmp}/" + "x" * 300 + ".db"], "--storage"),  # (an OSError, exit 1, before: after the parse)
     (["--output", "{tmp}/afile/t.json"], "--output"),
     (["--output", ""], "--output"),
     (["--multi-objective", "--output", "/proc/t.json"], "--output"),

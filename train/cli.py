@@ -18,7 +18,6 @@ import math
 import shlex
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 from baselines.cli_kit import Parser, number, path, usage_errors, write_errors
@@ -181,8 +180,14 @@ def _check(ap: argparse.ArgumentParser, args: argparse.Namespace, s: TrainSettin
     if s.name is not None and (not s.name or "/" in s.name or s.name.startswith(".") or len(s.name) > 100
                                or not s.name.isprintable()):
         ap.error(f"argument --name: must be a plain file name of at most 100 printable characters, got {s.name[:120]!r}")
-    if s.mode == "residual" and args.base_gains not in ("auto", "paper", "tuned") and not Path(args.base_gains).is_file():
-        ap.error(f"argument --base-gains: must be auto, paper, tuned or an existing file, got {args.base_gains!r}")
+    if s.mode == "residual" and args.base_gains not in ("auto", "paper", "tuned"):
+        try:
+            found = path(args.base_gains).is_file()
+        except (argparse.ArgumentTypeError, OSError):  # a name too long for any file system
+            found = False
+        if not found:
+            ap.error(f"argument --base-gains: must be auto, paper, tuned or an existing file, got "
+                     f"{args.base_gains[:120]!r}")
     with usage_errors(ap, prefix="invalid settings: "):
         agent_config(s)
     with usage_errors(ap, prefix="argument "):  # nothing is created by these checks

@@ -21,6 +21,7 @@ from typing import Any
 
 import optuna
 
+from baselines.io import path_too_long
 from mecanum_env.optional import try_import
 
 from .config import DEFAULT_STORAGE, TuneError, check_output_dir
@@ -105,6 +106,9 @@ def sqlite_path(url: str) -> Path | None:
 
 def _check_sqlite_file(db: Path, shown: str) -> None:
     """Refuse, before anything is created, a SQLite path that cannot hold a study."""
+    why = path_too_long(db)
+    if why is not None:  # Path.exists would raise OSError: File name too long
+        raise TuneError(f"bad --storage {shown[:80]!r}: the database file {why}")
     folder = db.parent
     if db == _default_path():
         try:

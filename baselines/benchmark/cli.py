@@ -52,7 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="episodes per randomised suite (split across its scenarios)")
     ap.add_argument("--duration", type=number(float, 0, MAX_DURATION, low_open=True, what="a number of seconds"), default=20.0, help="episode length [s]")
     ap.add_argument("--out", type=path, default=DEFAULT_OUT, help="output folder")
-    ap.add_argument("--tuned", type=Path, default=SHIPPED_TUNED_GAINS,
+    ap.add_argument("--tuned", type=path, default=SHIPPED_TUNED_GAINS,
                     help="tuned-gains file written by mecanum-tune (default: the shipped one)")
     ap.add_argument("--no-tuned", action="store_true", help="no tuned-gain rows")
     ap.add_argument("--model", type=path, nargs="*", default=None,
