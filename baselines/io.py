@@ -239,4 +239,21 @@ def provenance(argv: Sequence[str] | None = None) -> dict[str, Any]:
     args = [mask_secrets(str(a)) for a in (sys.argv if argv is None else argv)]
     if args:
         args[0] = Path(args[0]).name
-    return {"command": " ".join(args), **git_state(), "versions": library_versions()}
+    # one line whatever the arguments hold: benchmark.md and claims.md print it as a line of their own
+    return {"command": " ".join(a if a.isprintable() else _ansi_c_quoted(a) for a in args), **git_state(),
+            "versions": library_versions()}
+
+
+def _ansi_c_quoted(arg: str) -> str:
+    """An argument with a newline or another non-printable character as bash's ``$'...'`` (``$'a\\nb'``)."""
+    named = {"\n": "\\n", "\t": "\\t", "\r": "\\r", "\\": "\\\\", "'": "\\'"}
+
+    def one(c: str) -> str:
+        if c in named:
+            return named[c]
+        if c.isprintable():
+            return c
+        code = ord(c)
+        return f"\\x{code:02x}" if code < 0x80 else f"\\u{code:04x}" if code < 0x10000 else f"\\U{code:08x}"
+
+    return "$'" + "".join(one(c) for c in arg) + "'"

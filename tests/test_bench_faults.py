@@ -104,6 +104,21 @@ def test_a_suite_named_twice_runs_once(tmp_path):
     assert (tmp_path / "benchmark.md").read_text().count("## Suite `paper`") == 1
 
 
+def test_a_newline_in_an_argument_is_not_a_line_of_benchmark_md(tmp_path):
+    """An --out (or --model) whose name holds a newline: the command in benchmark.md's header stays one line,
+    in bash's $'...' quoting (it was joined as it was, so the newline started a line of its own)."""
+    from baselines.io import provenance
+
+    out = tmp_path / "a\n| injected | row |"
+    origin = provenance(["mecanum-bench", "--out", str(out)])
+    assert origin["command"] == f"mecanum-bench --out $'{tmp_path}/a\\n| injected | row |'"
+    run_benchmark(_entries("ipd"), suites=["paper"], n_seeds=1, duration=0.1, out=out, plots=False,
+                  show_progress=False, origin=origin)
+    lines = (out / "benchmark.md").read_text().splitlines()
+    assert not [line for line in lines if line.startswith("| injected")]
+    assert f"- command: {origin['command']}" in lines
+
+
 def test_a_second_run_on_the_same_folder_is_refused(tmp_path, capsys):
     with resume.OutputLock(tmp_path):
         with pytest.raises(ValueError, match="in use by another running benchmark"):
