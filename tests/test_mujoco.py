@@ -338,6 +338,10 @@ def test_bad_mujoco_options_raise():
     # MuJoCo would silently stiffen a time constant shorter than two physics steps
     with pytest.raises(ValueError, match="contact_timeconst must be >= 2 physics steps"):
         gym.make(ENV_ID, dt=0.004, substeps=1)
+    # a physics step the model is not built for: every reset failed, naming 'timestep', not dt or substeps
+    for kw in ({"dt": 1e-6}, {"dt": 1e-3, "substeps": 1000}):
+        with pytest.raises(ValueError, match=r"dt/substeps \(MuJoCo's physics step\) must be in \[1e-05, 0.01\] s"):
+            gym.make(ENV_ID, **kw)
     with pytest.raises(ValueError, match="contact_timeconst must be >= 2 physics steps"):
         gym.make(ENV_ID).reset(seed=0, options={"mujoco": {"contact_timeconst": 0.0015}})
     env = gym.make(ENV_ID)

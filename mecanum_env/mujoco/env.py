@@ -19,7 +19,7 @@ from ..integrator import has_disturbance
 from ..params import P, RobotParams
 from ..scenarios import ScenarioConfig
 from ..single import RENDER_MODES, SingleRobotEnv
-from .model import MUJOCO_FIELDS, MuJoCoOptions, compile_model, model_index, set_params
+from .model import MAX_TIMESTEP, MIN_TIMESTEP, MUJOCO_FIELDS, MuJoCoOptions, compile_model, model_index, set_params
 
 with try_import("mujoco", extra="mujoco") as _mujoco:
     import mujoco
@@ -182,6 +182,9 @@ class MecanumTrackMuJoCoEnv(SingleRobotEnv):
         self._setup(preset=preset, overrides=overrides, dt=dt, substeps=substeps, max_torque=max_torque,
                     reward_weights=reward_weights, max_position_error=max_position_error,
                     max_heading_error=max_heading_error, render_mode=render_mode)
+        if not MIN_TIMESTEP <= self.timestep <= MAX_TIMESTEP:  # else every reset failed, naming no argument
+            raise ValueError(f"dt/substeps (MuJoCo's physics step) must be in [{MIN_TIMESTEP:g}, {MAX_TIMESTEP:g}] s, "
+                             f"got dt={self.dt!r} / substeps={self.substeps} = {self.timestep:g} s")
         mujoco_options.check_timestep(self.timestep)
         self.mujoco_options = mujoco_options
         self._tau = np.zeros((1, 4))

@@ -41,6 +41,8 @@ with try_import("mujoco", extra="mujoco") as _mujoco:
     import mujoco
 
 __all__ = [
+    "MAX_TIMESTEP",
+    "MIN_TIMESTEP",
     "MUJOCO_FIELDS",
     "ROLLER_PHASES",
     "ROLLER_RADIUS",
@@ -55,6 +57,9 @@ __all__ = [
     "model_index",
     "set_params",
 ]
+
+#: The physics steps [s] the model is built for (dt/substeps of the MuJoCo env).
+MIN_TIMESTEP, MAX_TIMESTEP = 1e-5, 1e-2
 
 #: Per wheel (docs/model.md §1): sign of x_b (±a), sign of y_b (±b), roller hand k_i.
 WHEEL_LAYOUT: tuple[tuple[int, int, int], ...] = ((1, -1, 1), (-1, -1, -1), (-1, 1, 1), (1, 1, -1))
@@ -236,8 +241,8 @@ def build_mjcf(params: RobotParams, options: MuJoCoOptions, *, timestep: float =
     Bodies: ``chassis`` (free joint ``root``), ``wheel1``..``wheel4`` (hinges ``wheel1``.., actuators
     ``motor1``..), ``roller{i}_{j}``. A positive wheel angle rolls the hub forward (+y_b).
     """
-    if not (math.isfinite(timestep) and 1e-5 <= timestep <= 1e-2):
-        raise ValueError(f"timestep must be in [1e-5, 1e-2] s, got {timestep!r}")
+    if not (math.isfinite(timestep) and MIN_TIMESTEP <= timestep <= MAX_TIMESTEP):
+        raise ValueError(f"timestep must be in [{MIN_TIMESTEP:g}, {MAX_TIMESTEP:g}] s, got {timestep!r}")
     options.check_timestep(timestep)
     n, alpha = options.n_rollers, options.roller_angle
     geo = options.geometry(params.wheel_radius)
