@@ -64,8 +64,9 @@ def episode_bits(duration: float = 1.0) -> dict[str, list[list[str]]]:
 
 def _other_cpu_env() -> dict[str, str]:
     """The environment of a process that computes as an older x86 CPU would: numpy's baseline kernels only
-    (every dispatched SIMD target this CPU runs turned off) and the C library's functions without AVX or FMA
-    (glibc picks its libm variants by CPU: with FMA, ``math.sin`` gives other bits for some arguments)."""
+    (every dispatched SIMD target this CPU runs turned off), the C library's functions without AVX or FMA
+    (glibc picks its libm variants by CPU: with FMA, ``math.sin`` gives other bits for some arguments),
+    OpenBLAS's and torch's plain kernels, and numba's code compiled for a generic x86-64."""
     import os
 
     from numpy.lib.introspect import opt_func_info
@@ -77,6 +78,9 @@ def _other_cpu_env() -> dict[str, str]:
     env["OPENBLAS_CORETYPE"] = "Nehalem"  # numpy's BLAS: SSE kernels, other blocking than AVX-512's
     env["ATEN_CPU_CAPABILITY"] = "default"  # torch's kernels without AVX2 or AVX-512
     env["MKL_ENABLE_INSTRUCTIONS"] = "SSE4_2"
+    # numba compiles the plant and the controllers for a plain x86-64 (no AVX, no FMA); numba's cache keeps
+    # that build beside this CPU's, so only the first run compiles (about 25 s)
+    env["NUMBA_CPU_NAME"] = "generic"
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), str(ROOT / "tests"), env.get("PYTHONPATH", "")])
     return env
 
@@ -84,7 +88,7 @@ def _other_cpu_env() -> dict[str, str]:
 def test_every_default_row_gives_the_same_bits_on_an_older_cpu():
     """The benchmark's rows, RL ones included, are the same bits in a process that computes as an older
     x86 CPU (:func:`_other_cpu_env`): numpy's SIMD kernels, OpenBLAS's AVX-512 kernels, torch's vector
-    kernels and glibc's FMA variants off. The RL actors sum in float64 in a fixed order with their own tanh
+    kernels and glibc's FMA variants off, numba's kernels compiled for a generic x86-64. The RL actors sum in float64 in a fixed order with their own tanh
     (``train.actor``); the env's kernels have their own sin, cos and log (``mecanum_env.vmath``). An actor
     run as a float32 matrix product (what SB3's torch network is) fails this test: its BLAS kernel sums
     in another order on the older CPU, and the closed loop carries the last-bit differences into every
