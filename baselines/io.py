@@ -14,6 +14,7 @@ import hashlib
 import json
 import os
 import re
+import stat
 import subprocess
 import sys
 import tempfile
@@ -23,7 +24,8 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "read_json", "check_writable_dir",
-           "file_sha256", "mask_secrets", "os_error_line", "path_too_long", "provenance", "MAX_JSON_BYTES",
+           "file_sha256", "mask_secrets", "os_error_line", "path_too_long", "provenance", "read_file_bytes",
+           "MAX_JSON_BYTES",
            "MAX_NAME_BYTES", "MAX_PATH_BYTES", "git_state", "library_versions", "REPO_ROOT", "VERSIONED_PACKAGES"]
 
 #: The checkout this package was imported from (meaningful for an editable install only).
@@ -89,11 +91,49 @@ def _json_constant(name: str) -> float:
     raise ValueError(f"the non-finite number {name} (not JSON)")
 
 
+def read_file_bytes(path: str | os.PathLike[str], *, what: str, limit: int) -> bytes:
+    """The bytes of a regular file of at most ``limit`` bytes, or a one-line ``ValueError`` naming it.
+
+    A folder, device or FIFO is refused unread (``/dev/zero`` has size 0 and never ends: it was read until
+    the memory ran out; opening a FIFO waited for a writer), and so is a file that grows past ``limit``
+    while it is read.
+
+    Args:
+        path: The file.
+        what: What the file is, for the message (``"tuned-gains file"``, ``"--vecnormalize"``).
+        limit: The most bytes read.
+    """
+    path = Path(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)  # O_NONBLOCK: a FIFO is opened without a writer
+        try:
+            st = os.fstat(fd)
+            if not stat.S_ISREG(st.st_mode):
+                raise ValueError(f"{what} {path} is not a regular file")
+            if st.st_size > limit:
+                raise ValueError(f"{what} {path} is {st.st_size} bytes, more than {limit}")
+            chunks: list[bytes] = []
+            left = limit + 1  # a file that grows past the limit while it is read stops here
+            while left > 0 and (chunk := os.read(fd, min(left, 1 << 24))):
+                chunks.append(chunk)
+                left -= len(chunk)
+            data = b"".join(chunks)
+        finally:
+            os.close(fd)
+    except FileNotFoundError:
+        raise ValueError(f"{what} {path} does not exist") from None
+    except OSError as exc:
+        raise ValueError(f"{what} {path} cannot be read: {exc.strerror or exc}") from None
+    if len(data) > limit:
+        raise ValueError(f"{what} {path} is more than {limit} bytes")
+    return data
+
+
 def read_json(path: str | os.PathLike[str], *, what: str = "file") -> Any:
     """Parse a JSON file; every failure is a one-line ``ValueError`` that names the file.
 
-    Refused as well, before they can become a traceback later: a file over :data:`MAX_JSON_BYTES`,
-    integers of more than :data:`MAX_JSON_INT_DIGITS` digits, ``NaN``/``Infinity``, and nesting deeper
+    Refused as well, before they can become a traceback later: a file over :data:`MAX_JSON_BYTES`, a
+    folder, device or FIFO (unread: ``/dev/zero`` never ends, a FIFO waits for a writer), integers of more than :data:`MAX_JSON_INT_DIGITS` digits, ``NaN``/``Infinity``, and nesting deeper
     than the parser's recursion limit.
 
     Args:
@@ -101,14 +141,10 @@ def read_json(path: str | os.PathLike[str], *, what: str = "file") -> Any:
         what: What the file is, for the message (e.g. ``"tuned-gains file"``).
     """
     path = Path(path)
+    data = read_file_bytes(path, what=what, limit=MAX_JSON_BYTES)
     try:
-        size = path.stat().st_size
-        if size > MAX_JSON_BYTES:
-            raise ValueError(f"{what} {path} is {size} bytes, more than {MAX_JSON_BYTES}")
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ValueError(f"{what} {path} does not exist") from None
-    except (OSError, UnicodeDecodeError) as exc:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
         raise ValueError(f"{what} {path} cannot be read: {exc}") from None
     try:
         return json.loads(text, parse_int=_json_int, parse_constant=_json_constant)

@@ -98,7 +98,7 @@ def entry_for_file(path: str | os.PathLike[str], group: str = LOADER_GROUP, *,
     """
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"model file {path} does not exist")
+        raise ValueError(f"model file {path} {'is not a regular file' if path.exists() else 'does not exist'}")
     loaders = sorted(metadata.entry_points(group=group), key=lambda e: e.name)
     for ep in loaders:
         try:

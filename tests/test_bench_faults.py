@@ -80,6 +80,39 @@ def test_a_damaged_tuned_gains_file_is_an_error_naming_it(capsys, no_compute, tm
     assert not (tmp_path / "out").exists()
 
 
+def _one_gb_of_memory() -> None:
+    import resource
+
+    resource.setrlimit(resource.RLIMIT_AS, (1536 * 2**20, 1536 * 2**20))
+
+
+@pytest.mark.parametrize("kind", ["device", "fifo", "folder"])
+def test_a_file_to_read_that_is_not_a_regular_file_is_refused_unread(tmp_path, kind):
+    """``--tuned /dev/zero`` was read until the memory ran out (a size of 0 and no end), a FIFO waited for a
+    writer for ever: one line, exit 2, nothing read (``baselines.io.read_file_bytes``); the same for a
+    ``--vecnormalize`` statistics file. Run in a child with 1.5 GB of address space and a timeout, so that a
+    regression fails here instead of exhausting the machine."""
+    target = {"device": Path("/dev/zero"), "fifo": tmp_path / "fifo", "folder": tmp_path / "folder"}[kind]
+    if kind == "fifo":
+        os.mkfifo(target)
+    elif kind == "folder":
+        target.mkdir()
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = tmp_path / "out"
+    bench = subprocess.run([sys.executable, "-m", "baselines.benchmark", "--tuned", str(target), "--out", str(out)],
+                           env=env, capture_output=True, text=True, timeout=120, check=False,
+                           preexec_fn=_one_gb_of_memory)
+    lines = bench.stderr.strip().splitlines()
+    assert bench.returncode == 2 and len(lines) == 1, bench.stderr
+    assert lines[0].startswith(f"mecanum-bench: error: tuned-gains file {target} is not a regular file")
+    assert not out.exists()
+    code = ("from train.sb3_zip import read_vecnormalize\ntry:\n    read_vecnormalize(%r, obs_dim=19)\n"
+            "except ValueError as e:\n    print(e)" % str(target))
+    stats = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120,
+                           check=False, preexec_fn=_one_gb_of_memory)
+    assert stats.stdout.strip() == f"--vecnormalize {target} is not a regular file", stats.stderr
+
+
 @pytest.mark.parametrize("label", ["evil\n| injected | row |", "a|b", "x" * 101, 5])
 def test_a_model_label_that_would_break_the_tables_is_refused(capsys, tmp_path, label):
     import shutil

@@ -39,6 +39,8 @@ from typing import Any
 
 import numpy as np
 
+from baselines.io import read_file_bytes
+
 __all__ = ["ID_PREFIX", "MAX_DATA_BYTES", "PlainSB3Policy", "VecNormStats", "is_sb3_zip", "match_env_ids",
            "plain_entry", "read_sb3_zip", "read_vecnormalize"]
 
@@ -270,13 +272,9 @@ def read_vecnormalize(path: str | Path, *, obs_dim: int) -> VecNormStats:
     """
     path = Path(path)
     where = f"--vecnormalize {path}"
+    data = read_file_bytes(path, what="--vecnormalize", limit=MAX_DATA_BYTES)  # a FIFO or /dev/zero: refused
     try:
-        size = path.stat().st_size
-        if size > MAX_DATA_BYTES:
-            raise ValueError(f"{where} is {size} bytes, more than {MAX_DATA_BYTES}")
-        obj = _StatsUnpickler(io.BytesIO(path.read_bytes())).load()
-    except FileNotFoundError:
-        raise ValueError(f"{where} does not exist") from None
+        obj = _StatsUnpickler(io.BytesIO(data)).load()
     except pickle.UnpicklingError as exc:
         raise ValueError(f"{where} holds {exc}, which VecNormalize statistics do not need: refused unread "
                          "(if you trust the file, load it with SB3's VecNormalize.load and wrap the model with "
