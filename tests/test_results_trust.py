@@ -97,6 +97,10 @@ def test_every_default_row_gives_the_same_bits_on_an_older_cpu():
     import subprocess
     import sys
 
+    import platform
+
+    if platform.machine() not in ("x86_64", "AMD64"):
+        pytest.skip("the emulation of an older CPU (glibc's, OpenBLAS's and numba's CPU names) is x86's")
     env = _other_cpu_env()
     if not env["NPY_DISABLE_CPU_FEATURES"]:
         pytest.skip("this CPU runs numpy's baseline kernels only: there is no older CPU to compare with")
