@@ -98,6 +98,8 @@ def is_ordered(value: Any) -> bool:
     """True for a sequence whose order means something (list, tuple, array, ...): not a str, bytes, mapping or
     set (a set's order is its hashes', so ``{0.1, 0.5}`` as a (low, high) pair or as one seed per row would
     depend on the values, not on what the user wrote)."""
+    if isinstance(value, np.ndarray):
+        return value.ndim > 0  # a 0-d array has __len__ but no length
     return hasattr(value, "__len__") and not isinstance(value, (str, bytes, Mapping, AbstractSet))
 
 

@@ -239,6 +239,7 @@ VRESET = [
     ("reset_mask-values", dict(options={"reset_mask": [1, 2, 0]}), "reset_mask"),
     ("reset_mask-short", dict(options={"reset_mask": [True, False]}), "reset_mask"),
     ("env_options-str", dict(options={"env_options": "abc"}), "env_options"),
+    ("env_options-0d-array", dict(options={"env_options": np.array(None)}), "env_options"),  # was a TypeError
     ("env_options-row-int", dict(options={"env_options": [{}, 5, {}]}), "env_options"),
     ("env_options-short", dict(options={"env_options": [{}, {}]}), "env_options"),
     ("env_options-row-init", dict(options={"env_options": [{}, {}, {"initial_state": [1e308, 0, 0]}]}),
