@@ -335,6 +335,12 @@ def test_bad_mujoco_options_raise():
         gym.make(ENV_ID, mujoco={"roller_radius": 0.9})
     with pytest.raises(ValueError, match="roller_phases"):
         gym.make(ENV_ID, mujoco={"roller_phases": "even"})
+    # numbers are numbers: None, a list or 1j was a TypeError, "1" and True were converted
+    for name, bad in (("ground_friction", None), ("ground_friction", "1"), ("ground_friction", True),
+                      ("impratio", [1.0]), ("roller_damping", 1j), ("n_rollers", None), ("n_rollers", "10"),
+                      ("roller_shape", ["capsule"])):
+        with pytest.raises(ValueError, match=f"MuJoCoOptions.{name} must be"):
+            gym.make(ENV_ID, mujoco={name: bad})
     # MuJoCo would silently stiffen a time constant shorter than two physics steps
     with pytest.raises(ValueError, match="contact_timeconst must be >= 2 physics steps"):
         gym.make(ENV_ID, dt=0.004, substeps=1)
@@ -357,6 +363,7 @@ def test_bad_mujoco_options_raise():
 @pytest.mark.parametrize("kwargs, param", [
     ({"seed": 5, "options": {"mujoco": {"ground_friction": -1.0}}}, "ground_friction"),
     ({"options": {"mujoco": 3}}, "mujoco"),
+    ({"options": {"mujoco": {"ground_friction": None}}}, "ground_friction"),  # was a TypeError
     ({"options": {"mass_range": (2.0, 1.0)}}, "mass_range"),
     ({"seed": -1}, "seed"),
     ({"seed": 1.5}, "seed"),

@@ -36,6 +36,7 @@ import numpy as np
 
 from ..optional import try_import
 from ..params import RobotParams
+from ..validation import check_int, check_number
 
 with try_import("mujoco", extra="mujoco") as _mujoco:
     import mujoco
@@ -119,14 +120,13 @@ class MuJoCoOptions:
     roller_phases: str = "random"
 
     def __post_init__(self) -> None:
-        if int(self.n_rollers) != self.n_rollers or not 6 <= self.n_rollers <= 32:
-            raise ValueError(f"n_rollers must be an integer in [6, 32], got {self.n_rollers!r}")
-        object.__setattr__(self, "n_rollers", int(self.n_rollers))
-        if self.roller_shape not in ROLLER_SHAPES:
+        # numbers are numbers (None, strings, booleans and lists were TypeErrors or converted); names are strings
+        object.__setattr__(self, "n_rollers", check_int("MuJoCoOptions.n_rollers", self.n_rollers, 6, 32))
+        if not isinstance(self.roller_shape, str) or self.roller_shape not in ROLLER_SHAPES:
             raise ValueError(f"MuJoCoOptions.roller_shape must be one of {list(ROLLER_SHAPES)}, got {self.roller_shape!r}")
-        if self.cone not in ("pyramidal", "elliptic"):
+        if not isinstance(self.cone, str) or self.cone not in ("pyramidal", "elliptic"):
             raise ValueError(f"MuJoCoOptions.cone must be 'pyramidal' or 'elliptic', got {self.cone!r}")
-        if self.roller_phases not in ROLLER_PHASES:
+        if not isinstance(self.roller_phases, str) or self.roller_phases not in ROLLER_PHASES:
             raise ValueError(f"MuJoCoOptions.roller_phases must be one of {list(ROLLER_PHASES)}, "
                              f"got {self.roller_phases!r}")
         checks = (("roller_angle", 0.1, math.pi / 2 - 0.1), ("ground_friction", 1e-3, 10.0),
@@ -135,10 +135,7 @@ class MuJoCoOptions:
         if self.roller_radius is not None:
             checks += (("roller_radius", 0.1, 0.5),)
         for name, lo, hi in checks:
-            v = float(getattr(self, name))
-            if not (math.isfinite(v) and lo <= v <= hi):
-                raise ValueError(f"MuJoCoOptions.{name} must be in [{lo:g}, {hi:g}], got {v!r}")
-            object.__setattr__(self, name, v)
+            object.__setattr__(self, name, check_number(f"MuJoCoOptions.{name}", getattr(self, name), lo, hi))
 
     def check_timestep(self, timestep: float) -> None:
         """Raise ValueError unless ``contact_timeconst`` spans at least two physics steps of ``timestep`` [s].
