@@ -115,19 +115,24 @@ class TuneConfig:
                 raise TuneError(f"{what} must be at most {LIMITS['robots']} robots per vector-env batch, "
                                 f"got {robots}")
         # the name is also the plots' folder under --plots-dir: no path separator, no "." or ".."
-        if self.study_name is not None and not (0 < len(self.study_name) <= _MAX_NAME - 8
+        if self.study_name is not None and not (isinstance(self.study_name, str)
+                                                and 0 < len(self.study_name) <= _MAX_NAME - 8
                                                 and self.study_name.strip() == self.study_name
                                                 and self.study_name.isprintable()
                                                 and not set(self.study_name) & {"/", "\\"}
                                                 and self.study_name not in (".", "..")):
             raise TuneError(f"study_name must be 1 to {_MAX_NAME - 8} printable characters without surrounding "
                             f"spaces, '/' or '\\' and not '.' or '..' (it names the plots' folder), "
-                            f"got {self.study_name[:_MAX_NAME]!r}")
+                            f"got {str(self.study_name)[:_MAX_NAME]!r}")
         if self.plots_dir is not None and self.study_name and len(self.study_name.encode()) > MAX_FOLDER_NAME:
             # refused before any trial: it used to fail in the plotting process after the whole study
             raise TuneError(f"study_name must be at most {MAX_FOLDER_NAME} bytes (UTF-8) when plots are written "
                             f"(it names the plots' folder, and a file name has at most {MAX_FOLDER_NAME}), got "
                             f"{len(self.study_name.encode())}; without plots, up to {_MAX_NAME - 8} characters")
+        for name in ("output", "plots_dir"):
+            value = getattr(self, name)
+            if value is not None and not isinstance(value, (str, os.PathLike)):
+                raise TuneError(f"{name} must be a path (or None), got {type(value).__name__}")
         if self.output is not None:
             self.output = Path(self.output)
         if self.plots_dir is not None:

@@ -48,6 +48,7 @@ import numpy as np
 import mecanum_env  # noqa: F401  (registers MecanumTrack-v0)
 from baselines import metrics as M
 from baselines.cost import CHATTER_SCALE, CHATTER_WEIGHT, HEADING_SCALE, POSITION_SCALE, cost_parts
+from mecanum_env.validation import check_number
 from mecanum_env import ENV_ID
 
 __all__ = [
@@ -75,21 +76,13 @@ class CostSpec:
     cvar_weight: float = 0.5  #: ρ
 
     def __post_init__(self) -> None:
-        for name in ("position_scale", "heading_scale", "chatter_scale", "fail_penalty", "chatter_weight",
-                     "cvar_alpha", "cvar_weight"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ValueError(f"{name} must be a number, got {v!r}")  # noqa: TRY004 - the house rule: ValueError
-        for name in ("position_scale", "heading_scale", "chatter_scale", "fail_penalty"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
-        if not (math.isfinite(self.chatter_weight) and self.chatter_weight >= 0):
-            raise ValueError(f"chatter_weight must be a finite number >= 0, got {self.chatter_weight!r}")
-        if not 0 < self.cvar_alpha <= 1:
-            raise ValueError(f"cvar_alpha must be in (0, 1], got {self.cvar_alpha!r}")
-        if not 0 <= self.cvar_weight <= 1:
-            raise ValueError(f"cvar_weight must be in [0, 1], got {self.cvar_weight!r}")
+        # mecanum_env.validation's numbers: a 30-digit int was an OverflowError, numpy numbers were refused
+        ranges = {"position_scale": (0.0, math.inf, True), "heading_scale": (0.0, math.inf, True),
+                  "chatter_scale": (0.0, math.inf, True), "fail_penalty": (0.0, math.inf, True),
+                  "chatter_weight": (0.0, math.inf, False), "cvar_alpha": (0.0, 1.0, True),
+                  "cvar_weight": (0.0, 1.0, False)}
+        for name, (low, high, low_open) in ranges.items():
+            object.__setattr__(self, name, check_number(name, getattr(self, name), low, high, low_open=low_open))
 
     def to_dict(self) -> dict[str, float]:
         return asdict(self)
@@ -115,17 +108,15 @@ class EvalSpec:
     def __post_init__(self) -> None:
         if isinstance(self.episodes, bool) or not isinstance(self.episodes, int) or not 1 <= self.episodes <= 100_000:
             raise ValueError(f"episodes must be an integer in [1, 100000], got {self.episodes!r}")
-        for name, low, high in (("duration", 0.0, 86_400.0), ("dt", 0.0, 0.1), ("report_every", 0.0, 86_400.0)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and low < v <= high):
-                raise ValueError(f"{name} must be a number of seconds in ({low:g}, {high:g}], got {v!r}")
+        for name, high in (("duration", 86_400.0), ("dt", 0.1), ("report_every", 86_400.0)):
+            object.__setattr__(self, name, check_number(name, getattr(self, name), 0.0, high, low_open=True, unit="s"))
         if self.dt > self.duration:
             raise ValueError(f"dt must be at most duration ({self.duration!r} s), got {self.dt!r}")
         if not isinstance(self.options, Mapping):
             raise ValueError(f"options must be a mapping of reset options, got {type(self.options).__name__}")  # noqa: TRY004
         from baselines.suites import SEED_BASE
 
-        if self.use not in SEED_BASE:
+        if not isinstance(self.use, str) or self.use not in SEED_BASE:
             raise ValueError(f"unknown seed use {self.use!r}; valid: {list(SEED_BASE)}")
 
     @property
