@@ -120,6 +120,10 @@ def test_a_pickle_payload_in_the_weights_is_refused_unrun(tmp_path):
     ({"agent": "oops"}, "key 'agent' must be an object"),
     ({"agent": {"mode": "residual", "bogus": 1}}, "key 'agent': unknown AgentConfig field"),
     ({"agent": {"mode": "residual", "agent_hz": 1e-300}}, "key 'agent': 1/\\(agent_hz·dt\\) must be an integer in"),
+    # 'must be real number, not str' or an OverflowError named no field
+    ({"agent": {"mode": "residual", "gate": "x"}}, "key 'agent': gate must be a finite number"),
+    ({"agent": {"mode": "residual", "log_weight": 10**400}}, "key 'agent': log_weight must be a finite number"),
+    ({"agent": {"mode": "residual", "base_gains": {"lam": None}}}, "key 'agent': base_gains.lam must be a finite number"),
     ({"label": "two\nlines"}, "key 'label'"),
 ])
 def test_a_sidecar_that_does_not_fit_its_weights_is_one_line_naming_the_key(tmp_path, change, match):

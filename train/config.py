@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from baselines.controllers import check_hold
+from mecanum_env.validation import check_mapping, check_number
 
 __all__ = ["BASES", "GATE_MODES", "HELD_GATE_MODES", "MODES", "AgentConfig", "base_gains"]
 
@@ -122,17 +123,16 @@ class AgentConfig:
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
-        for name in ("dt", "agent_hz", "budget_xy", "budget_yaw", "torque_scale", "max_torque", "reward_scale"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
-        if not (math.isfinite(self.gate) and self.gate >= 0):
-            raise ValueError(f"gate must be a finite number >= 0, got {self.gate!r}")
+        # mecanum_env.validation's numbers (a sidecar's "gate": "x" was 'must be real number, not str',
+        # naming no field); what passes is stored as a float
+        ranges = {**dict.fromkeys(("dt", "agent_hz", "budget_xy", "budget_yaw", "torque_scale", "max_torque",
+                                   "reward_scale"), (0.0, math.inf, True)),
+                  "gate": (0.0, math.inf, False), "boost_range": (0.0, 100.0, True), "log_weight": (0.0, math.inf, False),
+                  **dict.fromkeys(("reward_floor", "termination_penalty", "residual_penalty"), (-math.inf, math.inf, False))}
+        for name, (low, high, low_open) in ranges.items():
+            object.__setattr__(self, name, check_number(name, getattr(self, name), low, high, low_open=low_open))
         if self.gate_mode not in GATE_MODES:
             raise ValueError(f"gate_mode must be one of {GATE_MODES}, got {self.gate_mode!r}")
-        if not (isinstance(self.boost_range, (int, float)) and math.isfinite(self.boost_range)
-                and 0 < self.boost_range <= 100):
-            raise ValueError(f"boost_range must be a number in (0, 100], got {self.boost_range!r}")
         if self.base not in BASES:
             raise ValueError(f"base must be one of {BASES}, got {self.base!r}")
         if (self.gate_mode == "boost") != (self.base == "ipdsmc_boost" and self.mode == "residual"):
@@ -141,13 +141,9 @@ class AgentConfig:
         if self.gate_mode in HELD_GATE_MODES and not (self.mode == "residual" and self.gate > 0):
             raise ValueError(f"gate_mode {self.gate_mode!r} needs residual mode and a gate > 0, got "
                              f"mode={self.mode!r}, gate={self.gate!r}")
-        for name in ("reward_floor", "termination_penalty", "residual_penalty"):
-            if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"{name} must be finite, got {getattr(self, name)!r}")
-        if not (math.isfinite(self.log_weight) and self.log_weight >= 0):
-            raise ValueError(f"log_weight must be a finite number >= 0, got {self.log_weight!r}")
         check_hold("agent_hz", self.agent_hz, self.dt, per="decision")
-        object.__setattr__(self, "base_gains", {k: float(v) for k, v in dict(self.base_gains).items()})
+        gains = check_mapping("base_gains", self.base_gains, "a mapping of gain names to numbers")
+        object.__setattr__(self, "base_gains", {k: check_number(f"base_gains.{k}", v) for k, v in gains.items()})
 
     @property
     def base_controller(self) -> str:
