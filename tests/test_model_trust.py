@@ -122,7 +122,7 @@ def test_a_pickle_payload_in_the_weights_is_refused_unrun(tmp_path):
     ({"agent": {"mode": "residual", "agent_hz": 1e-300}}, "key 'agent': 1/\\(agent_hz·dt\\) must be an integer in"),
     # 'must be real number, not str' or an OverflowError named no field
     ({"agent": {"mode": "residual", "gate": "x"}}, "key 'agent': gate must be a finite number"),
-    ({"agent": {"mode": "residual", "log_weight": 10**400}}, "key 'agent': log_weight must be a finite number"),
+    ({"agent": {"mode": "residual", "log_weight": [1]}}, "key 'agent': log_weight must be a finite number"),
     ({"agent": {"mode": "residual", "base_gains": {"lam": None}}}, "key 'agent': base_gains.lam must be a finite number"),
     ({"label": "two\nlines"}, "key 'label'"),
 ])
