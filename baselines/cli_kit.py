@@ -11,6 +11,8 @@ agree on what a refused command line looks like:
   length, never parsed.
 - :func:`usage_errors`: a ``ValueError`` raised by the checks a command runs before any work (a
   library's one-line message) becomes the same one-line error, exit 2.
+- :func:`write_errors`: an ``OSError`` while a command writes (a full disk, a folder removed or made
+  read-only under the run) becomes one line naming the path, exit 1.
 - :meth:`Parser.forward` / :meth:`Parser.argv_for`: the options a parent passes on to child
   processes of the same command (``mecanum-tune``'s local workers), written from the parser's own
   declarations, each value checked to parse back to itself.
@@ -28,7 +30,7 @@ from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, NoReturn
 
-__all__ = ["Parser", "number", "number_list", "path", "text", "usage_errors"]
+__all__ = ["Parser", "number", "number_list", "path", "text", "usage_errors", "write_errors"]
 
 #: Characters of a number's text that are parsed at all (a float needs ~25; 400 digits are refused unread).
 _MAX_NUMBER_CHARS = 40
@@ -96,6 +98,14 @@ class Parser(argparse.ArgumentParser):
         return out
 
 
+def _exact(x: float) -> str:
+    """``x`` short (``1e+08``) where that is exact, else in full (``4294967295``, not ``4.29497e+09``)."""
+    short = f"{x:g}"
+    if not math.isfinite(x) or float(short) == x:
+        return short
+    return str(int(x)) if float(x).is_integer() else repr(float(x))
+
+
 def number(kind: type, low: float, high: float, *, low_open: bool = False, high_open: bool = False,
            what: str | None = None, none: bool = False) -> Callable[[str], Any]:
     """An argparse type: a finite ``kind`` (int or float) in the interval given (the message names it).
@@ -108,7 +118,7 @@ def number(kind: type, low: float, high: float, *, low_open: bool = False, high_
         none: Also accept ``none`` (any case), parsed as None.
     """
     lo, hi = ("(" if low_open else "["), (")" if high_open else "]")
-    rng = f"{lo}{low:g}, {high:g}{hi}"
+    rng = f"{lo}{_exact(low)}, {_exact(high)}{hi}"
     rule = f"must be {what or ('an integer' if kind is int else 'a number')} in {rng}" + (" or 'none'" if none else "")
 
     def parse(text: str) -> Any:
@@ -160,9 +170,16 @@ def text(*, max_chars: int = 500, what: str = "text") -> Callable[[str], str]:
 
 
 def path(value: str) -> Path:
-    """An argparse type: a non-empty path without NUL (``--out ""`` used to mean the current folder)."""
+    """An argparse type: a non-empty path without NUL (``--out ""`` used to mean the current folder) that the
+    file system can hold (:func:`baselines.io.path_too_long`: a longer one gave ``OSError: File name too
+    long`` tracebacks, some after the work)."""
+    from .io import path_too_long
+
     if not value.strip() or "\x00" in value:
         raise argparse.ArgumentTypeError(f"must be a non-empty path, got {value!r}")
+    why = path_too_long(value)
+    if why is not None:
+        raise argparse.ArgumentTypeError(why)
     return Path(value)
 
 
@@ -177,3 +194,17 @@ def usage_errors(ap: argparse.ArgumentParser, *, prefix: str = "") -> Iterator[N
     except ValueError as exc:
         ap.error(prefix + str(exc))
 
+
+@contextlib.contextmanager
+def write_errors(ap: argparse.ArgumentParser) -> Iterator[None]:
+    """Turn an ``OSError`` of the block into one line naming the path, exit status 1.
+
+    ``PROG: error: No space left on device: <path>`` (:func:`baselines.io.os_error_line`), for the
+    writes of a command whose arguments were accepted: a full disk is not a usage error.
+    """
+    from .io import os_error_line
+
+    try:
+        yield
+    except OSError as exc:
+        ap.exit(1, f"{ap.prog}: error: {os_error_line(exc)}\n")

@@ -14,6 +14,7 @@ import hashlib
 import json
 import os
 import re
+import stat
 import subprocess
 import sys
 import tempfile
@@ -23,7 +24,9 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "read_json", "check_writable_dir",
-           "file_sha256", "mask_secrets", "os_error_line", "provenance", "MAX_JSON_BYTES", "git_state", "library_versions", "REPO_ROOT", "VERSIONED_PACKAGES"]
+           "file_sha256", "mask_secrets", "os_error_line", "path_too_long", "provenance", "read_file_bytes",
+           "MAX_JSON_BYTES",
+           "MAX_NAME_BYTES", "MAX_PATH_BYTES", "git_state", "library_versions", "REPO_ROOT", "VERSIONED_PACKAGES"]
 
 #: The checkout this package was imported from (meaningful for an editable install only).
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -88,11 +91,49 @@ def _json_constant(name: str) -> float:
     raise ValueError(f"the non-finite number {name} (not JSON)")
 
 
+def read_file_bytes(path: str | os.PathLike[str], *, what: str, limit: int) -> bytes:
+    """The bytes of a regular file of at most ``limit`` bytes, or a one-line ``ValueError`` naming it.
+
+    A folder, device or FIFO is refused unread (``/dev/zero`` has size 0 and never ends: it was read until
+    the memory ran out; opening a FIFO waited for a writer), and so is a file that grows past ``limit``
+    while it is read.
+
+    Args:
+        path: The file.
+        what: What the file is, for the message (``"tuned-gains file"``, ``"--vecnormalize"``).
+        limit: The most bytes read.
+    """
+    path = Path(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)  # O_NONBLOCK: a FIFO is opened without a writer
+        try:
+            st = os.fstat(fd)
+            if not stat.S_ISREG(st.st_mode):
+                raise ValueError(f"{what} {path} is not a regular file")
+            if st.st_size > limit:
+                raise ValueError(f"{what} {path} is {st.st_size} bytes, more than {limit}")
+            chunks: list[bytes] = []
+            left = limit + 1  # a file that grows past the limit while it is read stops here
+            while left > 0 and (chunk := os.read(fd, min(left, 1 << 24))):
+                chunks.append(chunk)
+                left -= len(chunk)
+            data = b"".join(chunks)
+        finally:
+            os.close(fd)
+    except FileNotFoundError:
+        raise ValueError(f"{what} {path} does not exist") from None
+    except OSError as exc:
+        raise ValueError(f"{what} {path} cannot be read: {exc.strerror or exc}") from None
+    if len(data) > limit:
+        raise ValueError(f"{what} {path} is more than {limit} bytes")
+    return data
+
+
 def read_json(path: str | os.PathLike[str], *, what: str = "file") -> Any:
     """Parse a JSON file; every failure is a one-line ``ValueError`` that names the file.
 
-    Refused as well, before they can become a traceback later: a file over :data:`MAX_JSON_BYTES`,
-    integers of more than :data:`MAX_JSON_INT_DIGITS` digits, ``NaN``/``Infinity``, and nesting deeper
+    Refused as well, before they can become a traceback later: a file over :data:`MAX_JSON_BYTES`, a
+    folder, device or FIFO (unread: ``/dev/zero`` never ends, a FIFO waits for a writer), integers of more than :data:`MAX_JSON_INT_DIGITS` digits, ``NaN``/``Infinity``, and nesting deeper
     than the parser's recursion limit.
 
     Args:
@@ -100,14 +141,10 @@ def read_json(path: str | os.PathLike[str], *, what: str = "file") -> Any:
         what: What the file is, for the message (e.g. ``"tuned-gains file"``).
     """
     path = Path(path)
+    data = read_file_bytes(path, what=what, limit=MAX_JSON_BYTES)
     try:
-        size = path.stat().st_size
-        if size > MAX_JSON_BYTES:
-            raise ValueError(f"{what} {path} is {size} bytes, more than {MAX_JSON_BYTES}")
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ValueError(f"{what} {path} does not exist") from None
-    except (OSError, UnicodeDecodeError) as exc:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
         raise ValueError(f"{what} {path} cannot be read: {exc}") from None
     try:
         return json.loads(text, parse_int=_json_int, parse_constant=_json_constant)
@@ -151,6 +188,21 @@ def check_writable_dir(path: str | os.PathLike[str], *, name: str, create: bool 
         raise ValueError(f"{name} must be a writable folder, got {str(path)!r} (cannot create in {probe}: "
                          f"{exc.strerror or exc})") from None
     return path
+
+
+#: What Linux and its file systems allow: a name of at most 255 bytes, a path of at most 4095.
+MAX_NAME_BYTES, MAX_PATH_BYTES = 255, 4095
+
+
+def path_too_long(path: str | os.PathLike[str]) -> str | None:
+    """Why ``path`` is too long for the file system, or None: checked before any work, since ``Path.exists``
+    and ``is_file`` raise ``OSError: File name too long`` rather than answer."""
+    raw = os.fsencode(path)
+    longest = max(len(part) for part in raw.split(b"/"))
+    if longest <= MAX_NAME_BYTES and len(raw) <= MAX_PATH_BYTES:
+        return None
+    return (f"must be a path of at most {MAX_PATH_BYTES} bytes whose every name is at most {MAX_NAME_BYTES} bytes, "
+            f"got {len(raw)} bytes with a name of {longest}: {os.fsdecode(raw)[:60]!r}...")
 
 
 def os_error_line(exc: OSError) -> str:
@@ -223,4 +275,21 @@ def provenance(argv: Sequence[str] | None = None) -> dict[str, Any]:
     args = [mask_secrets(str(a)) for a in (sys.argv if argv is None else argv)]
     if args:
         args[0] = Path(args[0]).name
-    return {"command": " ".join(args), **git_state(), "versions": library_versions()}
+    # one line whatever the arguments hold: benchmark.md and claims.md print it as a line of their own
+    return {"command": " ".join(a if a.isprintable() else _ansi_c_quoted(a) for a in args), **git_state(),
+            "versions": library_versions()}
+
+
+def _ansi_c_quoted(arg: str) -> str:
+    """An argument with a newline or another non-printable character as bash's ``$'...'`` (``$'a\\nb'``)."""
+    named = {"\n": "\\n", "\t": "\\t", "\r": "\\r", "\\": "\\\\", "'": "\\'"}
+
+    def one(c: str) -> str:
+        if c in named:
+            return named[c]
+        if c.isprintable():
+            return c
+        code = ord(c)
+        return f"\\x{code:02x}" if code < 0x80 else f"\\u{code:04x}" if code < 0x10000 else f"\\U{code:08x}"
+
+    return "$'" + "".join(one(c) for c in arg) + "'"

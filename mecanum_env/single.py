@@ -22,7 +22,7 @@ from .batch import RobotBatch, episode_config
 from .observation import OBS_DIM
 from .params import RobotParams
 from .scenarios import ScenarioConfig
-from .validation import check_seed, show
+from .validation import check_seed, real_array, show
 
 __all__ = ["RENDER_MODES", "SingleRobotEnv", "time_limited"]
 
@@ -107,9 +107,7 @@ class SingleRobotEnv(gym.Env):
         # the common case without the conversions below: a step runs this every control period
         if type(action) is np.ndarray and action.shape == (4,) and (action.dtype is _F64 or action.dtype is _F32):
             return action
-        a = np.asarray(action)
-        if a.dtype.kind not in "fiu":  # complex, bool, str, object: no silent conversion
-            raise ValueError(f"action must be 4 real wheel torques [N·m], got dtype {a.dtype}")
+        a = real_array("action", action, "4 real wheel torques [N·m]")  # no silent conversion
         a = np.asarray(a, dtype=np.float64)
         if a.shape != (4,):
             raise ValueError(f"action must have shape (4,) (wheel torques [N·m]), got {a.shape}")

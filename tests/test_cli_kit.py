@@ -162,3 +162,63 @@ def test_check_writable_dir_creates_only_when_asked(tmp_path):
         check_writable_dir(tmp_path / "file" / "sub", name="--out")
     check_writable_dir(target, name="--out", create=True)
     assert target.is_dir()
+
+
+def _fill(folder, leave: int = 4096) -> None:
+    """Fill the file system of ``folder`` up to ``leave`` free bytes."""
+    import os
+
+    st = os.statvfs(folder)
+    (folder / "fill").write_bytes(b"\0" * max(st.f_bavail * st.f_frsize - leave, 0))
+
+
+@pytest.mark.parametrize("tool", ["render", "train", "sim2sim"])
+def test_a_full_disk_while_writing_is_one_line_naming_the_path_exit_1(full_disk, capsys, tool):
+    """mecanum-render's clip, mecanum-train's model and sim2sim's job cache on a full (real tmpfs) disk: one line
+    naming the file, exit 1 (each was an OSError traceback, the trained model's after the training)."""
+    _fill(full_disk)
+    if tool == "render":
+        from baselines.render_cli import main
+
+        prog, argv = "mecanum-render", ["--duration", "2", "--out", str(full_disk / "clip.gif")]
+    elif tool == "train":
+        from train.cli import main
+
+        prog = "mecanum-train"
+        argv = ["--algo", "ppo", "--base-gains", "paper", "--steps", "64", "--n-envs", "2", "--n-steps", "32",
+                "--batch-size", "32", "--n-epochs", "1", "--duration", "1", "--net-arch", "8", "--eval-episodes", "0",
+                "--checkpoint-freq", "0", "--no-progress", "--no-tensorboard", "--name", "tiny", "--out",
+                str(full_disk), "--log-dir", str(full_disk.parent / "logs")]
+    else:
+        from baselines.sim2sim import main
+
+        prog = "python -m baselines.sim2sim"
+        argv = ["--seeds", "1", "--duration", "0.5", "--workers", "1", "--out", str(full_disk / "s"), "--cache",
+                str(full_disk / "c")]
+    with pytest.raises(SystemExit) as ex:
+        main(argv)
+    assert ex.value.code == 1
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines[-1].startswith(f"{prog}: error: No space left on device: {full_disk}/"), lines
+    assert "Traceback" not in "\n".join(lines)
+    assert not list(full_disk.rglob("*.tmp"))  # no partial file left (sim2sim keeps the jobs it finished, to resume)
+
+
+def test_a_range_is_stated_exactly(capsys):
+    """``--seed -1`` of mecanum-render said ``[0, 4.29497e+09]``: a bound that ``%g`` would round is written in full."""
+    ap = Parser(prog="p")
+    ap.add_argument("--seed", type=number(int, 0, 2**32 - 1))
+    ap.add_argument("--steps", type=number(int, 1, 10**8))
+    assert "in [0, 4294967295]" in _error(ap, ["--seed", "-1"], capsys)
+    assert "in [1, 1e+08]" in _error(ap, ["--steps", "0"], capsys)
+
+
+def test_a_path_the_file_system_cannot_hold_is_refused(capsys):
+    """A name over 255 bytes or a path over 4095: ``Path.exists`` raised ``OSError: File name too long``."""
+    ap = Parser(prog="p")
+    ap.add_argument("--out", type=path)
+    assert ap.parse_args(["--out", "/tmp/" + "x" * 255]).out.name == "x" * 255
+    assert ap.parse_args(["--out", "a/" * 2047 + "b"]).out.name == "b"  # 4095 bytes
+    for bad in ("/tmp/" + "x" * 256, "é" * 128, "a/" * 2048):
+        line = _error(ap, ["--out", bad], capsys)
+        assert "argument --out: must be a path of at most 4095 bytes whose every name is at most 255 bytes" in line

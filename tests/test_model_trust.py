@@ -120,6 +120,10 @@ def test_a_pickle_payload_in_the_weights_is_refused_unrun(tmp_path):
     ({"agent": "oops"}, "key 'agent' must be an object"),
     ({"agent": {"mode": "residual", "bogus": 1}}, "key 'agent': unknown AgentConfig field"),
     ({"agent": {"mode": "residual", "agent_hz": 1e-300}}, "key 'agent': 1/\\(agent_hz·dt\\) must be an integer in"),
+    # 'must be real number, not str' or an OverflowError named no field
+    ({"agent": {"mode": "residual", "gate": "x"}}, "key 'agent': gate must be a finite number"),
+    ({"agent": {"mode": "residual", "log_weight": [1]}}, "key 'agent': log_weight must be a finite number"),
+    ({"agent": {"mode": "residual", "base_gains": {"lam": None}}}, "key 'agent': base_gains.lam must be a finite number"),
     ({"label": "two\nlines"}, "key 'label'"),
 ])
 def test_a_sidecar_that_does_not_fit_its_weights_is_one_line_naming_the_key(tmp_path, change, match):
@@ -129,6 +133,20 @@ def test_a_sidecar_that_does_not_fit_its_weights_is_one_line_naming_the_key(tmp_
     with pytest.raises(ValueError, match=match) as exc:
         load_policy(model)
     assert "\n" not in str(exc.value)
+
+
+@pytest.mark.parametrize("text, match", [
+    ('{"agent": {"agent_hz": %s}}' % ("9" * 401), "integer of 401 digits"),
+    ("[" * 100_000 + "]" * 100_000, "nested too deeply"),
+])
+def test_a_tampered_sidecar_is_one_line_naming_it(tmp_path, text, match):
+    """A 401-digit integer or 100 000 nested brackets in a model's sidecar: one line naming the sidecar."""
+    model = tmp_path / "m.zip"
+    shutil.copyfile(SHIPPED_PPO, model)
+    (tmp_path / "m.json").write_text(text)
+    with pytest.raises(ValueError, match=match) as exc:
+        load_policy(model)
+    assert "\n" not in str(exc.value) and str(tmp_path / "m.json") in str(exc.value)
 
 
 def _agent_observations(path: Path, n: int = 64) -> np.ndarray:

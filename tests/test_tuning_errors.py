@@ -73,6 +73,8 @@ CLI_CASES: list[tuple[list[str], str]] = [
     (["--study-name", " padded"], "--study-name"),
     (["--study-name", "../../x"], "--study-name"),  # its plots went outside --plots-dir
     (["--study-name", ".."], "--study-name"),
+    (["--study-name", "x" * 256], "--study-name must be at most 255 bytes"),  # failed in the plotting after the study
+    (["--study-name", "é" * 128], "--study-name must be at most 255 bytes"),  # 256 bytes in UTF-8
     (["--storage", "not-a-url"], "--storage"),
     (["--storage", "nosuchdb://host/x"], "--storage"),
     (["--storage", "sqlite://"], "--storage"),
@@ -87,6 +89,10 @@ CLI_CASES: list[tuple[list[str], str]] = [
     (["--output", "{tmp}"], "--output"),
     (["--output", "{tmp}/corrupt.json"], "corrupt.json"),
     (["--output", "{tmp}/list.json"], "list.json"),
+    (["--output", "{tmp}/digits.json"], "401 digits"),  # tampered files: read with baselines.io.read_json's limits
+    (["--output", "{tmp}/nested.json"], "nested too deeply"),
+    (["--output", "{tmp}/" + "x" * 300 + ".json"], "--output"),  # names too long for the file system
+    (["--storage", "{tmp}/" + "x" * 300 + ".db"], "--storage"),  # (an OSError, exit 1, before: after the parse)
     (["--output", "{tmp}/afile/t.json"], "--output"),
     (["--output", ""], "--output"),
     (["--multi-objective", "--output", "/proc/t.json"], "--output"),
@@ -102,6 +108,8 @@ def _fixtures(tmp: Path) -> None:
     (tmp / "afile").write_text("a file, not a folder\n")
     (tmp / "corrupt.json").write_text("{")
     (tmp / "list.json").write_text("[1, 2]\n")
+    (tmp / "digits.json").write_text('{"controllers": {"ipd": {"gains": {"kp": %s}}}}' % ("9" * 401))
+    (tmp / "nested.json").write_text("[" * 100_000 + "]" * 100_000)
 
 
 def _snapshot(tmp: Path) -> dict[str, bytes | None]:
@@ -149,6 +157,14 @@ LIB_CASES: list[tuple[str, object, str]] = [
     ("grace", lambda t: TuneConfig(heartbeat=5, grace_period=5), "grace_period"),
     ("pruner", lambda t: TuneConfig(pruner="x"), "pruner"),
     ("study_name", lambda t: TuneConfig(study_name=""), "study_name"),
+    # wrong types: TypeError, AttributeError or OverflowError tracebacks before
+    ("study_name int", lambda t: TuneConfig(study_name=5), "study_name"),
+    ("study_name bytes", lambda t: TuneConfig(study_name=b"ipd"), "study_name"),
+    ("output int", lambda t: TuneConfig(output=5), "output"),
+    ("plots_dir list", lambda t: TuneConfig(plots_dir=["a"]), "plots_dir"),
+    ("duration 401 digits", lambda t: EvalSpec(duration=10**400), "duration"),
+    ("use list", lambda t: EvalSpec(use=["tune"]), "seed use"),
+    ("chatter_weight 401 digits", lambda t: CostSpec(chatter_weight=10**400), "chatter_weight"),
     ("eval type", lambda t: TuneConfig(eval="x"), "eval"),
     ("robots", lambda t: TuneConfig(batch=10_000, eval=EvalSpec(episodes=100)), "batch x episodes"),
     ("episodes 0", lambda t: EvalSpec(episodes=0), "episodes"),

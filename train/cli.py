@@ -18,10 +18,9 @@ import math
 import shlex
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
-from baselines.cli_kit import Parser, number, path, usage_errors
+from baselines.cli_kit import Parser, number, path, usage_errors, write_errors
 
 from .algo_table import algo_names, algo_spec
 from .config import BASES, GATE_MODES, MODES
@@ -181,8 +180,14 @@ def _check(ap: argparse.ArgumentParser, args: argparse.Namespace, s: TrainSettin
     if s.name is not None and (not s.name or "/" in s.name or s.name.startswith(".") or len(s.name) > 100
                                or not s.name.isprintable()):
         ap.error(f"argument --name: must be a plain file name of at most 100 printable characters, got {s.name[:120]!r}")
-    if s.mode == "residual" and args.base_gains not in ("auto", "paper", "tuned") and not Path(args.base_gains).is_file():
-        ap.error(f"argument --base-gains: must be auto, paper, tuned or an existing file, got {args.base_gains!r}")
+    if s.mode == "residual" and args.base_gains not in ("auto", "paper", "tuned"):
+        try:
+            found = path(args.base_gains).is_file()
+        except (argparse.ArgumentTypeError, OSError):  # a name too long for any file system
+            found = False
+        if not found:
+            ap.error(f"argument --base-gains: must be auto, paper, tuned or an existing file, got "
+                     f"{args.base_gains[:120]!r}")
     with usage_errors(ap, prefix="invalid settings: "):
         agent_config(s)
     with usage_errors(ap, prefix="argument "):  # nothing is created by these checks
@@ -203,7 +208,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         th.set_num_threads(int(args.threads))
     argv_list = list(sys.argv[1:] if argv is None else argv)
     command = ("mecanum-train " + " ".join(shlex.quote(x) for x in argv_list)).strip()
-    with usage_errors(ap):
+    with write_errors(ap), usage_errors(ap):
         _, meta, path = train(s, command=command)
     c = meta["cost"]
     print(f"saved {path} (+ {path.with_suffix('.json').name}); label {meta['label']!r}")
