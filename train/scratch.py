@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -184,7 +185,7 @@ def _train(args: argparse.Namespace) -> int:
     steps = args.steps or hp["n_timesteps"]
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    prov = provenance()
+    prov = provenance(["python -m train.scratch", *args.argv])
     torch.set_num_threads(args.threads)
     seeds = _eval_seeds(args.eval_episodes)
 
@@ -301,8 +302,15 @@ def _plot(args: argparse.Namespace) -> int:
         lines += ["", "Benchmark rows (mecanum-bench's default suites and seeds, 20 s; position RMSE [mm] / J):", "",
                   results_table(bench)]
     atomic_write_text(Path(str(args.out) + ".md"), "\n".join(lines) + "\n")
-    atomic_write_json(Path(str(args.out) + ".json"), {"runs": [str(r) for r in runs], "figure": png.name,
-                                                      "provenance": provenance()})
+    # the numbers the tables show and what produced each run: a results file that stands without runs/
+    run_records = []
+    for r, f in zip(runs, finals):
+        meta = _read_json(r / "run.json")
+        run_records.append({"folder": str(r), "seed": f["seed"], "final": f, "train_wall_s": meta.get("train_wall_s"),
+                            "eval_seeds": meta.get("eval_seeds"), "provenance": meta.get("provenance")})
+    atomic_write_json(Path(str(args.out) + ".json"), {
+        "runs": run_records, "controllers": ctrl, "figure": png.name,
+        "provenance": provenance(["python -m train.scratch", *args.argv])})
     print(f"wrote {png} and {args.out}.md")
     return 0
 
@@ -335,6 +343,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
     try:
         if args.command == "train":
             checks = (("--seed", args.seed, 0, 99), ("--eval-freq", args.eval_freq, 1, 10**8),
