@@ -40,3 +40,5 @@ def test_the_committed_seed_0_model_reruns_to_its_last_evaluation():
     assert float(np.mean(m["rmse_pos"])) * 1e3 == pytest.approx(run["final"]["rmse_pos_mm"], rel=1e-6)
     assert float(np.mean(m["return"])) == pytest.approx(run["final"]["return"], rel=1e-6)
     assert float(np.mean(m["diverged"])) == run["final"]["diverged"]
+    assert RECORD["provenance"]["git_dirty"] is False and all(r["provenance"]["git_dirty"] is False
+                                                              for r in RECORD["runs"])
