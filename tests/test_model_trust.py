@@ -172,7 +172,8 @@ def test_the_rebuilt_actor_is_sb3s_network_on_the_shipped_models(path):
     meta = read_model_config(path)
     from stable_baselines3 import PPO, SAC, TD3
 
-    sb3 = {"ppo": PPO, "sac": SAC, "td3": TD3}[meta["algo"]].load(str(path), device="cpu")
+    # an ES model is a PPO zip (train.actor.PPO_LAYOUT): the same network, searched by train.es
+    sb3 = {"ppo": PPO, "es": PPO, "sac": SAC, "td3": TD3}[meta["algo"]].load(str(path), device="cpu")
     actor = load_policy(path).model
     obs = _agent_observations(path)
     want, _ = sb3.predict(obs, deterministic=True)

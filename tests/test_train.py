@@ -324,10 +324,12 @@ def test_shipped_models_load_and_run_in_the_benchmark():
         pol = entry.make(1e-3, {})
         assert pol.label == entry.label
         labels.add(pol.label)
-        assert pol.meta["training"]["command"].startswith("mecanum-train")
+        # every shipped model names the documented command that made it (docs/rl.md)
+        assert pol.meta["training"]["command"].startswith(("mecanum-train", "python -m train.es"))
         rows, _ = evaluate_policy_on(entry, SUITES["randomized"], n_seeds=2, duration=0.3, keep_traces=False)
         assert len(rows) == 2 and all(np.isfinite(r["rmse_pos"]) for r in rows)
-    assert {"iPDSMC + residual SAC", "iPDSMC + residual PPO", "iPDSMC (tuned) + residual PPO"} <= labels
+    assert {"iPDSMC + residual SAC", "iPDSMC + residual PPO", "iPDSMC (tuned) + residual PPO",
+            "iPDSMC (tuned) + tuned constant + residual ES"} <= labels
     # the omega50 scenario runs the residual's base at ω0 = 50 rad/s, like the scripted iPDSMC row
     omega50 = [s for s in SUITES["paper"] if s.policy_overrides]
     residual = next(e for e in entries if e.info["gains"])
