@@ -67,7 +67,7 @@ class ESSettings:
 
     base_gains: str = "tuned"
     boost_range: float = 3.0
-    agent_hz: float = 50.0
+    agent_hz: float = 10.0
     duration: float = 10.0
     iterations: int = 150
     directions: int = 64
