@@ -164,9 +164,16 @@ def test_inspect_records_every_decision(tmp_path):
     pytest.importorskip("matplotlib")
     from train.inspect import decisions, plot_decisions
 
-    model = sorted((__import__("pathlib").Path(__file__).resolve().parent.parent / "train" / "models").glob("*.zip"))[0]
-    d = decisions(model, n_episodes=2, duration=0.2)
-    assert d["action"].shape == (2 * 10, 3) and np.all(np.abs(d["action"]) <= 1)
-    assert np.all(d["mass"] > 0) and np.all(d["s"] >= 0) and d["t"].max() == pytest.approx(0.18)
+    from train.policy import read_model_config
+
+    for model in sorted((__import__("pathlib").Path(__file__).resolve().parent.parent / "train" / "models").glob("*.zip")):
+        meta = read_model_config(model)
+        if meta["agent"].get("mode", "residual") != "residual":
+            continue
+        hz = float(meta["agent"]["agent_hz"])
+        d = decisions(model, n_episodes=2, duration=0.2)
+        n = round(0.2 * hz)  # decisions per episode of 0.2 s
+        assert d["action"].shape == (2 * n, 3) and np.all(np.abs(d["action"]) <= 1), model.name
+        assert np.all(d["mass"] > 0) and np.all(d["s"] >= 0) and d["t"].max() == pytest.approx((n - 1) / hz)
     path, table = plot_decisions(d, tmp_path / "a.png", title="t")
     assert path.stat().st_size > 1000 and table.startswith("| quantity |")
