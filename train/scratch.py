@@ -291,8 +291,8 @@ def _plot(args: argparse.Namespace) -> int:
     lines = [f"# SB3 PPO from scratch on {AGENT_ENV_ID}", "",
              "Held-out episodes (the same for every row): mean return and position RMSE at the end of training.", "",
              "| row | agent steps | train wall [s] | return | RMSE pos [mm] | diverged |", "|---|---:|---:|---:|---:|---:|"]
-    for r, f in zip(runs, finals):
-        meta = _read_json(r / "run.json")
+    metas = [_read_json(r / "run.json") for r in runs]
+    for meta, f in zip(metas, finals):
         lines.append(f"| PPO seed {f['seed']} | {int(float(f['timesteps']))} | {meta.get('train_wall_s', '')} | "
                      f"{float(f['return']):.1f} | {float(f['rmse_pos_mm']):.2f} | {float(f['diverged']):.0%} |")
     for row in ctrl:
@@ -304,8 +304,7 @@ def _plot(args: argparse.Namespace) -> int:
     atomic_write_text(Path(str(args.out) + ".md"), "\n".join(lines) + "\n")
     # the numbers the tables show and what produced each run: a results file that stands without runs/
     run_records = []
-    for r, f in zip(runs, finals):
-        meta = _read_json(r / "run.json")
+    for r, f, meta in zip(runs, finals, metas):
         run_records.append({"folder": str(r), "seed": f["seed"], "final": f, "train_wall_s": meta.get("train_wall_s"),
                             "eval_seeds": meta.get("eval_seeds"), "provenance": meta.get("provenance")})
     atomic_write_json(Path(str(args.out) + ".json"), {
