@@ -89,15 +89,17 @@ def test_agent_config_refuses_a_boost_gate_without_the_boosted_base():
         AgentConfig(base="ipdsmc_boost", base_gains={**PAPER_GAINS["ipdsmc"], **BOOST})
 
 
-def test_untrained_residual_commands_the_fixed_row_bit_for_bit():
+@pytest.mark.parametrize("floor", [0.0, 1.0])
+def test_untrained_residual_commands_the_fixed_row_bit_for_bit(floor):
     """A zero-initialised PPO on the boosted base, behind the benchmark adapter, gives the torques of the
-    boosted controller alone, bit for bit, with episode resets inside the batch."""
+    boosted controller alone, bit for bit, with episode resets inside the batch (with or without the
+    floor at the fixed boost)."""
     pytest.importorskip("stable_baselines3")
     from train.algos import make_model
     from train.policy import AgentPolicy
     from train.vec_env import AgentVecEnv
 
-    cfg = _boost_config()
+    cfg = _boost_config(boost_floor=floor)
     venv = AgentVecEnv(2, cfg, dict(TRAIN_OPTIONS, duration=1.0), seed=0)
     model = make_model("ppo", venv, seed=0, residual=True, net_arch=(16, 16), init_std=0.4,
                        overrides={"n_steps": 32, "batch_size": 32})
@@ -128,6 +130,49 @@ def test_boost_residual_scales_the_fixed_boost_by_one_plus_a():
         np.testing.assert_allclose(comp["tau"] - comp["tau_base"], fixed, atol=1e-12)
         obs, *_ = env.step(core.command(tau_base, a))
     env.close()
+
+
+@pytest.mark.parametrize("boost_range", [1.0, 3.0])
+def test_boost_floor_bounds_the_total_factor(boost_range):
+    """The total factor on the fixed boost is max(floor, 1 + range·a): at floor 1 an action a <= 0 is the
+    fixed row exactly and a > 0 adds what it adds without the floor; at floor 0.5 the factor never drops
+    below one half."""
+    pytest.importorskip("stable_baselines3")
+    from train.residual import AgentCore
+
+    env = gym.make_vec("MecanumTrack-v0", num_envs=3, vectorization_mode="vector_entry_point", preset="randomized")
+    obs, _ = env.reset(seed=2)
+    cores = {f: AgentCore(_boost_config(boost_range=boost_range, boost_floor=f)) for f in (0.0, 0.5, 1.0)}
+    a = np.array([[0.5, -1.0, 0.2], [-0.3, 0.0, 1.0], [1.0, -0.05, -1.0]])
+    for core in cores.values():
+        core.reset(3)
+    for _ in range(30):
+        taus = {f: core.base(obs) for f, core in cores.items()}
+        comp = cores[1.0].controller.components
+        unit = cores[1.0].controller.magnitude * comp["gate"]
+        for f, core in cores.items():
+            expected = (np.maximum(1.0 + boost_range * a, f) - 1.0) * unit
+            np.testing.assert_allclose(core.residual_torque(a), expected @ BODY_WHEEL_MAP.T, atol=1e-12)
+        np.testing.assert_array_equal(cores[1.0].residual_torque(np.minimum(a, 0.0)), np.zeros((3, 4)))
+        obs, *_ = env.step(cores[1.0].command(taus[1.0], a))
+    env.close()
+
+
+def test_boost_floor_outside_zero_to_one_is_refused_by_name():
+    pytest.importorskip("stable_baselines3")
+    for bad in (-0.1, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="boost_floor"):
+            _boost_config(boost_floor=bad)
+
+
+def test_a_sidecar_without_boost_floor_reads_as_floor_zero():
+    """Models saved before the floor existed keep their behaviour: the missing field is floor 0."""
+    pytest.importorskip("stable_baselines3")
+    from train.residual import AgentConfig
+
+    d = _boost_config(boost_range=3.0).to_dict()
+    d.pop("boost_floor")
+    assert AgentConfig.from_dict(d).boost_floor == 0.0
 
 
 def test_shipped_tuned_constant_sits_on_the_shipped_tuned_base():

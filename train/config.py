@@ -98,8 +98,13 @@ class AgentConfig:
             samples), so the total reaching term is (1 + a_i)·boost_i·gate_i with a ∈ [−1, 1]: between
             zero and twice the fixed row's, never negative, and exactly the fixed row at a = 0. The
             budgets and ``gate`` are unused (the base's boost gains set the scale).
-        boost_range: Gate mode ``"boost"``: the total factor is max(0, 1 + boost_range·a), so the action
-            spans the factors 0 … 1 + boost_range (1: 0 … 2; 3: 0 … 4, the fixed row at a = 0 either way).
+        boost_range: Gate mode ``"boost"``: the total factor is max(boost_floor, 1 + boost_range·a), so
+            the action spans the factors boost_floor … 1 + boost_range (1: 0 … 2; 3: 0 … 4 at the default
+            floor, the fixed row at a = 0 either way).
+        boost_floor: Gate mode ``"boost"``: the lowest total factor on the fixed boost, in [0, 1]. 0 lets
+            the action remove the fixed boost; 1 makes the tuned constant a floor that the residual can
+            only add to (a ≤ 0 is then the fixed row), so a state the training plant never showed cannot
+            take away the reaching effort the constant was tuned to (docs/rl.md, design P).
     """
 
     mode: str = "residual"
@@ -119,6 +124,7 @@ class AgentConfig:
     gate: float = 0.0
     gate_mode: str = "fade"
     boost_range: float = 1.0
+    boost_floor: float = 0.0
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -127,7 +133,8 @@ class AgentConfig:
         # naming no field); what passes is stored as a float
         ranges = {**dict.fromkeys(("dt", "agent_hz", "budget_xy", "budget_yaw", "torque_scale", "max_torque",
                                    "reward_scale"), (0.0, math.inf, True)),
-                  "gate": (0.0, math.inf, False), "boost_range": (0.0, 100.0, True), "log_weight": (0.0, math.inf, False),
+                  "gate": (0.0, math.inf, False), "boost_range": (0.0, 100.0, True),
+                  "boost_floor": (0.0, 1.0, False), "log_weight": (0.0, math.inf, False),
                   **dict.fromkeys(("reward_floor", "termination_penalty", "residual_penalty"), (-math.inf, math.inf, False))}
         for name, (low, high, low_open) in ranges.items():
             object.__setattr__(self, name, check_number(name, getattr(self, name), low, high, low_open=low_open))

@@ -121,7 +121,8 @@ class AgentCore:
         """Wheel torques (N, 4) [N·m] of residual actions (N, 3) in [-1, 1] (gated, if configured)."""
         a = np.asarray(action, dtype=np.float64)
         if self.config.gate_mode == "boost":
-            extra = np.maximum(self.config.boost_range * a, -1.0)  # the total factor 1 + extra stays >= 0
+            # the total factor 1 + extra stays >= boost_floor (>= 0)
+            extra = np.maximum(self.config.boost_range * a, self.config.boost_floor - 1.0)
             return (extra * self.gate()) @ WHEEL_MAP.T
         if self.config.gate_mode == "reaching":
             a = np.maximum(a, 0.0)

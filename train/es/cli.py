@@ -35,7 +35,9 @@ def build_parser() -> argparse.ArgumentParser:
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     a = ap.add_argument
     a("--base-gains", default=_D.base_gains, help="gains of the boosted base: tuned, paper or a tuned-gains file")
-    a("--boost-range", type=float, default=_D.boost_range, help="factor on the fixed boost: max(0, 1 + range·a), (0, 100]")
+    a("--boost-range", type=float, default=_D.boost_range, help="factor on the fixed boost: max(floor, 1 + range·a), (0, 100]")
+    a("--boost-floor", type=float, default=_D.boost_floor,
+      help="lowest factor on the fixed boost, [0, 1] (1: the residual only adds to the tuned constant)")
     a("--agent-hz", type=float, default=_D.agent_hz, help="agent decision rate [Hz]; 1000/agent-hz an integer")
     a("--duration", type=float, default=_D.duration, help="training episode length [s], (0, 60]")
     a("--iterations", type=int, default=_D.iterations, help="ES iterations, 1..100000")
@@ -58,7 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
 def settings_from_args(ap: argparse.ArgumentParser, args: argparse.Namespace) -> ESSettings:
     """:class:`~train.es.ESSettings` of parsed arguments (``ap.error`` naming the flag if out of range)."""
     try:
-        return ESSettings(base_gains=args.base_gains, boost_range=args.boost_range, agent_hz=args.agent_hz,
+        return ESSettings(base_gains=args.base_gains, boost_range=args.boost_range,
+                          boost_floor=args.boost_floor, agent_hz=args.agent_hz,
                           duration=args.duration, iterations=args.iterations, directions=args.directions,
                           sigma=args.sigma, lr=args.lr, net_arch=tuple(args.net_arch), seed=args.seed,
                           eval_every=args.eval_every, eval_episodes=args.eval_episodes,

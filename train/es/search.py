@@ -48,7 +48,8 @@ class ESSettings:
 
     Attributes:
         base_gains: Gains of the boosted base: ``"tuned"``, ``"paper"`` or a tuned-gains file.
-        boost_range: The residual's factor on the fixed boost is max(0, 1 + boost_range·a).
+        boost_range: The residual's factor on the fixed boost is max(boost_floor, 1 + boost_range·a).
+        boost_floor: The lowest factor, in [0, 1] (1: the residual only adds to the tuned constant).
         agent_hz: Agent decisions per second [Hz] (1000/agent_hz an integer).
         duration: Training episode length [s].
         iterations: ES iterations.
@@ -67,6 +68,7 @@ class ESSettings:
 
     base_gains: str = "tuned"
     boost_range: float = 3.0
+    boost_floor: float = 1.0
     agent_hz: float = 10.0
     duration: float = 10.0
     iterations: int = 150
@@ -92,6 +94,7 @@ class ESSettings:
                 raise ValueError(f"{key} must be {kind} in {'(' if low_open else '['}{low:g}, {high:g}], got {v!r}")
 
         check("boost_range", 0.0, 100.0, low_open=True)
+        check("boost_floor", 0.0, 1.0)
         check("agent_hz", 0.0, 1000.0, low_open=True)
         check("duration", 0.0, 60.0, low_open=True)
         check("iterations", 1, 100_000, integer=True)
@@ -123,7 +126,7 @@ def _config(s: ESSettings) -> tuple[Any, str]:
 
     gains, source = base_gains(s.base_gains, "ipdsmc_boost")
     return AgentConfig(base="ipdsmc_boost", gate_mode="boost", base_gains=gains, boost_range=s.boost_range,
-                       agent_hz=s.agent_hz), source
+                       boost_floor=s.boost_floor, agent_hz=s.agent_hz), source
 
 
 def _episode_cost(policy: Any, *, seeds: list[int], duration: float) -> tuple[np.ndarray, dict[str, np.ndarray]]:
