@@ -91,7 +91,8 @@ def test_interrupted_run_resumes_exactly(tiny_run, tmp_path):
 
 
 @pytest.mark.parametrize("key, value", [("sigma", 0.0), ("directions", 0), ("seed", 100), ("duration", float("nan")),
-                                        ("net_arch", (0,)), ("name", "../x"), ("iterations", True)])
+                                        ("net_arch", (0,)), ("name", "../x"), ("iterations", True),
+                                        ("boost_floor", 1.5), ("boost_floor", -0.1)])
 def test_bad_settings_name_the_parameter(key, value):
     with pytest.raises(ValueError, match=key):
         ESSettings(**{key: value})

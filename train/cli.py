@@ -104,7 +104,9 @@ def build_parser() -> argparse.ArgumentParser:
            "signed and reaching need --gate > 0; boost (with --base ipdsmc_boost): the action scales the base's "
            "own boost by 1 + a (a = 0 is the fixed row bit for bit; --budget, --budget-yaw and --gate unused)")
     a("--boost-range", type=number(float, 0, 100, low_open=True), default=d.boost_range,
-      help="gate mode boost: the total factor on the fixed boost is max(0, 1 + boost_range·a) (1: 0..2)")
+      help="gate mode boost: the total factor on the fixed boost is max(floor, 1 + boost_range·a) (1: 0..2)")
+    a("--boost-floor", type=number(float, 0, 1), default=d.boost_floor,
+      help="gate mode boost: the lowest total factor, [0, 1] (1: the residual only adds to the fixed boost)")
     a("--effort-weight", type=_NONNEG, default=None,
       help="the env reward's effort weight during training (env default 0.01; 0: no effort penalty, which "
            "otherwise prices the extra torque of a reaching boost in the transient)")
@@ -162,7 +164,8 @@ def settings_from_args(args: argparse.Namespace) -> TrainSettings:
                          net_arch=tuple(args.net_arch), init_std=args.init_std, warmup=args.warmup,
                          actor_delay=args.actor_delay, reward_scale=args.reward_scale, reward_floor=args.reward_floor,
                          residual_penalty=args.residual_penalty, log_weight=args.log_weight, vanishing=args.vanishing,
-                         gate=args.gate, gate_mode=args.gate_mode, boost_range=args.boost_range, reward_weights=_reward_weights(args), hyperparams=hp,
+                         gate=args.gate, gate_mode=args.gate_mode, boost_range=args.boost_range,
+                         boost_floor=args.boost_floor, reward_weights=_reward_weights(args), hyperparams=hp,
                          eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, eval_duration=args.eval_duration,
                          checkpoint_freq=args.checkpoint_freq, name=args.name, out=args.out, log_dir=args.log_dir,
                          tensorboard=not args.no_tensorboard, progress_bar=not args.no_progress, print_eval=True,

@@ -67,6 +67,7 @@ class TrainSettings:
     gate: float = 0.0
     gate_mode: str = "fade"
     boost_range: float = 1.0
+    boost_floor: float = 0.0
     reward_weights: dict[str, float] = field(default_factory=lambda: dict(TRAIN_REWARD_WEIGHTS))
     hyperparams: dict[str, Any] = field(default_factory=dict)
     eval_freq: int = 20_000
@@ -102,7 +103,8 @@ def agent_config(s: TrainSettings) -> tuple[Any, str]:
                       reward_floor=s.reward_floor, termination_penalty=s.reward_floor / (1.0 - gamma),
                       residual_penalty=s.residual_penalty, log_weight=s.log_weight,
                       gate=s.gate if s.mode == "residual" else 0.0,
-                      gate_mode=s.gate_mode if s.mode == "residual" else "fade", boost_range=s.boost_range)
+                      gate_mode=s.gate_mode if s.mode == "residual" else "fade", boost_range=s.boost_range,
+                      boost_floor=s.boost_floor)
     return cfg, source
 
 
