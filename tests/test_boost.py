@@ -220,5 +220,13 @@ def test_inspect_records_every_decision(tmp_path):
         n = round(0.2 * hz)  # decisions per episode of 0.2 s
         assert d["action"].shape == (2 * n, 3) and np.all(np.abs(d["action"]) <= 1), model.name
         assert np.all(d["mass"] > 0) and np.all(d["s"] >= 0) and d["t"].max() == pytest.approx((n - 1) / hz)
+        if meta["agent"].get("gate_mode") == "boost":
+            # the factor shown is what the action does: max(floor, 1 + range·a), 1 at a = 0
+            agent = meta["agent"]
+            expected = np.maximum(agent.get("boost_floor", 0.0), 1.0 + agent["boost_range"] * d["action"])
+            np.testing.assert_allclose(d["factor"], expected, atol=1e-12)
+        else:
+            assert "factor" not in d
     path, table = plot_decisions(d, tmp_path / "a.png", title="t")
     assert path.stat().st_size > 1000 and table.startswith("| quantity |")
+    assert ("mean factor lateral" in table) == ("factor" in d)

@@ -105,3 +105,25 @@ def test_cli_refuses_bad_flags_in_one_line_before_creating_anything(tmp_path):
     assert r.returncode == 2
     assert r.stderr.strip().splitlines()[-1].startswith("python -m train.es: error: argument --sigma: must be")
     assert "Traceback" not in r.stderr and not out.exists()
+
+
+def test_shipped_es_model_is_the_documented_command_under_the_current_defaults():
+    """train/models/residual_es.zip records docs/rl.md's command, and that command under the current
+    defaults gives the settings it was trained with (a changed default would need a retrained model)."""
+    import json
+
+    from train.policy import read_model_config
+
+    root = Path(__file__).resolve().parents[1]
+    meta = read_model_config(root / "train" / "models" / "residual_es.zip")
+    command = meta["training"]["command"]
+    assert command == "python -m train.es --seed 0 --name residual_es --out train/models"
+    docs = " ".join((root / "docs" / "rl.md").read_text(encoding="utf-8").replace("\\\n", " ").split())
+    assert command in docs
+    from train.es.cli import build_parser, settings_from_args
+
+    ap = build_parser()
+    s = settings_from_args(ap, ap.parse_args(command.split()[3:]))
+    assert json.loads(json.dumps(s.signature(), default=str)) == meta["training"]["es"]
+    assert meta["agent"]["boost_floor"] == s.boost_floor == 1.0
+    assert meta["provenance"]["git_dirty"] is False

@@ -172,6 +172,13 @@ class AgentConfig:
 
         return len(observation_names(self.mode))
 
+    def boost_extra(self, action: Any) -> Any:
+        """Gate mode ``"boost"``: the total factor on the fixed boost minus one, max(r·a, f − 1), of
+        actions (..., 3) in [-1, 1] (r = :attr:`boost_range`, f = :attr:`boost_floor`); 0 at a = 0."""
+        import numpy as np
+
+        return np.maximum(self.boost_range * np.asarray(action, dtype=np.float64), self.boost_floor - 1.0)
+
     def to_dict(self) -> dict[str, Any]:
         return {f.name: (dict(getattr(self, f.name)) if f.name == "base_gains" else getattr(self, f.name))
                 for f in dataclasses.fields(self)}

@@ -121,9 +121,7 @@ class AgentCore:
         """Wheel torques (N, 4) [N·m] of residual actions (N, 3) in [-1, 1] (gated, if configured)."""
         a = np.asarray(action, dtype=np.float64)
         if self.config.gate_mode == "boost":
-            # the total factor 1 + extra stays >= boost_floor (>= 0)
-            extra = np.maximum(self.config.boost_range * a, self.config.boost_floor - 1.0)
-            return (extra * self.gate()) @ WHEEL_MAP.T
+            return (self.config.boost_extra(a) * self.gate()) @ WHEEL_MAP.T
         if self.config.gate_mode == "reaching":
             a = np.maximum(a, 0.0)
         b = a * self._res_scale

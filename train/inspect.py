@@ -7,7 +7,9 @@ randomized suite's benchmark episodes and records every decision: the action a (
 base's held sliding variable |s|, the observer's |F̂|, the position error |e| and the episode's true
 mass and viscous friction. The figure has one panel per quantity (lateral and forward action against
 it, with binned means); the printed table gives the binned mean action, so which dependence the agent
-learned, and where, can be read off. Nothing is trained.
+learned, and where, can be read off. For a residual on the tuned constant (gate mode ``"boost"``) the
+quantity shown is what the action does, the total factor max(f, 1 + r·a) on the fixed boost (1: the
+constant), since an action below the floor acts as the floor. Nothing is trained.
 """
 
 from __future__ import annotations
@@ -34,7 +36,8 @@ def decisions(model_path: str | Path, *, n_episodes: int = 16, duration: float =
 
     Returns:
         Arrays over decisions: ``action`` (D, 3), ``s``, ``f_hat``, ``error`` (D,), ``mass``,
-        ``friction`` (D,) and ``t`` [s] (D,).
+        ``friction`` (D,) and ``t`` [s] (D,); for gate mode ``"boost"`` also ``factor`` (D, 3), the
+        total factor on the fixed boost.
     """
     import gymnasium as gym
 
@@ -74,7 +77,10 @@ def decisions(model_path: str | Path, *, n_episodes: int = 16, duration: float =
         if np.all(term | trunc):
             break
     env.close()
-    return {k: np.concatenate(v, axis=0) for k, v in rec.items()}
+    out = {k: np.concatenate(v, axis=0) for k, v in rec.items()}
+    if policy.config.gate_mode == "boost":
+        out["factor"] = 1.0 + policy.config.boost_extra(out["action"])
+    return out
 
 
 def _binned(x: np.ndarray, y: np.ndarray, bins: int = 8) -> tuple[np.ndarray, np.ndarray]:
@@ -91,8 +97,11 @@ def plot_decisions(d: dict[str, np.ndarray], path: str | Path, *, title: str) ->
 
     fig = new_figure(figsize=(3.2 * len(_QUANTITIES), 3.8), dpi=110, layout="constrained")
     axes = fig.subplots(1, len(_QUANTITIES), sharey=True)
-    lines = ["| quantity | bin centre | mean a lateral | mean a forward | mean a yaw |", "|---|---:|---:|---:|---:|"]
-    a = d["action"]
+    boost = "factor" in d
+    what = "factor" if boost else "a"
+    lines = [f"| quantity | bin centre | mean {what} lateral | mean {what} forward | mean {what} yaw |",
+             "|---|---:|---:|---:|---:|"]
+    a = d["factor"] if boost else d["action"]
     for ax, (key, label, scale) in zip(axes, _QUANTITIES):
         x = d[key] * scale
         if key in ("s", "error"):
@@ -101,15 +110,15 @@ def plot_decisions(d: dict[str, np.ndarray], path: str | Path, *, title: str) ->
         ax.scatter(x, a[:, 1], s=2, alpha=0.15, color="tab:orange", rasterized=True)
         for i, (name, colour) in enumerate((("lateral", "tab:blue"), ("forward", "tab:orange"), ("yaw", "tab:green"))):
             c, m = _binned(x, a[:, i])
-            ax.plot(c, m, "-o", ms=3, color=colour, label=f"a {name} (binned mean)")
+            ax.plot(c, m, "-o", ms=3, color=colour, label=f"{what} {name} (binned mean)")
             if i == 0:
                 for cc, m0, m1, m2 in zip(c, m, _binned(x, a[:, 1])[1], _binned(x, a[:, 2])[1]):
                     lines.append(f"| {key} | {cc:.3g} | {m0:+.3f} | {m1:+.3f} | {m2:+.3f} |")
         ax.set_xlabel(label)
-        ax.axhline(0.0, color="k", lw=0.6)
+        ax.axhline(1.0 if boost else 0.0, color="k", lw=0.6)
         if key in ("s", "error"):
             ax.set_xscale("log")
-    axes[0].set_ylabel("action a")
+    axes[0].set_ylabel("factor on the fixed boost (1: the tuned constant)" if boost else "action a")
     axes[0].legend(fontsize=7, loc="lower left")
     fig.suptitle(title, fontsize=10)
     return save_figure(fig, path), "\n".join(lines)
