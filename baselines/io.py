@@ -275,9 +275,18 @@ def provenance(argv: Sequence[str] | None = None) -> dict[str, Any]:
     args = [mask_secrets(str(a)) for a in (sys.argv if argv is None else argv)]
     if args:
         args[0] = Path(args[0]).name
-    # one line whatever the arguments hold: benchmark.md and claims.md print it as a line of their own
-    return {"command": " ".join(a if a.isprintable() else _ansi_c_quoted(a) for a in args), **git_state(),
-            "versions": library_versions()}
+    return {"command": shell_words(args), **git_state(), "versions": library_versions()}
+
+
+def shell_words(args: Sequence[str]) -> str:
+    """``args`` as one line that bash reads back as the same words: printable arguments in POSIX shell
+    quoting (:func:`shlex.quote`: ``--policies 'iPDSMC (paper)'``), others in bash's ``$'...'``.
+
+    One line whatever the arguments hold, since benchmark.md and claims.md print it as a line of its own.
+    """
+    import shlex
+
+    return " ".join(shlex.quote(a) if a.isprintable() else _ansi_c_quoted(a) for a in args)
 
 
 def _ansi_c_quoted(arg: str) -> str:

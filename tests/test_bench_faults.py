@@ -152,6 +152,20 @@ def test_a_newline_in_an_argument_is_not_a_line_of_benchmark_md(tmp_path):
     assert f"- command: {origin['command']}" in lines
 
 
+@pytest.mark.parametrize("args", [["--policies", "iPDSMC (paper)", "iPD (tuned)"], ["--out", "a b/it's $HOME"],
+                                  ["--out", "x\ny", "--model", "tab\there", "é"], ["--name", ""]])
+def test_a_recorded_command_pastes_back_as_the_same_arguments(args):
+    """The command a results file records is what bash reads back as the same words (a label with a
+    space, a quote, a $, a newline), so it can be pasted to rerun."""
+    from baselines.io import provenance
+
+    command = provenance(["/usr/bin/mecanum-bench", *args])["command"]
+    assert len(command.splitlines()) == 1
+    out = subprocess.run(["bash", "-c", "f() { printf '%s\\0' \"$@\"; }; f " + command], capture_output=True,
+                         check=True).stdout
+    assert out.decode().split("\0")[:-1] == ["mecanum-bench", *args]
+
+
 def test_a_second_run_on_the_same_folder_is_refused(tmp_path, capsys):
     with resume.OutputLock(tmp_path):
         with pytest.raises(ValueError, match="in use by another running benchmark"):

@@ -44,7 +44,7 @@ def test_mask_secrets_hides_every_password_form(text, shown):
 def test_provenance_masks_the_command_line():
     argv = ["mecanum-tune", "--storage", f"postgresql://tuner:{SECRET}@db.example/mecanum", "--trials", "3"]
     prov = provenance(argv)
-    assert prov["command"] == "mecanum-tune --storage postgresql://tuner:***@db.example/mecanum --trials 3"
+    assert prov["command"] == "mecanum-tune --storage 'postgresql://tuner:***@db.example/mecanum' --trials 3"
 
 
 def test_safe_url_masks_unparsable_and_schemeless_urls():

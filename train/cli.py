@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import shlex
 import sys
 from collections.abc import Sequence
 from typing import Any
@@ -210,7 +209,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.threads:
         th.set_num_threads(int(args.threads))
     argv_list = list(sys.argv[1:] if argv is None else argv)
-    command = ("mecanum-train " + " ".join(shlex.quote(x) for x in argv_list)).strip()
+    from baselines.io import mask_secrets, shell_words
+
+    command = shell_words(["mecanum-train", *map(mask_secrets, argv_list)])
     with write_errors(ap), usage_errors(ap):
         _, meta, path = train(s, command=command)
     c = meta["cost"]

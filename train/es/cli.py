@@ -14,7 +14,6 @@ command, which names ``--out train/models``). The search itself is :func:`train.
 from __future__ import annotations
 
 import argparse
-import shlex
 import sys
 from collections.abc import Sequence
 from dataclasses import fields
@@ -83,7 +82,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     import torch as th
 
     th.set_num_threads(args.threads)
-    command = "python -m train.es " + " ".join(shlex.quote(x) for x in (sys.argv[1:] if argv is None else argv))
+    from baselines.io import mask_secrets, shell_words
+
+    words = [mask_secrets(a) for a in (sys.argv[1:] if argv is None else argv)]
+    command = ("python -m train.es " + shell_words(words)).rstrip()
     bar = None
     if not args.no_progress:
         from mecanum_env.optional import try_import
