@@ -75,6 +75,8 @@ CLI_CASES: list[tuple[list[str], str]] = [
     (["--study-name", ".."], "--study-name"),
     (["--study-name", "x" * 256], "--study-name must be at most 255 bytes"),  # failed in the plotting after the study
     (["--study-name", "é" * 128], "--study-name must be at most 255 bytes"),  # 256 bytes in UTF-8
+    (["--study-name", "x" * 505, "--no-plots"], "--study-name"),
+    (["--study-name", "x" * 504, "--controller", "all", "--no-plots"], "--study-name"),  # the -<controller> suffix
     (["--storage", "not-a-url"], "--storage"),
     (["--storage", "nosuchdb://host/x"], "--storage"),
     (["--storage", "sqlite://"], "--storage"),
@@ -132,6 +134,17 @@ def test_bad_cli_input_is_one_line_naming_it_exit_2_and_leaves_nothing(args, nam
     assert lines[0].startswith("mecanum-tune: error:") and named in lines[0], lines[0]
     assert "s3cret" not in err and "Traceback" not in err
     assert _snapshot(tmp_path) == before  # no SQLite file, no runs/ folder, fixtures untouched
+
+
+def test_the_command_line_and_the_library_take_the_same_study_names():
+    """--study-name's limit is TuneConfig's (it was 500 characters against 504)."""
+    from tuning.arguments import build_parser
+    from tuning.cli import configs_from_args
+    from tuning.config import MAX_STUDY_NAME
+
+    name = "x" * MAX_STUDY_NAME
+    args = build_parser().parse_args(["--controller", "ipd", "--study-name", name, "--no-plots"])
+    assert [c.name for c in configs_from_args(args)] == [name]
 
 
 def _single_objective_study() -> optuna.Study:

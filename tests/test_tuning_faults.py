@@ -301,11 +301,12 @@ def test_workers_on_postgresql_get_the_url_with_its_password_only_through_the_en
 
 def test_a_full_disk_under_the_plots_is_one_line_naming_the_file_exit_1(full_disk, tmp_path):
     """A real full filesystem under --plots-dir (the plots are drawn in a forked child): one line naming the
-    file, exit 1 (it was the child's TaskFailed traceback); the trials are in the storage."""
+    file, exit 1 (it was the child's TaskFailed traceback); the trials are in the storage and the tuned
+    gains are written to --output all the same (a full plots folder used to block them)."""
     (full_disk / "fill").write_bytes(b"\0" * (os.statvfs(full_disk).f_bavail * os.statvfs(full_disk).f_frsize - 4096))
     db = tmp_path / "s.db"
-    argv = [a for a in _argv(db, 2, 1) if a != "--no-plots"]
-    proc = subprocess.run([*argv, "--output", str(tmp_path / "tuned.json"), "--plots-dir",
+    argv = [a for a in _argv(db, 2, 1) if a not in ("--no-plots", "--no-holdout")]
+    proc = subprocess.run([*argv, "--holdout-episodes", "1", "--top", "1", "--output", str(tmp_path / "tuned.json"), "--plots-dir",
                            str(full_disk / "plots")], env=_env(), capture_output=True, text=True, timeout=300,
                           check=False)
     lines = proc.stderr.strip().splitlines()
@@ -313,6 +314,10 @@ def test_a_full_disk_under_the_plots_is_one_line_naming_the_file_exit_1(full_dis
     assert lines[-1].startswith(f"mecanum-tune: error: No space left on device: {full_disk / 'plots' / 'ipd'}/")
     assert "Traceback" not in proc.stderr
     assert len(_study(db).get_trials(states=(optuna.trial.TrialState.COMPLETE,))) == 2
+    from baselines.policies import load_checked_gains
+
+    assert "ipd" in load_checked_gains(tmp_path / "tuned.json")
+    assert "wrote ipd to" in proc.stdout
 
 
 def test_a_full_disk_under_the_storage_is_one_line_exit_1(full_disk):

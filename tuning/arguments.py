@@ -12,7 +12,7 @@ from collections.abc import Callable
 from baselines.cli_kit import Parser, number, path, text
 
 from . import spaces
-from .config import DEFAULT_OUTPUT, DEFAULT_PLOTS_DIR, DEFAULT_STORAGE, LIMITS, TuneConfig
+from .config import DEFAULT_OUTPUT, DEFAULT_PLOTS_DIR, DEFAULT_STORAGE, LIMITS, MAX_STUDY_NAME, TuneConfig
 from .storage import STORAGE_ENV
 
 __all__ = ["PROG", "build_parser", "worker_argv"]
@@ -51,7 +51,7 @@ def build_parser() -> Parser:
     g.add_argument("--storage", default=None,
                    help=f"Optuna storage URL (sqlite:///FILE.db, postgresql://USER:PASS@HOST:PORT/DB) or a .db path; "
                         f"a SQLite file's folder must exist [default: ${STORAGE_ENV}, else {DEFAULT_STORAGE}]")
-    fw(g.add_argument("--study-name", type=text(max_chars=500, what="a name"), default=None,
+    fw(g.add_argument("--study-name", type=text(max_chars=MAX_STUDY_NAME, what="a name"), default=None,
                       help="study to create or resume [default: the controller's name, plus -mo / -alpha]; with "
                            "--controller all, a prefix"))
     fw(g.add_argument("--multi-objective", action="store_true",

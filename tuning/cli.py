@@ -224,7 +224,12 @@ def _results(cfg: TuneConfig, study: Any, command: Sequence[str]) -> None:
         if plotting is not None:
             plotting.stop()
         raise
-    files = plotting.result() if plotting is not None else None
+    files, plot_error = None, None
+    if plotting is not None:
+        try:
+            files = plotting.result()
+        except OSError as exc:  # e.g. a full --plots-dir: the tuned gains are still written, then it is reported
+            plot_error = exc
     if files is not None:
         print(f"plots: {', '.join(files)}")
     if entry is not None:
@@ -235,6 +240,8 @@ def _results(cfg: TuneConfig, study: Any, command: Sequence[str]) -> None:
               f"(trial {entry['trial']}), paper {entry['paper']['holdout']['cost']:.4g}; training cost: tuned "
               f"{entry['objective']['train']['cost']:.4g}, paper {entry['paper']['train']['cost']:.4g}")
         print(f"wrote {cfg.controller} to {cfg.output}: {entry['gains']}")
+    if plot_error is not None:
+        raise plot_error
 
 
 def main(argv: Sequence[str] | None = None) -> int:

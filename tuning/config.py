@@ -25,6 +25,7 @@ __all__ = [
     "FORMAT",
     "LIMITS",
     "MAX_FOLDER_NAME",
+    "MAX_STUDY_NAME",
     "RUNS_DIR",
     "SIGNATURE_KEY",
     "TuneConfig",
@@ -47,6 +48,8 @@ FORMAT = "mecanum-tune/1"
 LIMITS: dict[str, int] = {"trials": 10_000_000, "batch": 10_000, "workers": 256, "top": 1000, "robots": 100_000,
                           "seed": 2**32 - 1, "worker_index": 2**20}
 _MAX_NAME = 512  # Optuna's RDB storage: study names are VARCHAR(512)
+#: The longest ``study_name`` [characters]: the storage's limit less room for the "-mo" / "-alpha" suffixes.
+MAX_STUDY_NAME = _MAX_NAME - 8
 #: Longest study name, in UTF-8 bytes, when plots are written: it names their folder, and file systems
 #: allow 255 bytes per name (NAME_MAX).
 MAX_FOLDER_NAME = 255
@@ -116,19 +119,19 @@ class TuneConfig:
                                 f"got {robots}")
         # the name is also the plots' folder under --plots-dir: no path separator, no "." or ".."
         if self.study_name is not None and not (isinstance(self.study_name, str)
-                                                and 0 < len(self.study_name) <= _MAX_NAME - 8
+                                                and 0 < len(self.study_name) <= MAX_STUDY_NAME
                                                 and self.study_name.strip() == self.study_name
                                                 and self.study_name.isprintable()
                                                 and not set(self.study_name) & {"/", "\\"}
                                                 and self.study_name not in (".", "..")):
-            raise TuneError(f"study_name must be 1 to {_MAX_NAME - 8} printable characters without surrounding "
+            raise TuneError(f"study_name must be 1 to {MAX_STUDY_NAME} printable characters without surrounding "
                             f"spaces, '/' or '\\' and not '.' or '..' (it names the plots' folder), "
                             f"got {str(self.study_name)[:_MAX_NAME]!r}")
         if self.plots_dir is not None and self.study_name and len(self.study_name.encode()) > MAX_FOLDER_NAME:
             # refused before any trial: it used to fail in the plotting process after the whole study
             raise TuneError(f"study_name must be at most {MAX_FOLDER_NAME} bytes (UTF-8) when plots are written "
                             f"(it names the plots' folder, and a file name has at most {MAX_FOLDER_NAME}), got "
-                            f"{len(self.study_name.encode())}; without plots, up to {_MAX_NAME - 8} characters")
+                            f"{len(self.study_name.encode())}; without plots, up to {MAX_STUDY_NAME} characters")
         for name in ("output", "plots_dir"):
             value = getattr(self, name)
             if value is not None and not isinstance(value, (str, os.PathLike)):
