@@ -26,9 +26,11 @@ import shutil
 import subprocess
 import sys
 import tempfile
+from pathlib import Path
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from baselines.io import atomic_write_text
+from baselines.cli_kit import usage_errors, write_errors
+from baselines.io import atomic_write_text, check_writable_dir
 
 _CHILD = r"""
 import json, resource, time
@@ -91,10 +93,14 @@ def main(argv: list[str] | None = None) -> str:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=None, help="also write the table to this Markdown file")
     args = ap.parse_args(argv)
+    if args.out:
+        with usage_errors(ap):  # before the measurement
+            check_writable_dir(Path(args.out).parent, name="--out's folder")
     text = table(*measure())
     print(text)
     if args.out:
-        atomic_write_text(args.out, text + "\n")
+        with write_errors(ap):
+            atomic_write_text(args.out, text + "\n")
     return text
 
 

@@ -32,6 +32,7 @@ import os
 import platform
 import sys
 import time
+from pathlib import Path
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -43,7 +44,8 @@ from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
 
 import mecanum_env  # noqa: F401
 from baselines import make_policy
-from baselines.io import atomic_write_text, provenance
+from baselines.cli_kit import usage_errors, write_errors
+from baselines.io import atomic_write_text, check_writable_dir, provenance
 
 PRESETS = ("ideal", "disturbed", "randomized", "realistic")
 #: The markers of the README's speed tables (``--readme``; tests/test_results_trust.py checks the block
@@ -211,6 +213,11 @@ def main(argv: list[str] | None = None) -> str:
     ap.add_argument("--readme", default=None, help="also replace the speed tables of this README (between "
                     "the markers README_BEGIN and README_END)")
     args = ap.parse_args(argv)
+    if args.out:
+        with usage_errors(ap):  # before the measurement
+            check_writable_dir(Path(args.out).parent, name="--out's folder")
+    if args.readme and not Path(args.readme).is_file():
+        ap.error(f"argument --readme: {args.readme} does not exist")
     load0 = os.getloadavg()[0]
     sec, rep = args.seconds, args.repeats
     lines = []
@@ -280,14 +287,16 @@ def main(argv: list[str] | None = None) -> str:
              "at the end; rates per CPU-second of the process."), ""]
     text = "\n".join(head + lines).rstrip() + "\n"
     print(text)
-    if args.out:
-        atomic_write_text(args.out, text)
-    if args.readme:
-        from baselines.benchmark.readme import replace_table
+    with write_errors(ap):
+        if args.out:
+            atomic_write_text(args.out, text)
+        if args.readme:
+            from baselines.benchmark.readme import replace_table
 
-        with open(args.readme, encoding="utf-8") as f:
-            readme = f.read()
-        atomic_write_text(args.readme, replace_table(readme, readme_block(text), begin=README_BEGIN, end=README_END))
+            with open(args.readme, encoding="utf-8") as f:
+                readme = f.read()
+            atomic_write_text(args.readme, replace_table(readme, readme_block(text), begin=README_BEGIN,
+                                                         end=README_END))
     return text
 
 

@@ -18,6 +18,7 @@ import argparse
 import os
 import platform
 import time
+from pathlib import Path
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -26,7 +27,8 @@ import gymnasium as gym
 import numpy as np
 
 import mecanum_env  # noqa: F401
-from baselines.io import atomic_write_text, provenance
+from baselines.cli_kit import usage_errors, write_errors
+from baselines.io import atomic_write_text, check_writable_dir, provenance
 
 
 def _time_env(env_id: str, seconds: float, **kwargs) -> float:
@@ -160,6 +162,9 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if not args.seconds > 0:
         ap.error(f"--seconds must be > 0, got {args.seconds}")
+    if args.out:
+        with usage_errors(ap):  # before the measurement
+            check_writable_dir(Path(args.out).parent, name="--out's folder")
     mj_id = "MecanumTrackMuJoCo-v0"
     rows = [
         ("MecanumTrack-v0 (eq. 13, RK4 1 ms)", _time_env("MecanumTrack-v0", args.seconds)),
@@ -192,7 +197,8 @@ def main(argv: list[str] | None = None) -> int:
     text = "\n".join(lines)
     print(text)
     if args.out:
-        atomic_write_text(args.out, text)
+        with write_errors(ap):
+            atomic_write_text(args.out, text)
     return 0
 
 

@@ -34,13 +34,15 @@ import os
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
 
-from baselines.io import atomic_write_text, provenance
+from baselines.cli_kit import usage_errors, write_errors
+from baselines.io import atomic_write_text, check_writable_dir, provenance
 from mecanum_env import RobotParams
 from mecanum_env.mujoco.crossval import PROFILES, agreement, open_loop
 from mecanum_env.mujoco.env import MecanumTrackMuJoCoEnv
@@ -202,6 +204,9 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.seed < 0:
         ap.error(f"--seed must be >= 0, got {args.seed}")
+    if args.out:
+        with usage_errors(ap):  # before the measurement
+            check_writable_dir(Path(args.out).parent, name="--out's folder")
     d = MuJoCoOptions()
     grid = ([(d.contact_timeconst, 1e-3, d.n_rollers)] if args.quick
             else [(tc, h, n) for tc, h, n in itertools.product(TIMECONSTS, TIMESTEPS, ROLLERS) if tc >= 2 * h])
@@ -234,7 +239,8 @@ def main(argv: list[str] | None = None) -> int:
     text = "\n".join(lines)
     print(text)
     if args.out:
-        atomic_write_text(args.out, text)
+        with write_errors(ap):
+            atomic_write_text(args.out, text)
     return 0
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from baselines.cli_kit import write_errors
 from baselines.io import atomic_write_bytes, atomic_write_text, check_writable_dir, provenance
 from mecanum_env.mujoco.crossval import PROFILES, SETTINGS, Trajectories, agreement, open_loop
 
@@ -139,7 +140,8 @@ def main(argv: list[str] | None = None) -> int:
     lines += settings
     lines += ["", "Command: `python benchmarks/mujoco_crossval.py --out " + str(args.out) + "`", "",
               "Provenance:", "", "```json", json.dumps(provenance(), indent=2), "```", ""]
-    atomic_write_text(out / "crossval.md", "\n".join(lines))
+    with write_errors(ap):
+        atomic_write_text(out / "crossval.md", "\n".join(lines))
     print(f"wrote {out / 'crossval.md'} and {len(rows)} plots", file=sys.stderr)
     return 0
 

@@ -204,6 +204,73 @@ def test_a_full_disk_while_writing_is_one_line_naming_the_path_exit_1(full_disk,
     assert not list(full_disk.rglob("*.tmp"))  # no partial file left (sim2sim keeps the jobs it finished, to resume)
 
 
+_ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+_ES_TINY = ["--iterations", "1", "--directions", "1", "--duration", "0.2", "--eval-every", "1", "--eval-episodes", "1",
+            "--eval-duration", "0.2", "--net-arch", "4", "--no-progress"]
+#: The secondary tools (docs' reproduction commands) with a cheap command line writing under the full disk {d}.
+_SECONDARY = {
+    "train.compare": ("train.compare", [str(_ROOT / "results" / "rl" / "benchmark.csv"), "--pair",
+                                        *["iPDSMC (tuned) + tuned constant + residual ES", "iPDSMC (tuned) + tuned constant",
+                                          "--pair"] * 3, "iPDSMC (tuned) + tuned constant", "iPDSMC (tuned)",
+                                        "--out", "{d}/paired.md"]),  # over the 4 kB left
+    "benchmark.readme": ("baselines.benchmark.readme", ["--csv", str(_ROOT / "results" / "benchmark.csv"), "--readme",
+                                                        "{d}/README.md", "--write"]),
+    "benchmark.plane": ("baselines.benchmark.plane", ["--csv", str(_ROOT / "results" / "benchmark.csv"), "--pareto",
+                                                      str(_ROOT / "results" / "tuning" / "ipdsmc_pareto" / "pareto.json"),
+                                                      "--suites", "noisy", "--seeds", "1", "--duration", "0.2",
+                                                      "--points", "2", "--out", "{d}/plane.png"]),
+    "train.inspect": ("train.inspect", [str(_ROOT / "train" / "models" / "residual_es.zip"), "--episodes", "1",
+                                        "--duration", "0.2", "--out", "{d}/a.png"]),
+    "train.curves": ("train.curves", [str(_ROOT / "train" / "models" / "residual_es.zip"), "--out", "{d}/c.png"]),
+    "train.constant": ("train.constant", [str(_ROOT / "train" / "models" / "residual_ppo_tuned.zip"), "--action",
+                                          "1", "1", "1", "--name", "c", "--out", "{d}"]),
+    "train.es": ("train.es.cli", [*_ES_TINY, "--name", "t", "--out", "{d}", "--log-dir", "{d}/logs"]),
+}
+
+
+@pytest.mark.parametrize("tool", list(_SECONDARY))
+def test_a_full_disk_under_a_secondary_tool_is_one_line_naming_the_path_exit_1(full_disk, capsys, tool):
+    """The reproduction tools besides the main CLIs on a full (real tmpfs) disk: one line naming the file,
+    exit 1 (each was an OSError traceback, after the work)."""
+    import importlib
+    import shutil
+
+    pytest.importorskip("stable_baselines3")
+    pytest.importorskip("matplotlib")
+    module, argv = _SECONDARY[tool]
+    if tool == "benchmark.readme":
+        shutil.copy(_ROOT / "README.md", full_disk / "README.md")
+    _fill(full_disk)
+    main = importlib.import_module(module).main
+    prog = "python -m " + module.removesuffix(".cli")
+    with pytest.raises(SystemExit) as ex:
+        main([a.replace("{d}", str(full_disk)) for a in argv])
+    assert ex.value.code == 1
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines[-1].startswith(f"{prog}: error: No space left on device: {full_disk}/"), lines
+    assert "Traceback" not in "\n".join(lines)
+    assert not list(full_disk.rglob("*.tmp"))
+    if tool == "benchmark.readme":
+        assert (full_disk / "README.md").read_bytes() == (_ROOT / "README.md").read_bytes()  # not truncated
+
+
+@pytest.mark.parametrize("tool", ["train.compare", "benchmark.plane", "train.curves"])
+def test_a_secondary_tools_unusable_output_folder_is_refused_before_any_work(tmp_path, capsys, tool):
+    """--out under a regular file: one line naming it, exit 2, before any work (it failed after the work)."""
+    import importlib
+
+    pytest.importorskip("stable_baselines3")
+    module, argv = _SECONDARY[tool]
+    main = importlib.import_module(module).main
+    (tmp_path / "afile").write_text("a file, not a folder\n")
+    with pytest.raises(SystemExit) as ex:
+        main([a.replace("{d}", str(tmp_path / "afile" / "sub")) for a in argv])
+    assert ex.value.code == 2
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert line.startswith(f"python -m {module}: error:") and "--out's folder" in line, line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+
+
 def test_a_range_is_stated_exactly(capsys):
     """``--seed -1`` of mecanum-render said ``[0, 4.29497e+09]``: a bound that ``%g`` would round is written in full."""
     ap = Parser(prog="p")

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.cli_kit import Parser, usage_errors
+from baselines.cli_kit import Parser, usage_errors, write_errors
 from baselines.cli_kit import path as path_arg
 
 __all__ = ["RATIO_LIMIT", "compare", "main", "read_rows"]
@@ -123,7 +123,7 @@ def _table(stats: list[dict[str, Any]], candidate: str, base: str) -> list[str]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m train.compare CSV [CSV ...] --pair CANDIDATE BASE ... [--out MD]``."""
-    from baselines.io import atomic_write_text
+    from baselines.io import atomic_write_text, check_writable_dir
 
     ap = Parser(prog="python -m train.compare", description=__doc__.split("\n\n")[0])
     ap.add_argument("csv", type=Path, nargs="+", help="benchmark.csv files written by mecanum-bench (same seeds)")
@@ -134,6 +134,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     for path in args.csv:
         if not path.is_file():
             ap.error(f"argument csv: {path} does not exist")
+    if args.out is not None:
+        with usage_errors(ap):
+            check_writable_dir(args.out.parent, name="--out's folder")
     rows = [r for path in args.csv for r in read_rows(path)]
     lines: list[str] = [f"Source: {', '.join(map(str, args.csv))}", ""]
     with usage_errors(ap):
@@ -142,7 +145,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     text = "\n".join(lines)
     print(text)
     if args.out is not None:
-        atomic_write_text(args.out, text + "\n")
+        with write_errors(ap):
+            atomic_write_text(args.out, text + "\n")
     return 0
 
 

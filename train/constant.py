@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from baselines.cli_kit import Parser, number, path, usage_errors
+from baselines.cli_kit import Parser, number, path, usage_errors, write_errors
 
 __all__ = ["constant_model", "main"]
 
@@ -68,7 +68,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if not args.name or "/" in args.name or args.name.startswith("."):
         ap.error(f"argument --name: must be a plain file name, got {args.name!r}")
-    with usage_errors(ap):
+    with usage_errors(ap), write_errors(ap):
         written = constant_model(args.model, args.action, name=args.name, out=args.out)
     print(f"wrote {written}")
     return 0

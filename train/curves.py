@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from baselines.cli_kit import Parser, usage_errors
+from baselines.cli_kit import Parser, usage_errors, write_errors
 from baselines.cli_kit import path as path_arg
 
 __all__ = ["main", "plot_learning_curves"]
@@ -69,8 +69,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("models", nargs="+", type=Path, help="model .zip files (their .json sidecars are read)")
     ap.add_argument("--out", type=path_arg, default=Path("runs") / "train" / "learning_curves.png", help="PNG to write")
     args = ap.parse_args(argv)
+    from baselines.io import check_writable_dir
+
     with usage_errors(ap):
         metas = [read_model_config(p) for p in args.models]
+        check_writable_dir(args.out.parent, name="--out's folder")
+    with write_errors(ap):
         written = plot_learning_curves(metas, args.out)
     print(f"wrote {written}")
     return 0

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.cli_kit import Parser, number, usage_errors
+from baselines.cli_kit import Parser, number, usage_errors, write_errors
 from baselines.cli_kit import path as path_arg
 
 __all__ = ["decisions", "main", "plot_decisions"]
@@ -142,8 +142,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         check_writable_dir(args.out.parent, name="--out's folder")
         d = decisions(args.model, n_episodes=args.episodes, duration=args.duration)
-    path, table = plot_decisions(d, args.out, title=f"{meta.get('label', args.model.name)}: decisions on the "
-                                                    f"randomized suite ({args.episodes} episodes)")
+    with write_errors(ap):
+        path, table = plot_decisions(d, args.out, title=f"{meta.get('label', args.model.name)}: decisions on the "
+                                                        f"randomized suite ({args.episodes} episodes)")
     print(table)
     print(f"wrote {path}")
     return 0

@@ -340,6 +340,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m train.scratch train [options]`` or ``python -m train.scratch plot RUN ... --out PREFIX``."""
+    from baselines.cli_kit import write_errors
+
     ap = build_parser()
     args = ap.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)
@@ -352,8 +355,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 if not lo <= v <= hi:
                     ap.error(f"argument {flag}: must be in [{lo}, {hi}], got {v}")
             load_hyperparams(args.hyperparams)  # before any work
-            return _train(args)
-        return _plot(args)
+            with write_errors(ap):
+                return _train(args)
+        with write_errors(ap):
+            return _plot(args)
     except ValueError as exc:
         ap.error(str(exc))
     return 2

@@ -21,11 +21,11 @@ from typing import Any
 
 import numpy as np
 
-from ..cli_kit import Parser, number, usage_errors
+from ..cli_kit import Parser, number, usage_errors, write_errors
 from ..cli_kit import path as path_arg
 from ..cost import row_cost_parts
 from ..gains import PAPER_GAINS
-from ..io import atomic_write_json, atomic_write_text, file_sha256, provenance, read_json
+from ..io import atomic_write_json, atomic_write_text, check_writable_dir, file_sha256, provenance, read_json
 from ..suites import SUITES, suite_specs
 from .evaluate import evaluate_policy_on
 from .policies import controller_entry
@@ -117,15 +117,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         pareto = read_json(args.pareto, what="Pareto file")
         if not isinstance(pareto, dict) or not isinstance(pareto.get("trials"), list) or not pareto["trials"]:
             raise ValueError(f"--pareto {args.pareto} must be a pareto.json with a non-empty 'trials' list")
+        check_writable_dir(args.out.parent, name="--out's folder")
+        if args.front_csv is not None:
+            check_writable_dir(args.front_csv.parent, name="--front-csv's folder")
     front = front_rows(pareto, suites=suites, n_seeds=args.seeds, duration=args.duration, points=args.points)
-    path = plot_plane(rows, front, args.out, suites=suites)
-    front_csv = args.front_csv or args.out.with_suffix(".front.csv")
-    atomic_write_text(front_csv, csv_text(front))
-    prov_path = args.out.with_suffix(".provenance.json")
-    atomic_write_json(prov_path, {**provenance(["python -m baselines.benchmark.plane", *(argv or sys.argv[1:])]),
-                                  "csv": str(args.csv), "csv_sha256": file_sha256(args.csv),
-                                  "pareto": str(args.pareto), "pareto_sha256": file_sha256(args.pareto),
-                                  "files": {p.name: file_sha256(p) for p in (path, front_csv)}})
+    with write_errors(ap):
+        path = plot_plane(rows, front, args.out, suites=suites)
+        front_csv = args.front_csv or args.out.with_suffix(".front.csv")
+        atomic_write_text(front_csv, csv_text(front))
+        prov_path = args.out.with_suffix(".provenance.json")
+        atomic_write_json(prov_path, {**provenance(["python -m baselines.benchmark.plane", *(argv or sys.argv[1:])]),
+                                      "csv": str(args.csv), "csv_sha256": file_sha256(args.csv),
+                                      "pareto": str(args.pareto), "pareto_sha256": file_sha256(args.pareto),
+                                      "files": {p.name: file_sha256(p) for p in (path, front_csv)}})
     n = len({r["policy"] for r in front})
     print(f"wrote {path} and {front_csv} ({n} of the front's {len(pareto['trials'])} points, on {', '.join(suites)})")
     return 0

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ..cli_kit import Parser
+from ..cli_kit import Parser, write_errors
 from ..cost import row_costs
 from ..io import atomic_write_text
 from ..suites import SUITES
@@ -105,7 +105,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                   "run `python -m baselines.benchmark.readme --write`", file=sys.stderr)
             return 1
         return 0
-    atomic_write_text(args.readme, new)
+    with write_errors(ap):
+        atomic_write_text(args.readme, new)
     return 0
 
 

@@ -104,8 +104,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"[iteration {it}/{total}] held-out J {row['J']:.4f} (paired {row['d_J']:+.4f}), "
                   f"RMSE pos {row['rmse_pos_mm']:.3f} mm (paired {row['d_rmse_pos_vs_ipdsmc_mm']:+.3f})", flush=True)
 
+    from baselines.cli_kit import write_errors
+
     try:
-        path, meta = run_es(s, command=command.strip(), progress=progress)
+        with write_errors(ap):  # a full disk: one line; the run state written so far resumes the run
+            path, meta = run_es(s, command=command, progress=progress)
     except ValueError as exc:
         ap.error(str(exc))
     finally:
