@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shlex
 import subprocess
 import sys
 import uuid
@@ -84,7 +85,8 @@ def test_no_file_or_output_of_a_tuning_on_postgresql_holds_its_password(tmp_path
         assert proc.returncode == 0, proc.stderr
         assert SECRET not in proc.stdout and SECRET not in proc.stderr
         entry = json.loads((tmp_path / "out" / "tuned.json").read_text())["controllers"]["ipd"]
-        assert f"--storage {make_url(url).render_as_string(hide_password=True)} " in entry["command"]
+        masked = shlex.quote(make_url(url).render_as_string(hide_password=True))
+        assert f"--storage {masked} " in entry["command"]
         files = [p for p in (tmp_path / "out").rglob("*") if p.is_file()]
         pngs = [p for p in files if p.suffix == ".png"]
         assert pngs and (objective == "single" or any(p.name == "pareto.json" for p in files))
