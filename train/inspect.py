@@ -83,9 +83,14 @@ def decisions(model_path: str | Path, *, n_episodes: int = 16, duration: float =
     return out
 
 
-def _binned(x: np.ndarray, y: np.ndarray, bins: int = 8) -> tuple[np.ndarray, np.ndarray]:
-    """Bin centres and mean y over quantile bins of x (empty bins dropped)."""
-    edges = np.unique(np.quantile(x, np.linspace(0, 1, bins + 1)))
+def _binned(x: np.ndarray, y: np.ndarray, bins: int = 8, *, log: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Bin centres (mean x) and mean y over bins of x (empty bins dropped): quantile bins, or with ``log``
+    bins of equal width in log x (x > 0), so that the few decisions of a transient (large errors) get
+    bins of their own instead of sharing one with the many near the path."""
+    if log:
+        edges = np.geomspace(x.min(), x.max(), bins + 1) if x.max() > x.min() else np.array([x.min(), x.max()])
+    else:
+        edges = np.unique(np.quantile(x, np.linspace(0, 1, bins + 1)))
     idx = np.digitize(x, edges[1:-1])
     keep = [i for i in range(len(edges) - 1) if np.any(idx == i)]
     return (np.array([x[idx == i].mean() for i in keep]), np.array([y[idx == i].mean() for i in keep]))
@@ -108,11 +113,12 @@ def plot_decisions(d: dict[str, np.ndarray], path: str | Path, *, title: str) ->
             x = np.maximum(x, 1e-4)  # a log axis; exact zeros (a decision on the surface) at its left edge
         ax.scatter(x, a[:, 0], s=2, alpha=0.15, color="tab:blue", rasterized=True)
         ax.scatter(x, a[:, 1], s=2, alpha=0.15, color="tab:orange", rasterized=True)
+        log = key in ("s", "error")
         for i, (name, colour) in enumerate((("lateral", "tab:blue"), ("forward", "tab:orange"), ("yaw", "tab:green"))):
-            c, m = _binned(x, a[:, i])
+            c, m = _binned(x, a[:, i], log=log)
             ax.plot(c, m, "-o", ms=3, color=colour, label=f"{what} {name} (binned mean)")
             if i == 0:
-                for cc, m0, m1, m2 in zip(c, m, _binned(x, a[:, 1])[1], _binned(x, a[:, 2])[1]):
+                for cc, m0, m1, m2 in zip(c, m, _binned(x, a[:, 1], log=log)[1], _binned(x, a[:, 2], log=log)[1]):
                     lines.append(f"| {key} | {cc:.3g} | {m0:+.3f} | {m1:+.3f} | {m2:+.3f} |")
         ax.set_xlabel(label)
         ax.axhline(1.0 if boost else 0.0, color="k", lw=0.6)
