@@ -150,6 +150,19 @@ def test_a_registered_algorithm_is_a_train_choice():
     assert "toy_algo" not in ALGOS
 
 
+def test_both_registries_refuse_what_is_not_their_spec_and_a_taken_name():
+    """register_algo and register_controller keep the same rules: a spec of their type, a free name."""
+    from baselines.controller_registry import controller_spec, register_controller
+    from train.algo_table import ALGOS, algo_spec, register_algo
+
+    for register, taken in ((register_algo, algo_spec("ppo")), (register_controller, controller_spec("ipd"))):
+        with pytest.raises(ValueError, match="spec must be"):
+            register({"name": "x"})
+        with pytest.raises(ValueError, match="already registered"):
+            register(taken)
+    assert list(ALGOS).count("ppo") == 1
+
+
 def test_train_flags_reach_only_the_algorithms_that_take_them():
     from train.cli import build_parser, settings_from_args
 

@@ -73,8 +73,10 @@ def register_algo(spec: AlgoSpec) -> AlgoSpec:
     """Add ``spec`` to :data:`ALGOS`.
 
     Raises:
-        ValueError: Its name is already registered.
+        ValueError: It is not an :class:`AlgoSpec`, or its name is already registered.
     """
+    if not isinstance(spec, AlgoSpec):
+        raise ValueError(f"spec must be an AlgoSpec, got {type(spec).__name__}")
     if spec.name in ALGOS:
         raise ValueError(f"algorithm {spec.name!r} is already registered")
     ALGOS[spec.name] = spec
