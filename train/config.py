@@ -93,11 +93,11 @@ class AgentConfig:
             residual is a *nonnegative* gain on the held s: each axis' residual has the sign of s_i (or
             is 0), an extra saturated-linear reaching term that can only push toward the sliding
             surface, never against the base's own reaching law.
-            ``"boost"`` (base ``"ipdsmc_boost"``): the residual scales the base's own boost, per axis
-            boost_i·a_i·clip(s_i/boost_gate, −1, 1) on the sliding variable the base holds (the same
-            samples), so the total reaching term is (1 + a_i)·boost_i·gate_i with a ∈ [−1, 1]: between
-            zero and twice the fixed row's, never negative, and exactly the fixed row at a = 0. The
-            budgets and ``gate`` are unused (the base's boost gains set the scale).
+            ``"boost"`` (base ``"ipdsmc_boost"``): the residual scales the base's own boost on the
+            sliding variable the base holds (the same samples): the total reaching term is
+            factor_i·boost_i·clip(s_i/boost_gate, −1, 1), factor_i = max(boost_floor, 1 + boost_range·a_i)
+            with a ∈ [−1, 1] (:meth:`boost_extra` is factor − 1): never negative, and exactly the fixed
+            row at a = 0. The budgets and ``gate`` are unused (the base's boost gains set the scale).
         boost_range: Gate mode ``"boost"``: the total factor is max(boost_floor, 1 + boost_range·a), so
             the action spans the factors boost_floor … 1 + boost_range (1: 0 … 2; 3: 0 … 4 at the default
             floor, the fixed row at a = 0 either way).
