@@ -36,14 +36,25 @@ __all__ = ["Parser", "number", "number_list", "path", "text", "usage_errors", "w
 _MAX_NUMBER_CHARS = 40
 
 
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """argparse's defaults formatter, less the noise: no ``(default: ...)`` where the help states its
+    default already, or where the default is None, False or empty (a flag, an optional input)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "default" in text or action.default is None or action.default is False or action.default == []:
+            return text
+        return super()._get_help_string(action) or text
+
+
 class Parser(argparse.ArgumentParser):
     """argparse with one-line errors (the usage is one ``--help`` away) and forwarded options.
 
-    Keyword arguments are argparse's; ``formatter_class`` defaults to showing the defaults.
+    Keyword arguments are argparse's; ``formatter_class`` defaults to :class:`DefaultsHelpFormatter`.
     """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
-        kwargs.setdefault("formatter_class", argparse.ArgumentDefaultsHelpFormatter)
+        kwargs.setdefault("formatter_class", DefaultsHelpFormatter)
         super().__init__(*args, **kwargs)
         self._forwarded: list[argparse.Action] = []
 

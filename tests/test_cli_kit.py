@@ -289,3 +289,18 @@ def test_a_path_the_file_system_cannot_hold_is_refused(capsys):
     for bad in ("/tmp/" + "x" * 256, "é" * 128, "a/" * 2048):
         line = _error(ap, ["--out", bad], capsys)
         assert "argument --out: must be a path of at most 4095 bytes whose every name is at most 255 bytes" in line
+
+
+def test_help_states_each_default_once():
+    """``(default: None)`` after every optional input and a second ``(default: ...)`` after a help that
+    states its default were noise in mecanum-bench --help."""
+    import argparse
+
+    ap = Parser(prog="p")
+    ap.add_argument("--out", default="runs/x", help="folder")
+    ap.add_argument("--tuned", default="file", help="tuned gains (default: the shipped one)")
+    ap.add_argument("--model", default=None, help="a model")
+    ap.add_argument("--fast", action="store_true", help="fast")
+    text = ap.format_help()
+    assert "folder (default: runs/x)" in text and text.count("(default:") == 2 and "None" not in text
+    assert isinstance(ap.formatter_class("p"), argparse.ArgumentDefaultsHelpFormatter)

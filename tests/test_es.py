@@ -103,8 +103,27 @@ def test_cli_refuses_bad_flags_in_one_line_before_creating_anything(tmp_path):
     r = subprocess.run([sys.executable, "-m", "train.es", "--sigma", "0", "--out", str(out), "--log-dir", str(out)],
                        capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1])
     assert r.returncode == 2
-    assert r.stderr.strip().splitlines()[-1].startswith("python -m train.es: error: argument --sigma: must be")
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("python -m train.es: error: argument --sigma: must be"), lines
     assert "Traceback" not in r.stderr and not out.exists()
+
+
+def test_the_printed_row_label_is_the_one_the_benchmark_gives(tiny_run):
+    """A model with a shipped model's label is told apart by its file name in mecanum-bench --model; the
+    shipped file itself keeps the plain label (train.es and mecanum-train print this label)."""
+    from train.policy import benchmark_label, read_model_config, shipped_models
+
+    s, path, meta = tiny_run
+    assert benchmark_label(path, meta) == f"{meta['label']} (tiny)"
+    shipped = next(p for p in shipped_models() if p.stem == "residual_es")
+    assert benchmark_label(shipped, read_model_config(shipped)) == meta["label"]
+
+
+def test_a_missing_model_file_is_named_not_its_sidecar(tmp_path):
+    from train.policy import read_model_config
+
+    with pytest.raises(ValueError, match=f"model file {tmp_path}/nope.zip does not exist"):
+        read_model_config(tmp_path / "nope.zip")
 
 
 def test_shipped_es_model_is_the_documented_command_under_the_current_defaults():

@@ -119,7 +119,8 @@ def plot_decisions(d: dict[str, np.ndarray], path: str | Path, *, title: str) ->
             ax.plot(c, m, "-o", ms=3, color=colour, label=f"{what} {name} (binned mean)")
             if i == 0:
                 for cc, m0, m1, m2 in zip(c, m, _binned(x, a[:, 1], log=log)[1], _binned(x, a[:, 2], log=log)[1]):
-                    lines.append(f"| {key} | {cc:.3g} | {m0:+.3f} | {m1:+.3f} | {m2:+.3f} |")
+                    unit = label[label.rfind("[") + 1:-1]
+                    lines.append(f"| {key} [{unit}] | {cc:.3g} | {m0:+.3f} | {m1:+.3f} | {m2:+.3f} |")
         ax.set_xlabel(label)
         ax.axhline(1.0 if boost else 0.0, color="k", lw=0.6)
         if key in ("s", "error"):

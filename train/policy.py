@@ -34,8 +34,8 @@ import numpy as np
 from .config import AgentConfig
 from .core import AgentCore
 
-__all__ = ["FORMAT", "AgentPolicy", "agent_config_of", "checked_call", "config_path", "default_label",
-           "load_policy", "model_budget", "model_entry", "read_model_config", "shipped_models", "shipped_policies"]
+__all__ = ["FORMAT", "AgentPolicy", "agent_config_of", "benchmark_label", "checked_call", "config_path",
+           "default_label", "load_policy", "model_budget", "model_entry", "read_model_config", "shipped_models", "shipped_policies"]
 
 #: The format tag of the JSON sidecar ``mecanum-train`` writes.
 FORMAT = "mecanum-train/1"
@@ -184,6 +184,8 @@ def read_model_config(path: str | Path) -> dict[str, Any]:
 
     cfg_file = config_path(path)
     if not cfg_file.is_file():
+        if str(path).endswith(".zip") and not Path(path).exists():
+            raise ValueError(f"model file {path} does not exist")
         raise ValueError(f"model config {cfg_file} does not exist (mecanum-train writes it next to the .zip)")
     meta = read_json(cfg_file, what="model config")
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
@@ -339,6 +341,21 @@ def shipped_models() -> list[Path]:
 
     root = Path(str(resources.files("train") / "models"))
     return sorted(p for p in root.glob("*.zip") if config_path(p).is_file()) if root.is_dir() else []
+
+
+def benchmark_label(path: str | Path, meta: Mapping[str, Any]) -> str:
+    """The row label ``mecanum-bench --model path`` gives a saved model: its own label, or
+    ``"<label> (<file stem>)"`` when a shipped model with other weights has that label (how
+    :func:`baselines.benchmark.policies.default_policies` tells them apart)."""
+    from baselines.io import file_sha256
+
+    path = Path(path)
+    label = str(meta.get("label", path.stem))
+    own = file_sha256(path)
+    for other in shipped_models():
+        if read_model_config(other).get("label") == label and file_sha256(other) != own:
+            return f"{label} ({path.stem})"
+    return label
 
 
 def shipped_policies() -> list[Any]:

@@ -30,8 +30,9 @@ _FLAGS = {f.name: "--" + f.name.replace("_", "-") for f in fields(ESSettings)}
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (defaults are :class:`~train.es.ESSettings`')."""
-    ap = argparse.ArgumentParser(prog="python -m train.es", description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    from baselines.cli_kit import Parser
+
+    ap = Parser(prog="python -m train.es", description=__doc__.split("\n\n")[0])
     a = ap.add_argument
     a("--base-gains", default=_D.base_gains, help="gains of the boosted base: tuned, paper or a tuned-gains file")
     a("--boost-range", type=float, default=_D.boost_range, help="factor on the fixed boost: max(floor, 1 + range·a), (0, 100]")
@@ -79,6 +80,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     s = settings_from_args(ap, args)
     if args.base_gains not in ("paper", "tuned") and not Path(args.base_gains).is_file():
         ap.error(f"argument --base-gains: must be paper, tuned or an existing file, got {args.base_gains!r}")
+    from baselines.cli_kit import usage_errors
+    from baselines.io import check_writable_dir
+
+    with usage_errors(ap):  # before torch is imported and the run folder is read
+        check_writable_dir(s.out, name="--out")
+        check_writable_dir(Path(s.log_dir) / s.name, name="--log-dir")
     import torch as th
 
     th.set_num_threads(args.threads)
@@ -106,17 +113,29 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     from baselines.cli_kit import write_errors
 
+    from .search import STATE_FILE
+
+    state = Path(s.log_dir) / s.name / STATE_FILE
+    if state.is_file():
+        print(f"resuming the run in {state.parent} ({STATE_FILE})", file=sys.stderr)
     try:
         with write_errors(ap):  # a full disk: one line; the run state written so far resumes the run
             path, meta = run_es(s, command=command, progress=progress)
     except ValueError as exc:
+        if bar is not None:  # no half-drawn bar under the error line
+            bar.leave = False
+            bar.close()
+            bar = None
         ap.error(str(exc))
     finally:
         if bar is not None:
             bar.close()
     c, t = meta["cost"], meta["training"]
     best = next(h for h in meta["eval"]["history"] if h["iteration"] == t["best_iteration"])
-    print(f"saved {path} (+ {path.with_suffix('.json').name}); label {meta['label']!r}")
+    from ..policy import benchmark_label
+
+    print(f"saved {path} (+ {path.with_suffix('.json').name}); its row in mecanum-bench --model {path}: "
+          f"{benchmark_label(path, meta)!r}")
     print(f"{t['iterations']} iterations, {t['episodes']} episodes in {c['wall_s']:.0f} s; best held-out at "
           f"iteration {t['best_iteration']}: J {best['J']:.4f} (paired {best['d_J']:+.4f}), RMSE pos "
           f"{best['rmse_pos_mm']:.3f} mm (paired {best['d_rmse_pos_vs_ipdsmc_mm']:+.3f})")
