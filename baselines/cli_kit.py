@@ -38,11 +38,13 @@ _MAX_NUMBER_CHARS = 40
 
 class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
     """argparse's defaults formatter, less the noise: no ``(default: ...)`` where the help states its
-    default already, or where the default is None, False or empty (a flag, an optional input)."""
+    default already (``(default: ...)`` or ``[default: ...]`` in the text), or where the default is None,
+    False or empty (a flag, an optional input)."""
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
-        if "default" in text or action.default is None or action.default is False or action.default == []:
+        stated = "(default" in text or "[default" in text
+        if stated or action.default is None or action.default is False or action.default == []:
             return text
         return super()._get_help_string(action) or text
 

@@ -299,6 +299,9 @@ def _ansi_c_quoted(arg: str) -> str:
         if c.isprintable():
             return c
         code = ord(c)
-        return f"\\x{code:02x}" if code < 0x80 else f"\\u{code:04x}" if code < 0x10000 else f"\\U{code:08x}"
+        if 0xDC80 <= code <= 0xDCFF:  # a byte of argv that was not UTF-8 (surrogateescape): that byte
+            return f"\\x{code - 0xDC00:02x}"
+        # UTF-8 bytes rather than \u: bash reads \u back only in a UTF-8 locale
+        return "".join(f"\\x{b:02x}" for b in c.encode("utf-8", "surrogatepass"))
 
     return "$'" + "".join(one(c) for c in arg) + "'"

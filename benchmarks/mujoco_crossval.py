@@ -113,6 +113,11 @@ def main(argv: list[str] | None = None) -> int:
         out = check_writable_dir(args.out, name="--out")
     except ValueError as exc:
         ap.error(str(exc))
+    with write_errors(ap):  # the plots are written as the profiles run
+        return _run(args, out)
+
+
+def _run(args: argparse.Namespace, out: Path) -> int:
     rows = []
     for name, pr in PROFILES.items():
         print(f"[crossval] {name}", file=sys.stderr, flush=True)
@@ -140,8 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     lines += settings
     lines += ["", "Command: `python benchmarks/mujoco_crossval.py --out " + str(args.out) + "`", "",
               "Provenance:", "", "```json", json.dumps(provenance(), indent=2), "```", ""]
-    with write_errors(ap):
-        atomic_write_text(out / "crossval.md", "\n".join(lines))
+    atomic_write_text(out / "crossval.md", "\n".join(lines))
     print(f"wrote {out / 'crossval.md'} and {len(rows)} plots", file=sys.stderr)
     return 0
 

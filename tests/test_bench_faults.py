@@ -153,7 +153,8 @@ def test_a_newline_in_an_argument_is_not_a_line_of_benchmark_md(tmp_path):
 
 
 @pytest.mark.parametrize("args", [["--policies", "iPDSMC (paper)", "iPD (tuned)"], ["--out", "a b/it's $HOME"],
-                                  ["--out", "x\ny", "--model", "tab\there", "é"], ["--name", ""]])
+                                  ["--out", "x\ny", "--model", "tab\there", "é"], ["--name", ""],
+                                  ["--out", "a\x85b", "--name", "x\udcffy"]])  # a C1 control; a non-UTF-8 byte
 def test_a_recorded_command_pastes_back_as_the_same_arguments(args):
     """The command a results file records is what bash reads back as the same words (a label with a
     space, a quote, a $, a newline), so it can be pasted to rerun."""
@@ -161,9 +162,10 @@ def test_a_recorded_command_pastes_back_as_the_same_arguments(args):
 
     command = provenance(["/usr/bin/mecanum-bench", *args])["command"]
     assert len(command.splitlines()) == 1
-    out = subprocess.run(["bash", "-c", "f() { printf '%s\\0' \"$@\"; }; f " + command], capture_output=True,
-                         check=True).stdout
-    assert out.decode().split("\0")[:-1] == ["mecanum-bench", *args]
+    for locale in ("C.UTF-8", "C"):  # bash reads \u escapes back only in a UTF-8 locale: none are written
+        out = subprocess.run(["bash", "-c", "f() { printf '%s\\0' \"$@\"; }; f " + command], capture_output=True,
+                             check=True, env={**os.environ, "LC_ALL": locale}).stdout
+        assert out.decode("utf-8", "surrogateescape").split("\0")[:-1] == ["mecanum-bench", *args], locale
 
 
 def test_a_second_run_on_the_same_folder_is_refused(tmp_path, capsys):

@@ -225,6 +225,9 @@ _SECONDARY = {
     "train.constant": ("train.constant", [str(_ROOT / "train" / "models" / "residual_ppo_tuned.zip"), "--action",
                                           "1", "1", "1", "--name", "c", "--out", "{d}"]),
     "train.es": ("train.es.cli", [*_ES_TINY, "--name", "t", "--out", "{d}", "--log-dir", "{d}/logs"]),
+    # with its progress bar: cleared before the error line (it was drawn again under it)
+    "train.es (progress bar)": ("train.es.cli", [a for a in _ES_TINY if a != "--no-progress"] + [
+        "--name", "t", "--out", "{d}", "--log-dir", "{d}/logs"]),
 }
 
 
@@ -301,6 +304,8 @@ def test_help_states_each_default_once():
     ap.add_argument("--tuned", default="file", help="tuned gains (default: the shipped one)")
     ap.add_argument("--model", default=None, help="a model")
     ap.add_argument("--fast", action="store_true", help="fast")
-    text = ap.format_help()
-    assert "folder (default: runs/x)" in text and text.count("(default:") == 2 and "None" not in text
+    ap.add_argument("--heading-weight", default=100.0, help="heading weight (env default 10)")
+    text = " ".join(ap.format_help().split())
+    assert "folder (default: runs/x)" in text and text.count("(default:") == 3 and "None" not in text
+    assert "(env default 10) (default: 100.0)" in text
     assert isinstance(ap.formatter_class("p"), argparse.ArgumentDefaultsHelpFormatter)

@@ -113,10 +113,32 @@ def test_the_printed_row_label_is_the_one_the_benchmark_gives(tiny_run):
     shipped file itself keeps the plain label (train.es and mecanum-train print this label)."""
     from train.policy import benchmark_label, read_model_config, shipped_models
 
+    from baselines.benchmark.policies import default_policies
+
     s, path, meta = tiny_run
     assert benchmark_label(path, meta) == f"{meta['label']} (tiny)"
     shipped = next(p for p in shipped_models() if p.stem == "residual_es")
     assert benchmark_label(shipped, read_model_config(shipped)) == meta["label"]
+    for model in (path, shipped):  # what the benchmark itself calls the row of --model MODEL
+        labels = [e.label for e in default_policies(models=[model], discover=True)]
+        assert benchmark_label(model, read_model_config(model)) in labels
+    assert f"{meta['label']} (tiny)" in [e.label for e in default_policies(models=[path], discover=True)]
+
+
+def test_a_resume_is_announced_only_when_the_state_is_accepted(tmp_path):
+    """The notice comes after the run state passed its checks: a damaged state is refused without it."""
+    argv = [sys.executable, "-m", "train.es", "--iterations", "1", "--directions", "1", "--duration", "0.2",
+            "--eval-every", "1", "--eval-episodes", "1", "--eval-duration", "0.2", "--net-arch", "4",
+            "--no-progress", "--name", "r", "--out", str(tmp_path), "--log-dir", str(tmp_path)]
+    root = Path(__file__).resolve().parents[1]
+    (tmp_path / "r").mkdir()
+    (tmp_path / "r" / STATE_FILE).write_bytes(b"not a run state")
+    bad = subprocess.run(argv, capture_output=True, text=True, cwd=root)
+    assert bad.returncode == 2 and "damaged" in bad.stderr and "resuming" not in bad.stderr
+    (tmp_path / "r" / STATE_FILE).unlink()
+    assert subprocess.run(argv, capture_output=True, text=True, cwd=root).returncode == 0
+    again = subprocess.run(argv, capture_output=True, text=True, cwd=root)
+    assert again.returncode == 0 and f"resuming the run in {tmp_path / 'r'} after iteration 1 of 1" in again.stderr
 
 
 def test_a_missing_model_file_is_named_not_its_sidecar(tmp_path):

@@ -113,20 +113,26 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     from baselines.cli_kit import write_errors
 
-    from .search import STATE_FILE
+    def resumed(run_dir: Path, iteration: int) -> None:
+        message = f"resuming the run in {run_dir} after iteration {iteration} of {s.iterations}"
+        if bar is not None:
+            bar.write(message, file=sys.stderr)
+            bar.n = iteration
+            bar.refresh()
+        else:
+            print(message, file=sys.stderr, flush=True)
 
-    state = Path(s.log_dir) / s.name / STATE_FILE
-    if state.is_file():
-        print(f"resuming the run in {state.parent} ({STATE_FILE})", file=sys.stderr)
     try:
-        with write_errors(ap):  # a full disk: one line; the run state written so far resumes the run
-            path, meta = run_es(s, command=command, progress=progress)
-    except ValueError as exc:
-        if bar is not None:  # no half-drawn bar under the error line
+        path, meta = run_es(s, command=command, progress=progress, on_resume=resumed)
+    except (ValueError, OSError) as exc:
+        if bar is not None:  # cleared first: the error is a line of its own, with no bar drawn again under it
             bar.leave = False
             bar.close()
             bar = None
-        ap.error(str(exc))
+        if isinstance(exc, ValueError):
+            ap.error(str(exc))
+        with write_errors(ap):  # a full disk: one line; the run state written so far resumes the run
+            raise
     finally:
         if bar is not None:
             bar.close()

@@ -219,7 +219,8 @@ def _load_state(path: Path, digest: str) -> dict[str, Any] | None:
 
 
 def run_es(s: ESSettings, *, command: str | None = None,
-           progress: Callable[[int, int, dict[str, float] | None], None] | None = None) -> tuple[Path, dict[str, Any]]:
+           progress: Callable[[int, int, dict[str, float] | None], None] | None = None,
+           on_resume: Callable[[Path, int], None] | None = None) -> tuple[Path, dict[str, Any]]:
     """Run (or resume) an ES search and save the best held-out actor as ``<out>/<name>.zip`` + sidecar.
 
     Args:
@@ -227,6 +228,8 @@ def run_es(s: ESSettings, *, command: str | None = None,
         command: The command line to record in the provenance (secrets masked).
         progress: Called after every iteration with (iteration, iterations, the held-out row if one was
             just evaluated).
+        on_resume: Called with (the run folder, the iteration it resumes after) when a saved run state
+            was found and accepted, before any iteration.
 
     Returns:
         (model path, its sidecar).
@@ -248,6 +251,8 @@ def run_es(s: ESSettings, *, command: str | None = None,
     state_path = run_dir / STATE_FILE
     digest = _signature_digest(s, config)
     st = _load_state(state_path, digest)
+    if st is not None and on_resume is not None:
+        on_resume(run_dir, int(st["iteration"]))
     layout = ActorLayout(config.obs_dim, s.net_arch, config.action_dim)
     label = default_label(config, "es", source)
     model = _template(s, config)
