@@ -111,17 +111,17 @@ def test_cli_refuses_bad_flags_in_one_line_before_creating_anything(tmp_path):
 def test_the_printed_row_label_is_the_one_the_benchmark_gives(tiny_run):
     """A model with a shipped model's label is told apart by its file name in mecanum-bench --model; the
     shipped file itself keeps the plain label (train.es and mecanum-train print this label)."""
-    from train.policy import benchmark_label, read_model_config, shipped_models
+    from train.policy import benchmark_label, shipped_models
 
     from baselines.benchmark.policies import default_policies
 
     s, path, meta = tiny_run
-    assert benchmark_label(path, meta) == f"{meta['label']} (tiny)"
+    assert benchmark_label(path) == f"{meta['label']} (tiny)"
     shipped = next(p for p in shipped_models() if p.stem == "residual_es")
-    assert benchmark_label(shipped, read_model_config(shipped)) == meta["label"]
+    assert benchmark_label(shipped) == meta["label"]
     for model in (path, shipped):  # what the benchmark itself calls the row of --model MODEL
         labels = [e.label for e in default_policies(models=[model], discover=True)]
-        assert benchmark_label(model, read_model_config(model)) in labels
+        assert benchmark_label(model) in labels
     assert f"{meta['label']} (tiny)" in [e.label for e in default_policies(models=[path], discover=True)]
 
 

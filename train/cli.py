@@ -218,7 +218,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from .policy import benchmark_label
 
     print(f"saved {path} (+ {path.with_suffix('.json').name}); its row in mecanum-bench --model {path}: "
-          f"{benchmark_label(path, meta)!r}")
+          f"{benchmark_label(path)!r}")
     print(f"{meta['training']['steps']} steps in {c['wall_s']:.0f} s = {c['steps_per_s']:.0f} steps/s; "
           f"env {c['env_share']:.0%}, evaluation {c['eval_s']:.0f} s")
     hist = meta["eval"]["history"]

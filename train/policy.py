@@ -343,19 +343,18 @@ def shipped_models() -> list[Path]:
     return sorted(p for p in root.glob("*.zip") if config_path(p).is_file()) if root.is_dir() else []
 
 
-def benchmark_label(path: str | Path, meta: Mapping[str, Any]) -> str:
-    """The row label ``mecanum-bench --model path`` gives a saved model: its own label, or
-    ``"<label> (<file stem>)"`` when a shipped model with other weights has that label (how
-    :func:`baselines.benchmark.policies.default_policies` tells them apart)."""
-    from baselines.io import file_sha256
+def benchmark_label(path: str | Path) -> str:
+    """The row label ``mecanum-bench --model path`` gives a saved model, as
+    :func:`baselines.benchmark.policies.default_policies` (the benchmark's own rule) gives it: its own
+    label, or ``"<label> (<file stem>)"`` beside a discovered model of that label with other bytes."""
+    from baselines.benchmark.policies import default_policies
+    from baselines.registry import entry_for_file
 
-    path = Path(path)
-    label = str(meta.get("label", path.stem))
-    own = file_sha256(path)
-    for other in shipped_models():
-        if read_model_config(other).get("label") == label and file_sha256(other) != own:
-            return f"{label} ({path.stem})"
-    return label
+    discovered = {e.label for e in default_policies(tuned_file=None, discover=True)}
+    added = [e.label for e in default_policies(tuned_file=None, models=[path], discover=True)
+             if e.label not in discovered]
+    # nothing added: the file is a discovered row's model (the same bytes), that row
+    return added[0] if added else entry_for_file(path).label
 
 
 def shipped_policies() -> list[Any]:

@@ -141,7 +141,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from ..policy import benchmark_label
 
     print(f"saved {path} (+ {path.with_suffix('.json').name}); its row in mecanum-bench --model {path}: "
-          f"{benchmark_label(path, meta)!r}")
+          f"{benchmark_label(path)!r}")
     print(f"{t['iterations']} iterations, {t['episodes']} episodes in {c['wall_s']:.0f} s; best held-out at "
           f"iteration {t['best_iteration']}: J {best['J']:.4f} (paired {best['d_J']:+.4f}), RMSE pos "
           f"{best['rmse_pos_mm']:.3f} mm (paired {best['d_rmse_pos_vs_ipdsmc_mm']:+.3f})")
