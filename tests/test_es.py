@@ -108,6 +108,16 @@ def test_cli_refuses_bad_flags_in_one_line_before_creating_anything(tmp_path):
     assert "Traceback" not in r.stderr and not out.exists()
 
 
+@pytest.mark.parametrize("gains", ["/nonexistent/g.json", "/tmp/" + "x" * 300])
+def test_a_base_gains_file_that_cannot_exist_is_one_line(tmp_path, gains):
+    """A --base-gains path too long for the file system was an OSError traceback (Path.is_file raises)."""
+    r = subprocess.run([sys.executable, "-m", "train.es", "--base-gains", gains, "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1])
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and "argument --base-gains: must be paper, tuned or an existing" in lines[0]
+    assert not (tmp_path / "o").exists()
+
+
 def test_the_printed_row_label_is_the_one_the_benchmark_gives(tiny_run):
     """A model with a shipped model's label is told apart by its file name in mecanum-bench --model; the
     shipped file itself keeps the plain label (train.es and mecanum-train print this label)."""

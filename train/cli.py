@@ -22,7 +22,7 @@ from typing import Any
 from baselines.cli_kit import Parser, number, path, usage_errors, write_errors
 
 from .algo_table import algo_names, algo_spec
-from .config import BASES, GATE_MODES, MODES
+from .config import BASES, GATE_MODES, MODES, is_gains_file
 from .run import DEFAULT_OUT, DEFAULT_STEPS, TRAIN_REWARD_WEIGHTS, TrainSettings, train
 
 __all__ = ["DEFAULT_OUT", "DEFAULT_STEPS", "TrainSettings", "build_parser", "main", "settings_from_args", "train"]
@@ -183,11 +183,7 @@ def _check(ap: argparse.ArgumentParser, args: argparse.Namespace, s: TrainSettin
                                or not s.name.isprintable()):
         ap.error(f"argument --name: must be a plain file name of at most 100 printable characters, got {s.name[:120]!r}")
     if s.mode == "residual" and args.base_gains not in ("auto", "paper", "tuned"):
-        try:
-            found = path(args.base_gains).is_file()
-        except (argparse.ArgumentTypeError, OSError):  # a name too long for any file system
-            found = False
-        if not found:
+        if not is_gains_file(args.base_gains):
             ap.error(f"argument --base-gains: must be auto, paper, tuned or an existing file, got "
                      f"{args.base_gains[:120]!r}")
     with usage_errors(ap, prefix="invalid settings: "):

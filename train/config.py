@@ -15,7 +15,7 @@ from typing import Any
 from baselines.controllers import check_hold
 from mecanum_env.validation import check_mapping, check_number
 
-__all__ = ["BASES", "GATE_MODES", "HELD_GATE_MODES", "MODES", "AgentConfig", "base_gains"]
+__all__ = ["BASES", "GATE_MODES", "HELD_GATE_MODES", "MODES", "AgentConfig", "base_gains", "is_gains_file"]
 
 MODES = ("residual", "direct")
 #: The base controllers a residual sits on (:attr:`AgentConfig.base`, names of :func:`baselines.make_policy`).
@@ -25,6 +25,14 @@ GATE_MODES = ("fade", "signed", "reaching", "boost")
 #: The gate modes in which the agent core holds the sliding variable of the agent's decision with its
 #: action (``"boost"`` holds it too, in the base controller, on the same calls).
 HELD_GATE_MODES = ("signed", "reaching")
+
+def is_gains_file(source: str) -> bool:
+    """Whether ``source`` (a ``--base-gains`` value other than a keyword) names an existing file: False,
+    not an ``OSError``, for a path no file system can hold (``Path.is_file`` raises on a name too long)."""
+    from baselines.io import path_too_long
+
+    return bool(source) and path_too_long(source) is None and Path(source).is_file()
+
 
 def base_gains(source: str | None = "auto", base: str = "ipdsmc") -> tuple[dict[str, float], str]:
     """The gains of the base controller ``base`` (:data:`BASES`), and where they came from.

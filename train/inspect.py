@@ -109,21 +109,21 @@ def plot_decisions(d: dict[str, np.ndarray], path: str | Path, *, title: str) ->
     a = d["factor"] if boost else d["action"]
     for ax, (key, label, scale) in zip(axes, _QUANTITIES):
         x = d[key] * scale
-        if key in ("s", "error"):
-            x = np.maximum(x, 1e-4)  # a log axis; exact zeros (a decision on the surface) at its left edge
+        log = key in ("s", "error")  # a log axis and log-width bins
+        unit = label[label.rfind("[") + 1:-1]
+        if log:
+            x = np.maximum(x, 1e-4)  # exact zeros (a decision on the surface) at the axis' left edge
         ax.scatter(x, a[:, 0], s=2, alpha=0.15, color="tab:blue", rasterized=True)
         ax.scatter(x, a[:, 1], s=2, alpha=0.15, color="tab:orange", rasterized=True)
-        log = key in ("s", "error")
         for i, (name, colour) in enumerate((("lateral", "tab:blue"), ("forward", "tab:orange"), ("yaw", "tab:green"))):
             c, m = _binned(x, a[:, i], log=log)
             ax.plot(c, m, "-o", ms=3, color=colour, label=f"{what} {name} (binned mean)")
             if i == 0:
                 for cc, m0, m1, m2 in zip(c, m, _binned(x, a[:, 1], log=log)[1], _binned(x, a[:, 2], log=log)[1]):
-                    unit = label[label.rfind("[") + 1:-1]
                     lines.append(f"| {key} [{unit}] | {cc:.3g} | {m0:+.3f} | {m1:+.3f} | {m2:+.3f} |")
         ax.set_xlabel(label)
         ax.axhline(1.0 if boost else 0.0, color="k", lw=0.6)
-        if key in ("s", "error"):
+        if log:
             ax.set_xscale("log")
     axes[0].set_ylabel("factor on the fixed boost (1: the tuned constant)" if boost else "action a")
     axes[0].legend(fontsize=7, loc="lower left")

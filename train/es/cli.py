@@ -19,6 +19,9 @@ from collections.abc import Sequence
 from dataclasses import fields
 from pathlib import Path
 
+from baselines.cli_kit import Parser, usage_errors, write_errors
+
+from ..config import is_gains_file
 from .search import DEFAULT_OUT, ESSettings, run_es
 
 __all__ = ["build_parser", "main", "settings_from_args"]
@@ -30,8 +33,6 @@ _FLAGS = {f.name: "--" + f.name.replace("_", "-") for f in fields(ESSettings)}
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (defaults are :class:`~train.es.ESSettings`')."""
-    from baselines.cli_kit import Parser
-
     ap = Parser(prog="python -m train.es", description=__doc__.split("\n\n")[0])
     a = ap.add_argument
     a("--base-gains", default=_D.base_gains, help="gains of the boosted base: tuned, paper or a tuned-gains file")
@@ -78,9 +79,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not 1 <= args.threads <= 64:
         ap.error(f"argument --threads: must be an integer in [1, 64], got {args.threads}")
     s = settings_from_args(ap, args)
-    if args.base_gains not in ("paper", "tuned") and not Path(args.base_gains).is_file():
-        ap.error(f"argument --base-gains: must be paper, tuned or an existing file, got {args.base_gains!r}")
-    from baselines.cli_kit import usage_errors
+    if args.base_gains not in ("paper", "tuned") and not is_gains_file(args.base_gains):
+        ap.error(f"argument --base-gains: must be paper, tuned or an existing file, got {args.base_gains[:120]!r}")
     from baselines.io import check_writable_dir
 
     with usage_errors(ap):  # before torch is imported and the run folder is read
@@ -110,8 +110,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         elif row is not None:
             print(f"[iteration {it}/{total}] held-out J {row['J']:.4f} (paired {row['d_J']:+.4f}), "
                   f"RMSE pos {row['rmse_pos_mm']:.3f} mm (paired {row['d_rmse_pos_vs_ipdsmc_mm']:+.3f})", flush=True)
-
-    from baselines.cli_kit import write_errors
 
     def resumed(run_dir: Path, iteration: int) -> None:
         message = f"resuming the run in {run_dir} after iteration {iteration} of {s.iterations}"
